@@ -14,7 +14,8 @@ from .driver import RunResult, simulate
 from .errors import NeighbourOverflowError, SimulationError
 from .kernels import CubicSpline, Kernel, WendlandC2, get_kernel
 from .rollout import rollout
-from .scenarios import Case, dambreak, hydrostatic_tank, make_case, rebuild_case
+from .rigid import RigidBody, WheelState
+from .scenarios import Case, dambreak, hydrostatic_tank, make_case, rebuild_case, waterwheel
 from .solvers import BasicSESPH, IterativeSESPH, Solver, get_solver
 from .state import BoundaryState, FluidState, Observables, Params, State
 from .trajectory import Trajectory, TrajectoryWriter, read_trajectory
@@ -22,10 +23,10 @@ from .analysis import martin_moyce, surge_front
 
 __all__ = [
     "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FluidState",
-    "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Observables", "Params", "RunResult",
+    "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Observables", "Params", "RigidBody",
+    "RunResult",
     "SimulationError", "Solver", "State", "Trajectory", "TrajectoryWriter", "WendlandC2",
     "check_time_step", "dambreak", "get_kernel", "get_solver", "hydrostatic_tank", "make_case",
     "martin_moyce", "max_stable_dt", "pressure_gain", "read_trajectory", "rebuild_case",
-    "rollout", "simulate",
-    "surge_front",
+    "rollout", "simulate", "surge_front", "waterwheel", "WheelState",
 ]

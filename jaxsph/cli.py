@@ -1,4 +1,4 @@
-"""Command line: ``jaxsph run dambreak ...``, ``jaxsph info FILE.h5``."""
+"""Command line: ``jaxsph run dambreak|waterwheel ...``, ``jaxsph info FILE.h5``."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +6,14 @@ import json
 import sys
 from pathlib import Path
 
-SCENARIOS = ("dambreak",)
+SCENARIOS = ("dambreak", "waterwheel")
+DEFAULT_T_END = {"dambreak": 1.0, "waterwheel": 1.5}
+#: CLI flag (argparse dest) → ``waterwheel`` argument; given for a dam break they are an error.
+WHEEL_FLAGS = {"paddles": "paddles", "hub_radius": "hub_radius", "paddle_length": "paddle_length",
+               "paddle_thickness": "paddle_thickness", "axle": "axle", "wheel_width": "wheel_width",
+               "wheel_density": "wheel_density", "wheel_inertia": "wheel_inertia",
+               "wheel_friction": "wheel_friction", "wheel_load": "wheel_load",
+               "wheel_omega": "wheel_omega"}
 
 
 def _parser():
@@ -16,8 +23,9 @@ def _parser():
     run.add_argument("scenario", help=f"one of {', '.join(SCENARIOS)}")
     run.add_argument("--dim", type=int, default=2, help="2 or 3 (default 2)")
     run.add_argument("--dx", type=float, default=None, help="particle spacing, m")
-    run.add_argument("--t-end", type=float, default=1.0, help="simulated time, s (default 1)")
-    run.add_argument("--out", default="runs/dambreak.h5", help="trajectory file (.h5)")
+    run.add_argument("--t-end", type=float, default=None,
+                     help="simulated time, s (default 1 for the dam break, 1.5 for the waterwheel)")
+    run.add_argument("--out", default=None, help="trajectory file (default runs/SCENARIO.h5)")
     run.add_argument("--viscosity", type=float, default=1e-6, help="kinematic, m²/s")
     run.add_argument("--stiffness", type=float, default=None, help="Pa (default: from dt)")
     run.add_argument("--rest-density", type=float, default=1000.0, help="kg/m^dim")
@@ -31,7 +39,23 @@ def _parser():
     run.add_argument("--frame-every", type=int, default=None, help="steps between frames")
     run.add_argument("--width", type=float, default=1.0, help="water column width a, m")
     run.add_argument("--height", type=float, default=2.0, help="water column height, m")
-    run.add_argument("--no-plot", action="store_true", help="skip the PNG pictures")
+    run.add_argument("--no-plot", action="store_true", help="skip the pictures and the movie")
+    run.add_argument("--movie", default=None,
+                     help="animation file, .gif or .mp4 (default: next to --out, .gif)")
+    w = run.add_argument_group("waterwheel")
+    w.add_argument("--paddles", type=int, help="number of paddles (default 6)")
+    w.add_argument("--hub-radius", type=float, help="m (default 0.1·width)")
+    w.add_argument("--paddle-length", type=float, help="from the hub, m (default 0.4·width)")
+    w.add_argument("--paddle-thickness", type=float, help="m (default 3·dx)")
+    w.add_argument("--axle", type=float, nargs="+", metavar="X", help="axle position x y [z], m")
+    w.add_argument("--wheel-width", type=float, help="3D: extent along the axle, m")
+    w.add_argument("--wheel-density", type=float, help="kg/m^dim (default 0.5·rest density)")
+    w.add_argument("--wheel-inertia", type=float, help="kg·m² (2D: per m), instead of a density")
+    w.add_argument("--wheel-friction", type=float, help="axle friction, N·m·s (default 0)")
+    w.add_argument("--wheel-load", type=float, help="load torque, N·m (default 0)")
+    w.add_argument("--fixed-wheel", action="store_true",
+                   help="hold the wheel at --wheel-omega (default 0) and report its torque")
+    w.add_argument("--wheel-omega", type=float, help="initial (or held) ω, rad/s")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     info = sub.add_parser("info", help="summarise a trajectory file")
     info.add_argument("file")
@@ -40,18 +64,34 @@ def _parser():
 
 def _run(args) -> int:
     from .driver import simulate
-    from .scenarios import dambreak
+    from .scenarios import dambreak, waterwheel
 
     if args.scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {args.scenario!r}: choose one of {list(SCENARIOS)}")
     if args.solver.lower() == "basic" and (args.iterations is not None or args.tolerance is not None):
         raise ValueError("--iterations and --tolerance apply to --solver sesph only; "
                          "the basic solver has no pressure iterations")
-    case = dambreak(dim=args.dim, dx=args.dx, width=args.width, height=args.height,
-                    viscosity=args.viscosity, stiffness=args.stiffness,
-                    rest_density=args.rest_density,
-                    iterations=10 if args.iterations is None else args.iterations,
-                    tolerance=args.tolerance, dt=args.dt, solver=args.solver, kernel=args.kernel)
+    wheel = {arg: getattr(args, flag) for flag, arg in WHEEL_FLAGS.items()
+             if getattr(args, flag) is not None}
+    if args.out is None:
+        args.out = f"runs/{args.scenario}.h5"
+    if args.t_end is None:
+        args.t_end = DEFAULT_T_END[args.scenario]
+    common = dict(dim=args.dim, dx=args.dx, width=args.width, height=args.height,
+                  viscosity=args.viscosity, stiffness=args.stiffness,
+                  rest_density=args.rest_density,
+                  iterations=10 if args.iterations is None else args.iterations,
+                  tolerance=args.tolerance, dt=args.dt, solver=args.solver, kernel=args.kernel)
+    if args.scenario == "waterwheel":
+        if args.fixed_wheel:
+            wheel["wheel_motion"] = "prescribed"
+        case = waterwheel(**common, **wheel)
+    else:
+        if wheel or args.fixed_wheel:
+            given = sorted("--" + k.replace("_", "-") for k in wheel) + (
+                ["--fixed-wheel"] if args.fixed_wheel else [])
+            raise ValueError(f"{', '.join(given)} apply to the waterwheel scenario only")
+        case = dambreak(**common)
     c = case.config
     print(f"{args.scenario} {args.dim}D: {case.n_fluid} fluid + {case.n_boundary} boundary "
           f"particles, dx={c.dx:g} m, dt={c.dt:.3g} s, stiffness={float(case.params.stiffness):.4g} Pa, "
@@ -65,9 +105,13 @@ def _run(args) -> int:
           f"{s['particle_steps_per_s']:.3g} particle-steps/s; density error max "
           f"{s['density_error_max']:.3%}, mean {s['density_error_mean']:.3%}; "
           f"{s['neighbour_rebuilds']} neighbour rebuilds, {s['neighbour_reallocations']} re-allocations")
+    if "wheel_omega_peak_rad_s" in s:
+        print(f"wheel: peak ω {s['wheel_omega_peak_rad_s']:.3g} rad/s at t = "
+              f"{s['wheel_omega_peak_time_s']:.3f} s, final ω {s['wheel_omega_final_rad_s']:.3g} "
+              f"rad/s, turned {s['wheel_angle_final_rad']:.3g} rad")
     print(f"trajectory: {args.out}")
     if not args.no_plot:
-        from .plotting import snapshots, surge_front_plot
+        from .plotting import animate, snapshots, surge_front_plot, wheel_plot
         from .trajectory import read_trajectory
 
         traj = read_trajectory(args.out)
@@ -75,6 +119,10 @@ def _run(args) -> int:
         print(f"picture: {snapshots(traj, f'{stem}.png')}")
         if args.scenario == "dambreak":
             print(f"surge front: {surge_front_plot(traj, f'{stem}_front.png')}")
+        else:
+            print(f"wheel: {wheel_plot(traj, f'{stem}_wheel.png')}")
+        movie = args.movie or f"{stem}.gif"
+        print(f"movie: {animate(traj, movie, progress=not args.quiet)}")
     return 0
 
 

@@ -17,6 +17,8 @@ CFL_FACTOR = 0.4
 #: Bound on the pressure-correction gain α = (c·dt/dx)²·S̃ (see ``pressure_gain``); above ~1
 #: the fixed-point pressure iteration (and the explicit basic solver) stops being stable.
 MAX_PRESSURE_GAIN = 1.0
+#: 'free': the wheel turns under the fluid's torque; 'prescribed': ω is held at its start value.
+WHEEL_MOTIONS = ("free", "prescribed")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +39,9 @@ class Config:
         capacity_multiplier: neighbour-list headroom over the initial pair count.
         boundary_pressure: 'mirror' (p_b = p_i, ρ_b = ρ_i: boundary term 2p_i/ρ_i², as in
             the SPH tutorial) or 'akinci' (p_i/ρ_i², energy-consistent; Akinci et al. 2012).
+            The same rule applies to the walls and the wheel.
+        wheel_motion: 'free' (the fluid's torque turns the wheel) or 'prescribed' (ω stays
+            at its initial value, e.g. 0 for a wheel held fixed; the torque is still reported).
     """
 
     dim: int
@@ -49,6 +54,7 @@ class Config:
     skin: float | None = None
     capacity_multiplier: float = 1.25
     boundary_pressure: str = "akinci"
+    wheel_motion: str = "free"
 
     def __post_init__(self):
         if self.dim not in (2, 3):
@@ -73,6 +79,8 @@ class Config:
         if self.boundary_pressure not in BOUNDARY_PRESSURE:
             raise ValueError(f"boundary_pressure={self.boundary_pressure!r}: choose one of "
                              f"{sorted(BOUNDARY_PRESSURE)}")
+        if self.wheel_motion not in WHEEL_MOTIONS:
+            raise ValueError(f"wheel_motion={self.wheel_motion!r}: choose one of {list(WHEEL_MOTIONS)}")
         if not self.capacity_multiplier >= 1.0:
             raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be >= 1")
 
@@ -94,6 +102,7 @@ class Config:
             "skin": self.skin,
             "capacity_multiplier": self.capacity_multiplier,
             "boundary_pressure": self.boundary_pressure,
+            "wheel_motion": self.wheel_motion,
         }
 
     @classmethod

@@ -11,9 +11,10 @@ from tqdm.auto import tqdm
 
 from .config import positive_float
 from .errors import NeighbourOverflowError, SimulationError
+from .rigid import moving_positions
 from .rollout import MAX_REALLOCATIONS, _scan_fn
 from .state import Observables, validate_params
-from .trajectory import OBSERVABLES, TrajectoryWriter
+from .trajectory import TrajectoryWriter, observables_of
 
 
 @dataclasses.dataclass
@@ -84,7 +85,8 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         writer = TrajectoryWriter(out, case, params, extra={"t_end": t_end, **(extra_metadata or {})})
         writer.write_frame(state)
     last_frame = start_step if writer is not None else None
-    logs = {name: [] for name in ("step", "time", *OBSERVABLES)}
+    logged = tuple(observables_of(case))
+    logs = {name: [] for name in ("step", "time", *logged)}
     t_wall0 = _time.perf_counter()
     compile_time = None
     reallocations = 0
@@ -109,7 +111,8 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                     break
                 # Re-run this chunk from its saved start with a bigger list.
                 nbrs = case.neighbour_system.grow(nbrs, state.fluid.x, state.boundary.x,
-                                                  overflowed=new_nbrs)
+                                                  overflowed=new_nbrs,
+                                                  x_moving=moving_positions(state))
                 case.neighbours = nbrs
                 reallocations += 1
             else:
@@ -121,11 +124,11 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             n_ok = chunk if healthy.all() else int(np.argmin(healthy))
             logs["step"].append(steps[:n_ok])
             logs["time"].append(obs_np["time"][:n_ok])
-            for name in OBSERVABLES:
+            for name in logged:
                 logs[name].append(obs_np[name][:n_ok].astype(np.float64))
             if writer is not None:
                 writer.write_observables(steps[:n_ok], obs_np["time"][:n_ok],
-                                         {k: obs_np[k][:n_ok] for k in OBSERVABLES})
+                                         {k: obs_np[k][:n_ok] for k in logged})
             if n_ok < chunk:
                 bad = int(steps[n_ok])
                 t_bad = float(obs_np["time"][n_ok])
@@ -134,7 +137,8 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                 raise SimulationError(
                     f"{what} at step {bad} (t = {t_bad:.4g} s): the run is unstable. "
                     f"Lower dt (now {config.dt:.3g} s), lower the stiffness, "
-                    f"or raise the pressure iterations/viscosity. "
+                    f"or raise the pressure iterations/viscosity"
+                    + (" or the wheel inertia. " if case.state.wheel_body is not None else ". ")
                     + (f"Frames up to step {last_frame} are in {out}." if out else ""),
                     step=bad, time=t_bad)
             state = new_state
@@ -169,6 +173,17 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             "neighbour_reallocations": reallocations,
             "neighbour_capacity": int(case.neighbours.max_occupancy),
         }
+        if case.state.wheel_body is not None and done:
+            omega = observables["wheel_angular_velocity"]
+            k = int(np.argmax(np.abs(omega)))
+            summary.update({
+                "wheel_samples": int(case.state.wheel_body.samples.shape[0]),
+                "wheel_angle_final_rad": float(observables["wheel_angle"][-1]),
+                "wheel_omega_peak_rad_s": float(omega[k]),
+                "wheel_omega_peak_time_s": float(observables["time"][k]),
+                "wheel_omega_final_rad_s": float(omega[-1]),
+                "wheel_torque_peak": float(np.max(np.abs(observables["wheel_torque"]))),
+            })
         if writer is not None:
             writer.finish(summary)
     return RunResult(state=state, observables=observables, summary=summary,

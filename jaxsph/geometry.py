@@ -65,3 +65,16 @@ def min_distance(a, b):
         return np.inf
     d, _ = cKDTree(np.asarray(b)).query(np.asarray(a), k=1)
     return float(np.min(d))
+
+
+def remove_overlap(fluid_x, solid_x, clearance):
+    """Drop the fluid particles (N, D) closer than ``clearance`` (m) to any solid sample (M, D).
+
+    For carving a body's place out of a fluid lattice: with samples dx/2 inside the body's
+    faces, a clearance of ~dx leaves the fluid dx/2 outside them.
+    """
+    fluid_x = np.asarray(fluid_x, float)
+    if len(solid_x) == 0:
+        return fluid_x
+    d, _ = cKDTree(np.asarray(solid_x, float)).query(fluid_x, k=1)
+    return fluid_x[d >= clearance]

@@ -4,9 +4,10 @@
   only (row i holds the neighbours of fluid particle i), on a non-periodic box (domain +
   margin, ``space.free()``), rebuilt inside jit once a particle moved more than half the
   skin.
-* Fluid–boundary pairs: boundary samples never move relative to their body, so which
-  samples can be near a given grid cell is computed once, outside jit (``cKDTree``), as a
-  table ``cell → candidate samples``. When the fluid list is rebuilt, each fluid particle
+* Moving boundary samples (a rigid wheel) join the fluid in that jax-md list: their rows
+  are computed but unused, and their motion also triggers rebuilds.
+* Fluid–wall pairs: wall samples never move, so which samples can be near a given grid
+  cell is computed once, outside jit (``cKDTree``), as a table ``cell → candidate samples``. When the fluid list is rebuilt, each fluid particle
   takes its cell's candidates and keeps those within H + skin. jax-md has no bipartite
   (fluid × boundary) list; putting the walls into the fluid list made every rebuild scan
   all wall samples' rows too (for 3D dam breaks ~5× more rows than fluid).
@@ -37,8 +38,8 @@ class Neighbours:
     Attributes:
         fluid: jax-md dense ``NeighborList`` over fluid particles, idx (N, K_f).
         boundary: (N, K_b) boundary sample indices per fluid particle; padding = M.
-        merged: (N, K) both merged into one row per particle, indices into fluid+boundary
-            arrays (boundary offset by N), padding = N + M. The SPH sums run over these
+        merged: (N, K) both merged into one row per particle, indices into the particle
+            order [fluid (N) | moving samples (M_w) | walls (M)], padding = N + M_w + M. The SPH sums run over these
             rows, so a particle with few wall neighbours carries no K_b padding.
         boundary_overflow, merged_overflow: True once a row needed more than its capacity.
         boundary_capacity: K_b (static); capacity: K (static).
@@ -71,10 +72,11 @@ class NeighbourSystem:
     """Builds, updates and grows ``Neighbours`` for one particle set.
 
     Attributes:
-        fns: jax-md ``NeighborListFns`` for the fluid (allocate outside jit, update inside).
+        fns: jax-md ``NeighborListFns`` for fluid + moving samples (allocate outside jit,
+            update inside).
         origin: (D,) lower corner of the search box in world coordinates, m.
         box: (D,) edge lengths of the search box, m.
-        n_fluid, n_boundary: particle counts.
+        n_fluid, n_boundary: fluid particles and static wall samples.
         cell_size: edge of the boundary lookup cells, m (≥ H + skin).
         cells: (D,) number of lookup cells per axis.
         table: (n_cells, C) boundary candidates per cell, padded with n_boundary.
@@ -90,10 +92,18 @@ class NeighbourSystem:
     cells: np.ndarray
     table: np.ndarray
     reach: float
+    n_moving: int = 0
 
     @property
     def n_total(self) -> int:
-        return self.n_fluid + self.n_boundary
+        return self.n_fluid + self.n_moving + self.n_boundary
+
+    def _listed(self, x_fluid, x_moving):
+        """Shifted positions of the particles in the jax-md list: fluid, then moving samples."""
+        xf = self.shift(jnp.asarray(x_fluid))
+        if not self.n_moving:
+            return xf
+        return jnp.concatenate([xf, self.shift(jnp.asarray(x_moving, xf.dtype))])
 
     def shift(self, x):
         """World → search-box coordinates (the box starts at 0)."""
@@ -114,37 +124,43 @@ class NeighbourSystem:
         return _compact(cand, d2 < self.reach**2, capacity, self.n_boundary)
 
     def _merge(self, fluid_idx, boundary_rows, capacity):
-        """Compact fluid (N, K_f) and boundary (N, K_b) rows into (N, capacity) + overflow."""
-        n, m = self.n_fluid, self.n_boundary
-        j = jnp.concatenate([jnp.where(fluid_idx < n, fluid_idx, n + m),
-                             jnp.where(boundary_rows < m, boundary_rows + n, n + m)], axis=1)
-        return _compact(j, j < n + m, capacity, n + m)
+        """Compact jax-md (N [+ M_w], K_f) and wall (N, K_b) rows into (N, capacity) + overflow."""
+        n, listed, total = self.n_fluid, self.n_fluid + self.n_moving, self.n_total
+        fluid_idx = fluid_idx[:n]  # rows of moving samples are not needed
+        j = jnp.concatenate([jnp.where(fluid_idx < listed, fluid_idx, total),
+                             jnp.where(boundary_rows < self.n_boundary, boundary_rows + listed,
+                                       total)], axis=1)
+        return _compact(j, j < total, capacity, total)
 
     def allocate(self, x_fluid, x_boundary, min_fluid: int = 0, min_boundary: int = 0,
-                 min_merged: int = 0, multiplier: float = 1.5) -> Neighbours:
-        """Allocate for positions (N, D), (M, D) with at least the given row capacities."""
+                 min_merged: int = 0, multiplier: float = 1.5, x_moving=None) -> Neighbours:
+        """Allocate for fluid (N, D), walls (M, D) and moving samples (M_w, D) positions,
+        with at least the given row capacities."""
         xf = self.shift(jnp.asarray(x_fluid))
         xb = self.shift(jnp.asarray(x_boundary, xf.dtype))
-        fl = self.fns.allocate(xf)
+        xl = self._listed(x_fluid, x_moving)
+        fl = self.fns.allocate(xl)
         if fl.max_occupancy < min_fluid:
-            fl = self.fns.allocate(xf, extra_capacity=min_fluid - fl.max_occupancy)
+            fl = self.fns.allocate(xl, extra_capacity=min_fluid - fl.max_occupancy)
         # Rows at full table width give the exact current counts; then add headroom.
         width = max(self.table.shape[1], 1)
         full, _ = self._boundary_rows(xf, xb, width)
         need = int(np.max(np.sum(np.asarray(full) < self.n_boundary, axis=1), initial=0))
         capacity = min(max(int(math.ceil(need * multiplier)) + 2, min_boundary, 1), width)
         rows, overflow = self._boundary_rows(xf, xb, capacity)
-        total = np.sum(np.asarray(fl.idx) < self.n_fluid, axis=1) + np.sum(np.asarray(rows) < self.n_boundary, axis=1)
+        listed = self.n_fluid + self.n_moving
+        total = (np.sum(np.asarray(fl.idx)[:self.n_fluid] < listed, axis=1)
+                 + np.sum(np.asarray(rows) < self.n_boundary, axis=1))
         k = max(int(math.ceil(int(total.max()) * multiplier)) + 2, min_merged, 1)
         k = min(k, fl.max_occupancy + capacity)
         merged, m_overflow = self._merge(fl.idx, rows, k)
         return Neighbours(fluid=fl, boundary=rows, merged=merged, boundary_overflow=overflow,
                           merged_overflow=m_overflow, boundary_capacity=capacity, capacity=k)
 
-    def update(self, nbrs: Neighbours, x_fluid, x_boundary) -> Neighbours:
-        """Inside jit: rebuild both parts once a fluid particle moved more than skin/2."""
+    def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
+        """Inside jit: rebuild both parts once a listed particle moved more than skin/2."""
         xf = self.shift(x_fluid)
-        fl = nbrs.fluid.update(xf)
+        fl = nbrs.fluid.update(self._listed(x_fluid, x_moving))
         rebuilt = jnp.any(fl.reference_position != nbrs.fluid.reference_position)
 
         def rebuild(_):
@@ -163,7 +179,7 @@ class NeighbourSystem:
                           boundary_capacity=nbrs.boundary_capacity, capacity=nbrs.capacity)
 
     def grow(self, nbrs: Neighbours, x_fluid, x_boundary, overflowed: Neighbours | None = None,
-             factor: float = 1.5) -> Neighbours:
+             factor: float = 1.5, x_moving=None) -> Neighbours:
         """A larger list than ``nbrs`` after an overflow (re-run the chunk with it).
 
         ``overflowed`` is the neighbour state that came out of the failed run: its flags say
@@ -171,7 +187,7 @@ class NeighbourSystem:
         """
         kf = int(nbrs.fluid.max_occupancy)
         kb = int(nbrs.boundary_capacity)
-        if kf >= self.n_fluid - 1 and kb >= self.table.shape[1] and nbrs.capacity >= kf + kb:
+        if kf >= self.n_fluid + self.n_moving - 1 and kb >= self.table.shape[1] and nbrs.capacity >= kf + kb:
             raise NeighbourOverflowError(
                 f"neighbour list already holds every possible neighbour ({kf} fluid, {kb} "
                 "boundary per particle): particles have left the domain or the state is corrupt")
@@ -182,7 +198,8 @@ class NeighbourSystem:
         return self.allocate(x_fluid, x_boundary,
                              min_fluid=grow(kf, f.fluid.did_buffer_overflow),
                              min_boundary=grow(kb, f.boundary_overflow),
-                             min_merged=grow(int(nbrs.capacity), f.merged_overflow))
+                             min_merged=grow(int(nbrs.capacity), f.merged_overflow),
+                             x_moving=x_moving)
 
 
 def _compact(values, keep, capacity, fill):
@@ -196,11 +213,14 @@ def _compact(values, keep, capacity, fill):
 
 
 def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
-                          capacity_multiplier: float, margin: float | None = None) -> NeighbourSystem:
-    """Create the neighbour machinery for fluid (N, D) and static boundary (M, D) positions.
+                          capacity_multiplier: float, margin: float | None = None,
+                          x_moving=None) -> NeighbourSystem:
+    """Create the neighbour machinery for fluid (N, D), static wall (M, D) and moving
+    boundary (M_w, D) positions.
 
     Args:
         x_fluid, x_boundary: initial positions, m; together they set the search box.
+        x_moving: samples of moving rigid bodies (or None); they must stay in the box.
         cutoff: interaction radius H, m.
         skin: rebuild threshold, m: pairs up to H + skin are listed; the lists are rebuilt
             once any fluid particle moved more than skin/2.
@@ -209,7 +229,8 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
     """
     x_fluid = np.asarray(x_fluid, float)
     x_boundary = np.asarray(x_boundary, float).reshape(-1, x_fluid.shape[1])
-    x_all = np.concatenate([x_fluid, x_boundary])
+    x_moving = np.zeros((0, x_fluid.shape[1])) if x_moving is None else np.asarray(x_moving, float)
+    x_all = np.concatenate([x_fluid, x_moving, x_boundary])
     reach = cutoff + skin
     margin = 2.0 * reach if margin is None else margin
     lo = x_all.min(0) - margin
@@ -240,7 +261,7 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         table = np.zeros((len(centres), 1), np.int32)
     return NeighbourSystem(fns=fns, origin=lo, box=box, n_fluid=len(x_fluid),
                            n_boundary=len(xb), cell_size=cell_size, cells=cells, table=table,
-                           reach=reach)
+                           reach=reach, n_moving=len(x_moving))
 
 
 @pytree_dataclass
@@ -285,7 +306,8 @@ def build_pairs(nbrs: Neighbours, x_fluid, x_boundary, weight_all, kernel, h, di
 
     Args:
         nbrs: ``Neighbours`` (the merged rows are used).
-        x_fluid: (N, D), x_boundary: (M, D) positions, m.
+        x_fluid: (N, D) positions, m.
+        x_boundary: (M_w + M, D) boundary positions in list order: moving samples, then walls.
         weight_all: (N + M + 1,) per-particle 'mass' (see ``physics.sender_weights``).
     """
     from .kernels import safe_norm

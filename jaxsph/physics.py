@@ -64,17 +64,27 @@ def pressure_acceleration(pairs: Pairs, p_f, rho_f, boundary_pressure: str = "mi
     return -own - jnp.einsum("nk,nkd->nd", pad(pr_f)[pairs.jf], pairs.m_grad_w_fluid)
 
 
-def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
-    """ν∇²v ≈ 2(d+2)ν Σ_j V_j (v_ij·x_ij)/(r² + 0.01H²) ∇W_ij, m/s², (N, D).
+def viscosity_coefficients(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
+    """Per-pair factor c_ij of the viscous acceleration a_i = Σ_j c_ij ∇W_ij, 1/s·m^D, (N, K).
 
-    V_j = m_j/ρ_j for fluid, Ψ_b/ρ_i for boundary samples (mirrored density), with the
-    boundary sample's own velocity: no-slip walls. SPH tutorial (Koschier et al. 2019).
+    c_ij = 2(d+2)ν V_j (v_ij·x_ij)/(r² + 0.01H²) (SPH tutorial, Koschier et al. 2019) with
+    V_j = 2 m_j/(ρ_i + ρ_j) for fluid neighbours — the symmetric mean density makes the
+    pair forces m_i c_ij ∇W_ij equal and opposite, so viscosity conserves linear and angular
+    momentum exactly — and V_b = Ψ_b/ρ_i for boundary samples (mirrored density), with the
+    sample's own velocity (no-slip walls, moving wheel).
     """
-    rho_j = jnp.where(pairs.fluid_j, pad(rho_f, 1.0)[pairs.jf], rho_f[:, None])
+    rho_i = rho_f[:, None]
+    volume = jnp.where(pairs.fluid_j, 2.0 * pairs.m_j / (rho_i + pad(rho_f, 1.0)[pairs.jf]),
+                       pairs.m_j / rho_i)
     v_ij = v_f[:, None, :] - v_all[pairs.j]
     vx = jnp.sum(v_ij * pairs.x_ij, -1) / (pairs.r**2 + 0.01 * h * h)
-    return viscosity * 2.0 * (dim + 2) * jnp.einsum("nk,nkd->nd", pairs.m_j / rho_j * vx,
-                                                    pairs.grad_w)
+    return viscosity * 2.0 * (dim + 2) * volume * vx
+
+
+def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
+    """ν∇²v ≈ Σ_j c_ij ∇W_ij (see ``viscosity_coefficients``), m/s², (N, D)."""
+    c = viscosity_coefficients(pairs, v_f, v_all, rho_f, viscosity, h, dim)
+    return jnp.einsum("nk,nkd->nd", c, pairs.grad_w)
 
 
 def state_equation(rho, stiffness, rest_density):

@@ -18,7 +18,8 @@ def _plt():
 
 def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None = None,
                frame: dict | None = None):
-    """Scatter fluid particles of frame ``index`` coloured by 'speed' or 'pressure'; walls grey.
+    """Scatter fluid particles of frame ``index`` coloured by 'speed' or 'pressure'; walls grey,
+    the wheel (if any) red.
 
     3D trajectories are shown projected on the x–y plane. Pass ``frame`` (from
     ``traj.frame(index)``) if it is already loaded.
@@ -34,6 +35,9 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
     ax.scatter(b[:, 0], b[:, 1], s=size, c="0.6", marker="s", linewidths=0)
     sc = ax.scatter(x[:, 0], x[:, 1], s=size, c=c, cmap="viridis", vmin=0, vmax=vmax,
                     linewidths=0)
+    if "wheel_position" in fr:
+        w = fr["wheel_position"]
+        ax.scatter(w[:, 0], w[:, 1], s=size, c="firebrick", marker="s", linewidths=0)
     ax.set_aspect("equal")
     ax.set_title(f"t = {fr['time']:.3f} s")
     ax.set_xlabel("x [m]")
@@ -96,5 +100,79 @@ def surge_front_plot(traj, out, extra: dict | None = None):
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def wheel_plot(traj, out):
+    """Waterwheel: angular velocity ω(t) and the fluid's torque τ(t) (total, pressure,
+    viscous) as a two-panel PNG; returns the path."""
+    if not traj.has_wheel:
+        raise ValueError(f"{traj.path} has no wheel: wheel plots need a waterwheel trajectory")
+    plt = _plt()
+    _, t, omega = traj.observable("wheel/angular_velocity")
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    a1.plot(t, omega, "C0")
+    a1.set_ylabel("ω [rad/s]")
+    a1.axhline(0, color="0.5", lw=0.5)
+    a1.grid(alpha=0.3)
+    unit = "N·m/m" if traj.dim == 2 else "N·m"
+    for name, style in (("torque", "k-"), ("torque_pressure", "C1--"), ("torque_viscous", "C2:")):
+        _, tt, v = traj.observable(f"wheel/{name}")
+        a2.plot(tt, v, style, lw=0.8, label=name.replace("_", " "))
+    a2.set_ylabel(f"torque [{unit}]")
+    a2.set_xlabel("t [s]")
+    a2.legend(fontsize=8)
+    a2.grid(alpha=0.3)
+    a1.set_title("waterwheel: angular velocity and torque of the fluid")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int = 120,
+            progress: bool = False):
+    """Write an animation of the stored frames: ``.gif`` (Pillow, always available) or
+    ``.mp4`` (needs ffmpeg: ``pip install imageio-ffmpeg`` or one on PATH). Returns the path.
+    """
+    import matplotlib.animation as animation
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"animation {out}: use a .gif or .mp4 file name")
+    plt = _plt()
+    if suffix == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+    else:
+        try:
+            import imageio_ffmpeg
+            plt.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+        except ImportError:
+            pass
+        if not animation.FFMpegWriter.isAvailable():
+            raise ValueError("writing .mp4 needs ffmpeg: pip install imageio-ffmpeg "
+                             "(or jaxsph[movie]), or write a .gif instead")
+        writer = animation.FFMpegWriter(fps=fps, codec="libx264",
+                                        extra_args=["-pix_fmt", "yuv420p"])
+    idx = np.unique(np.linspace(0, traj.n_frames - 1, min(max_frames, traj.n_frames)).round()
+                    .astype(int))
+    b = traj.boundary_position
+    aspect = (np.ptp(b[:, 1]) + 1e-9) / (np.ptp(b[:, 0]) + 1e-9)
+    fig, ax = plt.subplots(figsize=(7, max(2.5, 7 * aspect + 0.8)))
+    vmax = None
+    if color_by == "speed":
+        last = traj.frame(int(idx[len(idx) // 2]))
+        vmax = float(np.linalg.norm(last["velocity"], axis=1).max()) or 1.0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with writer.saving(fig, str(out), dpi=90):
+        for i in tqdm(idx, desc="animate", unit="frame", disable=not progress):
+            ax.clear()
+            draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax)
+            writer.grab_frame()
     plt.close(fig)
     return out

@@ -8,6 +8,7 @@ import numpy as np
 from jax import lax
 
 from .errors import NeighbourOverflowError
+from .rigid import moving_positions
 from .step import make_step
 
 MAX_REALLOCATIONS = 6
@@ -69,7 +70,8 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, checkpoint: bo
         if not _concrete(obs.neighbour_overflow) or not bool(np.any(obs.neighbour_overflow)):
             return final, obs
         case.neighbours = case.neighbour_system.grow(case.neighbours, state.fluid.x,
-                                                     state.boundary.x, overflowed=final_nbrs)
+                                                     state.boundary.x, overflowed=final_nbrs,
+                                                     x_moving=moving_positions(state))
     raise NeighbourOverflowError(
         f"neighbour list still overflowing after {MAX_REALLOCATIONS} re-allocations"
     )

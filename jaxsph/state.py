@@ -19,16 +19,27 @@ class Params:
         stiffness: state-equation stiffness k in p = k(ρ/ρ0 − 1), Pa (scalar).
         rest_density: ρ0, kg/m^dim (kg/m² in 2D, kg/m³ in 3D) (scalar).
         gravity: gravitational acceleration vector, m/s², shape (dim,).
+        wheel_inertia: I, moment of inertia of the wheel about its axle, kg·m² (2D: per
+            unit depth, kg·m²/m). Unused without a wheel.
+        wheel_friction: c_f, linear axle friction, torque per angular velocity, N·m·s
+            (2D: per unit depth).
+        wheel_load: τ_load, a constant load torque acting against the counter-clockwise
+            (+z) sense, N·m (2D: per unit depth) — e.g. a weight lifted by the axle.
+
+    The wheel obeys I ω̇ = τ − c_f ω − τ_load (τ: torque of the fluid about the axle).
     """
 
     viscosity: jax.Array
     stiffness: jax.Array
     rest_density: jax.Array
     gravity: jax.Array
+    wheel_inertia: jax.Array
+    wheel_friction: jax.Array
+    wheel_load: jax.Array
 
     @classmethod
     def create(cls, dim: int, viscosity=1e-6, stiffness=1e6, rest_density=1000.0, gravity=9.81,
-               dtype=None):
+               wheel_inertia=1.0, wheel_friction=0.0, wheel_load=0.0, dtype=None):
         """Build Params; ``gravity`` may be a magnitude (pointing along −y) or a vector.
 
         ``dtype`` defaults to JAX's default float (float64 only with x64 enabled).
@@ -44,6 +55,9 @@ class Params:
             stiffness=jnp.asarray(stiffness, dtype),
             rest_density=jnp.asarray(rest_density, dtype),
             gravity=jnp.asarray(g, dtype),
+            wheel_inertia=jnp.asarray(wheel_inertia, dtype),
+            wheel_friction=jnp.asarray(wheel_friction, dtype),
+            wheel_load=jnp.asarray(wheel_load, dtype),
         )
         validate_params(p, dim)
         return p
@@ -59,6 +73,11 @@ def validate_params(params: Params, dim: int) -> None:
         ("viscosity", params.viscosity, lambda v: v >= 0, "must be >= 0 (kinematic, m²/s)"),
         ("stiffness", params.stiffness, lambda v: v >= 0, "must be >= 0 (Pa); use e.g. 1e6"),
         ("rest_density", params.rest_density, lambda v: v > 0, "must be > 0 (e.g. 1000 kg/m^dim)"),
+        ("wheel_inertia", params.wheel_inertia, lambda v: v > 0,
+         "must be > 0 (kg·m², per unit depth in 2D); give it or a positive wheel density"),
+        ("wheel_friction", params.wheel_friction, lambda v: v >= 0,
+         "must be >= 0 (axle friction, N·m·s)"),
+        ("wheel_load", params.wheel_load, lambda v: True, "must be a finite torque (N·m)"),
     ]
     for name, value, ok, what in checks:
         if not _is_concrete(value):
@@ -117,15 +136,19 @@ class State:
 
     Attributes:
         fluid: FluidState.
-        boundary: BoundaryState.
+        boundary: BoundaryState (static walls).
         time: simulated time, s (scalar).
         step: step counter (int32 scalar).
+        wheel: ``WheelState`` (θ, ω) of the rigid wheel, or None without one.
+        wheel_body: ``RigidBody`` (body-frame samples, volumes, axle), or None.
     """
 
     fluid: FluidState
     boundary: BoundaryState
     time: jax.Array
     step: jax.Array
+    wheel: object = None
+    wheel_body: object = None
 
 
 @pytree_dataclass
@@ -144,6 +167,12 @@ class Observables:
         finite: False once any position or velocity is NaN/inf.
         in_domain: False once a fluid particle left the neighbour-search box (it tunnelled
             through a wall or the run is unstable).
+        wheel_angle: θ at the end of the step, rad (0 without a wheel).
+        wheel_angular_velocity: ω at the end of the step, rad/s (+: counter-clockwise).
+        wheel_torque: torque of the fluid on the wheel about the axle over the step, N·m
+            (2D: per unit depth) = pressure + viscous parts below.
+        wheel_torque_pressure, wheel_torque_viscous: its pressure and viscous parts.
+        wheel_force: (D,) net force of the fluid on the wheel (what the axle holds), N.
     """
 
     time: jax.Array
@@ -156,3 +185,9 @@ class Observables:
     neighbour_rebuilt: jax.Array
     finite: jax.Array
     in_domain: jax.Array
+    wheel_angle: jax.Array
+    wheel_angular_velocity: jax.Array
+    wheel_torque: jax.Array
+    wheel_torque_pressure: jax.Array
+    wheel_torque_viscous: jax.Array
+    wheel_force: jax.Array

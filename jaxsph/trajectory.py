@@ -8,7 +8,11 @@ Layout (see DESIGN.md)::
     /particles/fluid/box                  dimension, boundary=["none",…]; edges
     /particles/boundary/position          [M,D] static walls (plain dataset)
     /particles/boundary/box
+    /particles/wheel/position/{step,time,value[T,M_w,D]}   wheel samples (world frame)
+    /particles/wheel/{body_samples[M_w,D], volume[M_w], axle[D]}   rigid-body description
     /observables/<name>/{step,time,value[S]}
+    /observables/wheel/{angle,angular_velocity,torque,torque_pressure,torque_viscous}
+    /observables/wheel/force/{step,time,value[S,D]}
     /parameters                           config, params, scenario, geometry (JSON attrs)
 
 The file is opened in SWMR mode (HDF5 single-writer/multiple-reader): every dataset is
@@ -25,10 +29,27 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .rigid import moving_positions
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
-OBSERVABLES = ("density_error_mean", "density_error_max", "kinetic_energy", "max_speed",
-               "iterations", "neighbour_rebuilt")
+#: Per-step observables stored by every run: ``Observables`` field → path under /observables.
+OBSERVABLES = {name: name for name in ("density_error_mean", "density_error_max",
+                                       "kinetic_energy", "max_speed", "iterations",
+                                       "neighbour_rebuilt")}
+#: ... and by runs with a wheel. ``wheel/force`` is (S, D); the rest are (S,).
+WHEEL_OBSERVABLES = {
+    "wheel_angle": "wheel/angle",
+    "wheel_angular_velocity": "wheel/angular_velocity",
+    "wheel_torque": "wheel/torque",
+    "wheel_torque_pressure": "wheel/torque_pressure",
+    "wheel_torque_viscous": "wheel/torque_viscous",
+    "wheel_force": "wheel/force",
+}
+
+
+def observables_of(case) -> dict:
+    """The ``Observables`` fields a trajectory of ``case`` stores → their H5MD paths."""
+    return {**OBSERVABLES, **(WHEEL_OBSERVABLES if case.state.wheel_body is not None else {})}
 
 
 def params_to_dict(params) -> dict:
@@ -81,16 +102,34 @@ class TrajectoryWriter:
         boundary.create_dataset("position", data=np.asarray(case.state.boundary.x))
         boundary.create_dataset("volume", data=np.asarray(case.state.boundary.volume))
 
+        self.wheel = None
+        body = case.state.wheel_body
+        if body is not None:
+            wheel = f.create_group("particles/wheel")
+            self._box(wheel, case)
+            wheel.create_dataset("body_samples", data=np.asarray(body.samples))
+            wheel.create_dataset("volume", data=np.asarray(body.volume))
+            wheel.create_dataset("axle", data=np.asarray(body.axle))
+            shape = tuple(body.samples.shape)
+            g = wheel.create_group("position")
+            self.wheel = (
+                g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,)),
+                g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,)),
+                g.create_dataset("value", (0,) + shape, maxshape=(None,) + shape, dtype=dtype,
+                                 chunks=(1,) + shape),
+            )
+
         self.observables = {}
         obs = f.create_group("observables")
-        for name in OBSERVABLES:
-            g = obs.create_group(name)
+        for name, path in observables_of(case).items():
+            g = obs.create_group(path)
+            extra = (dim,) if name == "wheel_force" else ()
             self.observables[name] = (
                 g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(4096,)),
                 g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64,
                                  chunks=(4096,)),
-                g.create_dataset("value", (0,), maxshape=(None,), dtype=np.float64,
-                                 chunks=(4096,)),
+                g.create_dataset("value", (0,) + extra, maxshape=(None,) + extra,
+                                 dtype=np.float64, chunks=(4096,) + extra),
             )
         par = f.create_group("parameters")
         par.attrs["config"] = json.dumps(case.config.to_dict())
@@ -112,22 +151,27 @@ class TrajectoryWriter:
         box.attrs["jaxsph_origin"] = lo
 
     def write_frame(self, state) -> None:
-        """Append one frame (fluid position, velocity, density, pressure) and flush."""
+        """Append one frame (fluid position, velocity, density, pressure; wheel samples) and
+        flush."""
         fluid = state.fluid
         data = {"position": fluid.x, "velocity": fluid.v, "density": fluid.rho,
                 "pressure": fluid.p}
         step, time = int(state.step), float(state.time)
-        for name, (ds_step, ds_time, ds_value) in self.frames.items():
+        groups = [(self.frames[name], data[name]) for name in self.frames]
+        if self.wheel is not None:
+            groups.append((self.wheel, moving_positions(state)))
+        for (ds_step, ds_time, ds_value), value in groups:
             k = ds_step.shape[0]
             for ds in (ds_step, ds_time, ds_value):
                 ds.resize(k + 1, axis=0)
             ds_step[k], ds_time[k] = step, time
-            ds_value[k] = np.asarray(data[name])
+            ds_value[k] = np.asarray(value)
             for ds in (ds_step, ds_time, ds_value):
                 ds.flush()
 
     def write_observables(self, steps, times, values: dict) -> None:
-        """Append per-step observables: ``steps`` (S,), ``times`` (S,), ``values[name]`` (S,)."""
+        """Append per-step observables: ``steps`` (S,), ``times`` (S,), ``values[name]`` (S,)
+        or (S, D), keyed by ``Observables`` field name."""
         steps = np.asarray(steps)
         if steps.size == 0:
             return
@@ -172,6 +216,7 @@ class Trajectory:
         dim, n_fluid: dimension and fluid particle count.
         boundary_position: (M, D) static boundary samples, m.
         config, params, scenario, geometry: metadata dicts (SI units).
+        has_wheel: True if the run had a rigid wheel (frames then hold 'wheel_position').
     """
 
     path: Path
@@ -185,6 +230,7 @@ class Trajectory:
     scenario: dict
     geometry: dict
     summary: dict
+    has_wheel: bool = False
 
     @property
     def n_frames(self) -> int:
@@ -198,20 +244,31 @@ class Trajectory:
         index %= n
         with _open(self.path) as f:
             out = {name: f[f"particles/fluid/{name}/value"][index] for name in FRAME_FIELDS}
+            if self.has_wheel:
+                out["wheel_position"] = f["particles/wheel/position/value"][index]
         out["step"], out["time"] = int(self.steps[index]), float(self.times[index])
         return out
 
     def observable(self, name: str):
-        """(steps, times, values) arrays of observable ``name``."""
+        """(steps, times, values) arrays of observable ``name`` (a path such as
+        'kinetic_energy' or 'wheel/angular_velocity')."""
         with _open(self.path) as f:
-            if name not in f["observables"]:
-                raise KeyError(f"no observable {name!r}: have {sorted(f['observables'])}")
-            g = f["observables"][name]
+            g = f["observables"].get(name)
+            if g is None or "value" not in g:
+                raise KeyError(f"no observable {name!r}: have {_observable_paths(f)}")
             return g["step"][()], g["time"][()], g["value"][()]
 
     def observable_names(self) -> list[str]:
+        """Paths of the stored observables, e.g. ['density_error_max', …, 'wheel/torque']."""
         with _open(self.path) as f:
-            return sorted(f["observables"])
+            return _observable_paths(f)
+
+
+def _observable_paths(f) -> list[str]:
+    names = []
+    f["observables"].visititems(lambda k, v: names.append(k) if isinstance(v, h5py.Group)
+                                and "value" in v else None)
+    return sorted(names)
 
 
 def _open(path):
@@ -231,7 +288,11 @@ def read_trajectory(path) -> Trajectory:
             raise ValueError(f"{path} is not a jaxsph H5MD trajectory (no /particles/fluid)")
         pos = f["particles/fluid/position"]
         # Frames are written field by field; a crash can leave later fields one short.
-        n = min(f[f"particles/fluid/{k}/value"].shape[0] for k in FRAME_FIELDS)
+        has_wheel = "particles/wheel/position" in f
+        values = [f[f"particles/fluid/{k}/value"] for k in FRAME_FIELDS]
+        if has_wheel:
+            values.append(f["particles/wheel/position/value"])
+        n = min(v.shape[0] for v in values)
         par = f["parameters"].attrs
         return Trajectory(
             path=path, steps=pos["step"][:n], times=pos["time"][:n],
@@ -240,4 +301,5 @@ def read_trajectory(path) -> Trajectory:
             config=json.loads(par["config"]), params=json.loads(par["params"]),
             scenario=json.loads(par["scenario"]), geometry=json.loads(par["geometry"]),
             summary=json.loads(par["summary"]) if "summary" in par else {},
+            has_wheel=has_wheel,
         )
