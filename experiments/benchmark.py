@@ -1,10 +1,12 @@
-"""Throughput of the dam break: compile time, ms/step, particle-steps/s, neighbour share.
+"""Throughput of the dam break and the waterwheel: compile time, ms/step, particle-steps/s,
+neighbour share.
 
-    python experiments/benchmark.py                # the four default cases, float32
-    python experiments/benchmark.py --cases 2d-5k --repeats 5 --steps 100
+    python experiments/benchmark.py                # the five default cases, float32
+    python experiments/benchmark.py --cases 2d-5k wheel-2d --repeats 5 --steps 100
 
 Each case: build, compile one chunk (timed), advance ``--warmup`` steps so the flow is
-moving (neighbour rebuilds happen), then time ``--repeats`` chunks of ``--steps`` steps and
+moving (neighbour rebuilds happen; the waterwheel: 600 steps, until the surge drives the
+wheel), then time ``--repeats`` chunks of ``--steps`` steps and
 report medians. The neighbour share is 1 − (wall time of the same chunk with the neighbour update
 switched off) / (wall time with it), measured back to back.
 """
@@ -23,15 +25,19 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxsph
+from jaxsph.rigid import moving_positions
 from jaxsph.rollout import _scan_fn
 from jaxsph.step import make_step
 
-# name → (dim, particles per column width a); fluid count = 2·n² (2D) or 2·n³ (3D)
+# name → (builder, dim, particles per column width a, warm-up steps or None for --warmup);
+# fluid count = 2·n² (2D) or 2·n³ (3D)
 CASES = {
-    "2d-5k": (2, 50),      # dx = 0.02 m, 5 000 fluid
-    "2d-50k": (2, 158),    # 49 928 fluid
-    "3d-7k": (3, 15),      # 6 750 fluid
-    "3d-50k": (3, 29),     # 48 778 fluid
+    "2d-5k": ("dambreak", 2, 50, None),      # dx = 0.02 m, 5 000 fluid
+    "2d-50k": ("dambreak", 2, 158, None),    # 49 928 fluid
+    "3d-7k": ("dambreak", 3, 15, None),      # 6 750 fluid
+    "3d-50k": ("dambreak", 3, 29, None),     # 48 778 fluid
+    # the default waterwheel (README main job); warmed up until the surge drives the wheel
+    "wheel-2d": ("waterwheel", 2, 50, 600),
 }
 
 
@@ -60,9 +66,10 @@ def _chunk_without_neighbour_update(case, steps):
 
 
 def bench(name, steps, repeats, warmup, skin=None):
-    dim, n = CASES[name]
-    case = jaxsph.dambreak(dim=dim, dx=1.0 / n, dtype=jnp.float32,
-                           skin=None if skin is None else skin / n)
+    builder, dim, n, case_warmup = CASES[name]
+    warmup = warmup if case_warmup is None else case_warmup
+    case = getattr(jaxsph, builder)(dim=dim, dx=1.0 / n, dtype=jnp.float32,
+                                    skin=None if skin is None else skin / n)
     params, nsys = case.params, case.neighbour_system
     fn = _scan_fn(case.config, nsys, steps, False)
     t0 = time.perf_counter()
@@ -87,12 +94,14 @@ def bench(name, steps, repeats, warmup, skin=None):
     no_update = jax.jit(_chunk_without_neighbour_update(case, steps))
     wall_frozen, _ = timed(no_update, state, nbrs, params, repeats=repeats)
     nb_share = max(0.0, 1.0 - wall_frozen / wall)
-    update = jax.jit(lambda xf, xb, nb: nsys.update(nb, xf, xb))
+    update = jax.jit(lambda xf, xb, xw, nb: nsys.update(nb, xf, xb, x_moving=xw))
     far = dataclasses.replace(nbrs, fluid=dataclasses.replace(
         nbrs.fluid, reference_position=nbrs.fluid.reference_position + 1e3))
-    t_rebuild, _ = timed(update, state.fluid.x, state.boundary.x, far, repeats=repeats)
+    t_rebuild, _ = timed(update, state.fluid.x, state.boundary.x, moving_positions(state), far,
+                         repeats=repeats)
     return {
-        "case": name, "skin_dx": case.config.skin / case.config.dx, "dim": dim, "fluid": case.n_fluid, "boundary": case.n_boundary,
+        "case": name, "skin_dx": case.config.skin / case.config.dx, "dim": dim, "fluid": case.n_fluid,
+        "boundary": case.n_boundary + nsys.n_moving, "wheel_samples": nsys.n_moving,
         "dx_m": case.config.dx, "dt_s": case.config.dt, "iterations": case.config.solver.iterations,
         "steps": steps, "compile_s": compile_s, "ms_per_step": 1e3 * wall / steps,
         "particle_steps_per_s": case.n_fluid * steps / wall,

@@ -313,6 +313,10 @@ def test_waterwheel_trajectory_pictures_and_rebuild(tmp_path, coarse):
     assert png.stat().st_size > 1000 and gif.stat().st_size > 1000
     from PIL import Image
     assert Image.open(gif).n_frames == 5
+    mp4 = plotting.animate(traj, tmp_path / "w.mp4", max_frames=5)  # ffmpeg via imageio-ffmpeg
+    assert mp4.read_bytes()[4:8] == b"ftyp"  # an MP4 container
+    with pytest.raises(ValueError, match=".gif or .mp4"):
+        plotting.animate(traj, tmp_path / "w.avi")
 
     again = jaxsph.rebuild_case(traj.scenario, traj.config, traj.params)
     res2 = jaxsph.simulate(again, t_end=0.6, progress=False)
