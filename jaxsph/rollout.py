@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import functools
+import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
@@ -14,8 +16,19 @@ from .step import make_step
 MAX_REALLOCATIONS = 6
 
 
+#: From this many steps on, ``checkpoint=True`` nests the checkpoints (see ``_scan_fn``).
+NESTED_MIN_STEPS = 256
+CHECKPOINT_MODES = (False, True, "step", "nested")
+
+
 @functools.lru_cache(maxsize=64)
-def _scan_fn(config, neighbour_system, n_steps: int, checkpoint: bool):
+def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
+    """jit of ``(state, nbrs, params) -> (state, nbrs, obs)`` over ``n_steps`` steps.
+
+    ``checkpoint``: False (store everything: forward runs), "step" (rematerialise each
+    step: reverse mode keeps one state + neighbour list per step) or "nested" (also
+    rematerialise segments of ~√n steps: memory O(√n) states for one more forward pass).
+    """
     step = make_step(config, neighbour_system)
     if checkpoint:
         # Recompute each step's internals in the backward pass: reverse-mode memory holds
@@ -28,10 +41,33 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint: bool):
             s, nb, obs = step(s, nb, params)
             return (s, nb), obs
 
-        (state, nbrs), obs = lax.scan(body, (state, nbrs), None, length=n_steps)
-        return state, nbrs, obs
+        if checkpoint != "nested":
+            (state, nbrs), obs = lax.scan(body, (state, nbrs), None, length=n_steps)
+            return state, nbrs, obs
+        inner = max(1, math.isqrt(n_steps))
+        outer, rest = divmod(n_steps, inner)
+
+        @jax.checkpoint
+        def segment(carry, _):
+            return lax.scan(body, carry, None, length=inner)
+
+        carry, obs = lax.scan(segment, (state, nbrs), None, length=outer)
+        obs = jax.tree_util.tree_map(lambda a: a.reshape((outer * inner,) + a.shape[2:]), obs)
+        if rest:
+            carry, tail = lax.scan(body, carry, None, length=rest)
+            obs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), obs, tail)
+        return carry[0], carry[1], obs
 
     return jax.jit(run)
+
+
+def _checkpoint_mode(checkpoint, n_steps: int):
+    if checkpoint not in CHECKPOINT_MODES:
+        raise ValueError(f"checkpoint={checkpoint!r}: use True (automatic), False, 'step' or "
+                         "'nested'")
+    if checkpoint is True:
+        return "nested" if n_steps >= NESTED_MIN_STEPS else "step"
+    return checkpoint
 
 
 def _concrete(x) -> bool:
@@ -50,7 +86,10 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, checkpoint: bo
         params: ``Params`` pytree (default ``case.params``).
         n_steps: number of steps (static).
         state: start state (default ``case.state``).
-        checkpoint: rematerialise each step in reverse mode (bounded memory).
+        checkpoint: bounded reverse-mode memory. True (default): rematerialise each step,
+            and from ``NESTED_MIN_STEPS`` steps on also segments of ~√n steps, so memory
+            grows as √n; 'step' or 'nested' force one scheme; False stores every
+            intermediate (fastest forward, for runs you do not differentiate).
 
     Returns:
         (final ``State``, ``Observables`` with a leading (n_steps,) axis on every field).
@@ -65,7 +104,8 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, checkpoint: bo
     params = case.params if params is None else params
     state = case.state if state is None else state
     for _ in range(MAX_REALLOCATIONS + 1):
-        fn = _scan_fn(case.config, case.neighbour_system, int(n_steps), bool(checkpoint))
+        fn = _scan_fn(case.config, case.neighbour_system, int(n_steps),
+                      _checkpoint_mode(checkpoint, int(n_steps)))
         final, final_nbrs, obs = fn(state, case.neighbours, params)
         if not _concrete(obs.neighbour_overflow) or not bool(np.any(obs.neighbour_overflow)):
             return final, obs

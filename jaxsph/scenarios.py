@@ -368,7 +368,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
         hub_radius: default 0.1·a. paddle_length: from the hub surface, default 0.4·a.
         paddle_thickness: default 3·dx (≥ 2·dx so fluid on the two faces never interact);
             rounded to whole dx.
-        axle: [x, y] (3D: [x, y, z]); default x = 2.5·a, y = tip radius + 0.1·a, z = depth/2.
+        axle: [x, y] (3D: [x, y, z]); default x = 2·a, y = tip radius + 0.1·a, z = depth/2.
         wheel_width: 3D only, the paddles' extent along the axle (default depth − 4·dx).
         wheel_density: solid density in kg/m^dim (default 0.5·rest_density) → the inertia
             from the geometry (``rigid.paddle_wheel_inertia``), unless ``wheel_inertia``
@@ -418,7 +418,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
     tank_hi = [snap(tank_length), snap(tank_height)] + ([snap(depth)] if dim == 3 else [])
     tip = hub_radius + paddle_length
     if axle is None:
-        axle = [2.5 * width, tip + 0.1 * width] + ([0.5 * tank_hi[2]] if dim == 3 else [])
+        axle = [2.0 * width, tip + 0.1 * width] + ([0.5 * tank_hi[2]] if dim == 3 else [])
     axle = [float(a) for a in np.asarray(axle, float).reshape(-1)]
     if dim == 3:
         wheel_width = tank_hi[2] - 4 * dx if wheel_width is None else wheel_width

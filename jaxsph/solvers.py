@@ -19,6 +19,13 @@ class IterativeSESPH(Solver):
 
     Each step predicts v* = v + Δt(a_visc + g), then repeats ``iterations`` times:
     ρ* = ρ + Δt Σ_j m_j (v*_i − v*_j)·∇W_ij, p = k(ρ*/ρ0 − 1)⁺, v* += Δt a_p(p).
+    A rigid wheel is corrected in the same iterations (see ``step.make_step``).
+
+    Bound: each iteration removes about the pressure gain α of the remaining error (the
+    scenario defaults pick α = 0.5), so with the default 10 iterations the mean density
+    error stays below 1 % every step (tested for the dam break and the waterwheel; single
+    particles at a splash or impact can briefly reach ~10 %, reported as
+    ``density_error_max``).
 
     Attributes:
         iterations: the fixed, static number of pressure iterations (reverse-mode
