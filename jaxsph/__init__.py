@@ -11,7 +11,9 @@ __version__ = "0.1.0"
 
 from .config import Config, check_time_step, max_stable_dt, pressure_gain
 from .driver import RunResult, simulate
+from .ensemble import ensemble, stack_params, sweep
 from .errors import NeighbourOverflowError, SimulationError
+from .fit import FitResult, fit
 from .kernels import CubicSpline, Kernel, WendlandC2, get_kernel
 from .rollout import rollout
 from .rigid import RigidBody, WheelState
@@ -22,11 +24,11 @@ from .trajectory import Trajectory, TrajectoryWriter, read_trajectory
 from .analysis import martin_moyce, surge_front
 
 __all__ = [
-    "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FluidState",
+    "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FitResult", "FluidState",
     "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Observables", "Params", "RigidBody",
     "RunResult",
     "SimulationError", "Solver", "State", "Trajectory", "TrajectoryWriter", "WendlandC2",
-    "check_time_step", "dambreak", "get_kernel", "get_solver", "hydrostatic_tank", "make_case",
+    "check_time_step", "dambreak", "ensemble", "fit", "get_kernel", "get_solver", "hydrostatic_tank", "make_case",
     "martin_moyce", "max_stable_dt", "pressure_gain", "read_trajectory", "rebuild_case",
-    "rollout", "simulate", "surge_front", "waterwheel", "WheelState",
+    "rollout", "simulate", "stack_params", "surge_front", "sweep", "waterwheel", "WheelState",
 ]

@@ -1,0 +1,111 @@
+"""How far ahead can the wheel's gradients be trusted? AD vs central differences.
+
+    python experiments/gradient_horizon.py            # ~5 min on 2 cores
+
+Case: the coarse 2D waterwheel (dx = 0.05 m, 800 fluid particles, ν = 1e-4 m²/s,
+iterative SESPH). The rollout ends 10, 20, 40, 80 or 160 steps after the surge first
+touches the wheel ("hit"). Two losses of ω: the mean over the last min(40, n − hit) steps
+(window) and the last sample alone (late). For viscosity, stiffness and wheel inertia the
+reverse-mode gradient is compared with central differences at relative steps
+1e-3 … 1e-7 (float64) or 1e-2 … 1e-4 (float32); the table gives the best agreement
+|AD − FD|/|AD| over those steps (FD that converges to AD as h shrinks shows AD is right;
+FD that never settles means the loss is too rough for any finite difference).
+Writes experiments/out/gradient_horizon.{json,png,md}.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # process-wide: scripts only, never the library
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxsph  # noqa: E402
+
+OUT = Path("experiments/out")
+AFTER_HIT = (10, 20, 40, 80, 160)
+NAMES = ("viscosity", "stiffness", "wheel_inertia")
+STEPS = {"float64": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7), "float32": (1e-2, 3e-3, 1e-3, 3e-4, 1e-4)}
+
+
+def main():
+    rows = []
+    for dtype_name, dtype in (("float64", jnp.float64), ("float32", jnp.float32)):
+        case = jaxsph.waterwheel(dim=2, dx=0.05, viscosity=1e-4, dtype=dtype)
+        _, obs = jaxsph.rollout(case, n_steps=400, checkpoint=False)  # also sizes the list
+        hit = int(np.argmax(np.asarray(obs.wheel_angular_velocity) != 0))
+        for after in AFTER_HIT:
+            n, window = hit + after, min(40, after)
+
+            def losses(params, n=n, window=window):
+                _, o = jaxsph.rollout(case, params, n)
+                w = o.wheel_angular_velocity
+                return jnp.stack([jnp.mean(w[-window:]), w[-1]])
+
+            f = jax.jit(losses)
+            jac = jax.jacrev(losses)(case.params)
+            p = case.params
+            for name in NAMES:
+                x0 = getattr(p, name)
+                ad = np.asarray(getattr(jac, name), float)
+                fds = []
+                for rel in STEPS[dtype_name]:
+                    h = jnp.asarray(rel * float(x0), dtype)
+                    up = f(dataclasses.replace(p, **{name: x0 + h}))
+                    down = f(dataclasses.replace(p, **{name: x0 - h}))
+                    fds.append(np.asarray((up - down) / (2 * h), float))
+                fds = np.array(fds)  # (steps, 2)
+                for k, loss in enumerate(("window", "late")):
+                    rel_err = np.abs(fds[:, k] - ad[k]) / max(abs(ad[k]), 1e-300)
+                    rows.append({"dtype": dtype_name, "after_hit": after, "steps": n,
+                                 "loss": loss, "param": name, "ad": float(ad[k]),
+                                 "fd": fds[:, k].tolist(), "best_rel_error": float(rel_err.min()),
+                                 "fd_spread": float(np.ptp(fds[:, k]) / max(abs(ad[k]), 1e-300))})
+                    r = rows[-1]
+                    print(f"{dtype_name} +{after:3d} steps {loss:6} {name:13} AD {r['ad']:+.4e}  "
+                          f"best |AD−FD|/|AD| {r['best_rel_error']:.1e}", flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "gradient_horizon.json").write_text(json.dumps(rows, indent=2))
+    lines = ["| dtype | loss | param | " + " | ".join(f"hit+{a}" for a in AFTER_HIT) + " |",
+             "|---|---|---|" + "---|" * len(AFTER_HIT)]
+    for dtype_name in STEPS:
+        for loss in ("window", "late"):
+            for name in NAMES:
+                vals = [next(r["best_rel_error"] for r in rows if r["dtype"] == dtype_name
+                             and r["loss"] == loss and r["param"] == name and r["after_hit"] == a)
+                        for a in AFTER_HIT]
+                lines.append(f"| {dtype_name} | {loss} | {name} | "
+                             + " | ".join(f"{v:.0e}" for v in vals) + " |")
+    (OUT / "gradient_horizon.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(NAMES), figsize=(4 * len(NAMES), 3.5), sharey=True)
+    for ax, name in zip(axes, NAMES):
+        for dtype_name, ls in (("float64", "-"), ("float32", "--")):
+            for loss, marker in (("window", "o"), ("late", "x")):
+                err = [next(r["best_rel_error"] for r in rows if r["dtype"] == dtype_name
+                            and r["loss"] == loss and r["param"] == name and r["after_hit"] == a)
+                       for a in AFTER_HIT]
+                ax.semilogy(AFTER_HIT, np.maximum(err, 1e-12), ls, marker=marker,
+                            label=f"{dtype_name}, {loss}")
+        ax.axhline(1e-4, color="0.5", lw=0.5)
+        ax.set_title(name)
+        ax.set_xlabel("steps after the surge hits the wheel")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("best |AD − FD| / |AD|")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(OUT / "gradient_horizon.png", dpi=110)
+    print(f"wrote {OUT / 'gradient_horizon.png'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,105 @@
+"""Ensembles: many parameter sets in one compiled call (``vmap``), sharded over devices.
+
+Scaling out: a batch of ``Params`` (leading axis B) runs as one ``jit(vmap(rollout))``.
+With several devices (GPUs, or CPU devices forced with
+``XLA_FLAGS=--xla_force_host_platform_device_count=N``) the batch axis is sharded over a
+1-D device mesh, so each device integrates B/N members; across hosts, start every process
+with ``jax.distributed.initialize()`` first — ``jax.devices()`` then spans all hosts and the
+same call shards over all of them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from .errors import NeighbourOverflowError
+from .rigid import moving_positions
+from .rollout import MAX_REALLOCATIONS, _checkpoint_mode, _scan_fn
+
+
+def stack_params(params_list):
+    """Stack a list of ``Params`` into one batched ``Params`` (leading axis B)."""
+    if not params_list:
+        raise ValueError("stack_params needs at least one Params")
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
+
+
+def sweep(params, **values):
+    """A batch of ``params`` with the named fields replaced by the given 1-D value arrays,
+    e.g. ``sweep(case.params, viscosity=[1e-4, 1e-3, 1e-2])`` (all the same length B)."""
+    if not values:
+        raise ValueError("sweep needs at least one field, e.g. viscosity=[1e-4, 1e-3]")
+    arrays = {k: np.asarray(v, float) for k, v in values.items()}
+    sizes = {a.shape for a in arrays.values()}
+    if len(sizes) != 1 or len(next(iter(sizes))) != 1:
+        raise ValueError(f"sweep values must be 1-D arrays of one length, got "
+                         f"{ {k: a.shape for k, a in arrays.items()} }")
+    names = {f.name for f in dataclasses.fields(params)}
+    for k in arrays:
+        if k not in names:
+            raise ValueError(f"{k!r} is not a Params field: choose from {sorted(names)}")
+    b = next(iter(sizes))[0]
+    batch = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + jnp.shape(x)), params)
+    return dataclasses.replace(batch, **{k: jnp.asarray(a, getattr(params, k).dtype)
+                                         for k, a in arrays.items()})
+
+
+@functools.lru_cache(maxsize=32)
+def _ensemble_fn(config, neighbour_system, n_steps: int, checkpoint):
+    run = _scan_fn(config, neighbour_system, n_steps, checkpoint)
+    # vmap the jitted scan over the params' leading axis; one compile per batch shape.
+    return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
+
+
+def ensemble(case, params, n_steps: int, *, state=None, checkpoint=False, devices=None):
+    """Run ``n_steps`` for every member of a batched ``params`` in one compiled call.
+
+    Args:
+        case: the scenario (all members share geometry, config and start state).
+        params: batched ``Params`` (e.g. from ``sweep`` or ``stack_params``), axis B.
+        n_steps: steps per member (static).
+        state: start state (default ``case.state``), shared by all members.
+        checkpoint: as in ``rollout`` (False for forward sweeps; True to differentiate).
+        devices: devices to shard the batch over (default ``jax.devices()``); the batch is
+            sharded when there are several and B is a multiple of their number.
+
+    Returns:
+        (final ``State`` batched over B, ``Observables`` with shape (B, n_steps, ...)).
+        The neighbour list is shared: if any member overflows it, the list is grown and
+        the whole batch re-run (eager calls only, as for ``rollout``).
+    """
+    if int(n_steps) != n_steps or n_steps < 1:
+        raise ValueError(f"n_steps={n_steps!r} must be a positive integer")
+    leaves = jax.tree_util.tree_leaves(params)
+    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+    if len(sizes) != 1 or None in sizes:
+        raise ValueError("params must be batched: every field needs the same leading axis "
+                         "(use jaxsph.sweep or jaxsph.stack_params)")
+    b = sizes.pop()
+    state = case.state if state is None else state
+    devices = list(jax.devices() if devices is None else devices)
+    if len(devices) > 1 and b % len(devices) == 0:
+        mesh = Mesh(np.array(devices), ("batch",))
+        params = jax.device_put(params, NamedSharding(mesh, PartitionSpec("batch")))
+    elif len(devices) == 1:
+        params = jax.device_put(params, devices[0])
+    mode = _checkpoint_mode(checkpoint, int(n_steps))
+    for _ in range(MAX_REALLOCATIONS + 1):
+        fn = _ensemble_fn(case.config, case.neighbour_system, int(n_steps), mode)
+        final, final_nbrs, obs = fn(state, case.neighbours, params)
+        if isinstance(obs.neighbour_overflow, jax.core.Tracer) or not bool(
+                np.any(np.asarray(obs.neighbour_overflow))):
+            return final, obs
+        # grow for the worst member: its flags say which part overflowed
+        worst = jax.tree_util.tree_map(lambda x: jnp.any(x, axis=0) if x.dtype == bool else x[0],
+                                       final_nbrs)
+        case.neighbours = case.neighbour_system.grow(
+            case.neighbours, state.fluid.x, state.boundary.x, overflowed=worst,
+            x_moving=moving_positions(state))
+    raise NeighbourOverflowError(
+        f"neighbour list still overflowing after {MAX_REALLOCATIONS} re-allocations")
