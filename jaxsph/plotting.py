@@ -16,6 +16,16 @@ def _plt():
     return plt
 
 
+def _save(fig, out, dpi=110):
+    """Lay out, write and close ``fig``; returns the path."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=dpi)
+    _plt().close(fig)
+    return out
+
+
 def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None = None,
                frame: dict | None = None):
     """Scatter fluid particles of frame ``index`` coloured by 'speed' or 'pressure'; walls grey,
@@ -96,12 +106,7 @@ def surge_front_plot(traj, out, extra: dict | None = None):
     ax.set_xlim(0, max(3.5, float(T.max()) if T.size else 3.5))
     ax.legend()
     ax.grid(alpha=0.3)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def wheel_plot(traj, out):
@@ -125,12 +130,7 @@ def wheel_plot(traj, out):
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     a1.set_title("waterwheel: angular velocity and torque of the fluid")
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int = 120,

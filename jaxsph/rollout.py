@@ -29,11 +29,9 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
     step: reverse mode keeps one state + neighbour list per step) or "nested" (also
     rematerialise segments of ~√n steps: memory O(√n) states for one more forward pass).
     """
-    step = make_step(config, neighbour_system)
-    if checkpoint:
-        # Recompute each step's internals in the backward pass: reverse-mode memory holds
-        # one state per step instead of every intermediate of every pressure iteration.
-        step = jax.checkpoint(step)
+    # With checkpointing each step's physics is recomputed in the backward pass: reverse
+    # mode holds one state per step instead of every intermediate of every iteration.
+    step = make_step(config, neighbour_system, checkpoint=bool(checkpoint))
 
     def run(state, nbrs, params):
         def body(carry, _):

@@ -238,6 +238,33 @@ def _tank_case(dim, dx, fluid_hi, tank_hi, v_ref, scenario, layers, geometry, se
                      **(wheel or {}))
 
 
+def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density) -> dict:
+    """Validated dam-break geometry (column a × 2a at the back wall of a closed tank),
+    snapped to whole cells of dx so walls and fluid share one lattice."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
+    width = positive_float("width", width, "the column width in metres")
+    height = positive_float("height", height, "the column height in metres")
+    if dx is None:
+        dx = width / (50 if dim == 2 else 12)
+    dx = positive_float("dx", dx, "the particle spacing in metres")
+    if not rest_density > 0:
+        raise ValueError(f"rest_density={rest_density!r} must be > 0 (e.g. 1000 kg/m^dim)")
+    if dim == 2 and depth is not None:
+        raise ValueError("depth is a 3D setting: leave it out for dim=2")
+    depth = width if depth is None and dim == 3 else depth
+    tank_length = 5.0 * width if tank_length is None else tank_length
+    tank_height = 1.25 * height if tank_height is None else tank_height
+
+    def snap(v):
+        return max(int(round(v / dx)), 1) * dx
+
+    return {"dx": dx, "width": width, "height": height, "depth": depth,
+            "tank_length": tank_length, "tank_height": tank_height, "snap": snap,
+            "col_hi": [snap(width), snap(height)] + ([snap(depth)] if dim == 3 else []),
+            "tank_hi": [snap(tank_length), snap(tank_height)] + ([snap(depth)] if dim == 3 else [])}
+
+
 def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, height: float = 2.0,
              depth: float | None = None, tank_length: float | None = None,
              tank_height: float | None = None, layers: int = 3, viscosity: float = 1e-6,
@@ -272,26 +299,10 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
         check_dt: reject a dt above the CFL / sound-speed limit (default True).
         dtype: state dtype (default JAX's default float; float64 needs x64 enabled).
     """
-    if dim not in (2, 3):
-        raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
-    width = positive_float("width", width, "the column width in metres")
-    height = positive_float("height", height, "the column height in metres")
-    if dx is None:
-        dx = width / (50 if dim == 2 else 12)
-    dx = positive_float("dx", dx, "the particle spacing in metres")
-    if not rest_density > 0:
-        raise ValueError(f"rest_density={rest_density!r} must be > 0 (e.g. 1000 kg/m^dim)")
-    if dim == 2 and depth is not None:
-        raise ValueError("depth is a 3D setting: leave it out for dim=2")
-    depth = width if depth is None and dim == 3 else depth
-    tank_length = 5.0 * width if tank_length is None else tank_length
-    tank_height = 1.25 * height if tank_height is None else tank_height
-
-    def snap(v):  # whole cells, so walls and fluid share one lattice
-        return max(int(round(v / dx)), 1) * dx
-
-    col_hi = [snap(width), snap(height)] + ([snap(depth)] if dim == 3 else [])
-    tank_hi = [snap(tank_length), snap(tank_height)] + ([snap(depth)] if dim == 3 else [])
+    g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
+    dx, width, height, depth, tank_length, tank_height = (
+        g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
+    col_hi, tank_hi = g["col_hi"], g["tank_hi"]
     v_ref = 2.0 * math.sqrt(_magnitude(gravity) * height)
     scenario = {"name": "dambreak", "dim": dim, "dx": dx, "width": width, "height": height,
                 "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
@@ -380,24 +391,15 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
         wheel_omega, wheel_angle: initial ω (rad/s) and θ (rad).
         Everything else as in ``dambreak``.
     """
-    if dim not in (2, 3):
-        raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
-    width = positive_float("width", width, "the column width in metres")
-    height = positive_float("height", height, "the column height in metres")
-    if dx is None:
-        dx = width / (50 if dim == 2 else 12)
-    dx = positive_float("dx", dx, "the particle spacing in metres")
-    if not rest_density > 0:
-        raise ValueError(f"rest_density={rest_density!r} must be > 0 (e.g. 1000 kg/m^dim)")
-    if dim == 2 and (depth is not None or wheel_width is not None):
-        raise ValueError("depth and wheel_width are 3D settings: leave them out for dim=2")
+    if dim == 2 and wheel_width is not None:
+        raise ValueError("wheel_width is a 3D setting: leave it out for dim=2")
+    g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
+    dx, width, height, depth, tank_length, tank_height = (
+        g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
+    col_hi, tank_hi, snap = g["col_hi"], g["tank_hi"], g["snap"]
     if int(paddles) != paddles or paddles < 1:
         raise ValueError(f"paddles={paddles!r} must be a whole number >= 1")
     paddles = int(paddles)
-    depth = width if depth is None and dim == 3 else depth
-
-    def snap(v):  # whole cells, so walls and fluid share one lattice
-        return max(int(round(v / dx)), 1) * dx
 
     hub_radius = positive_float("hub_radius", 0.1 * width if hub_radius is None else hub_radius,
                                 "the hub radius in metres")
@@ -412,10 +414,6 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
             f"paddle_thickness={paddle_thickness:g} m is thinner than 2 sample layers (2·dx = "
             f"{2 * dx:g} m): fluid on the two faces would interact through the paddle")
     paddle_thickness = snap(paddle_thickness)
-    tank_length = 5.0 * width if tank_length is None else tank_length
-    tank_height = 1.25 * height if tank_height is None else tank_height
-    col_hi = [snap(width), snap(height)] + ([snap(depth)] if dim == 3 else [])
-    tank_hi = [snap(tank_length), snap(tank_height)] + ([snap(depth)] if dim == 3 else [])
     tip = hub_radius + paddle_length
     if axle is None:
         axle = [2.0 * width, tip + 0.1 * width] + ([0.5 * tank_hi[2]] if dim == 3 else [])

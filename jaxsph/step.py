@@ -15,11 +15,15 @@ from .solvers import BasicSESPH, IterativeSESPH
 from .state import Observables, Params, State
 
 
-def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bool = True):
+def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bool = True,
+              checkpoint: bool = False):
     """Return ``step(state, nbrs, params) -> (state, nbrs, Observables)``, pure and jit-able.
 
     ``update_neighbours=False`` keeps the given list as is (for profiling the neighbour
     search share only: results are wrong once particles move past the skin).
+    ``checkpoint=True`` rematerialises the physics of the step in reverse mode but not
+    the neighbour update: the list is integer data the backward pass only reads, and
+    rebuilding it again would cost about half a step.
     """
     dim, h, dt = config.dim, config.support_radius, config.dt
     kernel, solver = config.kernel, config.solver
@@ -30,12 +34,26 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
     box_hi = neighbours.origin + neighbours.box
 
     def step(state: State, nbrs, params: Params):
+        if (state.wheel_body is not None) != (neighbours.n_moving > 0):
+            raise ValueError("the state's wheel does not match the neighbour system: build "
+                             "both with the same scenario")
+        if update_neighbours:
+            # Indices carry no gradient; keep the list's internals out of AD entirely.
+            x_w = rigid.moving_positions(state)
+            new_nbrs = neighbours.update(
+                nbrs, lax.stop_gradient(state.fluid.x), lax.stop_gradient(state.boundary.x),
+                x_moving=None if x_w is None else lax.stop_gradient(x_w))
+        else:
+            new_nbrs = nbrs
+        rebuilt = jnp.any(new_nbrs.reference_position != nbrs.reference_position)
+        new_state, obs = advance(state, new_nbrs, rebuilt, params)
+        return new_state, new_nbrs, obs
+
+    def advance(state: State, new_nbrs, rebuilt, params: Params):
+        """Everything of the step but the neighbour update (the differentiable part)."""
         fluid, walls = state.fluid, state.boundary
         wheel, body = state.wheel, state.wheel_body
         has_wheel = body is not None
-        if has_wheel != (neighbours.n_moving > 0):
-            raise ValueError("the state's wheel does not match the neighbour system: build "
-                             "both with the same scenario")
         x_f = fluid.x
         if has_wheel:
             x_w = rigid.sample_positions(body, wheel.angle)
@@ -44,11 +62,6 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
         else:
             x_w = jnp.zeros((0, dim), x_f.dtype)
             v_w, vol_w = x_w, jnp.zeros((0,), x_f.dtype)
-        # Indices carry no gradient; keep the list's internals out of AD entirely.
-        new_nbrs = (neighbours.update(nbrs, lax.stop_gradient(x_f), lax.stop_gradient(walls.x),
-                                      x_moving=lax.stop_gradient(x_w))
-                    if update_neighbours else nbrs)
-        rebuilt = jnp.any(new_nbrs.reference_position != nbrs.reference_position)
         rho0, k = params.rest_density, params.stiffness
         mass = rho0 * config.particle_volume
         # Particle order everywhere: [fluid | wheel samples | wall samples | dummy].
@@ -185,6 +198,8 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
         new_fluid = dataclasses.replace(fluid, x=x_new, v=v_new, rho=rho, p=p)
         new_state = dataclasses.replace(state, fluid=new_fluid, time=t_new,
                                         step=state.step + 1, wheel=new_wheel)
-        return new_state, new_nbrs, obs
+        return new_state, obs
 
+    if checkpoint:
+        advance = jax.checkpoint(advance)
     return step

@@ -254,7 +254,7 @@ def test_wheel_gradients_match_finite_differences(solver):
     (dict(paddles=2.5), "paddles"),
     (dict(paddle_thickness=0.05), "thinner than 2 sample layers"),
     (dict(wheel_friction=-1.0), "wheel_friction"),
-    (dict(wheel_width=0.5), "3D settings"),
+    (dict(wheel_width=0.5), "3D setting"),
     (dict(wheel_motion="spinning"), "wheel_motion"),
     (dict(wheel_inertia=1.0, wheel_density=500.0), "not both"),
 ])
