@@ -1,14 +1,17 @@
 """Recover viscosity and stiffness from what the waterwheel does, by gradient descent.
 
-    python experiments/fit_wheel.py                 # ~4 min on 2 cores
+    python experiments/fit_wheel.py                 # ~6 min on 2 cores
     python experiments/fit_wheel.py --iterations 150 --start-viscosity 5 --start-stiffness 0.2
 
 Make targets with ν*, k* on the coarse 2D waterwheel (dx = 0.05 m, 800 fluid particles,
 float64): the wheel's ω(t) over the first ``--window`` steps after the surge reaches it,
 plus the run's kinetic energy and mean density error per step (ω alone barely depends on
 k over a window short enough for trustworthy gradients: k mostly sets how compressed the
-water gets, which the density error shows). Then start ν and k a factor off and let
-``jaxsph.fit`` (Adam on log-parameters, cosine-decayed rate) recover them. Writes
+water gets, which the density error shows). Then start ν and k a factor off (2.5× and
+0.4×) and let ``jaxsph.fit`` (Adam on log-parameters, cosine-decayed rate) recover them.
+ν* = 0.05 m²/s because at water-like ν the wheel's ω barely depends on ν over the short
+window where gradients are trustworthy (see gradient_horizon.py): with ν* = 0.01 the fit
+stalls at 2× the truth. Writes
 experiments/out/fit_wheel.{json,png}.
 """
 from __future__ import annotations
@@ -31,11 +34,11 @@ OUT = Path("experiments/out")
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--viscosity", type=float, default=1e-2, help="ν*, m²/s")
-    ap.add_argument("--start-viscosity", type=float, default=3.0, help="start ν = this × ν*")
+    ap.add_argument("--viscosity", type=float, default=0.05, help="ν*, m²/s")
+    ap.add_argument("--start-viscosity", type=float, default=2.5, help="start ν = this × ν*")
     ap.add_argument("--start-stiffness", type=float, default=0.4, help="start k = this × k*")
     ap.add_argument("--window", type=int, default=40, help="ω steps after the hit in the loss")
-    ap.add_argument("--iterations", type=int, default=100)
+    ap.add_argument("--iterations", type=int, default=150)
     ap.add_argument("--learning-rate", type=float, default=0.2)
     args = ap.parse_args()
 

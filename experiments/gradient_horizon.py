@@ -9,7 +9,8 @@ touches the wheel ("hit"). Two losses of ω: the mean over the last min(40, n �
 reverse-mode gradient is compared with central differences at relative steps
 1e-3 … 1e-7 (float64) or 1e-2 … 1e-4 (float32); the table gives the best agreement
 |AD − FD|/|AD| over those steps (FD that converges to AD as h shrinks shows AD is right;
-FD that never settles means the loss is too rough for any finite difference).
+FD that never settles means the loss is too rough for any finite difference). float32
+AD is also compared with float64 AD (float32 FD is mostly round-off).
 Writes experiments/out/gradient_horizon.{json,png,md}.
 """
 from __future__ import annotations
@@ -68,6 +69,12 @@ def main():
                     r = rows[-1]
                     print(f"{dtype_name} +{after:3d} steps {loss:6} {name:13} AD {r['ad']:+.4e}  "
                           f"best |AD−FD|/|AD| {r['best_rel_error']:.1e}", flush=True)
+    # float32 FD is dominated by round-off; the float64 AD is the better yardstick for it
+    for r in rows:
+        if r["dtype"] == "float32":
+            ref = next(q["ad"] for q in rows if q["dtype"] == "float64" and q["loss"] == r["loss"]
+                       and q["param"] == r["param"] and q["after_hit"] == r["after_hit"])
+            r["rel_to_float64_ad"] = abs(r["ad"] - ref) / max(abs(ref), 1e-300)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "gradient_horizon.json").write_text(json.dumps(rows, indent=2))
     lines = ["| dtype | loss | param | " + " | ".join(f"hit+{a}" for a in AFTER_HIT) + " |",
@@ -80,6 +87,13 @@ def main():
                         for a in AFTER_HIT]
                 lines.append(f"| {dtype_name} | {loss} | {name} | "
                              + " | ".join(f"{v:.0e}" for v in vals) + " |")
+    for loss in ("window", "late"):
+        for name in NAMES:
+            vals = [next(r["rel_to_float64_ad"] for r in rows if r["dtype"] == "float32"
+                         and r["loss"] == loss and r["param"] == name and r["after_hit"] == a)
+                    for a in AFTER_HIT]
+            lines.append(f"| float32 AD vs float64 AD | {loss} | {name} | "
+                         + " | ".join(f"{v:.0e}" for v in vals) + " |")
     (OUT / "gradient_horizon.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

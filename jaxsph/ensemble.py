@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -56,6 +57,20 @@ def _ensemble_fn(config, neighbour_system, n_steps: int, checkpoint):
     return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
 
 
+def _combine_members(x):
+    """One neighbour state whose overflow flags are those of any member of the batch.
+
+    Flags are bools (B,) or jax-md's integer error codes (B,): combine those over the
+    batch; other leaves (indices, positions) are only read for shapes, take member 0.
+    """
+    x = np.asarray(x)
+    if x.dtype == bool:
+        return np.any(x, axis=0)
+    if np.issubdtype(x.dtype, np.integer) and x.ndim == 1:
+        return np.bitwise_or.reduce(x, axis=0)
+    return x[0]
+
+
 def ensemble(case, params, n_steps: int, *, state=None, checkpoint=False, devices=None):
     """Run ``n_steps`` for every member of a batched ``params`` in one compiled call.
 
@@ -86,7 +101,10 @@ def ensemble(case, params, n_steps: int, *, state=None, checkpoint=False, device
     if len(devices) > 1 and b % len(devices) == 0:
         mesh = Mesh(np.array(devices), ("batch",))
         params = jax.device_put(params, NamedSharding(mesh, PartitionSpec("batch")))
-    elif len(devices) == 1:
+    else:
+        if len(devices) > 1:
+            warnings.warn(f"batch of {b} is not a multiple of the {len(devices)} devices: running "
+                          "it unsharded on one device (pad the batch to shard it)", stacklevel=2)
         params = jax.device_put(params, devices[0])
     mode = _checkpoint_mode(checkpoint, int(n_steps))
     for _ in range(MAX_REALLOCATIONS + 1):
@@ -95,9 +113,7 @@ def ensemble(case, params, n_steps: int, *, state=None, checkpoint=False, device
         if isinstance(obs.neighbour_overflow, jax.core.Tracer) or not bool(
                 np.any(np.asarray(obs.neighbour_overflow))):
             return final, obs
-        # grow for the worst member: its flags say which part overflowed
-        worst = jax.tree_util.tree_map(lambda x: jnp.any(x, axis=0) if x.dtype == bool else x[0],
-                                       final_nbrs)
+        worst = jax.tree_util.tree_map(_combine_members, final_nbrs)
         case.neighbours = case.neighbour_system.grow(
             case.neighbours, state.fluid.x, state.boundary.x, overflowed=worst,
             x_moving=moving_positions(state))

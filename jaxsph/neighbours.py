@@ -102,7 +102,13 @@ class NeighbourSystem:
         """Shifted positions of the particles in the jax-md list: fluid, then moving samples."""
         xf = self.shift(jnp.asarray(x_fluid))
         if not self.n_moving:
+            if x_moving is not None and len(x_moving):
+                raise ValueError("this neighbour system has no moving samples: leave x_moving out")
             return xf
+        if x_moving is None or x_moving.shape[0] != self.n_moving:
+            got = None if x_moving is None else tuple(x_moving.shape)
+            raise ValueError(f"x_moving must hold the {self.n_moving} wheel samples' positions "
+                             f"(got {got}): pass rigid.moving_positions(state)")
         return jnp.concatenate([xf, self.shift(jnp.asarray(x_moving, xf.dtype))])
 
     def shift(self, x):

@@ -100,12 +100,12 @@ def paddle_wheel_samples(dim: int, dx: float, paddles: int, hub_radius: float,
     Paddle k points at angle phase + 2πk/paddles. In 3D the 2D cross-section is repeated
     at spacing dx over z ∈ [−width/2, width/2] (faces dx/2 beyond the outer samples).
     """
-    rings = [np.zeros((1, 2))] if hub_radius < dx else []
+    rings = []
     r = hub_radius - 0.5 * dx
-    while r > 0.25 * dx:
+    while hub_radius >= dx and r > 0.25 * dx:
         rings.append(_ring(r, dx))
         r -= dx
-    if hub_radius >= dx and r > -0.25 * dx:
+    if hub_radius < dx or r > -0.25 * dx:  # a hub thinner than dx is one centre sample
         rings.append(np.zeros((1, 2)))
     n_r = max(1, int(round(paddle_length / dx)))
     n_t = max(1, int(round(paddle_thickness / dx)))

@@ -95,7 +95,8 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, checkpoint: bo
     If the neighbour list overflows while values are concrete (plain eager call), the list
     is grown and the rollout re-run, so results never miss pairs. Under ``jit``/``grad`` the
     flag cannot be inspected: check ``obs.neighbour_overflow.any()`` afterwards, or size the
-    list with ``case.neighbours = case.neighbour_system.allocate(x_f, x_b, min_fluid=...)``.
+    list with ``case.neighbours = case.neighbour_system.allocate(x_f, x_b, min_fluid=...,
+    x_moving=rigid.moving_positions(state))``.
     """
     if int(n_steps) != n_steps or n_steps < 1:
         raise ValueError(f"n_steps={n_steps!r} must be a positive integer")

@@ -411,8 +411,8 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
         "the paddle thickness in metres (at least 2·dx)")
     if paddle_thickness < 1.5 * dx:
         raise ValueError(
-            f"paddle_thickness={paddle_thickness:g} m is thinner than 2 sample layers (2·dx = "
-            f"{2 * dx:g} m): fluid on the two faces would interact through the paddle")
+            f"paddle_thickness={paddle_thickness:g} m rounds to fewer than 2 sample layers "
+            f"(2·dx = {2 * dx:g} m): fluid on the two faces would interact through the paddle")
     paddle_thickness = snap(paddle_thickness)
     tip = hub_radius + paddle_length
     if axle is None:

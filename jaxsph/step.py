@@ -34,9 +34,10 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
     box_hi = neighbours.origin + neighbours.box
 
     def step(state: State, nbrs, params: Params):
-        if (state.wheel_body is not None) != (neighbours.n_moving > 0):
-            raise ValueError("the state's wheel does not match the neighbour system: build "
-                             "both with the same scenario")
+        n_samples = 0 if state.wheel_body is None else state.wheel_body.samples.shape[0]
+        if n_samples != neighbours.n_moving:
+            raise ValueError(f"the state's wheel has {n_samples} samples but the neighbour system "
+                             f"expects {neighbours.n_moving}: build both with the same scenario")
         if update_neighbours:
             # Indices carry no gradient; keep the list's internals out of AD entirely.
             x_w = rigid.moving_positions(state)
@@ -84,11 +85,8 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
             # coupling: the pressure force/torque on the wheel is m Σ_i (1+e) p_i/ρ_i² (g_w, t_w)
             # — minus what the samples do to the fluid — and a wheel turning at ω adds
             # ω·t_w to Σ_b Ψ_b v_b·∇W_ib in the predicted density.
-            on_wheel = (pairs.j >= n_fluid) & (pairs.j < n_fluid + neighbours.n_moving)
-            arm = x_f[:, None, :] - pairs.x_ij - body.axle
-            mg_w = jnp.where(on_wheel[..., None], pairs.m_grad_w, 0.0)
-            g_w = jnp.sum(mg_w, axis=1)
-            t_w = jnp.sum(rigid.cross_z(arm, mg_w), axis=1)
+            on_wheel, arm, g_w, t_w = physics.wheel_moments(pairs, x_f, body.axle, n_fluid,
+                                                            neighbours.n_moving)
             # Viscous reaction: each sample feels −m c_ib ∇W_ib.
             f_visc = -mass * jnp.where(on_wheel[..., None], visc[..., None] * pairs.grad_w, 0.0)
             force_visc = jnp.sum(f_visc, axis=(0, 1))

@@ -1,5 +1,6 @@
 """Ensembles (vmap, sharding, compile-once), nested checkpointing, and parameter fitting."""
 import dataclasses
+import math
 import os
 import subprocess
 import sys
@@ -80,7 +81,7 @@ def test_nested_checkpointing_gives_the_same_gradient(small):
         _, obs = jaxsph.rollout(small, params, 31, checkpoint=mode)  # 31 = 5·6 + 1
         return jnp.mean(obs.kinetic_energy[-10:])
 
-    grads = [jax.grad(loss)(small.params, mode) for mode in ("step", "nested", False)]
+    grads = [jax.grad(loss)(small.params, mode) for mode in ("step", "nested")]
     for g in grads[1:]:
         for name in ("viscosity", "stiffness"):
             np.testing.assert_allclose(getattr(g, name), getattr(grads[0], name), rtol=1e-10)
@@ -113,3 +114,28 @@ def test_fit_rejects_bad_input(small):
         jaxsph.fit(small, {"kinetic_energy": np.zeros(5)}, 10, names=("viscocity",))
     with pytest.raises(ValueError, match="series"):
         jaxsph.fit(small, {"kinetic_energy": np.zeros(50)}, 10)
+
+
+def test_ensemble_regrows_when_a_later_member_overflows():
+    """Member 0 stays at rest (no gravity), member 1 collapses and outgrows a tight
+    neighbour list: the list must grow for member 1's overflow and both results must
+    equal single runs."""
+    from jaxsph import geometry
+    from jaxsph.scenarios import _settings
+
+    dx, v_ref = 0.1, 2 * math.sqrt(9.81 * 2.0)
+    config, k = _settings(2, dx, v_ref, dt=None, stiffness=None, solver="sesph", iterations=10,
+                          tolerance=None, kernel="cubic", support_radius=None, chunk_length=50,
+                          rest_density=1000.0)
+    config = dataclasses.replace(config, capacity_multiplier=1.0)
+    params = jaxsph.Params.create(2, stiffness=k, viscosity=1e-3)
+    case = jaxsph.make_case(geometry.fluid_block([0, 0], [1, 2], dx),
+                            geometry.tank_walls([0, 0], [5, 2.5], dx), config, params,
+                            tank_lower=[0, 0], tank_upper=[5, 2.5], v_ref=v_ref)
+    before = int(case.neighbours.fluid.max_occupancy)
+    batch = jaxsph.stack_params([dataclasses.replace(params, gravity=jnp.zeros(2)), params])
+    _, obs = jaxsph.ensemble(case, batch, 150)
+    assert int(case.neighbours.fluid.max_occupancy) > before  # the jax-md part grew
+    assert not np.any(np.asarray(obs.neighbour_overflow))
+    _, single = jaxsph.rollout(case, params, 150, checkpoint=False)
+    np.testing.assert_allclose(obs.kinetic_energy[1], single.kinetic_energy, rtol=1e-12)

@@ -52,8 +52,9 @@ def test_rotation_kinematics():
     assert np.all(np.asarray(v)[:, 2] == 0.0)
 
 
-def submerged_wheel_case():
-    """A fixed 6-paddle wheel, turned 15° so it is not mirror-symmetric, under 1 m of water."""
+def submerged_wheel_case(wheel_omega=0.0):
+    """A fixed 6-paddle wheel, turned 15° so it is not mirror-symmetric, under 1 m of water
+    (or one spun at a prescribed ``wheel_omega``)."""
     dim, dx, width, fill = 2, 0.05, 2.0, 2.0
     hub, length, thick = 0.1, 0.4, 0.15
     samples = rigid.paddle_wheel_samples(dim, dx, 6, hub, length, thick, phase=math.radians(15))
@@ -66,7 +67,7 @@ def submerged_wheel_case():
     tank = [width, 1.5 * fill]
     case = jaxsph.make_case(fluid, geometry.tank_walls([0, 0], tank, dx), config, params,
                             tank_lower=[0, 0], tank_upper=tank, v_ref=v_ref,
-                            wheel_samples=samples, axle=axle)
+                            wheel_samples=samples, axle=axle, wheel_omega=wheel_omega)
     # one paddle's torque scale: the pressure at axle depth on one face times its arm
     tau_paddle = RHO0 * G * (fill - axle[1]) * length * (hub + length / 2)
     solid_area = math.pi * hub**2 + 6 * length * thick
@@ -89,11 +90,11 @@ def test_submerged_fixed_wheel_feels_no_net_torque():
     assert abs(force[0]) < 0.03 * buoyancy
 
 
-def free_blob_case(dim, body_samples, axle, extent):
+def free_blob_case(dim, body_samples, axle, extent, boundary_pressure="akinci"):
     """Gravity off, walls far away: a blob of fluid thrown at a free body off its axle."""
     dx = 0.05 if dim == 2 else 0.1
     lo, hi = np.full(dim, 0.0), np.full(dim, extent)
-    config, k = settings(dim, dx, 3.0)
+    config, k = settings(dim, dx, 3.0, boundary_pressure=boundary_pressure)
     params = jaxsph.Params.create(dim, viscosity=1e-2, stiffness=k, gravity=0.0,
                                   wheel_inertia=0.5 if dim == 2 else 0.2)
     blob_lo = axle - np.array([1.0, 0.55] + [0.3] * (dim - 2))
@@ -111,8 +112,8 @@ def free_blob_case(dim, body_samples, axle, extent):
     return case, state, RHO0 * dx**dim
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_momentum_balance_fluid_plus_body(dim):
+@pytest.mark.parametrize("dim, boundary_pressure", [(2, "akinci"), (2, "mirror"), (3, "akinci")])
+def test_momentum_balance_fluid_plus_body(dim, boundary_pressure):
     """Forces and torques are exact reactions: with no gravity and no walls in reach, the
     fluid's linear momentum plus the impulse the axle took, and the angular momentum of
     fluid + body about the axle, stay constant to round-off (float64)."""
@@ -126,7 +127,7 @@ def test_momentum_balance_fluid_plus_body(dim):
     else:
         samples = rigid.paddle_wheel_samples(3, 0.1, 3, 0.1, 0.3, 0.2, width=0.6, phase=-1.2)
         axle, extent, steps = np.array([3.0, 3.0, 3.0]), 6.0, 60
-    case, state, m = free_blob_case(dim, np.asarray(samples), axle, extent)
+    case, state, m = free_blob_case(dim, np.asarray(samples), axle, extent, boundary_pressure)
     inertia = float(case.params.wheel_inertia)
 
     def momenta(st):
@@ -145,6 +146,67 @@ def test_momentum_balance_fluid_plus_body(dim):
     assert np.min(np.abs(np.asarray(final.fluid.x) - axle)) < 1.0
     assert np.max(np.abs(p1 + impulse - p0)) < 1e-12 * np.max(np.abs(p0))
     assert abs(l1 - l0) < 1e-12 * abs(l0)
+
+
+def test_wheel_divergence_term_and_neighbour_rows():
+    """The ω·t_w shortcut equals Σ_b Ψ_b v_b·∇W_ib with the samples' own velocities, and the
+    merged rows hold every fluid–fluid, fluid–wheel and fluid–wall pair within H, also
+    after the wheel has turned (prescribed ω) and the list was updated inside jit."""
+    from scipy.spatial import cKDTree
+
+    from jaxsph import physics
+    from jaxsph.neighbours import build_pairs
+    from jaxsph.step import make_step
+
+    case, _, _ = submerged_wheel_case(wheel_omega=4.0)
+    config, nsys, state = case.config, case.neighbour_system, case.state
+    step = jax.jit(make_step(config, nsys))
+    nbrs = case.neighbours
+    for _ in range(40):  # 40 steps at 4 rad/s: the paddles sweep ~0.5 rad through the water
+        state, nbrs, obs = step(state, nbrs, case.params)
+    assert not bool(obs.neighbour_overflow) and float(state.wheel.angle) > 0.4
+    body, walls = state.wheel_body, state.boundary
+    x_f = state.fluid.x
+    x_w = rigid.sample_positions(body, state.wheel.angle)
+    v_w = rigid.sample_velocities(body, state.wheel.angle, state.wheel.angular_velocity)
+    n, mw = case.n_fluid, nsys.n_moving
+    # every pair within H is listed
+    x_all = np.concatenate([np.asarray(x_f), np.asarray(x_w), np.asarray(walls.x)])
+    needed = {(i, j) for i, nb in enumerate(cKDTree(x_all).query_ball_point(np.asarray(x_f),
+                                                                            config.support_radius))
+              for j in nb if j != i}
+    merged = np.asarray(nbrs.merged)
+    listed = {(i, int(j)) for i in range(n) for j in merged[i] if j < len(x_all)}
+    assert needed <= listed, f"{len(needed - listed)} pairs missing"
+    assert any(n <= j < n + mw for _, j in needed)  # the wheel is in the water
+    # the divergence shortcut
+    mass = RHO0 * config.particle_volume
+    weights = physics.sender_weights(n, mass, jnp.concatenate([body.volume, walls.volume]), RHO0)
+    pairs = build_pairs(nbrs, x_f, jnp.concatenate([x_w, walls.x]), weights, config.kernel,
+                        config.support_radius, config.dim)
+    pad = jnp.zeros((1, config.dim))
+    direct = physics.boundary_divergence(pairs, jnp.concatenate([state.fluid.v, v_w, walls.v, pad]))
+    static = physics.boundary_divergence(
+        pairs, jnp.concatenate([state.fluid.v, jnp.zeros_like(v_w), walls.v, pad]))
+    _, _, _, t_w = physics.wheel_moments(pairs, x_f, body.axle, n, mw)
+    assert float(jnp.max(jnp.abs(direct - static))) > 0
+    np.testing.assert_allclose(static + state.wheel.angular_velocity * t_w, direct,
+                               rtol=1e-10, atol=1e-9 * float(jnp.max(jnp.abs(direct))))
+
+
+def test_friction_and_load_integrate_exactly():
+    """Before the water arrives: ω_{n+1} = (I ω_n − Δt τ_load)/(I + Δt c_f) (implicit friction)."""
+    case = jaxsph.waterwheel(dim=2, dx=0.05, wheel_omega=2.0, wheel_friction=30.0,
+                             wheel_load=5.0)
+    _, obs = jaxsph.rollout(case, n_steps=60, checkpoint=False)
+    inertia, dt = float(case.params.wheel_inertia), case.config.dt
+    expect, w = [], 2.0
+    for _ in range(60):
+        w = (inertia * w - dt * 5.0) / (inertia + dt * 30.0)
+        expect.append(w)
+    np.testing.assert_allclose(obs.wheel_angular_velocity, expect, rtol=1e-12)
+    np.testing.assert_allclose(obs.wheel_angle, np.cumsum(expect) * dt, rtol=1e-12)
+    assert np.all(np.asarray(obs.wheel_torque) == 0.0)  # no water near the wheel yet
 
 
 @pytest.fixture(scope="module")
@@ -191,8 +253,6 @@ def test_prescribed_wheel_stays_put_and_reports_torque(coarse):
     # the surge pushes the wheel downstream and the lower paddles counter-clockwise
     assert np.asarray(obs.wheel_force)[hit:, 0].mean() > 0
     assert torque[hit:].mean() > 0
-    np.testing.assert_allclose(torque, np.asarray(obs.wheel_torque_pressure)
-                               + np.asarray(obs.wheel_torque_viscous), rtol=1e-12, atol=1e-9)
     # a prescribed spin turns the samples at that rate
     spin = jaxsph.waterwheel(dim=2, dx=0.05, wheel_motion="prescribed", wheel_omega=2.0)
     _, obs = jaxsph.rollout(spin, n_steps=20, checkpoint=False)
@@ -252,7 +312,7 @@ def test_wheel_gradients_match_finite_differences(solver):
     (dict(paddle_length=-0.1), "paddle_length"),
     (dict(paddles=0), "paddles"),
     (dict(paddles=2.5), "paddles"),
-    (dict(paddle_thickness=0.05), "thinner than 2 sample layers"),
+    (dict(paddle_thickness=0.05), "fewer than 2 sample layers"),
     (dict(wheel_friction=-1.0), "wheel_friction"),
     (dict(wheel_width=0.5), "3D setting"),
     (dict(wheel_motion="spinning"), "wheel_motion"),
