@@ -401,10 +401,13 @@ def test_waterwheel_trajectory_pictures_and_rebuild(tmp_path, coarse):
 
 
 def test_default_waterwheel_run(tmp_path):
-    """The README's main job (CLI defaults, float64 here): no NaN, the wheel turns with the
-    flow, and the mean density error stays within the solver's 1 % bound at every step."""
+    """The README's main job (CLI defaults): no NaN, the wheel turns with the flow, and the
+    mean density error stays within the solver's 1 % bound at every step."""
     out = tmp_path / "ww.h5"
-    assert cli.main(["run", "waterwheel", "--out", str(out), "--no-plot", "--quiet"]) == 0
+    # the CLI's defaults, in the CLI's float32 (the suite itself runs with x64 on)
+    res = jaxsph.simulate(jaxsph.waterwheel(dim=2, dtype=jnp.float32),
+                          t_end=cli.DEFAULT_T_END["waterwheel"], out=out, progress=False)
+    assert res.summary["steps"] > 1500
     traj = jaxsph.read_trajectory(out)
     assert traj.times[-1] >= 1.5
     _, t, omega = traj.observable("wheel/angular_velocity")
@@ -417,3 +420,17 @@ def test_default_waterwheel_run(tmp_path):
     assert err.max() < 0.01
     _, _, angle = traj.observable("wheel/angle")
     assert angle[-1] > math.pi / 2  # it visibly turns: more than a quarter turn
+
+
+def test_cli_waterwheel_writes_trajectory_pictures_and_movie(tmp_path, capsys):
+    out = tmp_path / "ww.h5"
+    assert cli.main(["run", "waterwheel", "--dx", "0.1", "--t-end", "0.5", "--out", str(out),
+                     "--paddles", "4", "--wheel-friction", "1.0", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "wheel: peak ω" in printed
+    for suffix in (".h5", ".png", "_wheel.png", ".gif"):
+        path = tmp_path / f"ww{suffix}"
+        assert path.exists() and path.stat().st_size > 1000, path
+    traj = jaxsph.read_trajectory(out)
+    assert traj.geometry["wheel"]["paddles"] == 4
+    assert traj.params["wheel_friction"] == 1.0
