@@ -24,7 +24,6 @@ from pathlib import Path
 import jax
 
 jax.config.update("jax_enable_x64", True)  # process-wide: scripts only, never the library
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402

@@ -8,12 +8,10 @@ from pathlib import Path
 
 SCENARIOS = ("dambreak", "waterwheel")
 DEFAULT_T_END = {"dambreak": 1.0, "waterwheel": 1.5}
-#: CLI flag (argparse dest) → ``waterwheel`` argument; given for a dam break they are an error.
-WHEEL_FLAGS = {"paddles": "paddles", "hub_radius": "hub_radius", "paddle_length": "paddle_length",
-               "paddle_thickness": "paddle_thickness", "axle": "axle", "wheel_width": "wheel_width",
-               "wheel_density": "wheel_density", "wheel_inertia": "wheel_inertia",
-               "wheel_friction": "wheel_friction", "wheel_load": "wheel_load",
-               "wheel_omega": "wheel_omega"}
+#: Wheel flags (argparse dests, named as the ``waterwheel`` arguments); an error for a dam break.
+WHEEL_FLAGS = ("paddles", "hub_radius", "paddle_length", "paddle_thickness", "axle",
+               "wheel_width", "wheel_density", "wheel_inertia", "wheel_friction", "wheel_load",
+               "wheel_omega")
 
 
 def _parser():
@@ -71,8 +69,7 @@ def _run(args) -> int:
     if args.solver.lower() == "basic" and (args.iterations is not None or args.tolerance is not None):
         raise ValueError("--iterations and --tolerance apply to --solver sesph only; "
                          "the basic solver has no pressure iterations")
-    wheel = {arg: getattr(args, flag) for flag, arg in WHEEL_FLAGS.items()
-             if getattr(args, flag) is not None}
+    wheel = {flag: getattr(args, flag) for flag in WHEEL_FLAGS if getattr(args, flag) is not None}
     if args.out is None:
         args.out = f"runs/{args.scenario}.h5"
     if args.t_end is None:
