@@ -15,6 +15,7 @@ from .ensemble import ensemble, stack_params, sweep
 from .errors import NeighbourOverflowError, SimulationError
 from .fit import FitResult, fit
 from .kernels import CubicSpline, Kernel, WendlandC2, get_kernel
+from .restart import load_case, resume
 from .rollout import rollout
 from .rigid import RigidBody, WheelState
 from .scenarios import Case, dambreak, hydrostatic_tank, make_case, rebuild_case, waterwheel
@@ -28,7 +29,7 @@ __all__ = [
     "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Observables", "Params", "RigidBody",
     "RunResult",
     "SimulationError", "Solver", "State", "Trajectory", "TrajectoryWriter", "WendlandC2",
-    "check_time_step", "dambreak", "ensemble", "fit", "get_kernel", "get_solver", "hydrostatic_tank", "make_case",
+    "check_time_step", "dambreak", "ensemble", "fit", "get_kernel", "get_solver", "hydrostatic_tank", "load_case", "make_case",
     "martin_moyce", "max_stable_dt", "pressure_gain", "read_trajectory", "rebuild_case",
-    "rollout", "simulate", "stack_params", "surge_front", "sweep", "waterwheel", "WheelState",
+    "resume", "rollout", "simulate", "stack_params", "surge_front", "sweep", "waterwheel", "WheelState",
 ]

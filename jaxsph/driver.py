@@ -47,8 +47,20 @@ def _frame_interval(n_chunks: int, chunk: int, frame_every: int | None) -> int:
     return int(frame_every)
 
 
+def _load_history(writer, logs, logged) -> None:
+    """Put the observables already in a continued file in front of ``logs``."""
+    steps = writer.observables[logged[0]][0][()]
+    if not steps.size:
+        return
+    logs["step"].append(steps)
+    logs["time"].append(writer.observables[logged[0]][1][()])
+    for name in logged:
+        logs[name].append(writer.observables[name][2][()])
+
+
 def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, params=None,
-             state=None, progress: bool = True, extra_metadata: dict | None = None) -> RunResult:
+             state=None, progress: bool = True, extra_metadata: dict | None = None,
+             frame_origin: int | None = None, continue_from=None) -> RunResult:
     """Run ``case`` to time ``t_end`` (s) in jitted chunks, writing an H5MD trajectory.
 
     After each chunk of ``case.config.chunk_length`` steps: if the neighbour list overflowed
@@ -65,6 +77,12 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         params: ``Params`` (default ``case.params``).
         state: start state (default ``case.state``).
         progress: show a tqdm progress bar.
+        extra_metadata: more JSON-able metadata for the file's ``/parameters``.
+        frame_origin: frames go at steps ``frame_origin + k·frame_every`` (default: the
+            start step).
+        continue_from: ``(file, frame)``: append to that trajectory after that frame
+            instead of starting a new file (what ``restart.resume`` does; ``state`` and
+            ``case.neighbours`` must be that frame's).
     """
     t_end = positive_float("t_end", t_end, "the simulated end time in seconds")
     params = case.params if params is None else params
@@ -79,16 +97,26 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
     n_chunks = max(1, math.ceil(round((t_end - t_start) / config.dt, 6) / chunk))
     n_steps = n_chunks * chunk
     every = _frame_interval(n_chunks, chunk, frame_every)
+    origin = start_step if frame_origin is None else int(frame_origin)
 
     writer = None
-    if out is not None:
-        writer = TrajectoryWriter(out, case, params, extra={"t_end": t_end, **(extra_metadata or {})})
-        writer.write_frame(state)
-    last_frame = start_step if writer is not None else None
     logged = tuple(observables_of(case))
     logs = {name: [] for name in ("step", "time", *logged)}
+    if out is not None:
+        extra = {"t_end": t_end, "frame_every": every, "frame_origin": origin,
+                 **(extra_metadata or {})}
+        if continue_from is None:
+            writer = TrajectoryWriter(out, case, params, extra=extra)
+            writer.write_frame(state, case.neighbours)
+        else:
+            source, frame = continue_from
+            writer = TrajectoryWriter.continue_from(source, out, frame, extra=extra)
+            _load_history(writer, logs, logged)
+    last_frame = start_step if writer is not None else None
+    previous = sum(len(v) for v in logs["step"])
     t_wall0 = _time.perf_counter()
     compile_time = None
+    io_time = 0.0  # seconds spent writing frames and observables (the run waits for it)
     reallocations = 0
     bar = tqdm(total=n_steps, unit="step", disable=not progress, desc=case.scenario.get("name", "run"))
     fn = _scan_fn(config, case.neighbour_system, chunk, False)  # one jit; retraces per capacity
@@ -127,8 +155,10 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             for name in logged:
                 logs[name].append(obs_np[name][:n_ok].astype(np.float64))
             if writer is not None:
+                t_io = _time.perf_counter()
                 writer.write_observables(steps[:n_ok], obs_np["time"][:n_ok],
                                          {k: obs_np[k][:n_ok] for k in logged})
+                io_time += _time.perf_counter() - t_io
             if n_ok < chunk:
                 bad = int(steps[n_ok])
                 t_bad = float(obs_np["time"][n_ok])
@@ -144,9 +174,11 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             state = new_state
             case.neighbours = new_nbrs
             # Frames every `every` steps, and always the final state.
-            if writer is not None and ((int(state.step) - start_step) % every == 0
+            if writer is not None and ((int(state.step) - origin) % every == 0
                                        or c == n_chunks - 1):
-                writer.write_frame(state)
+                t_io = _time.perf_counter()
+                writer.write_frame(state, case.neighbours)
+                io_time += _time.perf_counter() - t_io
                 last_frame = int(state.step)
             bar.update(chunk)
             if progress:
@@ -157,6 +189,7 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         wall = _time.perf_counter() - t_wall0
         observables = {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in logs.items()}
         done = int(observables["step"].size)
+        run_now = done - previous  # steps computed by this call (the rest came from the file)
         summary = {
             "scenario": case.scenario.get("name", "custom"),
             "fluid_particles": case.n_fluid,
@@ -166,13 +199,17 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             "simulated_time_s": float(observables["time"][-1]) if done else float(state.time),
             "wall_time_s": wall,
             "first_chunk_incl_compile_s": compile_time,
-            "particle_steps_per_s": case.n_fluid * done / wall if wall > 0 else float("nan"),
+            "write_time_s": io_time,
+            "particle_steps_per_s": case.n_fluid * run_now / wall if wall > 0 else float("nan"),
             "density_error_max": float(np.max(observables["density_error_max"])) if done else float("nan"),
             "density_error_mean": float(np.mean(observables["density_error_mean"])) if done else float("nan"),
             "neighbour_rebuilds": int(np.sum(observables["neighbour_rebuilt"])) if done else 0,
             "neighbour_reallocations": reallocations,
             "neighbour_capacity": int(case.neighbours.max_occupancy),
         }
+        if continue_from is not None:
+            summary["resumed_from_step"] = start_step
+            summary["steps_this_run"] = run_now
         if case.state.wheel_body is not None and done:
             omega = observables["wheel_angular_velocity"]
             k = int(np.argmax(np.abs(omega)))

@@ -184,6 +184,41 @@ class NeighbourSystem:
                           merged_overflow=nbrs.merged_overflow | m_overflow,
                           boundary_capacity=nbrs.boundary_capacity, capacity=nbrs.capacity)
 
+    def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
+        """Re-create the neighbour state a run held, from its ``restart_record(nbrs)``.
+
+        Rebuilding from the positions of the last rebuild with the same capacities gives
+        the same rows, pair order included, and the same reference for the next rebuild
+        decision: a resumed run then repeats the original bit for bit.
+
+        Args:
+            reference: (N + M_w, D) listed positions at the last rebuild, search-box
+                coordinates (as stored).
+            capacity: (4,) ints: jax-md rows, jax-md cell list (-1: none), wall rows, merged.
+            error: jax-md error code at that time (0 unless something overflowed).
+            x_boundary: (M, D) static wall samples, m (world coordinates).
+        """
+        from jax_md.partition import PartitionError
+
+        ref = jnp.asarray(reference)
+        n_listed = self.n_fluid + self.n_moving
+        if ref.shape != (n_listed, len(self.box)):
+            raise ValueError(f"neighbour reference has shape {tuple(ref.shape)}, expected "
+                             f"({n_listed}, {len(self.box)}): the record belongs to another run")
+        kf, cell, kb, k = (int(c) for c in np.asarray(capacity))
+        fl = self.fns.allocate(ref)  # for the cell-list machinery; its rows are replaced
+        # A reference at infinity forces the rebuild at ``ref`` with the stored capacities.
+        fl = dataclasses.replace(fl, max_occupancy=kf, cell_list_capacity=None if cell < 0 else cell,
+                                 idx=jnp.zeros((n_listed, kf), jnp.int32),
+                                 reference_position=jnp.full_like(ref, jnp.inf))
+        fl = fl.update(ref)
+        fl = dataclasses.replace(fl, error=PartitionError(jnp.asarray(error, jnp.uint8)))
+        xf = ref[:self.n_fluid]
+        rows, overflow = self._boundary_rows(xf, self.shift(jnp.asarray(x_boundary, ref.dtype)), kb)
+        merged, m_overflow = self._merge(fl.idx, rows, k)
+        return Neighbours(fluid=fl, boundary=rows, merged=merged, boundary_overflow=overflow,
+                          merged_overflow=m_overflow, boundary_capacity=kb, capacity=k)
+
     def grow(self, nbrs: Neighbours, x_fluid, x_boundary, overflowed: Neighbours | None = None,
              factor: float = 1.5, x_moving=None) -> Neighbours:
         """A larger list than ``nbrs`` after an overflow (re-run the chunk with it).
@@ -208,6 +243,21 @@ class NeighbourSystem:
                              x_moving=x_moving)
 
 
+def restart_record(nbrs: Neighbours) -> dict:
+    """What ``NeighbourSystem.restore`` needs to re-create ``nbrs`` exactly (numpy arrays).
+
+    ``reference`` (N + M_w, D): the listed positions (search-box coordinates) at the last
+    rebuild; ``capacity`` (4,): rows of the jax-md list, its cell list (-1: none), the wall
+    rows and the merged rows; ``error``: jax-md's error code.
+    """
+    fl = nbrs.fluid
+    cell = -1 if fl.cell_list_capacity is None else int(fl.cell_list_capacity)
+    return {"reference": np.asarray(fl.reference_position),
+            "capacity": np.array([int(fl.max_occupancy), cell, int(nbrs.boundary_capacity),
+                                  int(nbrs.capacity)], np.int64),
+            "error": np.uint8(np.asarray(fl.error.code))}
+
+
 def _compact(values, keep, capacity, fill):
     """Move the kept entries of each row of ``values`` (N, C) to the front of (N, capacity)."""
     slot = jnp.cumsum(keep, axis=1) - 1
@@ -220,7 +270,7 @@ def _compact(values, keep, capacity, fill):
 
 def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
                           capacity_multiplier: float, margin: float | None = None,
-                          x_moving=None) -> NeighbourSystem:
+                          x_moving=None, origin=None, box=None) -> NeighbourSystem:
     """Create the neighbour machinery for fluid (N, D), static wall (M, D) and moving
     boundary (M_w, D) positions.
 
@@ -232,6 +282,8 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
             once any fluid particle moved more than skin/2.
         capacity_multiplier: headroom for neighbour count growth.
         margin: empty space added around all particles, m (default 2·(H + skin)).
+        origin, box: (D,) lower corner and edges of the search box, m, to re-create a
+            stored run's box exactly (default: from the particles and ``margin``).
     """
     x_fluid = np.asarray(x_fluid, float)
     x_boundary = np.asarray(x_boundary, float).reshape(-1, x_fluid.shape[1])
@@ -239,8 +291,13 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
     x_all = np.concatenate([x_fluid, x_moving, x_boundary])
     reach = cutoff + skin
     margin = 2.0 * reach if margin is None else margin
-    lo = x_all.min(0) - margin
-    box = x_all.max(0) + margin - lo
+    if (origin is None) != (box is None):
+        raise ValueError("give both origin and box of the search box, or neither")
+    if origin is None:
+        lo = x_all.min(0) - margin
+        box = x_all.max(0) + margin - lo
+    else:
+        lo, box = np.asarray(origin, float), np.asarray(box, float)
 
     disp, _ = space.free()
     fns = partition.neighbor_list(disp, jnp.asarray(box), r_cutoff=cutoff, dr_threshold=skin,

@@ -138,8 +138,10 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
                   step=jnp.asarray(0, jnp.int32), wheel=wheel, wheel_body=body)
     # The search box must hold every particle for the whole run: the closed tank does (the
     # wheel's swept circle lies inside it).
-    nsys = make_neighbour_system(fluid_x, boundary_x, h, config.skin, config.capacity_multiplier,
-                                 x_moving=wheel_x)
+    # The wall table is built from the samples as stored (in the state's dtype), so a run
+    # re-created from its trajectory file gets the identical table (``load_case``).
+    nsys = make_neighbour_system(fluid_x, np.asarray(boundary.x, float), h, config.skin,
+                                 config.capacity_multiplier, x_moving=wheel_x)
     nbrs = nsys.allocate(fluid.x, boundary.x, multiplier=config.capacity_multiplier,
                          x_moving=moving_positions(state))
     geometry = {

@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from . import __version__
+from .neighbours import restart_record
 from .rigid import moving_positions
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
@@ -61,6 +63,35 @@ def params_to_dict(params) -> dict:
     return out
 
 
+def _series(parent, path, shape, dtype, chunk):
+    """An H5MD time series ``path/{step,time,value}`` with room to grow: (step, time, value).
+
+    ``chunk``: entries per HDF5 chunk of ``value`` (1 for frames: one frame is read at a time).
+    """
+    g = parent.create_group(path)
+    index_chunk = max(chunk, 256)
+    return (g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(index_chunk,)),
+            g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64,
+                             chunks=(index_chunk,)),
+            g.create_dataset("value", (0,) + shape, maxshape=(None,) + shape, dtype=dtype,
+                             chunks=(chunk,) + shape))
+
+
+def _append(series, steps, times, values) -> None:
+    """Append entries to (step, time, value) and flush, ``value`` first and ``step`` last: a
+    reader (or a run killed mid-write) counts an entry only once its step is there."""
+    ds_step, ds_time, ds_value = series
+    k, n = ds_step.shape[0], len(steps)
+    for ds, data in ((ds_value, values), (ds_time, times), (ds_step, steps)):
+        ds.resize(k + n, axis=0)
+        ds[k:k + n] = data
+        ds.flush()
+
+
+#: Per-frame restart records under /restart (with /restart/{step,time}): see ``write_frame``.
+RESTART_FIELDS = ("neighbour_reference", "neighbour_capacity", "neighbour_error", "wheel_state")
+
+
 class TrajectoryWriter:
     """Append frames and observables to an H5MD file.
 
@@ -69,6 +100,8 @@ class TrajectoryWriter:
         case: the ``Case`` being run (dimensions, boundary, metadata).
         params: the ``Params`` of this run (saved so the run can be repeated).
         extra: more JSON-able metadata for ``/parameters`` (e.g. t_end).
+
+    ``TrajectoryWriter.continue_from`` re-opens a file to append after one of its frames.
     """
 
     def __init__(self, path, case, params, extra: dict | None = None):
@@ -87,22 +120,13 @@ class TrajectoryWriter:
 
         fluid = f.create_group("particles/fluid")
         self._box(fluid, case)
-        self.frames = {}
         for name, vector in FRAME_FIELDS.items():
-            shape = (n, dim) if vector else (n,)
-            g = fluid.create_group(name)
-            self.frames[name] = (
-                g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,)),
-                g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,)),
-                g.create_dataset("value", (0,) + shape, maxshape=(None,) + shape, dtype=dtype,
-                                 chunks=(1,) + shape),
-            )
+            _series(fluid, name, (n, dim) if vector else (n,), dtype, 1)
         boundary = f.create_group("particles/boundary")
         self._box(boundary, case)
         boundary.create_dataset("position", data=np.asarray(case.state.boundary.x))
         boundary.create_dataset("volume", data=np.asarray(case.state.boundary.volume))
 
-        self.wheel = None
         body = case.state.wheel_body
         if body is not None:
             wheel = f.create_group("particles/wheel")
@@ -110,27 +134,27 @@ class TrajectoryWriter:
             wheel.create_dataset("body_samples", data=np.asarray(body.samples))
             wheel.create_dataset("volume", data=np.asarray(body.volume))
             wheel.create_dataset("axle", data=np.asarray(body.axle))
-            shape = tuple(body.samples.shape)
-            g = wheel.create_group("position")
-            self.wheel = (
-                g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,)),
-                g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,)),
-                g.create_dataset("value", (0,) + shape, maxshape=(None,) + shape, dtype=dtype,
-                                 chunks=(1,) + shape),
-            )
+            _series(wheel, "position", tuple(body.samples.shape), dtype, 1)
 
-        self.observables = {}
         obs = f.create_group("observables")
         for name, path in observables_of(case).items():
-            g = obs.create_group(path)
-            extra = (dim,) if name == "wheel_force" else ()
-            self.observables[name] = (
-                g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(4096,)),
-                g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64,
-                                 chunks=(4096,)),
-                g.create_dataset("value", (0,) + extra, maxshape=(None,) + extra,
-                                 dtype=np.float64, chunks=(4096,) + extra),
-            )
+            _series(obs, path, (dim,) if name == "wheel_force" else (), np.float64, 4096)
+
+        # Restart records: what a frame's State does not hold but a bit-for-bit resume needs.
+        restart = f.create_group("restart")
+        restart.attrs["about"] = ("per frame: the neighbour list's reference positions "
+                                  "(search-box coordinates) and capacities, the wheel state")
+        restart.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
+        restart.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
+        listed = n + (0 if body is None else int(body.samples.shape[0]))
+        shapes = {"neighbour_reference": ((listed, dim), dtype), "neighbour_capacity": ((4,), np.int64),
+                  "neighbour_error": ((), np.uint8)}
+        if body is not None:
+            shapes["wheel_state"] = ((2,), dtype)
+        for name, (shape, dt) in shapes.items():
+            restart.create_dataset(name, (0,) + shape, maxshape=(None,) + shape, dtype=dt,
+                                   chunks=(1,) + shape)
+
         par = f.create_group("parameters")
         par.attrs["config"] = json.dumps(case.config.to_dict())
         par.attrs["params"] = json.dumps(params_to_dict(params))
@@ -138,8 +162,60 @@ class TrajectoryWriter:
         par.attrs["geometry"] = json.dumps(case.geometry)
         par.attrs["extra"] = json.dumps(extra or {})
         par.attrs["units"] = "SI (m, s, kg; kg/m^2 and J/m in 2D)"
+        self._handles()
         f.swmr_mode = True
         f.flush()
+
+    def _handles(self):
+        f = self.file
+        series = lambda g: (g["step"], g["time"], g["value"])  # noqa: E731
+        self.frames = {name: series(f[f"particles/fluid/{name}"]) for name in FRAME_FIELDS}
+        self.wheel = series(f["particles/wheel/position"]) if "particles/wheel" in f else None
+        self.observables = {name: series(f[f"observables/{path}"])
+                            for name, path in {**OBSERVABLES, **WHEEL_OBSERVABLES}.items()
+                            if f"observables/{path}" in f}
+        r = f["restart"]
+        self.restart = (r["step"], r["time"], {k: r[k] for k in RESTART_FIELDS if k in r})
+
+    @classmethod
+    def continue_from(cls, source, out, frame: int, extra: dict | None = None) -> "TrajectoryWriter":
+        """Re-open ``source`` to append after its frame ``frame``, writing to ``out``.
+
+        Everything after that frame (frames, observables, restart records) is dropped. The
+        file is rewritten through a copy — a run killed mid-write leaves its file flagged
+        as still open for writing, which HDF5 refuses to append to — and ``out`` may be
+        ``source`` itself (replaced atomically once the copy is complete).
+
+        Args:
+            source, out: trajectory files. frame: index of the last frame kept.
+            extra: new ``/parameters`` 'extra' metadata (e.g. a later t_end).
+        """
+        traj = read_trajectory(source)
+        n = traj.n_frames
+        if not -n <= frame < n:
+            raise IndexError(f"frame {frame} out of range: {source} holds {n} complete frames")
+        last_step = int(traj.steps[frame])
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".partial")
+        with _open(source) as src, h5py.File(tmp, "w", libver="latest") as dst:
+            for name in src:
+                src.copy(src[name], dst, name=name)
+            for key, value in src.attrs.items():
+                dst.attrs[key] = value
+            _truncate(dst, last_step)
+            attrs = dst["parameters"].attrs
+            if "summary" in attrs:
+                del attrs["summary"]
+            if extra is not None:
+                attrs["extra"] = json.dumps(extra)
+        os.replace(tmp, out)
+        self = cls.__new__(cls)
+        self.path = out
+        self.file = h5py.File(out, "a", libver="latest")
+        self._handles()
+        self.file.swmr_mode = True
+        return self
 
     @staticmethod
     def _box(group, case):
@@ -150,23 +226,32 @@ class TrajectoryWriter:
         box.create_dataset("edges", data=np.asarray(case.geometry["search_box"]))
         box.attrs["jaxsph_origin"] = lo
 
-    def write_frame(self, state) -> None:
+    def write_frame(self, state, nbrs=None) -> None:
         """Append one frame (fluid position, velocity, density, pressure; wheel samples) and
-        flush."""
+        flush. With ``nbrs`` (the neighbour state that goes with ``state``) also a restart
+        record, from which ``load_case`` / ``resume`` continue the run bit for bit."""
         fluid = state.fluid
         data = {"position": fluid.x, "velocity": fluid.v, "density": fluid.rho,
                 "pressure": fluid.p}
-        step, time = int(state.step), float(state.time)
-        groups = [(self.frames[name], data[name]) for name in self.frames]
+        step, time = [int(state.step)], [float(state.time)]
+        for name, series in self.frames.items():
+            _append(series, step, time, np.asarray(data[name])[None])
         if self.wheel is not None:
-            groups.append((self.wheel, moving_positions(state)))
-        for (ds_step, ds_time, ds_value), value in groups:
+            _append(self.wheel, step, time, np.asarray(moving_positions(state))[None])
+        if nbrs is not None:
+            rec = restart_record(nbrs)
+            values = {"neighbour_reference": rec["reference"], "neighbour_capacity": rec["capacity"],
+                      "neighbour_error": rec["error"]}
+            if state.wheel is not None:
+                values["wheel_state"] = np.stack([np.asarray(state.wheel.angle),
+                                                  np.asarray(state.wheel.angular_velocity)])
+            ds_step, ds_time, fields = self.restart
             k = ds_step.shape[0]
-            for ds in (ds_step, ds_time, ds_value):
+            # the records first, /restart/step last (as in ``_append``)
+            for ds, value in [(fields[name], v) for name, v in values.items()] + [
+                    (ds_time, time[0]), (ds_step, step[0])]:
                 ds.resize(k + 1, axis=0)
-            ds_step[k], ds_time[k] = step, time
-            ds_value[k] = np.asarray(value)
-            for ds in (ds_step, ds_time, ds_value):
+                ds[k] = value
                 ds.flush()
 
     def write_observables(self, steps, times, values: dict) -> None:
@@ -175,15 +260,8 @@ class TrajectoryWriter:
         steps = np.asarray(steps)
         if steps.size == 0:
             return
-        for name, (ds_step, ds_time, ds_value) in self.observables.items():
-            k = ds_step.shape[0]
-            for ds in (ds_step, ds_time, ds_value):
-                ds.resize(k + steps.size, axis=0)
-            ds_step[k:] = steps
-            ds_time[k:] = np.asarray(times)
-            ds_value[k:] = np.asarray(values[name], dtype=np.float64)
-            for ds in (ds_step, ds_time, ds_value):
-                ds.flush()
+        for name, series in self.observables.items():
+            _append(series, steps, np.asarray(times), np.asarray(values[name], dtype=np.float64))
 
     def finish(self, summary: dict) -> None:
         """Close the file and record the run summary as ``/parameters`` attr ``summary``.
@@ -204,6 +282,20 @@ class TrajectoryWriter:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _truncate(f, last_step: int) -> None:
+    """Drop every time-series entry after step ``last_step`` (and half-written tails)."""
+    def visit(name, obj):
+        if isinstance(obj, h5py.Group) and "step" in obj and isinstance(obj["step"], h5py.Dataset):
+            steps = obj["step"][()]
+            keep = int(np.searchsorted(steps, last_step, side="right"))
+            for key in obj:
+                ds = obj[key]
+                if isinstance(ds, h5py.Dataset) and ds.maxshape and ds.maxshape[0] is None:
+                    ds.resize(min(keep, ds.shape[0]), axis=0)
+
+    f.visititems(visit)
 
 
 @dataclasses.dataclass
@@ -256,7 +348,40 @@ class Trajectory:
             g = f["observables"].get(name)
             if g is None or "value" not in g:
                 raise KeyError(f"no observable {name!r}: have {_observable_paths(f)}")
-            return g["step"][()], g["time"][()], g["value"][()]
+            n = min(g["step"].shape[0], g["time"].shape[0], g["value"].shape[0])
+            return g["step"][:n], g["time"][:n], g["value"][:n]
+
+    def restart_record(self, index: int) -> dict:
+        """The restart record of frame ``index``: 'neighbour_reference' (N + M_w, D),
+        'neighbour_capacity' (4,), 'neighbour_error', and 'wheel_state' (θ, ω) with a wheel.
+
+        Raises KeyError if the frame has none (files written without neighbour state)."""
+        n = self.n_frames
+        if not -n <= index < n:
+            raise IndexError(f"frame {index} out of range: the file holds {n} frames")
+        step = int(self.steps[index])
+        with _open(self.path) as f:
+            r = f.get("restart")
+            steps = r["step"][()] if r is not None else np.zeros(0, np.int64)
+            hit = np.flatnonzero(steps == step)
+            if not hit.size:
+                raise KeyError(f"frame {index} (step {step}) of {self.path} has no restart record "
+                               f"(frames with one: steps {steps.tolist()[:8]}"
+                               f"{' …' if steps.size > 8 else ''}); resume from one of those")
+            k = int(hit[-1])
+            return {name: r[name][k] for name in RESTART_FIELDS if name in r}
+
+    @property
+    def restart_steps(self) -> np.ndarray:
+        """Steps of the frames a run can be resumed from."""
+        with _open(self.path) as f:
+            return f["restart/step"][()] if "restart" in f else np.zeros(0, np.int64)
+
+    @property
+    def extra(self) -> dict:
+        """Run metadata such as 't_end' and 'frame_every' (``/parameters`` attr 'extra')."""
+        with _open(self.path) as f:
+            return json.loads(f["parameters"].attrs.get("extra", "{}"))
 
     def observable_names(self) -> list[str]:
         """Paths of the stored observables, e.g. ['density_error_max', …, 'wheel/torque']."""
@@ -287,12 +412,12 @@ def read_trajectory(path) -> Trajectory:
         if "h5md" not in f or "particles/fluid/position" not in f:
             raise ValueError(f"{path} is not a jaxsph H5MD trajectory (no /particles/fluid)")
         pos = f["particles/fluid/position"]
-        # Frames are written field by field; a crash can leave later fields one short.
         has_wheel = "particles/wheel/position" in f
-        values = [f[f"particles/fluid/{k}/value"] for k in FRAME_FIELDS]
+        # A frame is complete once every field has its step (written after the values).
+        groups = [f[f"particles/fluid/{k}"] for k in FRAME_FIELDS]
         if has_wheel:
-            values.append(f["particles/wheel/position/value"])
-        n = min(v.shape[0] for v in values)
+            groups.append(f["particles/wheel/position"])
+        n = min(min(g["step"].shape[0], g["time"].shape[0], g["value"].shape[0]) for g in groups)
         par = f["parameters"].attrs
         return Trajectory(
             path=path, steps=pos["step"][:n], times=pos["time"][:n],
