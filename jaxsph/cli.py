@@ -1,4 +1,14 @@
-"""Command line: ``jaxsph run dambreak|waterwheel ...``, ``jaxsph info FILE.h5``."""
+"""Command line: ``jaxsph run|info|export|surface|render|plot|blender-script``.
+
+    jaxsph run waterwheel --out runs/ww.h5          simulate, write H5MD + pictures
+    jaxsph run --resume runs/ww.h5 [--frame K]      continue a (killed) run from a frame
+    jaxsph info runs/ww.h5                          what a trajectory holds
+    jaxsph export runs/ww.h5 --format xyz --out ovito/    particles for OVITO/splashsurf/Blender
+    jaxsph surface runs/ww.h5 --out meshes/         surface meshes (pysplashsurf; 2D: contours)
+    jaxsph render runs/ww.h5 --out ww.mp4           matplotlib movie (.mp4 or .gif)
+    jaxsph plot runs/ww.h5 --out plots/             snapshots, diagnostics, wheel ω and torque
+    jaxsph blender-script meshes/ --out render.py   a script for ``blender -b -P render.py``
+"""
 from __future__ import annotations
 
 import argparse
@@ -18,7 +28,12 @@ def _parser():
     p = argparse.ArgumentParser(prog="jaxsph", description="Differentiable SPH in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scenario and write an H5MD trajectory + pictures")
-    run.add_argument("scenario", help=f"one of {', '.join(SCENARIOS)}")
+    run.add_argument("scenario", nargs="?", help=f"one of {', '.join(SCENARIOS)}")
+    run.add_argument("--resume", metavar="FILE.h5",
+                     help="continue the run stored in FILE.h5 (also a killed one) from --frame, "
+                          "in the same file unless --out is given; physics flags are not allowed")
+    run.add_argument("--frame", type=int, default=-1,
+                     help="with --resume: index of the frame to continue from (default: last)")
     run.add_argument("--dim", type=int, default=2, help="2 or 3 (default 2)")
     run.add_argument("--dx", type=float, default=None, help="particle spacing, m")
     run.add_argument("--t-end", type=float, default=None,
@@ -57,13 +72,111 @@ def _parser():
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     info = sub.add_parser("info", help="summarise a trajectory file")
     info.add_argument("file")
+
+    frames_help = "frames: 'all' (default), 'K', '-1', 'a:b[:s]' or a list '0,5,-1'"
+    ex = sub.add_parser("export", help="write frames as extended XYZ / GSD (OVITO), VTP, PLY, "
+                                       "legacy VTK (splashsurf, Blender)")
+    ex.add_argument("file")
+    ex.add_argument("--format", required=True, help="xyz, gsd, vtp, ply or vtk")
+    ex.add_argument("--out", required=True, help="output folder")
+    ex.add_argument("--frames", default=None, help=frames_help)
+    ex.add_argument("--particles", default="fluid,boundary,wheel",
+                    help="comma list of particle sets (default fluid,boundary,wheel)")
+    ex.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    su = sub.add_parser("surface", help="reconstruct the fluid surface per frame (pysplashsurf; "
+                                        "2D: marching-squares contours)")
+    su.add_argument("file")
+    su.add_argument("--out", required=True, help="output folder")
+    su.add_argument("--frames", default=None, help=frames_help)
+    su.add_argument("--format", default="obj", help="obj (default), ply (int32 faces) or vtk")
+    su.add_argument("--particle-radius", type=float, help="m (default dx/2)")
+    su.add_argument("--smoothing-length", type=float,
+                    help="3D: in multiples of the particle radius (pysplashsurf convention)")
+    su.add_argument("--cube-size", type=float,
+                    help="3D: marching-cubes cell, in multiples of the particle radius")
+    su.add_argument("--iso", type=float, help="iso-surface threshold of the colour field")
+    su.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    re = sub.add_parser("render", help="a matplotlib movie of the particles (.mp4 or .gif)")
+    re.add_argument("file")
+    re.add_argument("--out", required=True, help="movie.mp4 or movie.gif")
+    re.add_argument("--color-by", default="speed", help="speed (default), pressure or density")
+    re.add_argument("--fps", type=int, default=15)
+    re.add_argument("--frames", default=None, help=frames_help)
+    re.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    pl = sub.add_parser("plot", help="PNG pictures: snapshots, diagnostics (density error, "
+                                     "energy), wheel ω and torque, dam-break surge front")
+    pl.add_argument("file")
+    pl.add_argument("--out", required=True, help="output folder")
+    pl.add_argument("--color-by", default="speed", help="speed (default), pressure or density")
+
+    bl = sub.add_parser("blender-script", help="write a Python script that renders meshes or "
+                                               "particle files with Blender's Cycles "
+                                               "(run: blender -b -P SCRIPT)")
+    bl.add_argument("inputs", nargs="+", help="a folder, a glob or files (OBJ/PLY)")
+    bl.add_argument("--out", required=True, help="the script to write (.py)")
+    bl.add_argument("--kind", default="auto", help="auto (default), mesh or particles")
+    bl.add_argument("--render-dir", default=None, help="where the PNGs go (default: next to "
+                                                       "the script, renders/)")
+    bl.add_argument("--samples", type=int, default=32, help="Cycles samples per pixel")
+    bl.add_argument("--resolution", type=int, nargs=2, default=(960, 540), metavar=("W", "H"))
+    bl.add_argument("--particle-radius", type=float, help="m (particles: default from spacing)")
     return p
 
 
-def _run(args) -> int:
+#: ``run`` flags that go with --resume; any other flag given would be ignored, so it is an error.
+RESUME_FLAGS = ("resume", "frame", "t_end", "out", "quiet", "no_plot", "movie", "scenario",
+                "command")
+
+
+def _resume(args, parser_defaults) -> int:
+    from .restart import resume
+
+    given = sorted("--" + k.replace("_", "-") for k, v in vars(args).items()
+                   if k not in RESUME_FLAGS and v != parser_defaults.get(k))
+    if given:
+        raise ValueError(f"{', '.join(given)} cannot be changed when resuming: the run continues "
+                         f"with the settings stored in {args.resume}")
+    if args.scenario is not None:
+        raise ValueError("give a scenario or --resume FILE, not both")
+    result = resume(args.resume, frame=args.frame, t_end=args.t_end, out=args.out,
+                    progress=not args.quiet)
+    s = result.summary
+    out = args.out or args.resume
+    print(f"resumed {args.resume} from step {s['resumed_from_step']}: {s['steps_this_run']} more "
+          f"steps to t = {s['simulated_time_s']:.4g} s in {s['wall_time_s']:.1f} s wall")
+    print(f"trajectory: {out}")
+    if not args.no_plot:
+        _pictures(out, s["scenario"], args.movie, args.quiet)
+    return 0
+
+
+def _pictures(path, scenario, movie, quiet) -> None:
+    from .plotting import animate, snapshots, surge_front_plot, wheel_plot
+    from .trajectory import read_trajectory
+
+    traj = read_trajectory(path)
+    stem = Path(path).with_suffix("")
+    print(f"picture: {snapshots(traj, f'{stem}.png')}")
+    if scenario == "dambreak":
+        print(f"surge front: {surge_front_plot(traj, f'{stem}_front.png')}")
+    elif traj.has_wheel:
+        print(f"wheel: {wheel_plot(traj, f'{stem}_wheel.png')}")
+    print(f"movie: {animate(traj, movie or f'{stem}.gif', progress=not quiet)}")
+
+
+def _run(args, parser_defaults) -> int:
     from .driver import simulate
     from .scenarios import dambreak, waterwheel
 
+    if args.resume is not None:
+        return _resume(args, parser_defaults)
+    if args.frame != -1:
+        raise ValueError("--frame goes with --resume FILE.h5")
+    if args.scenario is None:
+        raise ValueError(f"give a scenario ({', '.join(SCENARIOS)}) or --resume FILE.h5")
     if args.scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {args.scenario!r}: choose one of {list(SCENARIOS)}")
     if args.solver.lower() == "basic" and (args.iterations is not None or args.tolerance is not None):
@@ -108,44 +221,134 @@ def _run(args) -> int:
               f"rad/s, turned {s['wheel_angle_final_rad']:.3g} rad")
     print(f"trajectory: {args.out}")
     if not args.no_plot:
-        from .plotting import animate, snapshots, surge_front_plot, wheel_plot
-        from .trajectory import read_trajectory
-
-        traj = read_trajectory(args.out)
-        stem = Path(args.out).with_suffix("")
-        print(f"picture: {snapshots(traj, f'{stem}.png')}")
-        if args.scenario == "dambreak":
-            print(f"surge front: {surge_front_plot(traj, f'{stem}_front.png')}")
-        else:
-            print(f"wheel: {wheel_plot(traj, f'{stem}_wheel.png')}")
-        movie = args.movie or f"{stem}.gif"
-        print(f"movie: {animate(traj, movie, progress=not args.quiet)}")
+        _pictures(args.out, args.scenario, args.movie, args.quiet)
     return 0
 
 
 def _info(args) -> int:
+    import os
+
     from .trajectory import read_trajectory
 
     t = read_trajectory(args.file)
-    print(f"{t.path}: H5MD trajectory, {t.dim}D, scenario {t.scenario.get('name', '?')}")
-    print(f"  frames: {t.n_frames}" + (f", t = {t.times[0]:.4g} … {t.times[-1]:.4g} s, "
-                                       f"steps {t.steps[0]} … {t.steps[-1]}" if t.n_frames else ""))
-    print(f"  particles: {t.n_fluid} fluid, {len(t.boundary_position)} boundary")
+    size = os.path.getsize(t.path) / 2**20
+    c, p = t.config, t.params
+    state = "complete" if t.summary else "no summary: the run was interrupted or is still going"
+    print(f"{t.path}: H5MD trajectory ({size:.1f} MiB), {t.dim}D, scenario "
+          f"{t.scenario.get('name', 'custom')}, {state}")
+    if t.n_frames:
+        print(f"  frames: {t.n_frames}, t = {t.times[0]:.4g} … {t.times[-1]:.4g} s, "
+              f"steps {t.steps[0]} … {t.steps[-1]}")
+    else:
+        print("  frames: none")
+    n_wheel = 0
+    if t.has_wheel:
+        n_wheel = len(t.frame(0)["wheel_position"])
+    print(f"  particles: {t.n_fluid} fluid, {len(t.boundary_position)} boundary"
+          + (f", {n_wheel} wheel samples" if t.has_wheel else ""))
+    print(f"  time step {c['dt']:.4g} s, dx {c['dx']:g} m, solver {c['solver']}, kernel "
+          f"{c['kernel']}, boundary pressure {c['boundary_pressure']}")
+    print(f"  params: viscosity {p['viscosity']:.4g} m²/s, stiffness {p['stiffness']:.4g} Pa, "
+          f"rest density {p['rest_density']:g}, gravity {p['gravity']}"
+          + (f", wheel inertia {p['wheel_inertia']:.4g}, friction {p['wheel_friction']:.4g}, "
+             f"load {p['wheel_load']:.4g}" if t.has_wheel else ""))
+    steps = t.restart_steps
+    print(f"  resumable from {steps.size} frames" + (f" (steps {steps[0]} … {steps[-1]})"
+                                                     if steps.size else ""))
     print(f"  observables: {', '.join(t.observable_names())}")
-    print(f"  config: {json.dumps(t.config)}")
-    print(f"  params: {json.dumps(t.params)}")
     if t.summary:
         print(f"  summary: {json.dumps(t.summary, default=float)}")
     return 0
 
 
+def _frames(spec, path):
+    from .exporters import parse_frames
+    from .trajectory import read_trajectory
+
+    return parse_frames(spec, read_trajectory(path).n_frames)
+
+
+def _export(args) -> int:
+    from .exporters import export_trajectory
+
+    particles = tuple(p.strip() for p in args.particles.split(",") if p.strip())
+    files = export_trajectory(args.file, args.format, args.out, frames=_frames(args.frames, args.file),
+                              particles=particles, progress=not args.quiet)
+    print(f"wrote {len(files)} files to {args.out}")
+    return 0
+
+
+def _surface(args) -> int:
+    from .surface import reconstruct_surfaces
+
+    options = {k: v for k, v in (("particle_radius", args.particle_radius),
+                                 ("smoothing_length", args.smoothing_length),
+                                 ("cube_size", args.cube_size),
+                                 ("iso_surface_threshold", args.iso)) if v is not None}
+    files = reconstruct_surfaces(args.file, args.out, frames=_frames(args.frames, args.file),
+                                 fmt=args.format, progress=not args.quiet, **options)
+    print(f"wrote {len(files)} surface files to {args.out}")
+    return 0
+
+
+def _render(args) -> int:
+    from .plotting import animate
+    from .trajectory import read_trajectory
+
+    traj = read_trajectory(args.file)
+    frames = None if args.frames is None else _frames(args.frames, args.file)
+    out = animate(traj, args.out, color_by=args.color_by, fps=args.fps, frames=frames,
+                  progress=not args.quiet)
+    print(f"movie: {out}")
+    return 0
+
+
+def _plot(args) -> int:
+    from .plotting import observables_plot, snapshots, surge_front_plot, wheel_plot
+    from .trajectory import read_trajectory
+
+    traj = read_trajectory(args.file)
+    out = Path(args.out)
+    stem = Path(args.file).stem
+    written = [snapshots(traj, out / f"{stem}_snapshots.png", color_by=args.color_by),
+               observables_plot(traj, out / f"{stem}_diagnostics.png")]
+    if traj.has_wheel:
+        written.append(wheel_plot(traj, out / f"{stem}_wheel.png"))
+    if traj.scenario.get("name") == "dambreak":
+        written.append(surge_front_plot(traj, out / f"{stem}_front.png"))
+    for w in written:
+        print(f"picture: {w}")
+    return 0
+
+
+def _blender(args) -> int:
+    from .blender import blender_script
+
+    inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
+    out = blender_script(inputs, args.out, kind=args.kind, render_dir=args.render_dir,
+                         resolution=tuple(args.resolution), samples=args.samples,
+                         particle_radius=args.particle_radius)
+    print(f"script: {out}\nrender with: blender -b -P {out}")
+    return 0
+
+
+COMMANDS = {"info": _info, "export": _export, "surface": _surface, "render": _render,
+            "plot": _plot, "blender-script": _blender}
+
+
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     from .errors import NeighbourOverflowError, SimulationError
 
     try:
-        return _run(args) if args.command == "run" else _info(args)
-    except (ValueError, FileNotFoundError, OSError, KeyError) as e:
+        if args.command == "run":
+            return _run(args, vars(parser.parse_args(["run"])))  # the run flags' defaults
+        return COMMANDS[args.command](args)
+    except ImportError as e:  # an optional extra (pysplashsurf, ovito, …) is missing
+        print(f"jaxsph: error: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError, OSError, KeyError, IndexError) as e:
         print(f"jaxsph: error: {e}", file=sys.stderr)
         return 2
     except (SimulationError, NeighbourOverflowError) as e:

@@ -28,22 +28,25 @@ def _save(fig, out, dpi=110):
 
 def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None = None,
                frame: dict | None = None):
-    """Scatter fluid particles of frame ``index`` coloured by 'speed' or 'pressure'; walls grey,
-    the wheel (if any) red.
+    """Scatter fluid particles of frame ``index`` coloured by 'speed' (m/s), 'pressure' (Pa)
+    or 'density' (kg/m^D); walls grey, the wheel (if any) red.
 
     3D trajectories are shown projected on the x–y plane. Pass ``frame`` (from
-    ``traj.frame(index)``) if it is already loaded.
+    ``traj.frame(index)``) if it is already loaded. ``vmax`` fixes the top of the colour
+    scale (e.g. shared between frames of a movie).
     """
-    if color_by not in ("speed", "pressure"):
-        raise ValueError(f"color_by={color_by!r}: choose 'speed' or 'pressure'")
     fr = traj.frame(index) if frame is None else frame
     x = fr["position"]
-    c = np.linalg.norm(fr["velocity"], axis=1) if color_by == "speed" else fr["pressure"]
+    c = color_values(fr, color_by)
+    vmin = 0.0
+    if color_by == "density":  # around ρ0: compression of a few per cent is what matters
+        rho0 = float(traj.params["rest_density"])
+        vmin, vmax = 0.98 * rho0, (1.03 * rho0 if vmax is None else vmax)
     b = traj.boundary_position
     dx = traj.config["dx"]
     size = max(0.5, 4000.0 / max(len(x), 1)) if traj.dim == 3 else max(0.3, 20000.0 / max(len(x), 1))
     ax.scatter(b[:, 0], b[:, 1], s=size, c="0.6", marker="s", linewidths=0)
-    sc = ax.scatter(x[:, 0], x[:, 1], s=size, c=c, cmap="viridis", vmin=0, vmax=vmax,
+    sc = ax.scatter(x[:, 0], x[:, 1], s=size, c=c, cmap="viridis", vmin=vmin, vmax=vmax,
                     linewidths=0)
     if "wheel_position" in fr:
         w = fr["wheel_position"]
@@ -55,6 +58,18 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
     ax.set_xlim(b[:, 0].min() - dx, b[:, 0].max() + dx)
     ax.set_ylim(b[:, 1].min() - dx, b[:, 1].max() + dx)
     return sc
+
+
+COLOR_BY = {"speed": "speed [m/s]", "pressure": "pressure [Pa]", "density": "density [kg/m^D]"}
+
+
+def color_values(frame: dict, color_by: str):
+    """(N,) per-particle values of a frame to colour by: one of ``COLOR_BY``."""
+    if color_by not in COLOR_BY:
+        raise ValueError(f"color_by={color_by!r}: choose one of {list(COLOR_BY)}")
+    if color_by == "speed":
+        return np.linalg.norm(frame["velocity"], axis=1)
+    return frame[color_by]
 
 
 def snapshots(traj, out, n: int = 4, color_by: str = "speed"):
@@ -72,8 +87,7 @@ def snapshots(traj, out, n: int = 4, color_by: str = "speed"):
         sc = draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax, frame=fr)
     for ax in list(axes.flat)[len(idx):]:
         ax.axis("off")
-    fig.colorbar(sc, ax=axes, label="speed [m/s]" if color_by == "speed" else "pressure [Pa]",
-                 shrink=0.8)
+    fig.colorbar(sc, ax=axes, label=COLOR_BY[color_by], shrink=0.8)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
@@ -133,11 +147,44 @@ def wheel_plot(traj, out):
     return _save(fig, out)
 
 
+def observables_plot(traj, out):
+    """Per-step diagnostics as a PNG: density error (mean and max, %), kinetic energy and
+    pressure iterations over time, plus ω(t) and the fluid's torque with a wheel."""
+    plt = _plt()
+    rows = 4 if traj.has_wheel else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(6.5, 2.0 * rows + 0.6), sharex=True)
+    _, t, mean = traj.observable("density_error_mean")
+    _, _, peak = traj.observable("density_error_max")
+    axes[0].semilogy(t, np.maximum(100 * mean, 1e-6), label="mean")
+    axes[0].semilogy(t, np.maximum(100 * peak, 1e-6), lw=0.6, label="max")
+    axes[0].set_ylabel("density error [%]")
+    axes[0].legend(fontsize=8)
+    _, _, ke = traj.observable("kinetic_energy")
+    axes[1].plot(t, ke, "C2")
+    axes[1].set_ylabel("kinetic energy [J" + ("/m]" if traj.dim == 2 else "]"))
+    if traj.has_wheel:
+        _, tw, omega = traj.observable("wheel/angular_velocity")
+        _, _, torque = traj.observable("wheel/torque")
+        axes[2].plot(tw, omega, "C0")
+        axes[2].set_ylabel("ω [rad/s]")
+        axes[3].plot(tw, torque, "k", lw=0.7)
+        axes[3].set_ylabel("torque [N·m" + ("/m]" if traj.dim == 2 else "]"))
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title(f"{traj.scenario.get('name', 'run')} {traj.dim}D: per-step diagnostics")
+    return _save(fig, out)
+
+
 def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int = 120,
-            progress: bool = False):
+            progress: bool = False, frames=None):
     """Write an animation of the stored frames: ``.gif`` (Pillow, always available) or
     ``.mp4`` (needs ffmpeg: ``pip install imageio-ffmpeg`` or one on PATH). Returns the path.
+
+    ``frames``: frame indices to show (default: up to ``max_frames`` spread over the run).
     """
+    if color_by not in COLOR_BY:
+        raise ValueError(f"color_by={color_by!r}: choose one of {list(COLOR_BY)}")
     import matplotlib.animation as animation
     from tqdm.auto import tqdm
 
@@ -159,12 +206,19 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
                              "(or jaxsph[movie]), or write a .gif instead")
         writer = animation.FFMpegWriter(fps=fps, codec="libx264",
                                         extra_args=["-pix_fmt", "yuv420p"])
-    idx = np.unique(np.linspace(0, traj.n_frames - 1, min(max_frames, traj.n_frames)).round()
-                    .astype(int))
+    if traj.n_frames == 0:
+        raise ValueError(f"{traj.path} holds no frames to animate")
+    if frames is None:
+        idx = np.unique(np.linspace(0, traj.n_frames - 1, min(max_frames, traj.n_frames))
+                        .round().astype(int))
+    else:
+        idx = np.asarray(list(frames), int)
     b = traj.boundary_position
     aspect = (np.ptp(b[:, 1]) + 1e-9) / (np.ptp(b[:, 0]) + 1e-9)
     fig, ax = plt.subplots(figsize=(7, max(2.5, 7 * aspect + 0.8)))
     vmax = None
+    if color_by == "pressure":
+        vmax = float(np.max(traj.frame(int(idx[len(idx) // 2]))["pressure"])) or 1.0
     if color_by == "speed":
         last = traj.frame(int(idx[len(idx) // 2]))
         vmax = float(np.linalg.norm(last["velocity"], axis=1).max()) or 1.0
