@@ -204,8 +204,9 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         if not animation.FFMpegWriter.isAvailable():
             raise ValueError("writing .mp4 needs ffmpeg: pip install imageio-ffmpeg "
                              "(or jaxsph[movie]), or write a .gif instead")
-        writer = animation.FFMpegWriter(fps=fps, codec="libx264",
-                                        extra_args=["-pix_fmt", "yuv420p"])
+        # H.264 in yuv420p needs even pixel sizes; the figure's follow the tank's aspect.
+        writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=[
+            "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
     if traj.n_frames == 0:
         raise ValueError(f"{traj.path} holds no frames to animate")
     if frames is None:
