@@ -1,14 +1,19 @@
-"""Throughput of the dam break and the waterwheel: compile time, ms/step, particle-steps/s,
-neighbour share.
+"""Throughput of the dam break and the waterwheel, one table: compile time, ms/step, steps
+per simulated second, wall seconds per simulated second, particle-steps/s, neighbour share,
+distance to a measured roofline, peak RSS, density error.
 
-    python experiments/benchmark.py                # the five default cases, float32
-    python experiments/benchmark.py --cases 2d-5k wheel-2d --repeats 5 --steps 100
+    python experiments/benchmark.py                # all cases, float32
+    python experiments/benchmark.py --cases jaxsph-db sph-3d --repeats 5 --steps 50
 
 Each case: build, compile one chunk (timed), advance ``--warmup`` steps so the flow is
 moving (neighbour rebuilds happen; the waterwheel: 600 steps, until the surge drives the
 wheel), then time ``--repeats`` chunks of ``--steps`` steps and
-report medians. The neighbour share is 1 − (wall time of the same chunk with the neighbour update
-switched off) / (wall time with it), measured back to back.
+report medians. The neighbour share is 1 − (wall time of the same chunk with the neighbour
+update switched off) / (wall time with it), measured back to back, plus the per-step pruning
+of the rows to pairs within H. The roofline is (passes per step) × (one fused density pass
+over the same rows, timed alone) + pruning + amortised rebuilds: what the step would cost if
+every pass were as cheap as the cheapest one. For jaxsph-db and sph-3d the table also gives
+the peers' wall time per simulated second measured on this machine kind (issue 6).
 """
 from __future__ import annotations
 
@@ -29,16 +34,23 @@ from jaxsph.rigid import moving_positions
 from jaxsph.rollout import _scan_fn
 from jaxsph.step import make_step
 
-# name → (builder, dim, particles per column width a, warm-up steps or None for --warmup);
-# fluid count = 2·n² (2D) or 2·n³ (3D)
+# name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
 CASES = {
-    "2d-5k": ("dambreak", 2, 50, None),      # dx = 0.02 m, 5 000 fluid
-    "2d-50k": ("dambreak", 2, 158, None),    # 49 928 fluid
-    "3d-7k": ("dambreak", 3, 15, None),      # 6 750 fluid
-    "3d-50k": ("dambreak", 3, 29, None),     # 48 778 fluid
+    "2d-5k": dict(builder="dambreak", dim=2, dx=0.02),               # 5 000 fluid, a = 1 m
+    # JAX-SPH's own 2D dam break: block 2 × 1 (H = 1) in a 5.366 × 2 tank, dx = 0.02, g = 1
+    "jaxsph-db": dict(builder="dambreak", dim=2, dx=0.02, width=2.0, height=1.0,
+                      tank_length=5.366, tank_height=2.0, gravity=1.0),
+    "2d-50k": dict(builder="dambreak", dim=2, dx=1 / 158),           # 49 928 fluid
+    "3d-7k": dict(builder="dambreak", dim=3, dx=1 / 15),             # 6 750 fluid
+    # SPlisHSPlasH's DamBreakModel size: a 19³ = 6 859 particle block, dx = 0.05 m
+    "sph-3d": dict(builder="dambreak", dim=3, dx=0.05, width=0.95, height=0.95, depth=0.95,
+                   tank_length=4.0, tank_height=1.5),
+    "3d-50k": dict(builder="dambreak", dim=3, dx=1 / 29),            # 48 778 fluid
     # the default waterwheel (README main job); warmed up until the surge drives the wheel
-    "wheel-2d": ("waterwheel", 2, 50, 600),
+    "wheel-2d": dict(builder="waterwheel", dim=2, dx=0.02, warmup=600),
 }
+#: Peers' numbers on this machine kind (issue 6): wall seconds per simulated second.
+PEERS = {"jaxsph-db": ("JAX-SPH", 123.0), "sph-3d": ("SPlisHSPlasH PCISPH", 4.1)}
 
 
 def timed(fn, *args, repeats=5):
@@ -65,21 +77,42 @@ def _chunk_without_neighbour_update(case, steps):
     return run
 
 
-def bench(name, steps, repeats, warmup, skin=None):
-    builder, dim, n, case_warmup = CASES[name]
-    warmup = warmup if case_warmup is None else case_warmup
-    case = getattr(jaxsph, builder)(dim=dim, dx=1.0 / n, dtype=jnp.float32,
-                                    skin=None if skin is None else skin / n)
+def roofline_pass(case, nbrs, state, repeats):
+    """Seconds of one fused gather-and-reduce pass over this step's rows: gather a vector per
+    neighbour and contract it with a precomputed (N, K, D) weight, Σ_j g_ij · v_j — what each
+    pressure iteration does twice (predicted density, pressure acceleration), with nothing
+    else. The yardstick for the step's ~3 + 2·iterations passes."""
+    nsys, cfg = case.neighbour_system, case.config
+    rows, _ = jax.jit(lambda nb, xf, xb, xw: nsys.within_support(nb, xf, xb, x_moving=xw))(
+        nbrs, state.fluid.x, state.boundary.x, moving_positions(state))
+    n_all = nsys.n_total + 1
+    v = jnp.ones((n_all, cfg.dim), state.fluid.x.dtype)
+    g = jnp.ones(rows.shape + (cfg.dim,), state.fluid.x.dtype)
+
+    @jax.jit
+    def gather_reduce(v, g, rows):
+        return jnp.einsum("nkd,nkd->n", g, v[rows])
+
+    t, _ = timed(gather_reduce, v, g, rows, repeats=repeats)
+    return t, rows.shape[1]
+
+
+def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
+    spec = dict(CASES[name])
+    builder = spec.pop("builder")
+    warmup = spec.pop("warmup", warmup)
+    case = getattr(jaxsph, builder)(dtype=jnp.float32, neighbour_backend=backend, **spec,
+                                    **({} if skin is None else {"skin": skin * spec["dx"]}))
     params, nsys = case.params, case.neighbour_system
     fn = _scan_fn(case.config, nsys, steps, False)
     t0 = time.perf_counter()
     compiled = fn.lower(case.state, case.neighbours, params).compile()
     compile_s = time.perf_counter() - t0
-    capacity = case.neighbours.max_occupancy
+    shapes = (case.neighbours.capacity, case.neighbours.support_capacity)
     # warm up into a moving flow (eager rollout re-allocates the list if it overflows)
     state, _ = jaxsph.rollout(case, params, n_steps=warmup, state=case.state, checkpoint=False)
-    if case.neighbours.max_occupancy != capacity:  # the list grew: shapes changed
-        compiled = fn.lower(state, case.neighbours, params).compile()
+    if (case.neighbours.capacity, case.neighbours.support_capacity) != shapes:
+        compiled = fn.lower(state, case.neighbours, params).compile()  # the list grew
     nbrs = case.neighbours
     walls = []
     for _ in range(repeats):
@@ -93,24 +126,43 @@ def bench(name, steps, repeats, warmup, skin=None):
 
     no_update = jax.jit(_chunk_without_neighbour_update(case, steps))
     wall_frozen, _ = timed(no_update, state, nbrs, params, repeats=repeats)
-    nb_share = max(0.0, 1.0 - wall_frozen / wall)
     update = jax.jit(lambda xf, xb, xw, nb: nsys.update(nb, xf, xb, x_moving=xw))
     far = dataclasses.replace(nbrs, fluid=dataclasses.replace(
         nbrs.fluid, reference_position=nbrs.fluid.reference_position + 1e3))
     t_rebuild, _ = timed(update, state.fluid.x, state.boundary.x, moving_positions(state), far,
                          repeats=repeats)
-    return {
-        "case": name, "skin_dx": case.config.skin / case.config.dx, "dim": dim, "fluid": case.n_fluid,
-        "boundary": case.n_boundary + nsys.n_moving, "wheel_samples": nsys.n_moving,
-        "dx_m": case.config.dx, "dt_s": case.config.dt, "iterations": case.config.solver.iterations,
-        "steps": steps, "compile_s": compile_s, "ms_per_step": 1e3 * wall / steps,
+    prune = jax.jit(lambda nb, xf, xb, xw: nsys.within_support(nb, xf, xb, x_moving=xw)[0])
+    t_prune, _ = timed(prune, nbrs, state.fluid.x, state.boundary.x, moving_positions(state),
+                       repeats=repeats)
+    # neighbour work = list updates and rebuilds (the step minus the same step with the
+    # update switched off) + the per-step pruning to pairs within H
+    nb_share = max(0.0, 1.0 - wall_frozen / wall) + t_prune * steps / wall
+    t_pass, k_h = roofline_pass(case, nbrs, state, repeats)
+    iterations = case.config.solver.iterations if hasattr(case.config.solver, "iterations") else 1
+    passes = 3 + 2 * iterations  # pairs + density + viscosity, then 2 per pressure iteration
+    roofline_ms = 1e3 * (passes * t_pass + t_prune + rebuilds / steps * t_rebuild)
+    ms = 1e3 * wall / steps
+    steps_per_s = 1.0 / case.config.dt
+    row = {
+        "case": name, "backend": case.config.neighbour_backend, "skin_dx": case.config.skin / case.config.dx, "dim": case.config.dim,
+        "fluid": case.n_fluid, "boundary": case.n_boundary + nsys.n_moving,
+        "wheel_samples": nsys.n_moving, "dx_m": case.config.dx, "dt_s": case.config.dt,
+        "iterations": iterations, "steps": steps, "compile_s": compile_s, "ms_per_step": ms,
+        "steps_per_sim_s": steps_per_s, "wall_per_sim_s": ms * steps_per_s / 1e3,
         "particle_steps_per_s": case.n_fluid * steps / wall,
         "rebuilds_per_100_steps": 100 * rebuilds / steps, "rebuild_ms": 1e3 * t_rebuild,
-        "neighbour_share": nb_share,
+        "prune_ms": 1e3 * t_prune, "neighbour_share": nb_share,
+        "pass_ms": 1e3 * t_pass, "passes": passes, "roofline_ms_per_step": roofline_ms,
+        "x_roofline": ms / roofline_ms,
         "density_error_mean": float(np.mean(np.asarray(obs.density_error_mean))),
-        "neighbours_per_particle": int(nbrs.max_occupancy),
+        "list_capacity": int(nbrs.capacity), "support_capacity": int(k_h),
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
     }
+    if name in PEERS:
+        peer, peer_wall = PEERS[name]
+        row.update(peer=peer, peer_wall_per_sim_s=peer_wall,
+                   speedup_vs_peer=peer_wall / row["wall_per_sim_s"])
+    return row
 
 
 def main():
@@ -120,21 +172,26 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=150)
     ap.add_argument("--skin", type=float, default=None, help="neighbour skin in units of dx")
+    ap.add_argument("--backend", default="auto", help="neighbour backend: auto, kdtree, jax-md")
     ap.add_argument("--out", default="experiments/out/benchmark.json")
     args = ap.parse_args()
     rows = []
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}, float32, "
-          f"medians of {args.repeats} × {args.steps} steps")
-    head = (f"{'case':8} {'fluid':>7} {'bound':>7} {'compile s':>9} {'ms/step':>8} "
-            f"{'p-steps/s':>10} {'rebuild/100':>11} {'nbr share':>9} {'rho err':>8}")
+          f"medians of {args.repeats} × {args.steps} steps, neighbour backend {args.backend}, "
+          f"skin {args.skin or 0.5}·dx")
+    head = (f"{'case':9} {'fluid':>6} {'bound':>6} {'comp s':>6} {'ms/step':>7} {'step/s':>6} "
+            f"{'wall/s':>7} {'p-step/s':>8} {'nbr':>4} {'×roof':>5} {'RSS GB':>6} {'ρ err':>6}")
     print(head)
     for name in args.cases:
-        r = bench(name, args.steps, args.repeats, args.warmup, args.skin)
+        r = bench(name, args.steps, args.repeats, args.warmup, args.skin, args.backend)
         rows.append(r)
-        print(f"{r['case']:8} {r['fluid']:7d} {r['boundary']:7d} {r['compile_s']:9.1f} "
-              f"{r['ms_per_step']:8.1f} {r['particle_steps_per_s']:10.3g} "
-              f"{r['rebuilds_per_100_steps']:11.0f} {r['neighbour_share']:9.0%} "
-              f"{r['density_error_mean']:8.2%}", flush=True)
+        peer = (f"  ({r['peer']}: {r['peer_wall_per_sim_s']:g} s → {r['speedup_vs_peer']:.2f}×)"
+                if "peer" in r else "")
+        print(f"{r['case']:9} {r['fluid']:6d} {r['boundary']:6d} {r['compile_s']:6.1f} "
+              f"{r['ms_per_step']:7.1f} {r['steps_per_sim_s']:6.0f} {r['wall_per_sim_s']:7.2f} "
+              f"{r['particle_steps_per_s']:8.3g} {r['neighbour_share']:4.0%} "
+              f"{r['x_roofline']:5.2f} {r['peak_rss_gb']:6.2f} {r['density_error_mean']:6.2%}"
+              + peer, flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=2))
     print(f"wrote {args.out}")

@@ -42,6 +42,10 @@ class Config:
             The same rule applies to the walls and the wheel.
         wheel_motion: 'free' (the fluid's torque turns the wheel) or 'prescribed' (ω stays
             at its initial value, e.g. 0 for a wheel held fixed; the torque is still reported).
+        neighbour_backend: builder of the fluid neighbour rows: 'kdtree' (scipy's cKDTree
+            on the host, called from jit: fastest on CPUs), 'jax-md' (jax-md's cell list,
+            on the device: for GPUs), or 'auto' (resolved at construction: 'kdtree' when
+            JAX runs on the CPU).
     """
 
     dim: int
@@ -55,6 +59,7 @@ class Config:
     capacity_multiplier: float = 1.25
     boundary_pressure: str = "akinci"
     wheel_motion: str = "free"
+    neighbour_backend: str = "auto"
 
     def __post_init__(self):
         if self.dim not in (2, 3):
@@ -81,6 +86,8 @@ class Config:
                              f"{sorted(BOUNDARY_PRESSURE)}")
         if self.wheel_motion not in WHEEL_MOTIONS:
             raise ValueError(f"wheel_motion={self.wheel_motion!r}: choose one of {list(WHEEL_MOTIONS)}")
+        from .neighbours import resolve_backend  # (neighbours imports nothing from here)
+        set_("neighbour_backend", resolve_backend(self.neighbour_backend))
         if not self.capacity_multiplier >= 1.0:
             raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be >= 1")
 
@@ -103,6 +110,7 @@ class Config:
             "capacity_multiplier": self.capacity_multiplier,
             "boundary_pressure": self.boundary_pressure,
             "wheel_motion": self.wheel_motion,
+            "neighbour_backend": self.neighbour_backend,
         }
 
     @classmethod

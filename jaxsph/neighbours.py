@@ -25,6 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 from jax_md import partition, space
+from jax_md.partition import PartitionError
+from jax_md.partition import PartitionErrorCode as PEC
 from scipy.spatial import cKDTree
 
 from ._pytree import pytree_dataclass, static_field
@@ -42,7 +44,11 @@ class Neighbours:
             order [fluid (N) | moving samples (M_w) | walls (M)], padding = N + M_w + M. The SPH sums run over these
             rows, so a particle with few wall neighbours carries no K_b padding.
         boundary_overflow, merged_overflow: True once a row needed more than its capacity.
-        boundary_capacity: K_b (static); capacity: K (static).
+        support_overflow: True once a particle had more than ``support_capacity``
+            neighbours closer than H (the rows ``NeighbourSystem.within_support`` makes
+            each step for the SPH sums).
+        boundary_capacity: K_b (static); capacity: K (static); support_capacity: K_H
+            (static), the row length of the per-step pruned rows.
     """
 
     fluid: object
@@ -50,12 +56,15 @@ class Neighbours:
     merged: jax.Array
     boundary_overflow: jax.Array
     merged_overflow: jax.Array
+    support_overflow: jax.Array
     boundary_capacity: int = static_field()
     capacity: int = static_field()
+    support_capacity: int = static_field()
 
     @property
     def did_buffer_overflow(self):
-        return self.fluid.did_buffer_overflow | self.boundary_overflow | self.merged_overflow
+        return (self.fluid.did_buffer_overflow | self.boundary_overflow | self.merged_overflow
+                | self.support_overflow)
 
     @property
     def reference_position(self):
@@ -65,6 +74,66 @@ class Neighbours:
     def max_occupancy(self) -> int:
         """Neighbour slots per fluid particle in the merged rows (K)."""
         return int(self.capacity)
+
+
+#: Backends for the fluid (+ moving samples) list: 'kdtree' builds rows on the host with
+#: scipy's cKDTree (a callback from jit; fast on CPU), 'jax-md' with jax-md's cell list
+#: (all on the device: the choice on GPUs). 'auto' picks by the default JAX backend.
+NEIGHBOUR_BACKENDS = ("auto", "kdtree", "jax-md")
+
+
+def resolve_backend(name: str) -> str:
+    if name not in NEIGHBOUR_BACKENDS:
+        raise ValueError(f"neighbour_backend={name!r}: choose one of {list(NEIGHBOUR_BACKENDS)}")
+    if name == "auto":
+        return "kdtree" if jax.default_backend() == "cpu" else "jax-md"
+    return name
+
+
+def _pack(i, j, n_rows: int, capacity: int, fill: int):
+    """Host: pairs (i, j) → (n_rows, capacity) int32 rows, neighbours ascending, padding
+    ``fill``; and the largest row count (> capacity means overflow)."""
+    # One int64 key per pair, sorted by value (far faster than a lexsort or an argsort).
+    span = int(max(j.max(initial=0), fill)) + 1
+    key = np.sort(i.astype(np.int64) * span + j)
+    i, j = key // span, key % span
+    counts = np.bincount(i, minlength=n_rows)
+    slot = np.arange(len(i)) - np.repeat(np.cumsum(counts) - counts, counts)
+    rows = np.full((n_rows, capacity), fill, np.int32)
+    keep = slot < capacity
+    rows[i[keep], slot[keep]] = j[keep]
+    return rows, int(counts.max(initial=0))
+
+
+@pytree_dataclass
+class TreeList:
+    """The fluid list of the 'kdtree' backend, with the parts of jax-md's ``NeighborList``
+    interface the rest of jaxsph uses (``reference_position``, ``error``, ``max_occupancy``,
+    ``did_buffer_overflow``; ``idx`` is empty: the merged rows hold the pairs). ``NeighbourSystem`` builds it, with the
+    wall and merged rows, in one host call to scipy's cKDTree: on a CPU a tenth of the
+    time of jax-md's cell-list rebuild and the jitted wall-row compaction, whose dense
+    candidate rows and scatters dominate a 3D step. On an accelerator the host round trip
+    makes 'jax-md' the better choice.
+    """
+
+    idx: jax.Array
+    reference_position: jax.Array
+    error: object
+    max_occupancy: int = static_field()
+    cell_list_capacity: object = static_field(default=None)
+
+    @property
+    def did_buffer_overflow(self):
+        return self.error.code & jnp.uint8(PEC.NEIGHBOR_LIST_OVERFLOW)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class TreeListFns:
+    """Settings of the 'kdtree' backend (in place of jax-md's ``NeighborListFns``)."""
+
+    cutoff: float
+    skin: float
+    capacity_multiplier: float
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -81,6 +150,7 @@ class NeighbourSystem:
         cells: (D,) number of lookup cells per axis.
         table: (n_cells, C) boundary candidates per cell, padded with n_boundary.
         reach: H + skin, m: boundary samples kept within this distance.
+        cutoff: H, m: the per-step rows keep pairs closer than this.
     """
 
     fns: object
@@ -93,6 +163,53 @@ class NeighbourSystem:
     table: np.ndarray
     reach: float
     n_moving: int = 0
+    cutoff: float = 0.0
+    cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def on_host(self) -> bool:
+        """True for the 'kdtree' backend: rebuilds run on the host (cKDTree)."""
+        return isinstance(self.fns, TreeListFns)
+
+    def _host_rows(self, xl, xb, kf: int, kb: int, k: int):
+        """Host rebuild of every part (search-box coordinates): listed (N + M_w, D) and
+        wall (M, D) positions → wall rows (N, kb), merged rows (N, k) and the largest
+        counts (3,) int32 of listed neighbours (against ``kf``), wall rows and merged rows.
+
+        Only the merged rows feed the physics; the listed particles' own rows (jax-md's
+        ``idx``) are not built here, just counted."""
+        xl = np.asarray(xl, np.float64)
+        n_l, n, m = len(xl), self.n_fluid, self.n_boundary
+        pairs = cKDTree(xl).query_pairs(self.reach, output_type="ndarray")
+        i = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        j = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        cf = int(np.bincount(i, minlength=n_l).max(initial=0))
+        bi = bj = np.zeros(0, np.int64)
+        if m:
+            key = ("walls", hash(np.asarray(xb).tobytes()))
+            if key not in self.cache:  # the walls never move: one tree per run
+                self.cache.clear()
+                self.cache[key] = cKDTree(np.asarray(xb, np.float64))
+            sd = cKDTree(xl[:n]).sparse_distance_matrix(self.cache[key], self.reach,
+                                                        output_type="ndarray")
+            bi, bj = sd["i"].astype(np.int64), sd["j"].astype(np.int64)
+        rows, cb = _pack(bi, bj, n, kb, m)
+        fluid_rows = i < n  # rows of moving samples are not needed
+        merged, cm = _pack(np.concatenate([i[fluid_rows], bi]),
+                           np.concatenate([j[fluid_rows], bj + n_l]), n, k, self.n_total)
+        return rows, merged, np.array([cf, cb, cm], np.int32)
+
+    def _host_neighbours(self, xl, xb, kf, kb, k, error=None, support_capacity=1):
+        """``Neighbours`` from one host rebuild (outside jit)."""
+        rows, merged, counts = self._host_rows(xl, xb, kf, kb, k)
+        code = (PEC.NEIGHBOR_LIST_OVERFLOW if counts[0] > kf else 0) if error is None else error
+        fl = TreeList(idx=jnp.zeros((len(xl), 0), jnp.int32), reference_position=jnp.asarray(xl),
+                      error=PartitionError(jnp.asarray(code, jnp.uint8)), max_occupancy=kf)
+        return Neighbours(fluid=fl, boundary=jnp.asarray(rows), merged=jnp.asarray(merged),
+                          boundary_overflow=jnp.asarray(bool(counts[1] > kb)),
+                          merged_overflow=jnp.asarray(bool(counts[2] > k)),
+                          support_overflow=jnp.asarray(False), boundary_capacity=kb,
+                          capacity=k, support_capacity=support_capacity), counts
 
     @property
     def n_total(self) -> int:
@@ -139,12 +256,16 @@ class NeighbourSystem:
         return _compact(j, j < total, capacity, total)
 
     def allocate(self, x_fluid, x_boundary, min_fluid: int = 0, min_boundary: int = 0,
-                 min_merged: int = 0, multiplier: float = 1.5, x_moving=None) -> Neighbours:
+                 min_merged: int = 0, multiplier: float = 1.5, x_moving=None,
+                 min_support: int = 0) -> Neighbours:
         """Allocate for fluid (N, D), walls (M, D) and moving samples (M_w, D) positions,
         with at least the given row capacities."""
         xf = self.shift(jnp.asarray(x_fluid))
         xb = self.shift(jnp.asarray(x_boundary, xf.dtype))
         xl = self._listed(x_fluid, x_moving)
+        if self.on_host:
+            return self._allocate_host(xl, xb, x_fluid, x_moving, x_boundary, min_fluid,
+                                       min_boundary, min_merged, multiplier, min_support)
         fl = self.fns.allocate(xl)
         if fl.max_occupancy < min_fluid:
             fl = self.fns.allocate(xl, extra_capacity=min_fluid - fl.max_occupancy)
@@ -160,11 +281,63 @@ class NeighbourSystem:
         k = max(int(math.ceil(int(total.max()) * multiplier)) + 2, min_merged, 1)
         k = min(k, fl.max_occupancy + capacity)
         merged, m_overflow = self._merge(fl.idx, rows, k)
+        # Pairs within H now: the per-step rows get the same headroom.
+        x_all = self._all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
+        within = np.asarray(self._support_mask(merged, jnp.asarray(x_fluid), x_all))
+        k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2, min_support, 1)
+        k_h = min(k_h, k)
         return Neighbours(fluid=fl, boundary=rows, merged=merged, boundary_overflow=overflow,
-                          merged_overflow=m_overflow, boundary_capacity=capacity, capacity=k)
+                          merged_overflow=m_overflow, support_overflow=jnp.asarray(False),
+                          boundary_capacity=capacity, capacity=k, support_capacity=k_h)
+
+    def _allocate_host(self, xl, xb, x_fluid, x_moving, x_boundary, min_fluid, min_boundary,
+                       min_merged, multiplier, min_support) -> Neighbours:
+        n_l = self.n_fluid + self.n_moving
+        *_, counts = self._host_rows(xl, xb, 1, 1, 1)  # exact counts first, then headroom
+        kf = min(max(int(counts[0] * self.fns.capacity_multiplier), min_fluid, 1), max(n_l - 1, 1))
+        kb = min(max(int(math.ceil(counts[1] * multiplier)) + 2, min_boundary, 1),
+                 max(self.n_boundary, 1))
+        k = min(max(int(math.ceil(counts[2] * multiplier)) + 2, min_merged, 1), kf + kb)
+        nbrs, _ = self._host_neighbours(xl, xb, kf, kb, k)
+        x_all = self._all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
+        within = np.asarray(self._support_mask(nbrs.merged, jnp.asarray(x_fluid), x_all))
+        k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2, min_support, 1)
+        return dataclasses.replace(nbrs, support_capacity=min(k_h, k))
+
+    def _all_positions(self, x_fluid, x_moving, x_boundary):
+        """(N + M_w + M + 1, D) positions in list order, with a far-away dummy last."""
+        parts = [x_fluid]
+        if self.n_moving:
+            parts.append(jnp.asarray(x_moving, x_fluid.dtype))
+        parts += [jnp.asarray(x_boundary, x_fluid.dtype),
+                  jnp.full((1, x_fluid.shape[1]), 1e30, x_fluid.dtype)]
+        return jnp.concatenate(parts)
+
+    def _support_mask(self, rows, x_fluid, x_all):
+        d2 = jnp.sum((x_fluid[:, None, :] - x_all[rows]) ** 2, -1)
+        return (rows < self.n_total) & (d2 < self.cutoff**2)
+
+    def within_support(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None):
+        """The merged rows pruned to the pairs closer than H at these positions.
+
+        The merged rows hold every pair within H + skin, so that they stay valid until a
+        particle moved skin/2; the SPH sums (about 2 + 2·iterations passes per step) only
+        need the pairs within H. Compacting once per step lets the skin be large (rare
+        rebuilds) without every pass paying for the skin's extra pairs.
+
+        Returns:
+            (rows (N, K_H) indices in list order, padding N + M_w + M; ``nbrs`` with its
+            support overflow flag updated).
+        """
+        x_all = self._all_positions(x_fluid, x_moving, x_boundary)
+        keep = self._support_mask(nbrs.merged, x_fluid, x_all)
+        rows, overflow = _compact(nbrs.merged, keep, nbrs.support_capacity, self.n_total)
+        return rows, dataclasses.replace(nbrs, support_overflow=nbrs.support_overflow | overflow)
 
     def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
         """Inside jit: rebuild both parts once a listed particle moved more than skin/2."""
+        if self.on_host:
+            return self._update_host(nbrs, x_fluid, x_boundary, x_moving)
         xf = self.shift(x_fluid)
         fl = nbrs.fluid.update(self._listed(x_fluid, x_moving))
         rebuilt = jnp.any(fl.reference_position != nbrs.fluid.reference_position)
@@ -182,7 +355,9 @@ class NeighbourSystem:
         return Neighbours(fluid=fl, boundary=rows, merged=merged,
                           boundary_overflow=nbrs.boundary_overflow | overflow,
                           merged_overflow=nbrs.merged_overflow | m_overflow,
-                          boundary_capacity=nbrs.boundary_capacity, capacity=nbrs.capacity)
+                          support_overflow=nbrs.support_overflow,
+                          boundary_capacity=nbrs.boundary_capacity, capacity=nbrs.capacity,
+                          support_capacity=nbrs.support_capacity)
 
     def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
         """Re-create the neighbour state a run held, from its ``restart_record(nbrs)``.
@@ -194,18 +369,21 @@ class NeighbourSystem:
         Args:
             reference: (N + M_w, D) listed positions at the last rebuild, search-box
                 coordinates (as stored).
-            capacity: (4,) ints: jax-md rows, jax-md cell list (-1: none), wall rows, merged.
+            capacity: (5,) ints: jax-md rows, jax-md cell list (-1: none), wall rows, merged
+                rows, per-step rows within H.
             error: jax-md error code at that time (0 unless something overflowed).
             x_boundary: (M, D) static wall samples, m (world coordinates).
         """
-        from jax_md.partition import PartitionError
-
         ref = jnp.asarray(reference)
         n_listed = self.n_fluid + self.n_moving
         if ref.shape != (n_listed, len(self.box)):
             raise ValueError(f"neighbour reference has shape {tuple(ref.shape)}, expected "
                              f"({n_listed}, {len(self.box)}): the record belongs to another run")
-        kf, cell, kb, k = (int(c) for c in np.asarray(capacity))
+        kf, cell, kb, k, k_h = (int(c) for c in np.asarray(capacity))
+        if self.on_host:
+            nbrs, _ = self._host_neighbours(ref, self.shift(jnp.asarray(x_boundary, ref.dtype)),
+                                            kf, kb, k, error=int(error), support_capacity=k_h)
+            return nbrs
         fl = self.fns.allocate(ref)  # for the cell-list machinery; its rows are replaced
         # A reference at infinity forces the rebuild at ``ref`` with the stored capacities.
         fl = dataclasses.replace(fl, max_occupancy=kf, cell_list_capacity=None if cell < 0 else cell,
@@ -217,7 +395,33 @@ class NeighbourSystem:
         rows, overflow = self._boundary_rows(xf, self.shift(jnp.asarray(x_boundary, ref.dtype)), kb)
         merged, m_overflow = self._merge(fl.idx, rows, k)
         return Neighbours(fluid=fl, boundary=rows, merged=merged, boundary_overflow=overflow,
-                          merged_overflow=m_overflow, boundary_capacity=kb, capacity=k)
+                          merged_overflow=m_overflow, support_overflow=jnp.asarray(False),
+                          boundary_capacity=kb, capacity=k, support_capacity=k_h)
+
+    def _update_host(self, nbrs, x_fluid, x_boundary, x_moving):
+        fl = nbrs.fluid
+        xl = self._listed(x_fluid, x_moving)
+        moved = jnp.sum((xl - fl.reference_position) ** 2, -1)
+        kf, kb, k = fl.max_occupancy, nbrs.boundary_capacity, nbrs.capacity
+
+        def rebuild(args):
+            xl, xb = args
+            i32 = jnp.int32
+            shapes = (jax.ShapeDtypeStruct(nbrs.boundary.shape, i32),
+                      jax.ShapeDtypeStruct(nbrs.merged.shape, i32),
+                      jax.ShapeDtypeStruct((3,), i32))
+            rows, merged, counts = jax.pure_callback(
+                lambda a, b: self._host_rows(a, b, kf, kb, k), shapes, xl, xb,
+                vmap_method="sequential")
+            error = fl.error.update(PEC.NEIGHBOR_LIST_OVERFLOW, counts[0] > kf)
+            return dataclasses.replace(
+                nbrs, fluid=dataclasses.replace(fl, reference_position=xl, error=error),
+                boundary=rows, merged=merged,
+                boundary_overflow=nbrs.boundary_overflow | (counts[1] > kb),
+                merged_overflow=nbrs.merged_overflow | (counts[2] > k))
+
+        return lax.cond(jnp.any(moved > (0.5 * self.fns.skin) ** 2), rebuild, lambda _: nbrs,
+                        (xl, self.shift(x_boundary)))
 
     def grow(self, nbrs: Neighbours, x_fluid, x_boundary, overflowed: Neighbours | None = None,
              factor: float = 1.5, x_moving=None) -> Neighbours:
@@ -240,6 +444,7 @@ class NeighbourSystem:
                              min_fluid=grow(kf, f.fluid.did_buffer_overflow),
                              min_boundary=grow(kb, f.boundary_overflow),
                              min_merged=grow(int(nbrs.capacity), f.merged_overflow),
+                             min_support=grow(int(nbrs.support_capacity), f.support_overflow),
                              x_moving=x_moving)
 
 
@@ -248,13 +453,13 @@ def restart_record(nbrs: Neighbours) -> dict:
 
     ``reference`` (N + M_w, D): the listed positions (search-box coordinates) at the last
     rebuild; ``capacity`` (4,): rows of the jax-md list, its cell list (-1: none), the wall
-    rows and the merged rows; ``error``: jax-md's error code.
+    rows, the merged rows and the per-step rows within H; ``error``: jax-md's error code.
     """
     fl = nbrs.fluid
     cell = -1 if fl.cell_list_capacity is None else int(fl.cell_list_capacity)
     return {"reference": np.asarray(fl.reference_position),
             "capacity": np.array([int(fl.max_occupancy), cell, int(nbrs.boundary_capacity),
-                                  int(nbrs.capacity)], np.int64),
+                                  int(nbrs.capacity), int(nbrs.support_capacity)], np.int64),
             "error": np.uint8(np.asarray(fl.error.code))}
 
 
@@ -270,7 +475,8 @@ def _compact(values, keep, capacity, fill):
 
 def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
                           capacity_multiplier: float, margin: float | None = None,
-                          x_moving=None, origin=None, box=None) -> NeighbourSystem:
+                          x_moving=None, origin=None, box=None,
+                          backend: str = "auto") -> NeighbourSystem:
     """Create the neighbour machinery for fluid (N, D), static wall (M, D) and moving
     boundary (M_w, D) positions.
 
@@ -284,6 +490,8 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         margin: empty space added around all particles, m (default 2·(H + skin)).
         origin, box: (D,) lower corner and edges of the search box, m, to re-create a
             stored run's box exactly (default: from the particles and ``margin``).
+        backend: one of ``NEIGHBOUR_BACKENDS`` for the fluid list ('auto': cKDTree on
+            CPUs, jax-md elsewhere).
     """
     x_fluid = np.asarray(x_fluid, float)
     x_boundary = np.asarray(x_boundary, float).reshape(-1, x_fluid.shape[1])
@@ -299,10 +507,14 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
     else:
         lo, box = np.asarray(origin, float), np.asarray(box, float)
 
-    disp, _ = space.free()
-    fns = partition.neighbor_list(disp, jnp.asarray(box), r_cutoff=cutoff, dr_threshold=skin,
-                                  capacity_multiplier=capacity_multiplier,
-                                  format=partition.Dense)
+    if resolve_backend(backend) == "kdtree":
+        fns = TreeListFns(cutoff=float(cutoff), skin=float(skin),
+                          capacity_multiplier=float(capacity_multiplier))
+    else:
+        disp, _ = space.free()
+        fns = partition.neighbor_list(disp, jnp.asarray(box), r_cutoff=cutoff, dr_threshold=skin,
+                                      capacity_multiplier=capacity_multiplier,
+                                      format=partition.Dense)
 
     # Boundary lookup: every sample within reach of any point of the cell.
     cell = reach
@@ -324,7 +536,7 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         table = np.zeros((len(centres), 1), np.int32)
     return NeighbourSystem(fns=fns, origin=lo, box=box, n_fluid=len(x_fluid),
                            n_boundary=len(xb), cell_size=cell_size, cells=cells, table=table,
-                           reach=reach, n_moving=len(x_moving))
+                           reach=reach, n_moving=len(x_moving), cutoff=float(cutoff))
 
 
 @pytree_dataclass
@@ -364,7 +576,8 @@ class Pairs:
     grad_sum_boundary: jax.Array
 
 
-def build_pairs(nbrs: Neighbours, x_fluid, x_boundary, weight_all, kernel, h, dim) -> Pairs:
+def build_pairs(nbrs: Neighbours, x_fluid, x_boundary, weight_all, kernel, h, dim,
+                rows=None) -> Pairs:
     """Evaluate kernel values and gradients for every listed (fluid, neighbour) pair.
 
     Args:
@@ -372,12 +585,14 @@ def build_pairs(nbrs: Neighbours, x_fluid, x_boundary, weight_all, kernel, h, di
         x_fluid: (N, D) positions, m.
         x_boundary: (M_w + M, D) boundary positions in list order: moving samples, then walls.
         weight_all: (N + M + 1,) per-particle 'mass' (see ``physics.sender_weights``).
+        rows: (N, K) neighbour rows to use (default ``nbrs.merged``), e.g. from
+            ``NeighbourSystem.within_support``.
     """
     from .kernels import safe_norm
 
     n_fluid = x_fluid.shape[0]
     n_total = n_fluid + x_boundary.shape[0]
-    j = nbrs.merged
+    j = nbrs.merged if rows is None else rows
     valid = j < n_total
     fluid_j = j < n_fluid
     x_all = jnp.concatenate([x_fluid, x_boundary, jnp.zeros((1, dim), x_fluid.dtype)])

@@ -62,7 +62,7 @@ def load_case(path, frame: int = -1) -> Case:
     nsys = make_neighbour_system(np.asarray(fr["position"], float), np.asarray(xb, float),
                                  config.support_radius, config.skin, config.capacity_multiplier,
                                  x_moving=moving, origin=g["search_box_origin"],
-                                 box=g["search_box"])
+                                 box=g["search_box"], backend=config.neighbour_backend)
     nbrs = nsys.restore(record["neighbour_reference"], record["neighbour_capacity"],
                         record["neighbour_error"], xb)
     return Case(state=state, params=params, config=config, geometry=g, neighbour_system=nsys,

@@ -141,7 +141,8 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     # The wall table is built from the samples as stored (in the state's dtype), so a run
     # re-created from its trajectory file gets the identical table (``load_case``).
     nsys = make_neighbour_system(fluid_x, np.asarray(boundary.x, float), h, config.skin,
-                                 config.capacity_multiplier, x_moving=wheel_x)
+                                 config.capacity_multiplier, x_moving=wheel_x,
+                                 backend=config.neighbour_backend)
     nbrs = nsys.allocate(fluid.x, boundary.x, multiplier=config.capacity_multiplier,
                          x_moving=moving_positions(state))
     geometry = {
@@ -201,7 +202,7 @@ def _magnitude(gravity) -> float:
 
 def _settings(dim, dx, v_ref, *, dt, stiffness, solver, iterations, tolerance, kernel,
               support_radius, chunk_length, rest_density, boundary_pressure="akinci",
-              skin=None, wheel_motion="free"):
+              skin=None, wheel_motion="free", neighbour_backend="auto"):
     """Pick a consistent (config, stiffness): fill in whatever the caller left as None."""
     if isinstance(solver, str):
         solver = solver.lower()
@@ -211,7 +212,7 @@ def _settings(dim, dx, v_ref, *, dt, stiffness, solver, iterations, tolerance, k
         solver_obj = get_solver(solver)
     base = dict(dim=dim, dx=dx, support_radius=support_radius, kernel=kernel, solver=solver_obj,
                 chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
-                wheel_motion=wheel_motion)
+                wheel_motion=wheel_motion, neighbour_backend=neighbour_backend)
     cfl_dt = CFL_FACTOR * dx / v_ref
     basic = isinstance(solver_obj, BasicSESPH)
     if stiffness is None:
@@ -275,6 +276,7 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
              iterations: int = 10, tolerance: float | None = None, kernel="cubic",
              support_radius: float | None = None, chunk_length: int = 50,
              boundary_pressure: str = "akinci", skin: float | None = None,
+             neighbour_backend: str = "auto",
              check_dt: bool = True, dtype=None) -> Case:
     """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
 
@@ -298,6 +300,7 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
         kernel: 'cubic' or 'wendland'; support_radius: H, m (default 2·dx).
         boundary_pressure: 'akinci' (default, energy-consistent) or 'mirror' (see Config).
         skin: neighbour-list skin, m (default 0.5·dx; see Config).
+        neighbour_backend: 'auto', 'kdtree' or 'jax-md' (see Config).
         check_dt: reject a dt above the CFL / sound-speed limit (default True).
         dtype: state dtype (default JAX's default float; float64 needs x64 enabled).
     """
@@ -314,7 +317,8 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
         {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers},
         dict(dt=dt, stiffness=stiffness, solver=solver, iterations=iterations,
              tolerance=tolerance, kernel=kernel, support_radius=support_radius,
-             chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin),
+             chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
+             neighbour_backend=neighbour_backend),
         dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
         check_dt, dtype)
 
@@ -326,6 +330,7 @@ def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
                      iterations: int = 10, tolerance: float | None = None, kernel="cubic",
                      support_radius: float | None = None, chunk_length: int = 50,
                      boundary_pressure: str = "akinci", skin: float | None = None,
+                     neighbour_backend: str = "auto",
                      check_dt: bool = True, dtype=None) -> Case:
     """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
 
@@ -349,7 +354,8 @@ def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
         dim, dx, col_hi, tank_hi, v_ref, scenario, layers, {"fill_height": f, "layers": layers},
         dict(dt=dt, stiffness=stiffness, solver=solver, iterations=iterations,
              tolerance=tolerance, kernel=kernel, support_radius=support_radius,
-             chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin),
+             chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
+             neighbour_backend=neighbour_backend),
         dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
         check_dt, dtype)
 
@@ -368,6 +374,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
                iterations: int = 10, tolerance: float | None = None, kernel="cubic",
                support_radius: float | None = None, chunk_length: int = 50,
                boundary_pressure: str = "akinci", skin: float | None = None,
+               neighbour_backend: str = "auto",
                check_dt: bool = True, dtype=None) -> Case:
     """Waterwheel: a dam-break column (a × 2a) at the back wall surges into a paddle wheel.
 
@@ -450,7 +457,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
         dict(dt=dt, stiffness=stiffness, solver=solver, iterations=iterations,
              tolerance=tolerance, kernel=kernel, support_radius=support_radius,
              chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
-             wheel_motion=wheel_motion),
+             wheel_motion=wheel_motion, neighbour_backend=neighbour_backend),
         dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity,
              wheel_inertia=wheel_inertia, wheel_friction=wheel_friction, wheel_load=wheel_load),
         check_dt, dtype,
@@ -480,4 +487,5 @@ def rebuild_case(scenario: dict, config: dict, params: dict) -> Case:
         **args, viscosity=params["viscosity"], stiffness=params["stiffness"],
         rest_density=params["rest_density"], gravity=params["gravity"], dt=cfg.dt,
         solver=cfg.solver, kernel=cfg.kernel.name, support_radius=cfg.support_radius,
-        chunk_length=cfg.chunk_length, boundary_pressure=cfg.boundary_pressure, skin=cfg.skin)
+        chunk_length=cfg.chunk_length, boundary_pressure=cfg.boundary_pressure, skin=cfg.skin,
+        neighbour_backend=cfg.neighbour_backend)

@@ -47,10 +47,15 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
         else:
             new_nbrs = nbrs
         rebuilt = jnp.any(new_nbrs.reference_position != nbrs.reference_position)
-        new_state, obs = advance(state, new_nbrs, rebuilt, params)
+        # The sums run over this step's pairs within H only (the list holds H + skin).
+        x_w = rigid.moving_positions(state)
+        rows, new_nbrs = neighbours.within_support(
+            new_nbrs, lax.stop_gradient(state.fluid.x), lax.stop_gradient(state.boundary.x),
+            x_moving=None if x_w is None else lax.stop_gradient(x_w))
+        new_state, obs = advance(state, new_nbrs, rows, rebuilt, params)
         return new_state, new_nbrs, obs
 
-    def advance(state: State, new_nbrs, rebuilt, params: Params):
+    def advance(state: State, new_nbrs, rows, rebuilt, params: Params):
         """Everything of the step but the neighbour update (the differentiable part)."""
         fluid, walls = state.fluid, state.boundary
         wheel, body = state.wheel, state.wheel_body
@@ -69,7 +74,7 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
         weight_all = physics.sender_weights(n_fluid, mass, jnp.concatenate([vol_w, walls.volume]),
                                             rho0)
         pairs = build_pairs(new_nbrs, x_f, jnp.concatenate([x_w, walls.x]), weight_all,
-                            kernel, h, dim)
+                            kernel, h, dim, rows=rows)
         dummy = jnp.zeros((1, dim), fluid.v.dtype)
         v_all = jnp.concatenate([fluid.v, v_w, walls.v, dummy])
 

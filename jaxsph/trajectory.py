@@ -147,7 +147,7 @@ class TrajectoryWriter:
         restart.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         restart.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
         listed = n + (0 if body is None else int(body.samples.shape[0]))
-        shapes = {"neighbour_reference": ((listed, dim), dtype), "neighbour_capacity": ((4,), np.int64),
+        shapes = {"neighbour_reference": ((listed, dim), dtype), "neighbour_capacity": ((5,), np.int64),
                   "neighbour_error": ((), np.uint8)}
         if body is not None:
             shapes["wheel_state"] = ((2,), dtype)
@@ -353,7 +353,7 @@ class Trajectory:
 
     def restart_record(self, index: int) -> dict:
         """The restart record of frame ``index``: 'neighbour_reference' (N + M_w, D),
-        'neighbour_capacity' (4,), 'neighbour_error', and 'wheel_state' (θ, ω) with a wheel.
+        'neighbour_capacity' (5,), 'neighbour_error', and 'wheel_state' (θ, ω) with a wheel.
 
         Raises KeyError if the frame has none (files written without neighbour state)."""
         n = self.n_frames

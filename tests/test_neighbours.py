@@ -6,8 +6,12 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
+import pytest
+
 import jaxsph
 import jaxsph.neighbours
+
+BACKENDS = pytest.mark.parametrize("backend", ["kdtree", "jax-md"])
 
 
 def small_dambreak(**kw):
@@ -29,8 +33,10 @@ def brute_force_pairs(case, state, radius):
     return out
 
 
-def test_no_pair_lost_after_motion():
-    case = small_dambreak()
+@BACKENDS
+def test_no_pair_lost_after_motion(backend):
+    case = small_dambreak(neighbour_backend=backend)
+    assert case.config.neighbour_backend == backend
     state, obs = jaxsph.rollout(case, n_steps=120)
     assert bool(np.any(np.asarray(obs.neighbour_rebuilt)))
     nbrs = case.neighbour_system.update(case.neighbours, state.fluid.x, state.boundary.x)
@@ -40,27 +46,23 @@ def test_no_pair_lost_after_motion():
 
 
 def too_small(case):
-    """A neighbour state with far too little room (from a spread-out copy of the fluid)."""
-    nsys = case.neighbour_system
+    """A neighbour state with far too little room: allocated, without headroom, for a
+    spread-out copy of the fluid (the first step sees the real positions, rebuilds and
+    overflows)."""
     xf = np.asarray(case.state.fluid.x)
     centre = xf.mean(0)
     spread = jnp.asarray(centre + 1.6 * (xf - centre))
-    fluid = nsys.fns.allocate(nsys.shift(spread))
-    rows, overflow = nsys._boundary_rows(nsys.shift(case.state.fluid.x),
-                                         nsys.shift(case.state.boundary.x), 2)
-    merged, m_overflow = nsys._merge(fluid.idx, rows, 4)
-    return jaxsph.neighbours.Neighbours(fluid=fluid, boundary=rows, merged=merged,
-                                        boundary_overflow=overflow, merged_overflow=m_overflow,
-                                        boundary_capacity=2, capacity=4)
+    return case.neighbour_system.allocate(spread, case.state.boundary.x, multiplier=1.0)
 
 
-def test_overflow_is_recovered_and_changes_nothing(tmp_path):
-    reference_case = small_dambreak(chunk_length=20)
+@BACKENDS
+def test_overflow_is_recovered_and_changes_nothing(tmp_path, backend):
+    reference_case = small_dambreak(chunk_length=20, neighbour_backend=backend)
     reference = jaxsph.simulate(reference_case, t_end=60 * reference_case.config.dt,
                                 progress=False)
     assert reference.summary["neighbour_reallocations"] == 0
 
-    case = small_dambreak(chunk_length=20)
+    case = small_dambreak(chunk_length=20, neighbour_backend=backend)
     case.neighbours = sparse = too_small(case)
     small = int(sparse.max_occupancy)
     result = jaxsph.simulate(case, t_end=60 * case.config.dt, progress=False)
@@ -70,8 +72,9 @@ def test_overflow_is_recovered_and_changes_nothing(tmp_path):
     np.testing.assert_allclose(result.state.fluid.v, reference.state.fluid.v, rtol=0, atol=1e-10)
 
 
-def test_rollout_recovers_from_overflow_eagerly():
-    case = small_dambreak()
+@BACKENDS
+def test_rollout_recovers_from_overflow_eagerly(backend):
+    case = small_dambreak(neighbour_backend=backend)
     ref_state, _ = jaxsph.rollout(case, n_steps=30)
     case.neighbours = too_small(case)
     state, obs = jaxsph.rollout(case, n_steps=30)
