@@ -45,12 +45,17 @@ CASES = {
     # SPlisHSPlasH's DamBreakModel size: a 19³ = 6 859 particle block, dx = 0.05 m
     "sph-3d": dict(builder="dambreak", dim=3, dx=0.05, width=0.95, height=0.95, depth=0.95,
                    tank_length=4.0, tank_height=1.5),
+    # the same, forward-only: iterate until the mean density error is below 1 % (as
+    # PCISPH's maxError 0.01), at most 10 iterations
+    "sph-3d-tol": dict(builder="dambreak", dim=3, dx=0.05, width=0.95, height=0.95,
+                       depth=0.95, tank_length=4.0, tank_height=1.5, tolerance=0.01),
     "3d-50k": dict(builder="dambreak", dim=3, dx=1 / 29),            # 48 778 fluid
     # the default waterwheel (README main job); warmed up until the surge drives the wheel
     "wheel-2d": dict(builder="waterwheel", dim=2, dx=0.02, warmup=600),
 }
 #: Peers' numbers on this machine kind (issue 6): wall seconds per simulated second.
-PEERS = {"jaxsph-db": ("JAX-SPH", 123.0), "sph-3d": ("SPlisHSPlasH PCISPH", 4.1)}
+PEERS = {"jaxsph-db": ("JAX-SPH", 123.0), "sph-3d": ("SPlisHSPlasH PCISPH", 4.1),
+         "sph-3d-tol": ("SPlisHSPlasH PCISPH", 4.1)}
 
 
 def timed(fn, *args, repeats=5):
