@@ -399,6 +399,8 @@ class NeighbourSystem:
                           boundary_capacity=kb, capacity=k, support_capacity=k_h)
 
     def _update_host(self, nbrs, x_fluid, x_boundary, x_moving):
+        # Under vmap (ensembles) the cond becomes a select and every member rebuilds at
+        # every step — as jax-md's own update does there (measured: no slower than it).
         fl = nbrs.fluid
         xl = self._listed(x_fluid, x_moving)
         moved = jnp.sum((xl - fl.reference_position) ** 2, -1)
@@ -452,7 +454,7 @@ def restart_record(nbrs: Neighbours) -> dict:
     """What ``NeighbourSystem.restore`` needs to re-create ``nbrs`` exactly (numpy arrays).
 
     ``reference`` (N + M_w, D): the listed positions (search-box coordinates) at the last
-    rebuild; ``capacity`` (4,): rows of the jax-md list, its cell list (-1: none), the wall
+    rebuild; ``capacity`` (5,): rows of the jax-md list, its cell list (-1: none), the wall
     rows, the merged rows and the per-step rows within H; ``error``: jax-md's error code.
     """
     fl = nbrs.fluid

@@ -32,6 +32,10 @@ def load_case(path, frame: int = -1) -> Case:
     if traj.n_frames == 0:
         raise ValueError(f"{path} holds no complete frame to resume from")
     record = traj.restart_record(frame)
+    if np.shape(record["neighbour_capacity"]) != (5,) or "neighbour_backend" not in traj.config:
+        raise ValueError(f"{path} was written by an older jaxsph whose restart records this "
+                         "version cannot replay bit for bit: rerun it, or start a new run from "
+                         "its stored state with rebuild_case / read_points")
     fr = traj.frame(frame)
     config = Config.from_dict(traj.config)
     dim = config.dim

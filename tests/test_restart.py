@@ -204,3 +204,12 @@ def test_resume_is_bit_for_bit_with_the_jax_md_backend_too(tmp_path):
     jaxsph.resume(part, frame=1, progress=False)
     assert_same_file(part, full)
     assert jaxsph.load_case(part).config.neighbour_backend == "jax-md"
+
+
+def test_info_on_a_wheel_run_killed_before_its_first_frame(tmp_path, capsys):
+    case = make_case()  # noqa: F821
+    out = tmp_path / "empty.h5"
+    jaxsph.TrajectoryWriter(out, case, case.params).close()  # no frame was ever written
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "frames: none" in text and f"{case.state.wheel_body.samples.shape[0]} wheel samples" in text
