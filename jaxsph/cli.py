@@ -241,13 +241,8 @@ def _info(args) -> int:
               f"steps {t.steps[0]} … {t.steps[-1]}")
     else:
         print("  frames: none")
-    n_wheel = 0
-    if t.has_wheel:  # from the body, not a frame: a killed run may hold none
-        import h5py
-        with h5py.File(t.path, "r", libver="latest", swmr=True) as f:
-            n_wheel = int(f["particles/wheel/body_samples"].shape[0])
     print(f"  particles: {t.n_fluid} fluid, {len(t.boundary_position)} boundary"
-          + (f", {n_wheel} wheel samples" if t.has_wheel else ""))
+          + (f", {t.n_wheel} wheel samples" if t.has_wheel else ""))
     print(f"  time step {c['dt']:.4g} s, dx {c['dx']:g} m, solver {c['solver']}, kernel "
           f"{c['kernel']}, boundary pressure {c['boundary_pressure']}")
     print(f"  params: viscosity {p['viscosity']:.4g} m²/s, stiffness {p['stiffness']:.4g} Pa, "

@@ -19,6 +19,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .config import positive_float
+
 POINT_FORMATS = (".h5", ".hdf5", ".h5md", ".ply", ".xyz", ".extxyz", ".npy", ".npz")
 
 
@@ -260,7 +262,7 @@ def boundary_from_mesh(mesh_or_path, dx: float, *, layers: int = 3, dim: int = 3
     """
     if int(layers) != layers or layers < 1:
         raise ValueError(f"layers={layers!r} must be a whole number >= 1")
-    dx = _positive(dx, "dx")
+    dx = positive_float("dx", dx, "the particle spacing in metres")
     mesh = _mesh(mesh_or_path, scale, translate)
     grid, depth = _lattice_depths(mesh, dx, dim)
     keep = (depth > 0) & (depth <= layers * dx + 1e-12)
@@ -277,7 +279,7 @@ def fluid_from_mesh(mesh_or_path, dx: float, *, dim: int = 3, clearance: float |
     fills the volume as a lattice block fills a box: each particle stands for a dx^D cell.
     The volume is not a wall: put boundary samples around it (the tank) yourself.
     """
-    dx = _positive(dx, "dx")
+    dx = positive_float("dx", dx, "the particle spacing in metres")
     clearance = 0.5 * dx if clearance is None else float(clearance)
     mesh = _mesh(mesh_or_path, scale, translate)
     grid, depth = _lattice_depths(mesh, dx, dim)
@@ -285,10 +287,3 @@ def fluid_from_mesh(mesh_or_path, dx: float, *, dim: int = 3, clearance: float |
     if not keep.any():
         raise ValueError(f"no fluid particle fits in the mesh at dx={dx:g} m")
     return grid[keep]
-
-
-def _positive(value, name):
-    v = float(value)
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name}={value!r} must be a positive length in metres")
-    return v

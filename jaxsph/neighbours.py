@@ -129,9 +129,9 @@ class TreeList:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class TreeListFns:
-    """Settings of the 'kdtree' backend (in place of jax-md's ``NeighborListFns``)."""
+    """Settings of the 'kdtree' backend (in place of jax-md's ``NeighborListFns``): the
+    rebuild threshold skin/2, m, and the headroom of the listed rows."""
 
-    cutoff: float
     skin: float
     capacity_multiplier: float
 
@@ -281,11 +281,8 @@ class NeighbourSystem:
         k = max(int(math.ceil(int(total.max()) * multiplier)) + 2, min_merged, 1)
         k = min(k, fl.max_occupancy + capacity)
         merged, m_overflow = self._merge(fl.idx, rows, k)
-        # Pairs within H now: the per-step rows get the same headroom.
-        x_all = self._all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
-        within = np.asarray(self._support_mask(merged, jnp.asarray(x_fluid), x_all))
-        k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2, min_support, 1)
-        k_h = min(k_h, k)
+        k_h = self._support_capacity(merged, k, x_fluid, x_moving, x_boundary, multiplier,
+                                     min_support)
         return Neighbours(fluid=fl, boundary=rows, merged=merged, boundary_overflow=overflow,
                           merged_overflow=m_overflow, support_overflow=jnp.asarray(False),
                           boundary_capacity=capacity, capacity=k, support_capacity=k_h)
@@ -299,10 +296,19 @@ class NeighbourSystem:
                  max(self.n_boundary, 1))
         k = min(max(int(math.ceil(counts[2] * multiplier)) + 2, min_merged, 1), kf + kb)
         nbrs, _ = self._host_neighbours(xl, xb, kf, kb, k)
+        k_h = self._support_capacity(nbrs.merged, k, x_fluid, x_moving, x_boundary, multiplier,
+                                     min_support)
+        return dataclasses.replace(nbrs, support_capacity=k_h)
+
+    def _support_capacity(self, merged, k, x_fluid, x_moving, x_boundary, multiplier,
+                          min_support) -> int:
+        """K_H: the most pairs within H of any particle now, with the same headroom as the
+        other rows (at most the merged rows' K)."""
         x_all = self._all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
-        within = np.asarray(self._support_mask(nbrs.merged, jnp.asarray(x_fluid), x_all))
-        k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2, min_support, 1)
-        return dataclasses.replace(nbrs, support_capacity=min(k_h, k))
+        within = np.asarray(self._support_mask(merged, jnp.asarray(x_fluid), x_all))
+        k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2,
+                  min_support, 1)
+        return min(k_h, k)
 
     def _all_positions(self, x_fluid, x_moving, x_boundary):
         """(N + M_w + M + 1, D) positions in list order, with a far-away dummy last."""
@@ -510,8 +516,7 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         lo, box = np.asarray(origin, float), np.asarray(box, float)
 
     if resolve_backend(backend) == "kdtree":
-        fns = TreeListFns(cutoff=float(cutoff), skin=float(skin),
-                          capacity_multiplier=float(capacity_multiplier))
+        fns = TreeListFns(skin=float(skin), capacity_multiplier=float(capacity_multiplier))
     else:
         disp, _ = space.free()
         fns = partition.neighbor_list(disp, jnp.asarray(box), r_cutoff=cutoff, dr_threshold=skin,

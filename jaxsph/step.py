@@ -38,20 +38,14 @@ def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bo
         if n_samples != neighbours.n_moving:
             raise ValueError(f"the state's wheel has {n_samples} samples but the neighbour system "
                              f"expects {neighbours.n_moving}: build both with the same scenario")
-        if update_neighbours:
-            # Indices carry no gradient; keep the list's internals out of AD entirely.
-            x_w = rigid.moving_positions(state)
-            new_nbrs = neighbours.update(
-                nbrs, lax.stop_gradient(state.fluid.x), lax.stop_gradient(state.boundary.x),
-                x_moving=None if x_w is None else lax.stop_gradient(x_w))
-        else:
-            new_nbrs = nbrs
+        # Indices carry no gradient; keep the list's internals out of AD entirely.
+        x_f, x_b = lax.stop_gradient(state.fluid.x), lax.stop_gradient(state.boundary.x)
+        x_w = rigid.moving_positions(state)
+        x_w = None if x_w is None else lax.stop_gradient(x_w)
+        new_nbrs = neighbours.update(nbrs, x_f, x_b, x_moving=x_w) if update_neighbours else nbrs
         rebuilt = jnp.any(new_nbrs.reference_position != nbrs.reference_position)
         # The sums run over this step's pairs within H only (the list holds H + skin).
-        x_w = rigid.moving_positions(state)
-        rows, new_nbrs = neighbours.within_support(
-            new_nbrs, lax.stop_gradient(state.fluid.x), lax.stop_gradient(state.boundary.x),
-            x_moving=None if x_w is None else lax.stop_gradient(x_w))
+        rows, new_nbrs = neighbours.within_support(new_nbrs, x_f, x_b, x_moving=x_w)
         new_state, obs = advance(state, new_nbrs, rows, rebuilt, params)
         return new_state, new_nbrs, obs
 

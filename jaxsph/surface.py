@@ -26,6 +26,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .exporters import parse_frames
+from .config import positive_float
 from .kernels import get_kernel
 from .trajectory import read_trajectory
 
@@ -40,13 +41,6 @@ def _need(module: str, what: str):
         return importlib.import_module(module)
     except ImportError as e:
         raise ImportError(f"{what} needs the {module!r} package: {_EXTRA}") from e
-
-
-def _positive(name: str, value) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name}={value!r} must be a positive finite number")
-    return value
 
 
 def _points(points, dim: int) -> np.ndarray:
@@ -102,13 +96,15 @@ def surface_mesh(points, dx, *, particle_radius=None, smoothing_length=2.0, cube
         ValueError: bad shapes or parameters.
     """
     p = _points(points, 3)
-    dx = _positive("dx", dx)
-    radius = dx / 2.0 if particle_radius is None else _positive("particle_radius",
-                                                                  particle_radius)
-    smoothing_length = _positive("smoothing_length", smoothing_length)
-    cube_size = _positive("cube_size", cube_size)
-    iso = _positive("iso_surface_threshold", iso_surface_threshold)
-    rest_density = _positive("rest_density", rest_density)
+    dx = positive_float("dx", dx, "the particle spacing in metres")
+    radius = (dx / 2.0 if particle_radius is None
+              else positive_float("particle_radius", particle_radius, "metres"))
+    smoothing_length = positive_float("smoothing_length", smoothing_length,
+                                      "in multiples of the particle radius")
+    cube_size = positive_float("cube_size", cube_size, "in multiples of the particle radius")
+    iso = positive_float("iso_surface_threshold", iso_surface_threshold,
+                         "a colour-field level, e.g. 0.6")
+    rest_density = positive_float("rest_density", rest_density, "kg/m^dim")
     if int(smoothing_iters) != smoothing_iters or smoothing_iters < 0:
         raise ValueError(f"smoothing_iters={smoothing_iters!r} must be a whole number ≥ 0")
     if kwargs.get("generate_quads"):
@@ -212,12 +208,13 @@ def contour_2d(points, dx, *, support=None, level=0.5, spacing=None, kernel="cub
         (positive shoelace area), holes (bubbles) clockwise. Empty for N = 0.
     """
     p = _points(points, 2)
-    dx = _positive("dx", dx)
+    dx = positive_float("dx", dx, "the particle spacing in metres")
     kernel = get_kernel(kernel)
-    support = kernel.support_factor * dx if support is None else _positive("support",
-                                                                           support)
-    spacing = dx / 2.0 if spacing is None else _positive("spacing", spacing)
-    level = _positive("level", level)
+    support = (kernel.support_factor * dx if support is None
+               else positive_float("support", support, "the kernel support in metres"))
+    spacing = (dx / 2.0 if spacing is None
+               else positive_float("spacing", spacing, "the grid spacing in metres"))
+    level = positive_float("level", level, "a colour-field level, e.g. 0.5")
     if len(p) == 0:
         return []
     contourpy = _need("contourpy", "2D contours")

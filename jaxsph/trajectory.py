@@ -309,6 +309,7 @@ class Trajectory:
         boundary_position: (M, D) static boundary samples, m.
         config, params, scenario, geometry: metadata dicts (SI units).
         has_wheel: True if the run had a rigid wheel (frames then hold 'wheel_position').
+        n_wheel: its number of samples (0 without a wheel).
     """
 
     path: Path
@@ -323,6 +324,7 @@ class Trajectory:
     geometry: dict
     summary: dict
     has_wheel: bool = False
+    n_wheel: int = 0
 
     @property
     def n_frames(self) -> int:
@@ -427,4 +429,5 @@ def read_trajectory(path) -> Trajectory:
             scenario=json.loads(par["scenario"]), geometry=json.loads(par["geometry"]),
             summary=json.loads(par["summary"]) if "summary" in par else {},
             has_wheel=has_wheel,
+            n_wheel=int(f["particles/wheel/body_samples"].shape[0]) if has_wheel else 0,
         )
