@@ -1,0 +1,48 @@
+"""Write tests/data/regression_*.npz: short float64 trajectories that tests/test_regression.py
+checks every later version of the code against (to 1e-12).
+
+Produced once, at commit 7b3fa0a (before the subpackage restructuring); rerun only when a
+change of results is intended and explained in the commit message.
+
+    python tests/make_regression_data.py
+"""
+from pathlib import Path
+
+import jax
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxsph  # noqa: E402
+
+OUT = Path(__file__).parent / "data"
+N_STEPS = 200
+# name -> (builder, keyword arguments); all 2D, coarse, float64
+CASES = {
+    "dambreak": ("dambreak", dict(dim=2, dx=0.05)),
+    "dambreak_basic_mirror": ("dambreak", dict(dim=2, dx=0.05, solver="basic",
+                                               boundary_pressure="mirror")),
+    "waterwheel": ("waterwheel", dict(dim=2, dx=0.05, axle=[1.6, 0.6])),
+}
+
+
+def record(case, n_steps=N_STEPS):
+    state, obs = jaxsph.rollout(case, case.params, n_steps, checkpoint=False)
+    out = {f"obs_{k}": np.asarray(v) for k, v in vars(obs).items()}
+    out.update(x=np.asarray(state.fluid.x), v=np.asarray(state.fluid.v),
+               rho=np.asarray(state.fluid.rho), p=np.asarray(state.fluid.p))
+    return out
+
+
+def main():
+    OUT.mkdir(exist_ok=True)
+    for name, (builder, kwargs) in CASES.items():
+        case = getattr(jaxsph, builder)(**kwargs)
+        data = record(case)
+        np.savez_compressed(OUT / f"regression_{name}.npz", **data)
+        print(name, case.n_fluid, "fluid;", "max |omega|",
+              float(np.max(np.abs(data["obs_wheel_angular_velocity"]))))
+
+
+if __name__ == "__main__":
+    main()
