@@ -30,9 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxsph
-from jaxsph.rigid import moving_positions
-from jaxsph.rollout import _scan_fn
-from jaxsph.step import make_step
+from jaxsph.core.rigid import moving_positions
+from jaxsph.run.rollout import _scan_fn
+from jaxsph.core.step import make_step
 
 # name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
 CASES = {

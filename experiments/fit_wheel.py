@@ -74,7 +74,7 @@ def main():
         "wall_time_s": res.wall_time_s, "loss": res.loss.tolist(),
         "values": {k: v.tolist() for k, v in res.values.items()}}, indent=2))
 
-    from jaxsph.plotting import _plt
+    from jaxsph.viz.plotting import _plt
     plt = _plt()
     _, fitted_obs = jaxsph.rollout(case, res.params, n_steps=n, checkpoint=False)
     _, start_obs = jaxsph.rollout(case, init, n_steps=n, checkpoint=False)

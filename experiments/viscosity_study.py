@@ -25,7 +25,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402
-from jaxsph.plotting import _plt, draw_frame  # noqa: E402
+from jaxsph.viz.plotting import _plt, draw_frame  # noqa: E402
 
 OUT = Path("experiments/out/viscosity_study")
 DX = 0.04

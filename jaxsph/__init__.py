@@ -7,22 +7,23 @@ Quick use::
     final_state, obs = jaxsph.rollout(case, case.params, n_steps=200)
     result = jaxsph.simulate(case, t_end=0.5, out="runs/db.h5")
 """
-__version__ = "0.1.0"
+from .version import __version__
 
-from .config import Config, check_time_step, max_stable_dt, pressure_gain
-from .driver import RunResult, simulate
-from .ensemble import ensemble, stack_params, sweep
+from .core.config import Config, check_time_step, max_stable_dt, pressure_gain
+from .run.simulate import RunResult, simulate
+from .run.ensemble import ensemble, stack_params, sweep
 from .errors import NeighbourOverflowError, SimulationError
-from .fit import FitResult, fit
-from .kernels import CubicSpline, Kernel, WendlandC2, get_kernel
-from .restart import load_case, resume
-from .rollout import rollout
-from .rigid import RigidBody, WheelState
-from .scenarios import Case, dambreak, hydrostatic_tank, make_case, rebuild_case, waterwheel
-from .solvers import BasicSESPH, IterativeSESPH, Solver, get_solver
-from .state import BoundaryState, FluidState, Observables, Params, State
-from .trajectory import Trajectory, TrajectoryWriter, read_trajectory
-from .analysis import martin_moyce, surge_front
+from .run.fit import FitResult, fit
+from .core.kernels import CubicSpline, Kernel, WendlandC2, get_kernel
+from .io.restart import load_case
+from .run.simulate import resume
+from .run.rollout import rollout
+from .core.rigid import RigidBody, WheelState
+from .scenes.builders import Case, dambreak, hydrostatic_tank, make_case, rebuild_case, waterwheel
+from .core.solvers import BasicSESPH, IterativeSESPH, Solver, get_solver
+from .core.state import BoundaryState, FluidState, Observables, Params, State
+from .io.h5md import Trajectory, TrajectoryWriter, read_trajectory
+from .run.analysis import martin_moyce, surge_front
 
 __all__ = [
     "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FitResult", "FluidState",

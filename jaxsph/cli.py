@@ -132,7 +132,7 @@ RESUME_FLAGS = ("resume", "frame", "t_end", "out", "quiet", "no_plot", "movie", 
 
 
 def _resume(args, parser_defaults) -> int:
-    from .restart import resume
+    from .run.simulate import resume
 
     given = sorted("--" + k.replace("_", "-") for k, v in vars(args).items()
                    if k not in RESUME_FLAGS and v != parser_defaults.get(k))
@@ -154,8 +154,8 @@ def _resume(args, parser_defaults) -> int:
 
 
 def _pictures(path, scenario, movie, quiet) -> None:
-    from .plotting import animate, snapshots, surge_front_plot, wheel_plot
-    from .trajectory import read_trajectory
+    from .viz.plotting import animate, snapshots, surge_front_plot, wheel_plot
+    from .io.h5md import read_trajectory
 
     traj = read_trajectory(path)
     stem = Path(path).with_suffix("")
@@ -168,8 +168,8 @@ def _pictures(path, scenario, movie, quiet) -> None:
 
 
 def _run(args, parser_defaults) -> int:
-    from .driver import simulate
-    from .scenarios import dambreak, waterwheel
+    from .run.simulate import simulate
+    from .scenes.builders import dambreak, waterwheel
 
     if args.resume is not None:
         return _resume(args, parser_defaults)
@@ -228,7 +228,7 @@ def _run(args, parser_defaults) -> int:
 def _info(args) -> int:
     import os
 
-    from .trajectory import read_trajectory
+    from .io.h5md import read_trajectory
 
     t = read_trajectory(args.file)
     size = os.path.getsize(t.path) / 2**20
@@ -259,14 +259,14 @@ def _info(args) -> int:
 
 
 def _frames(spec, path):
-    from .exporters import parse_frames
-    from .trajectory import read_trajectory
+    from .io.exporters import parse_frames
+    from .io.h5md import read_trajectory
 
     return parse_frames(spec, read_trajectory(path).n_frames)
 
 
 def _export(args) -> int:
-    from .exporters import export_trajectory
+    from .io.exporters import export_trajectory
 
     particles = tuple(p.strip() for p in args.particles.split(",") if p.strip())
     files = export_trajectory(args.file, args.format, args.out, frames=_frames(args.frames, args.file),
@@ -276,7 +276,7 @@ def _export(args) -> int:
 
 
 def _surface(args) -> int:
-    from .surface import reconstruct_surfaces
+    from .viz.surface import reconstruct_surfaces
 
     options = {k: v for k, v in (("particle_radius", args.particle_radius),
                                  ("smoothing_length", args.smoothing_length),
@@ -289,8 +289,8 @@ def _surface(args) -> int:
 
 
 def _render(args) -> int:
-    from .plotting import animate
-    from .trajectory import read_trajectory
+    from .viz.plotting import animate
+    from .io.h5md import read_trajectory
 
     traj = read_trajectory(args.file)
     frames = None if args.frames is None else _frames(args.frames, args.file)
@@ -301,8 +301,8 @@ def _render(args) -> int:
 
 
 def _plot(args) -> int:
-    from .plotting import observables_plot, snapshots, surge_front_plot, wheel_plot
-    from .trajectory import read_trajectory
+    from .viz.plotting import observables_plot, snapshots, surge_front_plot, wheel_plot
+    from .io.h5md import read_trajectory
 
     traj = read_trajectory(args.file)
     out = Path(args.out)
@@ -319,7 +319,7 @@ def _plot(args) -> int:
 
 
 def _blender(args) -> int:
-    from .blender import blender_script
+    from .viz.blender import blender_script
 
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     out = blender_script(inputs, args.out, kind=args.kind, render_dir=args.render_dir,

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsph.blender import blender_script
+from jaxsph.viz.blender import blender_script
 
 # ----------------------------------------------------------------------------- input files
 ICO_VERTS = [(-1, 1.618, 0), (1, 1.618, 0), (-1, -1.618, 0), (1, -1.618, 0), (0, -1, 1.618),

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph.ensemble import _ensemble_fn
-from jaxsph.rollout import _scan_fn
+from jaxsph.run.ensemble import _ensemble_fn
+from jaxsph.run.rollout import _scan_fn
 
 
 @pytest.fixture(scope="module")
@@ -120,8 +120,8 @@ def test_ensemble_regrows_when_a_later_member_overflows():
     """Member 0 stays at rest (no gravity), member 1 collapses and outgrows a tight
     neighbour list: the list must grow for member 1's overflow and both results must
     equal single runs."""
-    from jaxsph import geometry
-    from jaxsph.scenarios import _settings
+    from jaxsph.scenes import geometry
+    from jaxsph.scenes.builders import _settings
 
     dx, v_ref = 0.1, 2 * math.sqrt(9.81 * 2.0)
     config, k = _settings(2, dx, v_ref, dt=None, stiffness=None, solver="sesph", iterations=10,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph.geometry import fluid_block, tank_walls
+from jaxsph.scenes.geometry import fluid_block, tank_walls
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -99,7 +99,7 @@ def test_nan_in_state_is_reported_with_its_step(tmp_path):
     case = jaxsph.dambreak(dim=2, dx=0.1, chunk_length=10)
     first = jaxsph.simulate(case, t_end=20 * case.config.dt, out=tmp_path / "a.h5", progress=False)
     fluid = first.state.fluid
-    poisoned = jaxsph.state.State(
+    poisoned = jaxsph.State(
         fluid=jaxsph.FluidState(x=fluid.x, v=fluid.v.at[3, 0].set(np.nan), rho=fluid.rho, p=fluid.p),
         boundary=first.state.boundary, time=first.state.time, step=first.state.step)
     out = tmp_path / "b.h5"

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph import rigid
-from jaxsph.exporters import FORMATS, export_trajectory, ovito_render, parse_frames
+from jaxsph.core import rigid
+from jaxsph.io.exporters import FORMATS, export_trajectory, parse_frames
+from jaxsph.viz.ovito import ovito_render
 
 OMEGA = 2.0  # rad/s, prescribed wheel spin so wheel velocities are not ~0
 

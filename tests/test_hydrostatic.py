@@ -58,7 +58,7 @@ def test_closed_box_without_gravity_does_not_gain_energy():
     """
     cfg = jaxsph.Config(dim=2, dx=0.05, dt=5e-4, solver="basic")
     params = jaxsph.Params.create(2, viscosity=1e-6, stiffness=2e5, gravity=0.0)
-    from jaxsph.geometry import fluid_block, tank_walls
+    from jaxsph.scenes.geometry import fluid_block, tank_walls
 
     fluid = fluid_block([0, 0], [1, 1], 0.05)
     walls = tank_walls([0, 0], [1, 1], 0.05)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph import importers as im
-from jaxsph.geometry import tank_walls
+from jaxsph.scenes import importers as im
+from jaxsph.scenes.geometry import fluid_block, tank_walls
 
 trimesh = pytest.importorskip("trimesh")
 plyfile = pytest.importorskip("plyfile")
@@ -167,7 +167,7 @@ def test_mesh_obstacle_holds_back_the_flow(tmp_path):
     obstacle = im.boundary_from_mesh(tmp_path / "block.stl", dx, layers=3, dim=2)
     lo, hi = np.zeros(2), np.array([2.0, 1.0])
     walls = tank_walls(lo, hi, dx)
-    fluid = jaxsph.geometry.fluid_block([0, 0], [0.4, 0.6], dx)
+    fluid = fluid_block([0, 0], [0.4, 0.6], dx)
     config = jaxsph.Config(dim=2, dx=dx, dt=1e-3, chunk_length=25)
     params = jaxsph.Params.create(2, viscosity=1e-5, stiffness=5e5)
     case = jaxsph.make_case(fluid, np.concatenate([walls, obstacle]), config, params,

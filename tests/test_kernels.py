@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsph.kernels import CubicSpline, WendlandC2, get_kernel, safe_norm
+from jaxsph.core.kernels import CubicSpline, WendlandC2, get_kernel, safe_norm
 
 KERNELS = [CubicSpline(), WendlandC2()]
 

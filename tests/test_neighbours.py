@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 import pytest
 
 import jaxsph
-import jaxsph.neighbours
+import jaxsph.neighbours.system
 
 BACKENDS = pytest.mark.parametrize("backend", ["kdtree", "jax-md"])
 

@@ -3,10 +3,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsph import physics
-from jaxsph.geometry import fluid_block
-from jaxsph.kernels import CubicSpline, WendlandC2
-from jaxsph.neighbours import build_pairs, make_neighbour_system
+from jaxsph.core import physics
+from jaxsph.scenes.geometry import fluid_block
+from jaxsph.core.kernels import CubicSpline, WendlandC2
+from jaxsph.core.pairs import build_pairs
+from jaxsph.neighbours.system import make_neighbour_system
 
 RHO0 = 1000.0
 

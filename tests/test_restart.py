@@ -12,7 +12,7 @@ import pytest
 
 import jaxsph
 from jaxsph.cli import main
-from jaxsph.neighbours import restart_record
+from jaxsph.neighbours.system import restart_record
 
 N_STEPS, FRAME_EVERY = 200, 20
 
@@ -110,7 +110,7 @@ KILLED_RUN = CASE_CODE + """
 import sys, time
 import jax
 jax.config.update("jax_enable_x64", True)  # as the suite (tests/conftest.py)
-from jaxsph import trajectory
+from jaxsph.io import h5md as trajectory
 
 write = trajectory.TrajectoryWriter.write_frame
 

@@ -7,8 +7,7 @@ import pytest
 from matplotlib.path import Path as MplPath
 
 import jaxsph
-from jaxsph.surface import (FORMATS, contour_2d, reconstruct_surfaces,
-                            surface_mesh)
+from jaxsph.viz.surface import FORMATS, contour_2d, reconstruct_surfaces, surface_mesh
 
 DX3, DX2 = 0.1, 0.05
 WIDTH, HEIGHT = 1.0, 2.0  # dambreak's default column (3D depth = width)

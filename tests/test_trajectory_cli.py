@@ -123,7 +123,7 @@ def test_rebuild_from_float32_metadata():
     import jax.numpy as jnp
     import pytest
 
-    from jaxsph.trajectory import params_to_dict
+    from jaxsph.io.h5md import params_to_dict
 
     case = jaxsph.hydrostatic_tank(dim=2, dx=0.1, dtype=jnp.float32)
     again = jaxsph.rebuild_case(case.scenario, case.config.to_dict(), params_to_dict(case.params))

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph import cli, geometry, rigid
-from jaxsph.scenarios import _settings
+from jaxsph import cli
+from jaxsph.scenes import geometry
+from jaxsph.core import rigid
+from jaxsph.scenes.builders import _settings
 
 RHO0, G = 1000.0, 9.81
 
@@ -23,19 +25,19 @@ def settings(dim, dx, v_ref, **kw):
 
 def test_paddle_wheel_samples_and_volumes():
     dx = 0.02
-    s = rigid.paddle_wheel_samples(2, dx, 6, 0.1, 0.4, 0.06)
+    s = geometry.paddle_wheel_samples(2, dx, 6, 0.1, 0.4, 0.06)
     r = np.linalg.norm(s, axis=1)
     assert r.max() < 0.5 and r.max() > 0.5 - dx  # tip face at hub + length
     # the nearest-neighbour spacing is ~dx everywhere (no gaps, no stacked samples)
     from scipy.spatial import cKDTree
     d, _ = cKDTree(s).query(s, k=2)
     assert d[:, 1].min() > 0.6 * dx and d[:, 1].max() < 1.2 * dx
-    body = rigid.RigidBody.from_samples(s, [0.0, 0.0], jaxsph.get_kernel("cubic"), 2 * dx, 2)
+    body = geometry.rigid_body(s, [0.0, 0.0], jaxsph.get_kernel("cubic"), 2 * dx, 2)
     # Akinci volumes of samples deep inside the hub ≈ dx² (as for the walls' samples)
     inner = np.asarray(body.volume)[r < 0.05]
     np.testing.assert_allclose(inner, dx * dx, rtol=0.15)
-    s3 = rigid.paddle_wheel_samples(3, dx, 4, 0.1, 0.2, 0.06, width=0.1)
-    assert s3.shape == (5 * len(rigid.paddle_wheel_samples(2, dx, 4, 0.1, 0.2, 0.06)), 3)
+    s3 = geometry.paddle_wheel_samples(3, dx, 4, 0.1, 0.2, 0.06, width=0.1)
+    assert s3.shape == (5 * len(geometry.paddle_wheel_samples(2, dx, 4, 0.1, 0.2, 0.06)), 3)
     np.testing.assert_allclose(np.unique(s3[:, 2]), (np.arange(5) - 2) * dx, atol=1e-12)
 
 
@@ -57,7 +59,7 @@ def submerged_wheel_case(wheel_omega=0.0):
     (or one spun at a prescribed ``wheel_omega``)."""
     dim, dx, width, fill = 2, 0.05, 2.0, 2.0
     hub, length, thick = 0.1, 0.4, 0.15
-    samples = rigid.paddle_wheel_samples(dim, dx, 6, hub, length, thick, phase=math.radians(15))
+    samples = geometry.paddle_wheel_samples(dim, dx, 6, hub, length, thick, phase=math.radians(15))
     axle = np.array([width / 2, 1.0])
     v_ref = math.sqrt(2 * G * fill)
     config, k = settings(dim, dx, v_ref, wheel_motion="prescribed")
@@ -125,7 +127,7 @@ def test_momentum_balance_fluid_plus_body(dim, boundary_pressure):
         samples = rigid.rotate(jnp.asarray(samples), -0.7)
         axle, extent, steps = np.array([3.0, 3.0]), 6.0, 150
     else:
-        samples = rigid.paddle_wheel_samples(3, 0.1, 3, 0.1, 0.3, 0.2, width=0.6, phase=-1.2)
+        samples = geometry.paddle_wheel_samples(3, 0.1, 3, 0.1, 0.3, 0.2, width=0.6, phase=-1.2)
         axle, extent, steps = np.array([3.0, 3.0, 3.0]), 6.0, 60
     case, state, m = free_blob_case(dim, np.asarray(samples), axle, extent, boundary_pressure)
     inertia = float(case.params.wheel_inertia)
@@ -154,9 +156,9 @@ def test_wheel_divergence_term_and_neighbour_rows():
     after the wheel has turned (prescribed ω) and the list was updated inside jit."""
     from scipy.spatial import cKDTree
 
-    from jaxsph import physics
-    from jaxsph.neighbours import build_pairs
-    from jaxsph.step import make_step
+    from jaxsph.core import physics
+    from jaxsph.core.pairs import build_pairs
+    from jaxsph.core.step import make_step
 
     case, _, _ = submerged_wheel_case(wheel_omega=4.0)
     config, nsys, state = case.config, case.neighbour_system, case.state
@@ -360,7 +362,7 @@ def test_waterwheel_3d_turns_about_z():
 def test_waterwheel_trajectory_pictures_and_rebuild(tmp_path, coarse):
     """Wheel samples per frame and /observables/wheel/* in the file; plots and the GIF; a
     case rebuilt from the file's metadata repeats the run bit for bit."""
-    from jaxsph import plotting
+    from jaxsph.viz import plotting
 
     case = jaxsph.waterwheel(dim=2, dx=0.05, viscosity=1e-4)
     out = tmp_path / "ww.h5"

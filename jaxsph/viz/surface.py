@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from .exporters import parse_frames
-from .config import positive_float
-from .kernels import get_kernel
-from .trajectory import read_trajectory
+from ..io.exporters import parse_frames
+from ..core.config import positive_float
+from ..core.kernels import get_kernel
+from ..io.h5md import read_trajectory
 
 FORMATS = ("obj", "ply", "vtk")
 _EXTRA = "pip install 'jaxsph[surface]'"

@@ -19,7 +19,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .config import positive_float
+from ..core.config import positive_float
 
 POINT_FORMATS = (".h5", ".hdf5", ".h5md", ".ply", ".xyz", ".extxyz", ".npy", ".npz")
 

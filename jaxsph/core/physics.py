@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .neighbours import Pairs
+from .pairs import Pairs
 from .rigid import cross_z
 
 #: Extra own-pressure weight of a boundary neighbour, by boundary pressure rule:

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .errors import NeighbourOverflowError
-from .rigid import moving_positions
-from .step import make_step
+from ..errors import NeighbourOverflowError
+from ..core.rigid import moving_positions
+from ..core.step import make_step
 
 MAX_REALLOCATIONS = 6
 

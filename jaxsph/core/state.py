@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass
+from .pytree import pytree_dataclass
 
 
 @pytree_dataclass

@@ -1,4 +1,5 @@
-"""Continue a run from a stored frame: ``load_case`` (a Case at that frame) and ``resume``.
+"""Continue a run from a stored frame: ``load_case`` (a Case at that frame; ``run.simulate.resume``
+goes on from it).
 
 A frame holds the fluid state; its restart record (``/restart`` in the file) holds what the
 state does not: the neighbour list's positions at its last rebuild and its capacities, and
@@ -7,17 +8,15 @@ the same rows in the same order, the same rebuild decisions, the same chunk boun
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import jax.numpy as jnp
 import numpy as np
 
-from .config import Config
-from .neighbours import make_neighbour_system
-from .rigid import RigidBody, WheelState
-from .scenarios import Case
-from .state import BoundaryState, FluidState, Params, State
-from .trajectory import _open, read_trajectory
+from ..core.config import Config
+from ..neighbours.system import make_neighbour_system
+from ..core.rigid import RigidBody, WheelState
+from ..scenes.builders import Case
+from ..core.state import BoundaryState, FluidState, Params, State
+from .h5md import _open, read_trajectory
 
 
 def load_case(path, frame: int = -1) -> Case:
@@ -71,38 +70,3 @@ def load_case(path, frame: int = -1) -> Case:
                         record["neighbour_error"], xb)
     return Case(state=state, params=params, config=config, geometry=g, neighbour_system=nsys,
                 neighbours=nbrs, scenario=traj.scenario)
-
-
-def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
-           progress: bool = True):
-    """Continue the run stored in ``path`` from its frame ``frame`` (default: the last).
-
-    Frames, observables and restart records after that frame are dropped and the run goes
-    on to ``t_end`` (default: the run's own end time) with the same frame interval, so a
-    run killed mid-way and resumed gives the file an uninterrupted run would have written.
-
-    Args:
-        path: trajectory written by ``simulate`` (also one whose run was killed).
-        frame: index of the frame to continue from (negative: from the end).
-        t_end: simulated end time, s (default: the stored t_end).
-        out: write the continued trajectory here (default: ``path`` itself, rewritten).
-        progress: show a progress bar.
-
-    Returns:
-        the ``RunResult`` of the continued part; its observables cover the whole run.
-    """
-    from .driver import simulate
-
-    path = Path(path)
-    traj = read_trajectory(path)
-    extra = traj.extra
-    if t_end is None:
-        if "t_end" not in extra:
-            raise ValueError(f"{path} does not record its end time: pass t_end")
-        t_end = float(extra["t_end"])
-    case = load_case(path, frame)
-    return simulate(case, t_end=t_end, out=path if out is None else out,
-                    frame_every=extra.get("frame_every"), progress=progress,
-                    extra_metadata={k: v for k, v in extra.items()
-                                    if k not in ("t_end", "frame_every", "frame_origin")},
-                    frame_origin=extra.get("frame_origin", 0), continue_from=(path, frame))

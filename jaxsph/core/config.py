@@ -86,8 +86,11 @@ class Config:
                              f"{sorted(BOUNDARY_PRESSURE)}")
         if self.wheel_motion not in WHEEL_MOTIONS:
             raise ValueError(f"wheel_motion={self.wheel_motion!r}: choose one of {list(WHEEL_MOTIONS)}")
-        from .neighbours import resolve_backend  # (neighbours imports nothing from here)
-        set_("neighbour_backend", resolve_backend(self.neighbour_backend))
+        # The backend is the neighbour package's business (core imports nothing above it):
+        # names are checked, and 'auto' resolved, when a case builds its neighbour system.
+        if not isinstance(self.neighbour_backend, str) or not self.neighbour_backend:
+            raise ValueError(f"neighbour_backend={self.neighbour_backend!r} must be a backend "
+                             "name such as 'auto', 'kdtree' or 'jax-md'")
         if not self.capacity_multiplier >= 1.0:
             raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be >= 1")
 

@@ -15,7 +15,7 @@ import optax
 from tqdm.auto import tqdm
 
 from .rollout import rollout
-from .state import Observables, validate_params
+from ..core.state import Observables, validate_params
 
 
 @dataclasses.dataclass

@@ -29,9 +29,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import __version__
-from .neighbours import restart_record
-from .rigid import moving_positions
+from ..version import __version__
+from ..neighbours.system import restart_record
+from ..core.rigid import moving_positions
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
 #: Per-step observables stored by every run: ``Observables`` field → path under /observables.

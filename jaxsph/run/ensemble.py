@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .errors import NeighbourOverflowError
-from .rigid import moving_positions
+from ..errors import NeighbourOverflowError
+from ..core.rigid import moving_positions
 from .rollout import MAX_REALLOCATIONS, _checkpoint_mode, _scan_fn
 
 

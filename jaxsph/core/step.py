@@ -10,12 +10,12 @@ from jax import lax
 
 from . import physics, rigid
 from .config import Config
-from .neighbours import NeighbourSystem, build_pairs
+from .pairs import build_pairs
 from .solvers import BasicSESPH, IterativeSESPH
 from .state import Observables, Params, State
 
 
-def make_step(config: Config, neighbours: NeighbourSystem, update_neighbours: bool = True,
+def make_step(config: Config, neighbours, update_neighbours: bool = True,
               checkpoint: bool = False):
     """Return ``step(state, nbrs, params) -> (state, nbrs, Observables)``, pure and jit-able.
 

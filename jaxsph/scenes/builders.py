@@ -8,14 +8,14 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from .config import (CFL_FACTOR, Config, check_time_step, max_stable_dt, positive_float,
-                     stiffness_for_gain)
-from .geometry import akinci_volumes, fluid_block, min_distance, tank_walls
-from .neighbours import NeighbourSystem, make_neighbour_system
-from .rigid import (RigidBody, WheelState, moving_positions, paddle_wheel_inertia,
-                    paddle_wheel_samples, rotate)
-from .solvers import BasicSESPH, get_solver
-from .state import BoundaryState, FluidState, Params, State, validate_params
+from ..core.config import (CFL_FACTOR, Config, check_time_step, max_stable_dt, positive_float,
+    stiffness_for_gain)
+from .geometry import akinci_volumes, fluid_block, min_distance, rigid_body, tank_walls
+from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
+from ..core.rigid import WheelState, moving_positions, rotate
+from .geometry import paddle_wheel_inertia, paddle_wheel_samples
+from ..core.solvers import BasicSESPH, get_solver
+from ..core.state import BoundaryState, FluidState, Params, State, validate_params
 
 #: Pressure gain (see ``config.pressure_gain``) used to pick a default stiffness for the
 #: iterative solver from dt: each iteration removes about this fraction of the error.
@@ -73,11 +73,13 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
         dtype: float dtype of the state (default: JAX's default float).
         wheel_samples: optional (M_w, D) body-frame samples of a rigid body turning about a
             fixed axle through ``axle`` (D,) (parallel to z in 3D): any shape, e.g. from
-            ``rigid.paddle_wheel_samples`` or sampled from a mesh. Its swept circle must
+            ``geometry.paddle_wheel_samples`` or sampled from a mesh. Its swept circle must
             stay inside the tank and it must not overlap the fluid at the start.
         wheel_angle, wheel_omega: initial θ (rad) and ω (rad/s) of the wheel; with
             ``config.wheel_motion='prescribed'`` ω stays at ``wheel_omega``.
     """
+    config = dataclasses.replace(config,
+                                 neighbour_backend=resolve_backend(config.neighbour_backend))
     dim, dx = config.dim, config.dx
     fluid_x = np.asarray(fluid_x, float)
     boundary_x = np.asarray(boundary_x, float)
@@ -131,7 +133,7 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     )
     wheel = body = None
     if wheel_x is not None:
-        body = RigidBody.from_samples(wheel_samples, axle, config.kernel, h, dim, dtype=dtype)
+        body = rigid_body(wheel_samples, axle, config.kernel, h, dim, dtype=dtype)
         wheel = WheelState(angle=jnp.asarray(wheel_angle, dtype),
                            angular_velocity=jnp.asarray(wheel_omega, dtype))
     state = State(fluid=fluid, boundary=boundary, time=jnp.asarray(0.0, dtype),
@@ -391,7 +393,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
         axle: [x, y] (3D: [x, y, z]); default x = 2·a, y = tip radius + 0.1·a, z = depth/2.
         wheel_width: 3D only, the paddles' extent along the axle (default depth − 4·dx).
         wheel_density: solid density in kg/m^dim (default 0.5·rest_density) → the inertia
-            from the geometry (``rigid.paddle_wheel_inertia``), unless ``wheel_inertia``
+            from the geometry (``geometry.paddle_wheel_inertia``), unless ``wheel_inertia``
             (kg·m², per unit depth in 2D) is given.
         wheel_friction: axle friction c_f (N·m·s); wheel_load: load torque τ_load (N·m),
             acting against the counter-clockwise sense (the surge along the floor drives the

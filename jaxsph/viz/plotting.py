@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import martin_moyce, surge_front
+from ..run.analysis import martin_moyce, surge_front
 
 
 def _plt():

@@ -4,17 +4,19 @@ from __future__ import annotations
 import dataclasses
 import math
 import time as _time
+from pathlib import Path
 
 import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from .config import positive_float
-from .errors import NeighbourOverflowError, SimulationError
-from .rigid import moving_positions
+from ..core.config import positive_float
+from ..errors import NeighbourOverflowError, SimulationError
+from ..core.rigid import moving_positions
 from .rollout import MAX_REALLOCATIONS, _scan_fn
-from .state import Observables, validate_params
-from .trajectory import TrajectoryWriter, observables_of
+from ..core.state import Observables, validate_params
+from ..io.h5md import TrajectoryWriter, observables_of, read_trajectory
+from ..io.restart import load_case
 
 
 @dataclasses.dataclass
@@ -225,3 +227,36 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             writer.finish(summary)
     return RunResult(state=state, observables=observables, summary=summary,
                      path=None if out is None else str(out))
+
+
+def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
+           progress: bool = True):
+    """Continue the run stored in ``path`` from its frame ``frame`` (default: the last).
+
+    Frames, observables and restart records after that frame are dropped and the run goes
+    on to ``t_end`` (default: the run's own end time) with the same frame interval, so a
+    run killed mid-way and resumed gives the file an uninterrupted run would have written.
+
+    Args:
+        path: trajectory written by ``simulate`` (also one whose run was killed).
+        frame: index of the frame to continue from (negative: from the end).
+        t_end: simulated end time, s (default: the stored t_end).
+        out: write the continued trajectory here (default: ``path`` itself, rewritten).
+        progress: show a progress bar.
+
+    Returns:
+        the ``RunResult`` of the continued part; its observables cover the whole run.
+    """
+    path = Path(path)
+    traj = read_trajectory(path)
+    extra = traj.extra
+    if t_end is None:
+        if "t_end" not in extra:
+            raise ValueError(f"{path} does not record its end time: pass t_end")
+        t_end = float(extra["t_end"])
+    case = load_case(path, frame)
+    return simulate(case, t_end=t_end, out=path if out is None else out,
+                    frame_every=extra.get("frame_every"), progress=progress,
+                    extra_metadata={k: v for k, v in extra.items()
+                                    if k not in ("t_end", "frame_every", "frame_origin")},
+                    frame_origin=extra.get("frame_origin", 0), continue_from=(path, frame))

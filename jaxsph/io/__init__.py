@@ -1,0 +1,2 @@
+"""Files: H5MD trajectories (writer, reader), restart, particle exporters.
+Imports ``core``, ``neighbours`` and ``scenes``."""

@@ -1,0 +1,2 @@
+"""Neighbour search: one protocol (``system``) and one module per backend.
+Imports ``core`` only."""

@@ -1,0 +1,1 @@
+"""Pictures: matplotlib plots and movies, surfaces, OVITO renders, Blender scripts."""
