@@ -9,7 +9,6 @@ tutorial of Koschier et al. (2019); Wendland (1995) C2.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax.numpy as jnp

@@ -2,14 +2,14 @@
 
 Conventions: ``*_f`` arrays are per fluid particle (N, ...); ``*_all`` arrays are per
 fluid+boundary particle plus one dummy row (N + M + 1, ...), gathered with ``pairs.j``.
-Boundary neighbours use pressure mirroring (p_b = p_i, ρ_b = ρ_i).
+Boundary neighbours take the pressure rule of ``BOUNDARY_PRESSURE``; the rigid-body terms
+(wheel moments, reactions) live in ``coupling``.
 """
 from __future__ import annotations
 
 import jax.numpy as jnp
 
 from .pairs import Pairs
-from .rigid import cross_z
 
 #: Extra own-pressure weight of a boundary neighbour, by boundary pressure rule:
 #: "mirror" (p_b = p_i, ρ_b = ρ_i → 2p_i/ρ_i²) or "akinci" (p_i/ρ_i², Akinci et al. 2012).
@@ -86,20 +86,6 @@ def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
     """ν∇²v ≈ Σ_j c_ij ∇W_ij (see ``viscosity_coefficients``), m/s², (N, D)."""
     c = viscosity_coefficients(pairs, v_f, v_all, rho_f, viscosity, h, dim)
     return jnp.einsum("nk,nkd->nd", c, pairs.grad_w)
-
-
-def wheel_moments(pairs: Pairs, x_f, axle, n_fluid: int, n_moving: int):
-    """Per fluid particle, the wheel samples' Σ_b Ψ_b ∇W_ib and its moment about the axle.
-
-    Wheel samples are the neighbours n_fluid ≤ j < n_fluid + n_moving. Returns
-    ``(on_wheel (N, K) mask, arm (N, K, D) = x_b − c, g_w (N, D), t_w (N,))`` with
-    g_w = Σ_b Ψ_b∇W_ib and t_w = Σ_b ((x_b − c) × Ψ_b∇W_ib)_z. A wheel turning at ω about
-    z adds ω·t_w to Σ_b Ψ_b v_b·∇W_ib (since (ω ẑ × r)·G = ω (r × G)_z).
-    """
-    on_wheel = (pairs.j >= n_fluid) & (pairs.j < n_fluid + n_moving)
-    arm = x_f[:, None, :] - pairs.x_ij - axle
-    mg_w = jnp.where(on_wheel[..., None], pairs.m_grad_w, 0.0)
-    return on_wheel, arm, jnp.sum(mg_w, axis=1), jnp.sum(cross_z(arm, mg_w), axis=1)
 
 
 def state_equation(rho, stiffness, rest_density):

@@ -4,6 +4,10 @@ A body is a set of boundary samples given in its own frame (offsets ``s_b`` from
 axle at angle 0). At angle θ the samples sit at ``x_b = c + R(θ) s_b`` and move with
 ``v_b = ω ẑ × (x_b − c)``. The axle is the z axis through ``c`` in 3D and the normal of
 the plane in 2D, so one angle and one angular velocity describe the motion in both.
+
+A case without a wheel carries ``RigidBody.empty`` (no samples) and ``WheelState.zero``:
+every State has the same structure, and ``has_body`` tells the two apart. How the body
+and the fluid act on each other is ``coupling``'s business.
 """
 from __future__ import annotations
 
@@ -26,6 +30,12 @@ class WheelState:
     angle: jax.Array
     angular_velocity: jax.Array
 
+    @classmethod
+    def zero(cls, dtype=None) -> "WheelState":
+        """θ = 0, ω = 0 (the state of the empty body of a case without a wheel)."""
+        dtype = jnp.result_type(float) if dtype is None else dtype
+        return cls(angle=jnp.zeros((), dtype), angular_velocity=jnp.zeros((), dtype))
+
 
 @pytree_dataclass
 class RigidBody:
@@ -41,6 +51,24 @@ class RigidBody:
     volume: jax.Array
     axle: jax.Array
 
+    @classmethod
+    def empty(cls, dim: int, dtype=None) -> "RigidBody":
+        """A body with no samples: what a case without a wheel carries, so that the state
+        has the same structure with or without one. It never moves and feels no force
+        (``coupling`` decides that statically from ``n_samples``)."""
+        dtype = jnp.result_type(float) if dtype is None else dtype
+        return cls(samples=jnp.zeros((0, dim), dtype), volume=jnp.zeros((0,), dtype),
+                   axle=jnp.zeros((dim,), dtype))
+
+    @property
+    def n_samples(self) -> int:
+        """M_w, the number of samples (a static shape: usable in Python branches under jit)."""
+        return int(self.samples.shape[0])
+
+
+def has_body(state) -> bool:
+    """True if ``state`` (a ``State``) carries a rigid body with samples (a real wheel)."""
+    return state.wheel_body is not None and state.wheel_body.n_samples > 0
 
 
 def rotate(vectors, angle):
@@ -69,7 +97,6 @@ def sample_velocities(body: RigidBody, angle, angular_velocity):
 
 
 def moving_positions(state):
-    """World positions of the wheel samples of a ``State``, (M_w, D), or None without a wheel."""
-    if state.wheel_body is None:
-        return None
+    """World positions of the wheel samples of a ``State``, m, (M_w, D); (0, D) without a
+    wheel (the empty body)."""
     return sample_positions(state.wheel_body, state.wheel.angle)

@@ -1,13 +1,117 @@
-"""Pressure solvers: objects passed in ``Config.solver`` (not strings switched on inside)."""
+"""Pressure solvers: objects passed in ``Config.solver`` (not strings switched on inside).
+
+The time step (``step.make_step``) hands each step's pressure solve to the solver as a
+``PressureProblem`` and takes back a ``PressureResult``: a solver owns its pressure loop,
+and a new one (a subclass of ``Solver`` with a ``solve`` method) runs through
+``rollout``/``simulate`` without any change to the package. The problem's methods give the
+building blocks — predicted density, state equation, pressure acceleration and the
+coupled rigid body's update — so a solver need not know whether a wheel is present.
+"""
 from __future__ import annotations
 
+import abc
 import dataclasses
 
+import jax
+import jax.numpy as jnp
+from jax import lax
 
-class Solver:
-    """Base class of the pressure solvers; the time step itself lives in ``step.py``."""
+from . import physics
+from .coupling import RigidCoupling
+from .pairs import Pairs
+from .pytree import pytree_dataclass, static_field
+
+
+@pytree_dataclass
+class PressureProblem:
+    """One step's pressure solve, after viscosity and gravity (N fluid particles, D dims).
+
+    Velocities are corrected as ``v ← v + Δt a_p(p)`` (SPH tutorial, Koschier et al. 2019,
+    §4); the rigid body is corrected with the same pressure through ``body``.
+
+    Attributes:
+        pairs: this step's ``Pairs`` (neighbours within H, order
+            [fluid | body samples | walls | dummy]).
+        rho: (N,) density of this step, kg/m^D (the ρ_i of every a_p of the step).
+        v_star: (N, D) predicted velocity v* = v + Δt(a_visc + g), m/s.
+        div_walls: (N,) Σ_b Ψ_b v_b·∇W_ib of the walls (the body's part is ω·t_w, added by
+            ``body.divergence``), kg/(m^D s).
+        stiffness: k, Pa (scalar). rest_density: ρ0, kg/m^D (scalar).
+        body: the ``RigidCoupling`` of the step (the empty body without a wheel).
+        dt: time step, s (static).
+        boundary_pressure: 'akinci' or 'mirror' (static; see ``Config``).
+    """
+
+    pairs: Pairs
+    rho: jax.Array
+    v_star: jax.Array
+    div_walls: jax.Array
+    stiffness: jax.Array
+    rest_density: jax.Array
+    body: RigidCoupling
+    dt: float = static_field()
+    boundary_pressure: str = static_field()
+
+    def predicted_density(self, v, omega):
+        """ρ* = ρ + Δt Σ_j m_j (v_i − v_j)·∇W_ij, kg/m^D, (N,), for fluid velocities ``v``
+        (N, D), m/s, and body angular velocity ``omega``, rad/s."""
+        div_b = self.body.divergence(self.div_walls, omega)
+        return self.rho + self.dt * physics.velocity_divergence_rate(self.pairs, v, div_b)
+
+    def pressure(self, rho_star):
+        """p = k(ρ*/ρ0 − 1)⁺, Pa, (N,)."""
+        return physics.state_equation(rho_star, self.stiffness, self.rest_density)
+
+    def pressure_acceleration(self, p):
+        """a_p (N, D), m/s², of pressure ``p`` (N,) at this step's density."""
+        return physics.pressure_acceleration(self.pairs, p, self.rho, self.boundary_pressure)
+
+    def apply_pressure(self, v, omega, p):
+        """Fluid velocity v + Δt a_p(p) and body ω after pressure ``p`` acted for Δt."""
+        return v + self.dt * self.pressure_acceleration(p), self.body.update_omega(omega, p,
+                                                                                   self.rho)
+
+    def correct(self, v, omega, rho_star):
+        """One SESPH correction from density ``rho_star``: (v, ω, the pressure p used)."""
+        p = self.pressure(rho_star)
+        v, omega = self.apply_pressure(v, omega, p)
+        return v, omega, p
+
+    def density_error(self, rho_star):
+        """Mean over the fluid of (ρ*/ρ0 − 1)⁺ (a fraction), scalar."""
+        return jnp.mean(jnp.maximum(rho_star / self.rest_density - 1.0, 0.0))
+
+
+@pytree_dataclass
+class PressureResult:
+    """What a pressure solve returns (N fluid particles, D dims).
+
+    Attributes:
+        v: (N, D) fluid velocity at the end of the step, m/s.
+        omega: angular velocity of the body at the end of the step, rad/s (scalar).
+        p: (N,) the pressure that acted over the step, Pa (iterative SESPH: the sum of the
+            iterates); it gives the body's pressure force and torque.
+        rho: (N,) the density the reported density error is taken of (iterative SESPH:
+            the last predicted density), kg/m^D.
+        iterations: pressure iterations used (int32 scalar).
+    """
+
+    v: jax.Array
+    omega: jax.Array
+    p: jax.Array
+    rho: jax.Array
+    iterations: jax.Array
+
+
+class Solver(abc.ABC):
+    """Base class of the pressure solvers: frozen, hashable dataclasses (``Config`` is a
+    jit static argument) with a ``solve`` method and a ``name``."""
 
     name = "solver"
+
+    @abc.abstractmethod
+    def solve(self, problem: PressureProblem) -> PressureResult:
+        """Solve one step's pressure problem (traced inside the step's jit)."""
 
     def to_dict(self) -> dict:
         return {"name": self.name, **dataclasses.asdict(self)}
@@ -19,7 +123,7 @@ class IterativeSESPH(Solver):
 
     Each step predicts v* = v + Δt(a_visc + g), then repeats ``iterations`` times:
     ρ* = ρ + Δt Σ_j m_j (v*_i − v*_j)·∇W_ij, p = k(ρ*/ρ0 − 1)⁺, v* += Δt a_p(p).
-    A rigid wheel is corrected in the same iterations (see ``step.make_step``).
+    A rigid wheel is corrected in the same iterations (``PressureProblem.correct``).
 
     Bound: each iteration removes about the pressure gain α of the remaining error (the
     scenario defaults pick α = 0.5), so with the default 10 iterations the mean density
@@ -48,6 +152,34 @@ class IterativeSESPH(Solver):
     def to_dict(self):
         return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance}
 
+    def solve(self, problem: PressureProblem) -> PressureResult:
+        v_star, omega_star = problem.v_star, problem.body.omega_star
+        rho_star = problem.predicted_density(v_star, omega_star)
+
+        # Each iteration's pressure only removes the remaining error, so the pressure
+        # that acted over the step is the sum of the iterates (a_p is linear in p for
+        # the fixed ρ_i of this step): that sum is what we store and report. The wheel
+        # is corrected in the same iterations, so fluid and wheel see each other's
+        # latest velocity (two-way coupling inside the pressure loop).
+        def body_fn(carry):
+            v, omega, rho_s, p_sum, it = carry
+            v, omega, p = problem.correct(v, omega, rho_s)
+            return v, omega, problem.predicted_density(v, omega), p_sum + p, it + 1
+
+        carry = (v_star, omega_star, rho_star, jnp.zeros_like(problem.rho),
+                 jnp.asarray(0, jnp.int32))
+        if self.tolerance is None:
+            carry = lax.fori_loop(0, self.iterations, lambda _, c: body_fn(c), carry)
+        else:
+            def keep_going(carry):
+                it = carry[4]
+                return ((it < self.iterations)
+                        & ((it == 0) | (problem.density_error(carry[2]) > self.tolerance)))
+
+            carry = lax.while_loop(keep_going, body_fn, carry)
+        v, omega, rho_star, p_sum, iterations = carry
+        return PressureResult(v=v, omega=omega, p=p_sum, rho=rho_star, iterations=iterations)
+
 
 @dataclasses.dataclass(frozen=True)
 class BasicSESPH(Solver):
@@ -57,6 +189,12 @@ class BasicSESPH(Solver):
 
     def to_dict(self):
         return {"name": self.name}
+
+    def solve(self, problem: PressureProblem) -> PressureResult:
+        # The pressure of the current density, once: the density error reported is ρ's.
+        v, omega, p = problem.correct(problem.v_star, problem.body.omega_star, problem.rho)
+        return PressureResult(v=v, omega=omega, p=p, rho=problem.rho,
+                              iterations=jnp.asarray(1, jnp.int32))
 
 
 SOLVERS = {"sesph": IterativeSESPH, "basic": BasicSESPH}

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .pytree import pytree_dataclass
+from .rigid import RigidBody, WheelState
 
 
 @pytree_dataclass
@@ -139,8 +140,10 @@ class State:
         boundary: BoundaryState (static walls).
         time: simulated time, s (scalar).
         step: step counter (int32 scalar).
-        wheel: ``WheelState`` (θ, ω) of the rigid wheel, or None without one.
-        wheel_body: ``RigidBody`` (body-frame samples, volumes, axle), or None.
+        wheel: ``WheelState`` (θ, ω) of the rigid wheel; (0, 0) without one.
+        wheel_body: ``RigidBody`` (body-frame samples, volumes, axle); without a wheel the
+            empty body (no samples: ``rigid.has_body`` is False). Left out (None), both
+            are filled in, so every State has the same structure with or without a wheel.
     """
 
     fluid: FluidState
@@ -149,6 +152,17 @@ class State:
     step: jax.Array
     wheel: object = None
     wheel_body: object = None
+
+    def __post_init__(self):
+        # Only a State built by hand leaves the body out (pytree transforms rebuild it
+        # from one that has it); its fluid positions give dim and dtype of the empty body.
+        x = getattr(self.fluid, "x", None)
+        if (self.wheel is None or self.wheel_body is None) and isinstance(x, (jax.Array,
+                                                                              np.ndarray)):
+            if self.wheel_body is None:
+                object.__setattr__(self, "wheel_body", RigidBody.empty(x.shape[-1], x.dtype))
+            if self.wheel is None:
+                object.__setattr__(self, "wheel", WheelState.zero(x.dtype))
 
 
 @pytree_dataclass

@@ -1,0 +1,165 @@
+"""Two-way coupling of the fluid with a rigid body on a fixed axle (the waterwheel).
+
+Every term through which the body and the fluid act on each other lives here:
+
+- the samples' kinematics ``x_b = c + R(θ) s_b``, ``v_b = ω ẑ × (x_b − c)`` (``rigid``);
+- per fluid particle, the samples' ``g_w = Σ_b Ψ_b ∇W_ib`` and its moment about the axle
+  ``t_w = Σ_b ((x_b − c) × Ψ_b ∇W_ib)_z`` (``wheel_moments``);
+- the viscous reaction force and torque on the body, and the prediction ω* of its angular
+  velocity after viscosity, load and (implicit) axle friction;
+- inside the pressure loop: the body's part ``ω·t_w`` of the predicted density and the
+  update ``ω += Δt·τ/(I + Δt·c_f)`` from the torque τ of each pressure iterate;
+- after the loop: the pressure force and torque of the pressure that acted.
+
+The body obeys ``I ω̇ = τ − c_f ω − τ_load`` (Params); forces on the samples are minus
+what they do to the fluid, so fluid + body conserve momentum to round-off.
+
+A case without a wheel carries the *empty* body (``RigidBody.empty``, no samples). Its
+``RigidCoupling`` is decided statically from the sample count: every term above is left
+out of the computation (not multiplied by zero), so such a case runs exactly the
+floating-point operations it ran before bodies became always present, and the body never
+moves, whatever ``wheel_load`` or ``wheel_motion`` say.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from . import physics, rigid
+from .pairs import Pairs
+from .pytree import pytree_dataclass, static_field
+
+
+def sample_kinematics(body: rigid.RigidBody, wheel: rigid.WheelState):
+    """World positions (M_w, D), m, and velocities (M_w, D), m/s, of the body's samples."""
+    x_w = rigid.sample_positions(body, wheel.angle)
+    v_w = rigid.sample_velocities(body, wheel.angle, wheel.angular_velocity)
+    return x_w, v_w
+
+
+def wheel_moments(pairs: Pairs, x_f, axle, n_fluid: int, n_moving: int):
+    """Per fluid particle, the wheel samples' Σ_b Ψ_b ∇W_ib and its moment about the axle.
+
+    Wheel samples are the neighbours n_fluid ≤ j < n_fluid + n_moving. Returns
+    ``(on_wheel (N, K) mask, arm (N, K, D) = x_b − c, g_w (N, D), t_w (N,))`` with
+    g_w = Σ_b Ψ_b∇W_ib, kg/m^(D+1), and t_w = Σ_b ((x_b − c) × Ψ_b∇W_ib)_z, kg/m^D.
+    A wheel turning at ω about z adds ω·t_w to Σ_b Ψ_b v_b·∇W_ib (since
+    (ω ẑ × r)·G = ω (r × G)_z).
+    """
+    on_wheel = (pairs.j >= n_fluid) & (pairs.j < n_fluid + n_moving)
+    arm = x_f[:, None, :] - pairs.x_ij - axle
+    mg_w = jnp.where(on_wheel[..., None], pairs.m_grad_w, 0.0)
+    return on_wheel, arm, jnp.sum(mg_w, axis=1), jnp.sum(rigid.cross_z(arm, mg_w), axis=1)
+
+
+@pytree_dataclass
+class RigidCoupling:
+    """The rigid body as one step's pressure solve sees it (N fluid particles, D dims).
+
+    Built by ``couple`` once per step, after the viscous forces; a solver only calls its
+    methods (``divergence``, ``update_omega``) and reads ``omega_star``.
+
+    Attributes:
+        g_w: (N, D) Σ_b Ψ_b ∇W_ib over the body's samples, kg/m^(D+1) (Ψ_b a mass like
+            m: per unit depth in 2D).
+        t_w: (N,) Σ_b ((x_b − c) × Ψ_b ∇W_ib)_z, its moment about the axle, kg/m^D.
+        omega_star: ω* after viscous torque, load and implicit friction, before pressure,
+            rad/s (scalar): the start of the pressure loop.
+        inertia_friction: I + Δt·c_f, kg·m² (scalar): the implicit-friction denominator.
+        mass: fluid particle mass m, kg (kg/m in 2D) (scalar).
+        force_visc: (D,) viscous force of the fluid on the body, N.
+        torque_visc: viscous torque of the fluid about the axle, N·m (scalar).
+        dt: time step, s (static).
+        own: 1 + e, the boundary-pressure weight of the pressure force ('akinci': 1,
+            'mirror': 2) (static).
+        free: True if ω follows the torque ('free' wheel motion with samples); False for a
+            'prescribed' wheel and for the empty body (static).
+        n_samples: M_w, the body's sample count; 0 for the empty body (static).
+    """
+
+    g_w: jax.Array
+    t_w: jax.Array
+    omega_star: jax.Array
+    inertia_friction: jax.Array
+    mass: jax.Array
+    force_visc: jax.Array
+    torque_visc: jax.Array
+    dt: float = static_field()
+    own: float = static_field()
+    free: bool = static_field()
+    n_samples: int = static_field()
+
+    def divergence(self, div_walls, omega):
+        """Σ_b Ψ_b v_b·∇W_ib of walls and body, (N,): ``div_walls`` plus the body's ω·t_w."""
+        if not self.n_samples:
+            return div_walls
+        return div_walls + omega * self.t_w
+
+    def update_omega(self, omega, p, rho):
+        """ω + Δt·τ/(I + Δt·c_f) for the pressure torque τ = m(1+e) Σ_i p_i/ρ_i² t_w,i of
+        pressure ``p`` (N,), Pa, at density ``rho`` (N,); ω itself if the body is held."""
+        if not self.free:
+            return omega
+        torque = self.mass * self.own * jnp.sum(p / rho**2 * self.t_w)
+        return omega + self.dt * torque / self.inertia_friction
+
+    def pressure_force_torque(self, p, rho):
+        """Force (D,), N, and torque about the axle, N·m, of pressure ``p`` (N,) on the body.
+
+        a_p is linear in p for this step's ρ_i, so the summed pressure of an iterative
+        solve gives the step's pressure force and torque exactly."""
+        if not self.n_samples:
+            return jnp.zeros_like(self.force_visc), jnp.zeros_like(self.torque_visc)
+        pr = p / rho**2
+        force = self.mass * self.own * jnp.sum(pr[:, None] * self.g_w, axis=0)
+        torque = self.mass * self.own * jnp.sum(pr * self.t_w)
+        return force, torque
+
+    def advance(self, wheel: rigid.WheelState, omega) -> rigid.WheelState:
+        """The wheel after the step: ω_{n+1} = ``omega``, θ_{n+1} = θ_n + Δt ω_{n+1}
+        (semi-implicit Euler); the empty body keeps its state."""
+        if not self.n_samples:
+            return wheel
+        return rigid.WheelState(angle=wheel.angle + self.dt * omega, angular_velocity=omega)
+
+
+def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x_f, mass,
+           params, dt: float, boundary_pressure: str, wheel_motion: str) -> RigidCoupling:
+    """The ``RigidCoupling`` of one step.
+
+    Args:
+        body, wheel: the body's samples and its (θ, ω).
+        pairs: this step's pair table, with the body's samples at list indices
+            N … N + M_w − 1 (order [fluid | body samples | walls | dummy]).
+        visc: (N, K) viscous pair factors c_ij (``physics.viscosity_coefficients``): the
+            sample b feels −m c_ib ∇W_ib (the reaction of the fluid's viscous acceleration).
+        x_f: (N, D) fluid positions, m.
+        mass: fluid particle mass, kg (kg/m in 2D).
+        params: ``Params`` (wheel_inertia, wheel_friction, wheel_load).
+        dt: time step, s.
+        boundary_pressure: 'akinci' or 'mirror' (see ``Config``).
+        wheel_motion: 'free' or 'prescribed' (ω held).
+    """
+    n_fluid, n_samples = x_f.shape[0], body.n_samples
+    own = 1.0 + physics.BOUNDARY_PRESSURE[boundary_pressure]
+    omega_n = wheel.angular_velocity
+    if not n_samples:
+        # Nothing to couple: no moments to sum, and a body without samples must not move.
+        zero = jnp.zeros((), x_f.dtype)
+        return RigidCoupling(g_w=jnp.zeros_like(x_f), t_w=jnp.zeros((n_fluid,), x_f.dtype),
+                             omega_star=omega_n, inertia_friction=params.wheel_inertia,
+                             mass=mass, force_visc=jnp.zeros((x_f.shape[1],), x_f.dtype),
+                             torque_visc=zero, dt=dt, own=own, free=False, n_samples=0)
+    on_wheel, arm, g_w, t_w = wheel_moments(pairs, x_f, body.axle, n_fluid, n_samples)
+    f_visc = -mass * jnp.where(on_wheel[..., None], visc[..., None] * pairs.grad_w, 0.0)
+    force_visc = jnp.sum(f_visc, axis=(0, 1))
+    torque_visc = jnp.sum(rigid.cross_z(arm, f_visc))
+    free = wheel_motion == "free"
+    inertia = params.wheel_inertia
+    # Axle friction is taken implicitly (at the new ω): stable for any c_f·dt/I.
+    denom = inertia + dt * params.wheel_friction
+    omega_star = ((inertia * omega_n + dt * (torque_visc - params.wheel_load)) / denom
+                  if free else omega_n)
+    return RigidCoupling(g_w=g_w, t_w=t_w, omega_star=omega_star, inertia_friction=denom,
+                         mass=mass, force_visc=force_visc, torque_visc=torque_visc, dt=dt,
+                         own=own, free=free, n_samples=n_samples)
