@@ -31,7 +31,7 @@ import numpy as np
 
 import jaxsph
 from jaxsph.core.rigid import moving_positions
-from jaxsph.run.rollout import _scan_fn
+from jaxsph.run.rollout import compiled_rollout
 from jaxsph.core.step import make_step
 
 # name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
@@ -109,16 +109,16 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
     case = getattr(jaxsph, builder)(dtype=jnp.float32, neighbour_backend=backend, **spec,
                                     **({} if skin is None else {"skin": skin * spec["dx"]}))
     params, nsys = case.params, case.neighbour_system
-    fn = _scan_fn(case.config, nsys, steps, False)
+    fn = compiled_rollout(case.config, nsys, steps)
     t0 = time.perf_counter()
     compiled = fn.lower(case.state, case.neighbours, params).compile()
     compile_s = time.perf_counter() - t0
-    shapes = (case.neighbours.capacity, case.neighbours.support_capacity)
-    # warm up into a moving flow (eager rollout re-allocates the list if it overflows)
-    state, _ = jaxsph.rollout(case, params, n_steps=warmup, state=case.state, checkpoint=False)
-    if (case.neighbours.capacity, case.neighbours.support_capacity) != shapes:
-        compiled = fn.lower(state, case.neighbours, params).compile()  # the list grew
-    nbrs = case.neighbours
+    # warm up into a moving flow (an eager rollout grows the list if it overflows, and
+    # returns the grown one)
+    state, _, nbrs = jaxsph.rollout(case, params, n_steps=warmup, state=case.state,
+                                    checkpoint=False, return_neighbours=True)
+    if nbrs.capacities != case.neighbours.capacities:
+        compiled = fn.lower(state, nbrs, params).compile()  # the list grew
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -132,8 +132,8 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
     no_update = jax.jit(_chunk_without_neighbour_update(case, steps))
     wall_frozen, _ = timed(no_update, state, nbrs, params, repeats=repeats)
     update = jax.jit(lambda xf, xb, xw, nb: nsys.update(nb, xf, xb, x_moving=xw))
-    far = dataclasses.replace(nbrs, fluid=dataclasses.replace(
-        nbrs.fluid, reference_position=nbrs.fluid.reference_position + 1e3))
+    # a reference far away forces a rebuild at the next update (any backend)
+    far = dataclasses.replace(nbrs, reference_position=nbrs.reference_position + 1e3)
     t_rebuild, _ = timed(update, state.fluid.x, state.boundary.x, moving_positions(state), far,
                          repeats=repeats)
     prune = jax.jit(lambda nb, xf, xb, xw: nsys.within_support(nb, xf, xb, x_moving=xw)[0])
@@ -160,7 +160,7 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
         "pass_ms": 1e3 * t_pass, "passes": passes, "roofline_ms_per_step": roofline_ms,
         "x_roofline": ms / roofline_ms,
         "density_error_mean": float(np.mean(np.asarray(obs.density_error_mean))),
-        "list_capacity": int(nbrs.capacity), "support_capacity": int(k_h),
+        "list_capacity": int(nbrs.capacities.merged), "support_capacity": int(k_h),
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
     }
     if name in PEERS:

@@ -37,7 +37,8 @@ def main():
     rows = []
     for dtype_name, dtype in (("float64", jnp.float64), ("float32", jnp.float32)):
         case = jaxsph.waterwheel(dim=2, dx=0.05, viscosity=1e-4, dtype=dtype)
-        _, obs = jaxsph.rollout(case, n_steps=400, checkpoint=False)  # also sizes the list
+        _, obs, case.neighbours = jaxsph.rollout(case, n_steps=400, checkpoint=False,
+                                                 return_neighbours=True)  # also sizes the list
         hit = int(np.argmax(np.asarray(obs.wheel_angular_velocity) != 0))
         for after in AFTER_HIT:
             n, window = hit + after, min(40, after)

@@ -39,7 +39,8 @@ def worker(mode: str, steps: int, repeats: int) -> dict:
     case = jaxsph.waterwheel(dim=2, dtype=jnp.float32)
     p = case.params
     window = max(1, steps // 4)
-    jaxsph.rollout(case, p, steps, checkpoint=False)  # size the neighbour list eagerly
+    # size the neighbour list eagerly (under jit/grad an overflow could not be redone)
+    _, _, case.neighbours = jaxsph.rollout(case, p, steps, checkpoint=False, return_neighbours=True)
 
     def loss(params, checkpoint=True):
         _, obs = jaxsph.rollout(case, params, steps, checkpoint=checkpoint)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph.run.ensemble import _ensemble_fn
-from jaxsph.run.rollout import _scan_fn
+from jaxsph.run.ensemble import compiled_ensemble
+from jaxsph.run.rollout import compiled_rollout
 
 
 @pytest.fixture(scope="module")
@@ -32,12 +32,13 @@ def test_sweep_matches_single_runs_and_compiles_once(small):
         np.testing.assert_allclose(obs.kinetic_energy[i], single.kinetic_energy, rtol=1e-12)
     # a second sweep with other values reuses the compiled program
     jaxsph.ensemble(small, jaxsph.sweep(small.params, viscosity=[2e-4, 3e-3, 5e-2]), n)
-    fn = _ensemble_fn(small.config, small.neighbour_system, n, False)
+    # (the very function ``ensemble`` calls: one per setup, cached)
+    fn = compiled_ensemble(small.config, small.neighbour_system, n, False)
     assert fn._cache_size() == 1
     # and so does a single rollout called with different parameter values
     for nu in (1e-4, 1e-3):
         jaxsph.rollout(small, dataclasses.replace(small.params, viscosity=jnp.asarray(nu)), 7)
-    assert _scan_fn(small.config, small.neighbour_system, 7, "step")._cache_size() == 1
+    assert compiled_rollout(small.config, small.neighbour_system, 7, True)._cache_size() == 1
 
 
 def test_sweep_and_ensemble_reject_bad_input(small):
@@ -121,21 +122,53 @@ def test_ensemble_regrows_when_a_later_member_overflows():
     neighbour list: the list must grow for member 1's overflow and both results must
     equal single runs."""
     from jaxsph.scenes import geometry
-    from jaxsph.scenes.builders import _settings
+    from jaxsph.scenes.numerics import Numerics
 
     dx, v_ref = 0.1, 2 * math.sqrt(9.81 * 2.0)
-    config, k = _settings(2, dx, v_ref, dt=None, stiffness=None, solver="sesph", iterations=10,
-                          tolerance=None, kernel="cubic", support_radius=None, chunk_length=50,
-                          rest_density=1000.0)
+    config, k = Numerics().resolve(2, dx, v_ref, rest_density=1000.0)
     config = dataclasses.replace(config, capacity_multiplier=1.0)
     params = jaxsph.Params.create(2, stiffness=k, viscosity=1e-3)
     case = jaxsph.make_case(geometry.fluid_block([0, 0], [1, 2], dx),
                             geometry.tank_walls([0, 0], [5, 2.5], dx), config, params,
                             tank_lower=[0, 0], tank_upper=[5, 2.5], v_ref=v_ref)
-    before = int(case.neighbours.fluid.max_occupancy)
+    start = case.neighbours
     batch = jaxsph.stack_params([dataclasses.replace(params, gravity=jnp.zeros(2)), params])
-    _, obs = jaxsph.ensemble(case, batch, 150)
-    assert int(case.neighbours.fluid.max_occupancy) > before  # the jax-md part grew
+    _, obs, grown = jaxsph.ensemble(case, batch, 150, return_neighbours=True)
+    assert grown.capacities.listed > start.capacities.listed  # the listed rows grew
+    assert case.neighbours is start  # the case's own list is left alone
     assert not np.any(np.asarray(obs.neighbour_overflow))
     _, single = jaxsph.rollout(case, params, 150, checkpoint=False)
     np.testing.assert_allclose(obs.kinetic_energy[1], single.kinetic_energy, rtol=1e-12)
+
+
+def test_fit_regrows_its_list_without_a_new_function(small):
+    """A fit started from a far too small list grows it (and leaves the case's alone); the
+    loss is traced once per list shape, never once per iteration or per regrow: a second
+    fit that grows the list the same way compiles nothing at all."""
+    true = dataclasses.replace(small.params, viscosity=jnp.asarray(2e-2))
+    n = 30
+    _, obs = jaxsph.rollout(small, true, n, checkpoint=False)
+    xf = np.asarray(small.state.fluid.x)
+    centre = xf.mean(0)
+    # allocated for a spread-out copy of the fluid, without headroom: the first rebuild
+    # at the real positions overflows
+    sparse = small.neighbour_system.allocate(jnp.asarray(centre + 1.6 * (xf - centre)),
+                                             small.state.boundary.x, multiplier=1.0)
+    start = small.neighbours
+    init = dataclasses.replace(true, viscosity=true.viscosity * 2.0)
+    res = jaxsph.fit(small, {"kinetic_energy": obs.kinetic_energy}, n, init=init,
+                     iterations=3, progress=False, neighbours=sparse)
+    assert small.neighbours is start
+    assert res.regrowths >= 1 and res.neighbours.capacities != sparse.capacities
+    assert res.traces == res.regrowths + 1  # the start shape, then one per grown shape
+    assert len(res.loss) == 3 and np.all(np.isfinite(res.loss))
+    # Other target values, the same growth path: every shape is compiled already.
+    again = jaxsph.fit(small, {"kinetic_energy": 1.01 * obs.kinetic_energy}, n, init=init,
+                       iterations=2, progress=False, neighbours=sparse)
+    assert again.regrowths == res.regrowths
+    assert again.traces == 0
+    assert again.neighbours.capacities == res.neighbours.capacities
+    # Started from the grown list, nothing grows.
+    third = jaxsph.fit(small, {"kinetic_energy": obs.kinetic_energy}, n, init=init,
+                       iterations=1, progress=False, neighbours=res.neighbours)
+    assert third.regrowths == 0 and third.traces == 0

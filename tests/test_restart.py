@@ -7,6 +7,7 @@ import textwrap
 import time
 
 import h5py
+import jax
 import numpy as np
 import pytest
 
@@ -30,7 +31,8 @@ def make_case():
     # water a rebuild overflows, and the driver has to regrow the list and redo a chunk.
     nb = case.neighbours
     k = int((nb.merged < case.neighbour_system.n_total).sum(1).max())
-    case.neighbours = dataclasses.replace(nb, merged=nb.merged[:, :k], capacity=k)
+    case.neighbours = dataclasses.replace(
+        nb, merged=nb.merged[:, :k], capacities=dataclasses.replace(nb.capacities, merged=k))
     return case
 """
 exec(CASE_CODE)
@@ -97,11 +99,14 @@ def test_restored_neighbours_equal_the_live_ones(uninterrupted):
                                   np.asarray(res.state.wheel.angular_velocity))
     # A fresh in-memory run's final list is what the file's record restores.
     live = make_case()  # noqa: F821
-    jaxsph.simulate(live, t_end=N_STEPS * live.config.dt, progress=False)
-    got, want = case.neighbours, live.neighbours
-    for a, b in ((got.fluid.idx, want.fluid.idx), (got.boundary, want.boundary),
-                 (got.merged, want.merged),
-                 (got.fluid.reference_position, want.fluid.reference_position)):
+    start = live.neighbours
+    run = jaxsph.simulate(live, t_end=N_STEPS * live.config.dt, progress=False)
+    assert live.neighbours is start  # the run grew its own list, not the case's
+    got, want = case.neighbours, run.neighbours
+    assert got.capacities == want.capacities != start.capacities
+    leaves_got, leaves_want = jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)
+    assert len(leaves_got) == len(leaves_want) >= 8  # rows, reference and every flag
+    for a, b in zip(leaves_got, leaves_want):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert restart_record(got)["capacity"].tolist() == restart_record(want)["capacity"].tolist()
 

@@ -1,36 +1,156 @@
-"""Neighbours of the fluid particles: jax-md for fluid–fluid, a cell table for the walls.
+"""The neighbour protocol: what every backend does, the state it carries, and the regrow rule.
 
-* Fluid–fluid pairs come from a jax-md *dense* neighbour list over the fluid particles
-  only (row i holds the neighbours of fluid particle i), on a non-periodic box (domain +
-  margin, ``space.free()``), rebuilt inside jit once a particle moved more than half the
-  skin.
-* Moving boundary samples (a rigid wheel) join the fluid in that jax-md list: their rows
-  are computed but unused, and their motion also triggers rebuilds.
-* Fluid–wall pairs: wall samples never move, so which samples can be near a given grid
-  cell is computed once, outside jit (``cKDTree``), as a table ``cell → candidate samples``. When the fluid list is rebuilt, each fluid particle
-  takes its cell's candidates and keeps those within H + skin. jax-md has no bipartite
-  (fluid × boundary) list; putting the walls into the fluid list made every rebuild scan
-  all wall samples' rows too (for 3D dam breaks ~5× more rows than fluid).
+Particle order everywhere: [fluid (N) | moving samples (M_w) | static walls (M)]. The
+*listed* particles are fluid + moving samples: they move, so a backend searches them
+again at every rebuild. The walls never move: backends may precompute them.
 
-Both parts keep fixed capacities; an overflow is reported in ``did_buffer_overflow`` and
-the driver re-allocates larger and re-runs the chunk.
+A backend is a ``NeighbourSystem`` subclass in a module of its own (``kdtree``, ``jaxmd``)
+and one line in ``BACKENDS``. It implements three methods, with these contracts:
+
+* ``allocate(x_fluid, x_boundary, x_moving=…, minimum=…)`` — outside jit: a ``Neighbours``
+  sized for these positions with headroom, at least ``minimum`` (``Capacities``).
+* ``update(nbrs, x_fluid, x_boundary, x_moving)`` — inside jit: the same capacities, rows
+  rebuilt once a listed particle moved more than skin/2 since ``nbrs.reference_position``
+  (then the new reference is the current listed positions); overflows are OR-ed into
+  ``nbrs.overflow``, never hidden.
+* ``restore(reference, capacity, error, x_boundary)`` — outside jit: the list a run held,
+  from its ``restart_record``: rebuilt at ``reference`` with those capacities, it gives the
+  same rows in the same order, so a resumed run repeats the original bit for bit.
+
+The base class gives the rest: ``within_support`` (the per-step rows within H), ``grow``,
+``restart_record``. Overflow is checked between jitted runs and handled by one rule,
+``run_with_regrow``: grow the list and re-run from the saved start state, never dropping a
+pair and never mutating the caller's objects.
 """
 from __future__ import annotations
 
+import abc
 import dataclasses
+import importlib
 import math
+from typing import Callable, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
-from jax_md import partition, space
-from jax_md.partition import PartitionError
-from jax_md.partition import PartitionErrorCode as PEC
-from scipy.spatial import cKDTree
 
 from ..core.pytree import pytree_dataclass, static_field
+from ..core.rigid import moving_positions
 from ..errors import NeighbourOverflowError
+from .rows import compact
+
+#: How often one run may grow its list before ``run_with_regrow`` gives up.
+MAX_REALLOCATIONS = 6
+
+
+@dataclasses.dataclass(frozen=True)
+class Capacities:
+    """Row lengths of a neighbour list (static: a change compiles a new program).
+
+    Attributes:
+        listed: K_f, neighbours per listed particle in the backend's own search (the
+            kdtree backend only counts them; jax-md holds (N + M_w, K_f) rows).
+        cell_list: slots per cell of the backend's cell list; -1: none.
+        walls: K_b, wall samples per fluid particle.
+        merged: K, listed + wall neighbours per fluid particle within H + skin.
+        support: K_H, neighbours per fluid particle within H (``within_support``).
+    """
+
+    listed: int
+    cell_list: int
+    walls: int
+    merged: int
+    support: int
+
+    #: Order of the fields in the (5,) int64 restart record (``to_array``); fixed, since
+    #: trajectory files store it.
+    ORDER: ClassVar[tuple] = ("listed", "cell_list", "walls", "merged", "support")
+
+    def to_array(self) -> np.ndarray:
+        """(5,) int64 in ``ORDER``: the layout of the trajectory file's restart record."""
+        return np.array([getattr(self, k) for k in self.ORDER], np.int64)
+
+    @classmethod
+    def from_array(cls, values) -> "Capacities":
+        """Inverse of ``to_array`` (also reads records written before this class existed)."""
+        values = np.asarray(values)
+        if values.shape != (5,):
+            raise ValueError(f"a capacity record has 5 entries {cls.ORDER}, got shape "
+                             f"{values.shape}")
+        return cls(*(int(v) for v in values))
+
+    @classmethod
+    def zero(cls) -> "Capacities":
+        """No minimum at all (``allocate``'s default)."""
+        return cls(listed=0, cell_list=-1, walls=0, merged=0, support=0)
+
+
+#: The restart record's uint8 ``error``: the bit each set flag writes, and the bits that
+#: read back as that flag. Bits 0–1 are those jax-md's ``PartitionErrorCode`` uses for the
+#: same failures, so records from when the code was jax-md's own read back the same (its
+#: bits 2–3, cell size and box, count as a cell-list failure).
+_WRITE_BITS = {"listed": 1 << 0, "cell_list": 1 << 1, "walls": 1 << 4, "merged": 1 << 5,
+               "support": 1 << 6}
+_READ_BITS = {**_WRITE_BITS, "cell_list": 0b1110}
+
+
+@pytree_dataclass
+class Overflow:
+    """jaxsph's own overflow flags, one per part of the list (a pytree of bool arrays).
+
+    True once that part needed more room than its capacity at some rebuild (the rows
+    are then incomplete: results are invalid). Flags only ever turn on; combine two
+    sets with ``a | b``. Leaves are () bools, or (B,) for an ensemble's members.
+
+    Attributes:
+        listed: the backend's listed rows (K_f) ran out of room.
+        cell_list: the backend's cell list (slots per cell) ran out of room.
+        walls: the wall rows (K_b).
+        merged: the merged rows (K).
+        support: the per-step rows within H (K_H).
+    """
+
+    listed: jax.Array
+    cell_list: jax.Array
+    walls: jax.Array
+    merged: jax.Array
+    support: jax.Array
+
+    @classmethod
+    def none(cls) -> "Overflow":
+        f = jnp.asarray(False)
+        return cls(f, f, f, f, f)
+
+    @classmethod
+    def every(cls) -> "Overflow":
+        """Every flag set (host bools): what ``grow`` assumes without flags."""
+        return cls(True, True, True, True, True)
+
+    def flags(self) -> tuple:
+        return tuple(getattr(self, k) for k in Capacities.ORDER)
+
+    def __or__(self, other: "Overflow") -> "Overflow":
+        return Overflow(*(a | b for a, b in zip(self.flags(), other.flags())))
+
+    def any(self):
+        """One bool (array): did any part overflow."""
+        a, b, c, d, e = self.flags()
+        return a | b | c | d | e
+
+    def host(self) -> "Overflow":
+        """The flags as Python bools, each OR-ed over any leading (ensemble) axes."""
+        return Overflow(*(bool(np.any(np.asarray(f))) for f in self.flags()))
+
+    def to_code(self) -> np.uint8:
+        """The restart record's uint8 code (host)."""
+        flags = self.host().flags()
+        return np.uint8(sum(_WRITE_BITS[k] for k, f in zip(Capacities.ORDER, flags) if f))
+
+    @classmethod
+    def from_code(cls, code) -> "Overflow":
+        """Flags from a restart record's ``error`` (uint8)."""
+        code = int(np.asarray(code))
+        return cls(*(jnp.asarray(bool(code & _READ_BITS[k])) for k in Capacities.ORDER))
 
 
 @pytree_dataclass
@@ -38,280 +158,132 @@ class Neighbours:
     """Neighbour state carried through the simulation (a pytree).
 
     Attributes:
-        fluid: jax-md dense ``NeighborList`` over fluid particles, idx (N, K_f).
-        boundary: (N, K_b) boundary sample indices per fluid particle; padding = M.
-        merged: (N, K) both merged into one row per particle, indices into the particle
-            order [fluid (N) | moving samples (M_w) | walls (M)], padding = N + M_w + M. The SPH sums run over these
-            rows, so a particle with few wall neighbours carries no K_b padding.
-        boundary_overflow, merged_overflow: True once a row needed more than its capacity.
-        support_overflow: True once a particle had more than ``support_capacity``
-            neighbours closer than H (the rows ``NeighbourSystem.within_support`` makes
-            each step for the SPH sums).
-        boundary_capacity: K_b (static); capacity: K (static); support_capacity: K_H
-            (static), the row length of the per-step pruned rows.
+        reference_position: (N + M_w, D) listed positions at the last rebuild, search-box
+            coordinates, m; the next rebuild comes once one moved more than skin/2.
+        walls: (N, K_b) int32 wall samples within H + skin per fluid particle, padding M.
+        merged: (N, K) int32 listed and wall neighbours within H + skin of each fluid
+            particle, in particle order [fluid | moving | walls], padding N + M_w + M.
+            Every SPH sum runs over these rows (pruned per step by ``within_support``),
+            so a particle with few wall neighbours carries no K_b padding.
+        overflow: ``Overflow`` flags of every part.
+        capacities: ``Capacities`` (static).
+        listed: the backend's own state of the listed search, or None (the jax-md
+            backend's ``NeighborList``, its reference kept here instead).
     """
 
-    fluid: object
-    boundary: jax.Array
+    reference_position: jax.Array
+    walls: jax.Array
     merged: jax.Array
-    boundary_overflow: jax.Array
-    merged_overflow: jax.Array
-    support_overflow: jax.Array
-    boundary_capacity: int = static_field()
-    capacity: int = static_field()
-    support_capacity: int = static_field()
+    overflow: Overflow
+    capacities: Capacities = static_field()
+    listed: object = None
 
     @property
     def did_buffer_overflow(self):
-        return (self.fluid.did_buffer_overflow | self.boundary_overflow | self.merged_overflow
-                | self.support_overflow)
-
-    @property
-    def reference_position(self):
-        return self.fluid.reference_position
+        """Scalar bool (array): some part of the list overflowed."""
+        return self.overflow.any()
 
     @property
     def max_occupancy(self) -> int:
         """Neighbour slots per fluid particle in the merged rows (K)."""
-        return int(self.capacity)
-
-
-#: Backends for the fluid (+ moving samples) list: 'kdtree' builds rows on the host with
-#: scipy's cKDTree (a callback from jit; fast on CPU), 'jax-md' with jax-md's cell list
-#: (all on the device: the choice on GPUs). 'auto' picks by the default JAX backend.
-NEIGHBOUR_BACKENDS = ("auto", "kdtree", "jax-md")
-
-
-def resolve_backend(name: str) -> str:
-    if name not in NEIGHBOUR_BACKENDS:
-        raise ValueError(f"neighbour_backend={name!r}: choose one of {list(NEIGHBOUR_BACKENDS)}")
-    if name == "auto":
-        return "kdtree" if jax.default_backend() == "cpu" else "jax-md"
-    return name
-
-
-def _pack(i, j, n_rows: int, capacity: int, fill: int):
-    """Host: pairs (i, j) → (n_rows, capacity) int32 rows, neighbours ascending, padding
-    ``fill``; and the largest row count (> capacity means overflow)."""
-    # One int64 key per pair, sorted by value (far faster than a lexsort or an argsort).
-    span = int(max(j.max(initial=0), fill)) + 1
-    key = np.sort(i.astype(np.int64) * span + j)
-    i, j = key // span, key % span
-    counts = np.bincount(i, minlength=n_rows)
-    slot = np.arange(len(i)) - np.repeat(np.cumsum(counts) - counts, counts)
-    rows = np.full((n_rows, capacity), fill, np.int32)
-    keep = slot < capacity
-    rows[i[keep], slot[keep]] = j[keep]
-    return rows, int(counts.max(initial=0))
-
-
-@pytree_dataclass
-class TreeList:
-    """The fluid list of the 'kdtree' backend, with the parts of jax-md's ``NeighborList``
-    interface the rest of jaxsph uses (``reference_position``, ``error``, ``max_occupancy``,
-    ``did_buffer_overflow``; ``idx`` is empty: the merged rows hold the pairs). ``NeighbourSystem`` builds it, with the
-    wall and merged rows, in one host call to scipy's cKDTree: on a CPU a tenth of the
-    time of jax-md's cell-list rebuild and the jitted wall-row compaction, whose dense
-    candidate rows and scatters dominate a 3D step. On an accelerator the host round trip
-    makes 'jax-md' the better choice.
-    """
-
-    idx: jax.Array
-    reference_position: jax.Array
-    error: object
-    max_occupancy: int = static_field()
-    cell_list_capacity: object = static_field(default=None)
-
-    @property
-    def did_buffer_overflow(self):
-        return self.error.code & jnp.uint8(PEC.NEIGHBOR_LIST_OVERFLOW)
+        return int(self.capacities.merged)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class TreeListFns:
-    """Settings of the 'kdtree' backend (in place of jax-md's ``NeighborListFns``): the
-    rebuild threshold skin/2, m, and the headroom of the listed rows."""
+class NeighbourSystem(abc.ABC):
+    """Builds, updates and grows ``Neighbours`` for one particle set (see the module doc).
 
-    skin: float
-    capacity_multiplier: float
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class NeighbourSystem:
-    """Builds, updates and grows ``Neighbours`` for one particle set.
+    Hashed by identity: a system is a static argument of compiled rollouts.
 
     Attributes:
-        fns: jax-md ``NeighborListFns`` for fluid + moving samples (allocate outside jit,
-            update inside).
         origin: (D,) lower corner of the search box in world coordinates, m.
-        box: (D,) edge lengths of the search box, m.
-        n_fluid, n_boundary: fluid particles and static wall samples.
-        cell_size: edge of the boundary lookup cells, m (≥ H + skin).
-        cells: (D,) number of lookup cells per axis.
-        table: (n_cells, C) boundary candidates per cell, padded with n_boundary.
-        reach: H + skin, m: boundary samples kept within this distance.
+        box: (D,) edge lengths of the search box, m; every particle must stay inside.
+        n_fluid, n_moving, n_boundary: N fluid particles, M_w moving samples (a wheel),
+            M static wall samples.
         cutoff: H, m: the per-step rows keep pairs closer than this.
+        skin: m: pairs up to H + skin are listed; rebuild once a listed particle moved
+            more than skin/2.
+        reach: H + skin, m.
+        capacity_multiplier: headroom of freshly allocated rows over the current counts.
     """
 
-    fns: object
     origin: np.ndarray
     box: np.ndarray
     n_fluid: int
+    n_moving: int
     n_boundary: int
-    cell_size: float
-    cells: np.ndarray
-    table: np.ndarray
+    cutoff: float
+    skin: float
     reach: float
-    n_moving: int = 0
-    cutoff: float = 0.0
-    cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+    capacity_multiplier: float
 
+    #: The registry name of the backend.
+    name: ClassVar[str] = ""
+
+    @classmethod
+    def create(cls, x_boundary_shifted, **settings) -> "NeighbourSystem":
+        """Build the system from the common ``settings`` (the fields above) and the walls
+        (M, D) in search-box coordinates. Backends that precompute something from the
+        walls override this; ``make_neighbour_system`` calls it."""
+        return cls(**settings)
+
+    # ---------------------------------------------------------------- the backend's part
+    @abc.abstractmethod
+    def allocate(self, x_fluid, x_boundary, *, x_moving=None, minimum: Capacities | None = None,
+                 multiplier: float = 1.5) -> Neighbours:
+        """Outside jit: a list for fluid (N, D), wall (M, D) and moving (M_w, D) positions
+        (world coordinates, m), with rows ``multiplier`` × (+2) the current counts and at
+        least ``minimum``."""
+
+    @abc.abstractmethod
+    def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
+        """Inside jit: rebuild once a listed particle moved more than skin/2 (positions in
+        world coordinates, m; shapes as ``allocate``)."""
+
+    @abc.abstractmethod
+    def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
+        """Re-create the list a run held from its ``restart_record``.
+
+        Args:
+            reference: (N + M_w, D) listed positions at the last rebuild, search-box
+                coordinates (as stored).
+            capacity: ``Capacities``, or its (5,) int array (``Capacities.to_array``).
+            error: uint8 overflow code (``Overflow.to_code``; 0 unless something overflowed).
+            x_boundary: (M, D) static wall samples, m (world coordinates).
+        """
+
+    # ---------------------------------------------------------------- shared by all
     @property
-    def on_host(self) -> bool:
-        """True for the 'kdtree' backend: rebuilds run on the host (cKDTree)."""
-        return isinstance(self.fns, TreeListFns)
-
-    def _host_rows(self, xl, xb, kf: int, kb: int, k: int):
-        """Host rebuild of every part (search-box coordinates): listed (N + M_w, D) and
-        wall (M, D) positions → wall rows (N, kb), merged rows (N, k) and the largest
-        counts (3,) int32 of listed neighbours (against ``kf``), wall rows and merged rows.
-
-        Only the merged rows feed the physics; the listed particles' own rows (jax-md's
-        ``idx``) are not built here, just counted."""
-        xl = np.asarray(xl, np.float64)
-        n_l, n, m = len(xl), self.n_fluid, self.n_boundary
-        pairs = cKDTree(xl).query_pairs(self.reach, output_type="ndarray")
-        i = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        j = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        cf = int(np.bincount(i, minlength=n_l).max(initial=0))
-        bi = bj = np.zeros(0, np.int64)
-        if m:
-            key = ("walls", hash(np.asarray(xb).tobytes()))
-            if key not in self.cache:  # the walls never move: one tree per run
-                self.cache.clear()
-                self.cache[key] = cKDTree(np.asarray(xb, np.float64))
-            sd = cKDTree(xl[:n]).sparse_distance_matrix(self.cache[key], self.reach,
-                                                        output_type="ndarray")
-            bi, bj = sd["i"].astype(np.int64), sd["j"].astype(np.int64)
-        rows, cb = _pack(bi, bj, n, kb, m)
-        fluid_rows = i < n  # rows of moving samples are not needed
-        merged, cm = _pack(np.concatenate([i[fluid_rows], bi]),
-                           np.concatenate([j[fluid_rows], bj + n_l]), n, k, self.n_total)
-        return rows, merged, np.array([cf, cb, cm], np.int32)
-
-    def _host_neighbours(self, xl, xb, kf, kb, k, error=None, support_capacity=1):
-        """``Neighbours`` from one host rebuild (outside jit)."""
-        rows, merged, counts = self._host_rows(xl, xb, kf, kb, k)
-        code = (PEC.NEIGHBOR_LIST_OVERFLOW if counts[0] > kf else 0) if error is None else error
-        fl = TreeList(idx=jnp.zeros((len(xl), 0), jnp.int32), reference_position=jnp.asarray(xl),
-                      error=PartitionError(jnp.asarray(code, jnp.uint8)), max_occupancy=kf)
-        return Neighbours(fluid=fl, boundary=jnp.asarray(rows), merged=jnp.asarray(merged),
-                          boundary_overflow=jnp.asarray(bool(counts[1] > kb)),
-                          merged_overflow=jnp.asarray(bool(counts[2] > k)),
-                          support_overflow=jnp.asarray(False), boundary_capacity=kb,
-                          capacity=k, support_capacity=support_capacity), counts
+    def n_listed(self) -> int:
+        return self.n_fluid + self.n_moving
 
     @property
     def n_total(self) -> int:
+        """N + M_w + M: also the padding index of the merged rows."""
         return self.n_fluid + self.n_moving + self.n_boundary
 
-    def _listed(self, x_fluid, x_moving):
-        """Shifted positions of the particles in the jax-md list: fluid, then moving samples."""
+    def shift(self, x):
+        """World → search-box coordinates (the box starts at 0), m."""
+        return x - jnp.asarray(self.origin, x.dtype)
+
+    def listed_positions(self, x_fluid, x_moving):
+        """(N + M_w, D) search-box positions of the listed particles: fluid, then moving
+        samples. ``x_moving`` None and (0, D) both mean "no moving samples"."""
         xf = self.shift(jnp.asarray(x_fluid))
+        n_given = 0 if x_moving is None else int(np.shape(x_moving)[0])
         if not self.n_moving:
-            if x_moving is not None and len(x_moving):
+            if n_given:
                 raise ValueError("this neighbour system has no moving samples: leave x_moving out")
             return xf
-        if x_moving is None or x_moving.shape[0] != self.n_moving:
-            got = None if x_moving is None else tuple(x_moving.shape)
+        if n_given != self.n_moving:
+            got = None if x_moving is None else tuple(np.shape(x_moving))
             raise ValueError(f"x_moving must hold the {self.n_moving} wheel samples' positions "
                              f"(got {got}): pass rigid.moving_positions(state)")
         return jnp.concatenate([xf, self.shift(jnp.asarray(x_moving, xf.dtype))])
 
-    def shift(self, x):
-        """World → search-box coordinates (the box starts at 0)."""
-        return x - jnp.asarray(self.origin, x.dtype)
-
-    def _cell_of(self, x_shifted):
-        c = jnp.floor(x_shifted / self.cell_size).astype(jnp.int32)
-        c = jnp.clip(c, 0, jnp.asarray(self.cells - 1))
-        strides = np.cumprod(np.concatenate([[1], self.cells[:-1]])).astype(np.int32)
-        return jnp.sum(c * jnp.asarray(strides), axis=-1)
-
-    def _boundary_rows(self, x_fluid_shifted, x_boundary_shifted, capacity):
-        """(N, capacity) boundary samples within ``reach`` of each fluid particle + overflow."""
-        cand = jnp.asarray(self.table)[self._cell_of(x_fluid_shifted)]          # (N, C)
-        xb = jnp.concatenate([x_boundary_shifted,
-                              jnp.full((1, x_boundary_shifted.shape[1]), 1e30, x_boundary_shifted.dtype)])
-        d2 = jnp.sum((x_fluid_shifted[:, None, :] - xb[cand]) ** 2, -1)
-        return _compact(cand, d2 < self.reach**2, capacity, self.n_boundary)
-
-    def _merge(self, fluid_idx, boundary_rows, capacity):
-        """Compact jax-md (N [+ M_w], K_f) and wall (N, K_b) rows into (N, capacity) + overflow."""
-        n, listed, total = self.n_fluid, self.n_fluid + self.n_moving, self.n_total
-        fluid_idx = fluid_idx[:n]  # rows of moving samples are not needed
-        j = jnp.concatenate([jnp.where(fluid_idx < listed, fluid_idx, total),
-                             jnp.where(boundary_rows < self.n_boundary, boundary_rows + listed,
-                                       total)], axis=1)
-        return _compact(j, j < total, capacity, total)
-
-    def allocate(self, x_fluid, x_boundary, min_fluid: int = 0, min_boundary: int = 0,
-                 min_merged: int = 0, multiplier: float = 1.5, x_moving=None,
-                 min_support: int = 0) -> Neighbours:
-        """Allocate for fluid (N, D), walls (M, D) and moving samples (M_w, D) positions,
-        with at least the given row capacities."""
-        xf = self.shift(jnp.asarray(x_fluid))
-        xb = self.shift(jnp.asarray(x_boundary, xf.dtype))
-        xl = self._listed(x_fluid, x_moving)
-        if self.on_host:
-            return self._allocate_host(xl, xb, x_fluid, x_moving, x_boundary, min_fluid,
-                                       min_boundary, min_merged, multiplier, min_support)
-        fl = self.fns.allocate(xl)
-        if fl.max_occupancy < min_fluid:
-            fl = self.fns.allocate(xl, extra_capacity=min_fluid - fl.max_occupancy)
-        # Rows at full table width give the exact current counts; then add headroom.
-        width = max(self.table.shape[1], 1)
-        full, _ = self._boundary_rows(xf, xb, width)
-        need = int(np.max(np.sum(np.asarray(full) < self.n_boundary, axis=1), initial=0))
-        capacity = min(max(int(math.ceil(need * multiplier)) + 2, min_boundary, 1), width)
-        rows, overflow = self._boundary_rows(xf, xb, capacity)
-        listed = self.n_fluid + self.n_moving
-        total = (np.sum(np.asarray(fl.idx)[:self.n_fluid] < listed, axis=1)
-                 + np.sum(np.asarray(rows) < self.n_boundary, axis=1))
-        k = max(int(math.ceil(int(total.max()) * multiplier)) + 2, min_merged, 1)
-        k = min(k, fl.max_occupancy + capacity)
-        merged, m_overflow = self._merge(fl.idx, rows, k)
-        k_h = self._support_capacity(merged, k, x_fluid, x_moving, x_boundary, multiplier,
-                                     min_support)
-        return Neighbours(fluid=fl, boundary=rows, merged=merged, boundary_overflow=overflow,
-                          merged_overflow=m_overflow, support_overflow=jnp.asarray(False),
-                          boundary_capacity=capacity, capacity=k, support_capacity=k_h)
-
-    def _allocate_host(self, xl, xb, x_fluid, x_moving, x_boundary, min_fluid, min_boundary,
-                       min_merged, multiplier, min_support) -> Neighbours:
-        n_l = self.n_fluid + self.n_moving
-        *_, counts = self._host_rows(xl, xb, 1, 1, 1)  # exact counts first, then headroom
-        kf = min(max(int(counts[0] * self.fns.capacity_multiplier), min_fluid, 1), max(n_l - 1, 1))
-        kb = min(max(int(math.ceil(counts[1] * multiplier)) + 2, min_boundary, 1),
-                 max(self.n_boundary, 1))
-        k = min(max(int(math.ceil(counts[2] * multiplier)) + 2, min_merged, 1), kf + kb)
-        nbrs, _ = self._host_neighbours(xl, xb, kf, kb, k)
-        k_h = self._support_capacity(nbrs.merged, k, x_fluid, x_moving, x_boundary, multiplier,
-                                     min_support)
-        return dataclasses.replace(nbrs, support_capacity=k_h)
-
-    def _support_capacity(self, merged, k, x_fluid, x_moving, x_boundary, multiplier,
-                          min_support) -> int:
-        """K_H: the most pairs within H of any particle now, with the same headroom as the
-        other rows (at most the merged rows' K)."""
-        x_all = self._all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
-        within = np.asarray(self._support_mask(merged, jnp.asarray(x_fluid), x_all))
-        k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2,
-                  min_support, 1)
-        return min(k_h, k)
-
-    def _all_positions(self, x_fluid, x_moving, x_boundary):
-        """(N + M_w + M + 1, D) positions in list order, with a far-away dummy last."""
+    def all_positions(self, x_fluid, x_moving, x_boundary):
+        """(N + M_w + M + 1, D) world positions in particle order, a far-away dummy last
+        (what the padding index N + M_w + M points to)."""
         parts = [x_fluid]
         if self.n_moving:
             parts.append(jnp.asarray(x_moving, x_fluid.dtype))
@@ -331,154 +303,180 @@ class NeighbourSystem:
         need the pairs within H. Compacting once per step lets the skin be large (rare
         rebuilds) without every pass paying for the skin's extra pairs.
 
-        Returns:
-            (rows (N, K_H) indices in list order, padding N + M_w + M; ``nbrs`` with its
-            support overflow flag updated).
-        """
-        x_all = self._all_positions(x_fluid, x_moving, x_boundary)
-        keep = self._support_mask(nbrs.merged, x_fluid, x_all)
-        rows, overflow = _compact(nbrs.merged, keep, nbrs.support_capacity, self.n_total)
-        return rows, dataclasses.replace(nbrs, support_overflow=nbrs.support_overflow | overflow)
-
-    def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
-        """Inside jit: rebuild both parts once a listed particle moved more than skin/2."""
-        if self.on_host:
-            return self._update_host(nbrs, x_fluid, x_boundary, x_moving)
-        xf = self.shift(x_fluid)
-        fl = nbrs.fluid.update(self._listed(x_fluid, x_moving))
-        rebuilt = jnp.any(fl.reference_position != nbrs.fluid.reference_position)
-
-        def rebuild(_):
-            rows, overflow = self._boundary_rows(xf, self.shift(x_boundary),
-                                                 nbrs.boundary_capacity)
-            merged, m_overflow = self._merge(fl.idx, rows, nbrs.capacity)
-            return rows, overflow, merged, m_overflow
-
-        def keep(_):
-            return nbrs.boundary, jnp.asarray(False), nbrs.merged, jnp.asarray(False)
-
-        rows, overflow, merged, m_overflow = lax.cond(rebuilt, rebuild, keep, None)
-        return Neighbours(fluid=fl, boundary=rows, merged=merged,
-                          boundary_overflow=nbrs.boundary_overflow | overflow,
-                          merged_overflow=nbrs.merged_overflow | m_overflow,
-                          support_overflow=nbrs.support_overflow,
-                          boundary_capacity=nbrs.boundary_capacity, capacity=nbrs.capacity,
-                          support_capacity=nbrs.support_capacity)
-
-    def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
-        """Re-create the neighbour state a run held, from its ``restart_record(nbrs)``.
-
-        Rebuilding from the positions of the last rebuild with the same capacities gives
-        the same rows, pair order included, and the same reference for the next rebuild
-        decision: a resumed run then repeats the original bit for bit.
-
         Args:
-            reference: (N + M_w, D) listed positions at the last rebuild, search-box
-                coordinates (as stored).
-            capacity: (5,) ints: jax-md rows, jax-md cell list (-1: none), wall rows, merged
-                rows, per-step rows within H.
-            error: jax-md error code at that time (0 unless something overflowed).
-            x_boundary: (M, D) static wall samples, m (world coordinates).
+            nbrs: the list (after ``update``).
+            x_fluid (N, D), x_boundary (M, D), x_moving (M_w, D) or None: world positions, m.
+
+        Returns:
+            (rows (N, K_H) int32 in particle order, padding N + M_w + M; ``nbrs`` with its
+            ``overflow.support`` flag updated).
         """
-        ref = jnp.asarray(reference)
-        n_listed = self.n_fluid + self.n_moving
-        if ref.shape != (n_listed, len(self.box)):
-            raise ValueError(f"neighbour reference has shape {tuple(ref.shape)}, expected "
-                             f"({n_listed}, {len(self.box)}): the record belongs to another run")
-        kf, cell, kb, k, k_h = (int(c) for c in np.asarray(capacity))
-        if self.on_host:
-            nbrs, _ = self._host_neighbours(ref, self.shift(jnp.asarray(x_boundary, ref.dtype)),
-                                            kf, kb, k, error=int(error), support_capacity=k_h)
-            return nbrs
-        fl = self.fns.allocate(ref)  # for the cell-list machinery; its rows are replaced
-        # A reference at infinity forces the rebuild at ``ref`` with the stored capacities.
-        fl = dataclasses.replace(fl, max_occupancy=kf, cell_list_capacity=None if cell < 0 else cell,
-                                 idx=jnp.zeros((n_listed, kf), jnp.int32),
-                                 reference_position=jnp.full_like(ref, jnp.inf))
-        fl = fl.update(ref)
-        fl = dataclasses.replace(fl, error=PartitionError(jnp.asarray(error, jnp.uint8)))
-        xf = ref[:self.n_fluid]
-        rows, overflow = self._boundary_rows(xf, self.shift(jnp.asarray(x_boundary, ref.dtype)), kb)
-        merged, m_overflow = self._merge(fl.idx, rows, k)
-        return Neighbours(fluid=fl, boundary=rows, merged=merged, boundary_overflow=overflow,
-                          merged_overflow=m_overflow, support_overflow=jnp.asarray(False),
-                          boundary_capacity=kb, capacity=k, support_capacity=k_h)
+        x_all = self.all_positions(x_fluid, x_moving, x_boundary)
+        keep = self._support_mask(nbrs.merged, x_fluid, x_all)
+        rows, overflow = compact(nbrs.merged, keep, nbrs.capacities.support, self.n_total)
+        flags = dataclasses.replace(nbrs.overflow, support=nbrs.overflow.support | overflow)
+        return rows, dataclasses.replace(nbrs, overflow=flags)
 
-    def _update_host(self, nbrs, x_fluid, x_boundary, x_moving):
-        # Under vmap (ensembles) the cond becomes a select and every member rebuilds at
-        # every step — as jax-md's own update does there (measured: no slower than it).
-        fl = nbrs.fluid
-        xl = self._listed(x_fluid, x_moving)
-        moved = jnp.sum((xl - fl.reference_position) ** 2, -1)
-        kf, kb, k = fl.max_occupancy, nbrs.boundary_capacity, nbrs.capacity
+    def support_capacity(self, merged, k: int, x_fluid, x_moving, x_boundary,
+                         multiplier: float, minimum: int) -> int:
+        """K_H for new merged rows (N, K): the most pairs within H of any particle now,
+        with the same headroom as the other rows, at least ``minimum``, at most K."""
+        x_all = self.all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
+        within = np.asarray(self._support_mask(merged, jnp.asarray(x_fluid), x_all))
+        k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2,
+                  minimum, 1)
+        return min(k_h, k)
 
-        def rebuild(args):
-            xl, xb = args
-            i32 = jnp.int32
-            shapes = (jax.ShapeDtypeStruct(nbrs.boundary.shape, i32),
-                      jax.ShapeDtypeStruct(nbrs.merged.shape, i32),
-                      jax.ShapeDtypeStruct((3,), i32))
-            rows, merged, counts = jax.pure_callback(
-                lambda a, b: self._host_rows(a, b, kf, kb, k), shapes, xl, xb,
-                vmap_method="sequential")
-            error = fl.error.update(PEC.NEIGHBOR_LIST_OVERFLOW, counts[0] > kf)
-            return dataclasses.replace(
-                nbrs, fluid=dataclasses.replace(fl, reference_position=xl, error=error),
-                boundary=rows, merged=merged,
-                boundary_overflow=nbrs.boundary_overflow | (counts[1] > kb),
-                merged_overflow=nbrs.merged_overflow | (counts[2] > k))
-
-        return lax.cond(jnp.any(moved > (0.5 * self.fns.skin) ** 2), rebuild, lambda _: nbrs,
-                        (xl, self.shift(x_boundary)))
-
-    def grow(self, nbrs: Neighbours, x_fluid, x_boundary, overflowed: Neighbours | None = None,
+    def grow(self, nbrs: Neighbours, x_fluid, x_boundary, overflow: Overflow | None = None,
              factor: float = 1.5, x_moving=None) -> Neighbours:
-        """A larger list than ``nbrs`` after an overflow (re-run the chunk with it).
+        """A larger list than ``nbrs`` for re-running from these (start) positions, m.
 
-        ``overflowed`` is the neighbour state that came out of the failed run: its flags say
-        which part (fluid, boundary, merged rows) ran out of room. Without it all grow.
+        ``overflow`` (the flags that came out of the failed run; default: all set) says
+        which parts grow, each to ``factor`` × its capacity + 1; the others keep at least
+        their capacity. A cell-list overflow grows the listed rows too (jax-md sizes its
+        cell list with the same extra capacity).
+
+        Raises:
+            NeighbourOverflowError: no part that overflowed can grow (it already holds
+                every possible neighbour: particles left the domain or the state is corrupt).
         """
-        kf = int(nbrs.fluid.max_occupancy)
-        kb = int(nbrs.boundary_capacity)
-        if kf >= self.n_fluid + self.n_moving - 1 and kb >= self.table.shape[1] and nbrs.capacity >= kf + kb:
-            raise NeighbourOverflowError(
-                f"neighbour list already holds every possible neighbour ({kf} fluid, {kb} "
-                "boundary per particle): particles have left the domain or the state is corrupt")
-        def grow(k, flag):
-            return int(k * factor) + 1 if overflowed is None or bool(flag) else k
+        flags = Overflow.every() if overflow is None else overflow.host()
+        old = nbrs.capacities
 
-        f = overflowed if overflowed is not None else nbrs
-        return self.allocate(x_fluid, x_boundary,
-                             min_fluid=grow(kf, f.fluid.did_buffer_overflow),
-                             min_boundary=grow(kb, f.boundary_overflow),
-                             min_merged=grow(int(nbrs.capacity), f.merged_overflow),
-                             min_support=grow(int(nbrs.support_capacity), f.support_overflow),
-                             x_moving=x_moving)
+        def more(k: int, flag: bool) -> int:
+            return int(k * factor) + 1 if flag else k
+
+        want = Capacities(
+            listed=more(old.listed, flags.listed or flags.cell_list),
+            cell_list=old.cell_list if old.cell_list < 0 else more(old.cell_list,
+                                                                   flags.cell_list),
+            walls=more(old.walls, flags.walls), merged=more(old.merged, flags.merged),
+            support=more(old.support, flags.support))
+        grown = self.allocate(x_fluid, x_boundary, x_moving=x_moving, minimum=want)
+        parts = [name for name, flag in zip(Capacities.ORDER, flags.flags()) if flag]
+        if flags.cell_list:
+            parts.append("listed")
+        new = grown.capacities
+        if not any(getattr(new, p) > getattr(old, p) for p in parts):
+            raise NeighbourOverflowError(
+                f"neighbour list already holds every possible neighbour ({old}) but "
+                f"{', '.join(parts)} overflowed: particles have left the domain or the state "
+                "is corrupt")
+        return grown
+
+    def restart_record(self, nbrs: Neighbours) -> dict:
+        """See the module function ``restart_record``."""
+        return restart_record(nbrs)
+
+    def _read_record(self, reference, capacity, error):
+        """Checked (reference array, ``Capacities``, ``Overflow``) of a restart record."""
+        ref = jnp.asarray(reference)
+        if ref.shape != (self.n_listed, len(self.box)):
+            raise ValueError(f"neighbour reference has shape {tuple(ref.shape)}, expected "
+                             f"({self.n_listed}, {len(self.box)}): the record belongs to "
+                             "another run")
+        caps = capacity if isinstance(capacity, Capacities) else Capacities.from_array(capacity)
+        return ref, caps, Overflow.from_code(error)
 
 
 def restart_record(nbrs: Neighbours) -> dict:
     """What ``NeighbourSystem.restore`` needs to re-create ``nbrs`` exactly (numpy arrays).
 
     ``reference`` (N + M_w, D): the listed positions (search-box coordinates) at the last
-    rebuild; ``capacity`` (5,): rows of the jax-md list, its cell list (-1: none), the wall
-    rows, the merged rows and the per-step rows within H; ``error``: jax-md's error code.
+    rebuild; ``capacity`` (5,) int64: ``Capacities.to_array``; ``error`` uint8:
+    ``Overflow.to_code``.
     """
-    fl = nbrs.fluid
-    cell = -1 if fl.cell_list_capacity is None else int(fl.cell_list_capacity)
-    return {"reference": np.asarray(fl.reference_position),
-            "capacity": np.array([int(fl.max_occupancy), cell, int(nbrs.boundary_capacity),
-                                  int(nbrs.capacity), int(nbrs.support_capacity)], np.int64),
-            "error": np.uint8(np.asarray(fl.error.code))}
+    return {"reference": np.asarray(nbrs.reference_position),
+            "capacity": nbrs.capacities.to_array(),
+            "error": nbrs.overflow.to_code()}
 
 
-def _compact(values, keep, capacity, fill):
-    """Move the kept entries of each row of ``values`` (N, C) to the front of (N, capacity)."""
-    slot = jnp.cumsum(keep, axis=1) - 1
-    overflow = jnp.any(slot[:, -1] >= capacity) if values.shape[1] else jnp.asarray(False)
-    rows = jnp.broadcast_to(jnp.arange(values.shape[0])[:, None], values.shape)
-    slot = jnp.where(keep, slot, capacity)  # out of range → dropped
-    out = jnp.full((values.shape[0], capacity), fill, jnp.int32)
-    return out.at[rows, slot].set(values.astype(jnp.int32), mode="drop"), overflow
+# -------------------------------------------------------------------- the one regrow rule
+class Regrown(NamedTuple):
+    """What ``run_with_regrow`` returns.
+
+    Attributes:
+        outputs: what the successful ``run_fn`` call returned.
+        neighbours: the list that call started from (``nbrs`` itself if nothing grew):
+            pass it to later runs from similar states so they need not grow it again.
+        regrowths: how many times the list was grown.
+    """
+
+    outputs: object
+    neighbours: Neighbours
+    regrowths: int
+
+
+def run_with_regrow(run_fn: Callable, system: NeighbourSystem, nbrs: Neighbours, state, *,
+                    accept: Callable | None = None,
+                    max_reallocations: int = MAX_REALLOCATIONS, where: str = "") -> Regrown:
+    """Run ``run_fn(nbrs)``; while its list overflowed, grow the list and run again.
+
+    The one rule for overflow, used by every driver: the run is repeated from the same
+    start ``state`` with a larger list (so no pair is ever dropped), and the grown list is
+    returned — nothing the caller holds (a ``Case``, ``nbrs``) is changed.
+
+    Args:
+        run_fn: ``run_fn(nbrs) -> (outputs, overflow)``: one run from ``state`` with the
+            list ``nbrs``; ``overflow`` is the ``Overflow`` of the list that came out of
+            it (leading ensemble axes allowed), or None when it cannot be read (traced
+            values under an outer jit/grad): the outputs are then returned as they are.
+        system: the system that grows ``nbrs``.
+        nbrs: the list to start with.
+        state: the ``State`` the run starts from (its positions size the grown list).
+        accept: optional ``accept(outputs) -> bool``: True keeps these outputs although
+            the list overflowed — a blow-up (NaN, escaped particles) overflows the list
+            as a side effect, and the caller reports the blow-up instead.
+        max_reallocations: growths allowed before giving up.
+        where: text for the error message, e.g. "in chunk starting at step 400".
+
+    Returns:
+        ``Regrown(outputs, neighbours, regrowths)``.
+
+    Raises:
+        NeighbourOverflowError: still overflowing after ``max_reallocations`` growths.
+    """
+    for attempt in range(max_reallocations + 1):
+        outputs, overflow = run_fn(nbrs)
+        if overflow is None:
+            return Regrown(outputs, nbrs, attempt)
+        flags = overflow.host()
+        if not flags.any() or (accept is not None and accept(outputs)):
+            return Regrown(outputs, nbrs, attempt)
+        if attempt == max_reallocations:
+            break
+        nbrs = system.grow(nbrs, state.fluid.x, state.boundary.x, overflow=flags,
+                           x_moving=moving_positions(state))
+    raise NeighbourOverflowError(
+        f"neighbour list still overflowing after {max_reallocations} re-allocations"
+        + (f" {where}" if where else ""))
+
+
+# -------------------------------------------------------------------- backends
+#: Backend name → (module in this package, class). A new backend is one module with a
+#: ``NeighbourSystem`` subclass and one line here.
+BACKENDS = {
+    "kdtree": ("kdtree", "KDTreeSystem"),   # scipy cKDTree on the host: fastest on CPUs
+    "jax-md": ("jaxmd", "JaxMDSystem"),     # jax-md cell list, all on the device: GPUs
+}
+#: Valid values of ``Config.neighbour_backend``.
+NEIGHBOUR_BACKENDS = ("auto", *BACKENDS)
+
+
+def resolve_backend(name: str) -> str:
+    """The backend ``name`` stands for: 'auto' → 'kdtree' on CPUs, 'jax-md' elsewhere."""
+    if name not in NEIGHBOUR_BACKENDS:
+        raise ValueError(f"neighbour_backend={name!r}: choose one of {list(NEIGHBOUR_BACKENDS)}")
+    if name == "auto":
+        return "kdtree" if jax.default_backend() == "cpu" else "jax-md"
+    return name
+
+
+def backend_class(name: str) -> type:
+    """The ``NeighbourSystem`` subclass of backend ``name`` ('auto' resolved first)."""
+    module, cls = BACKENDS[resolve_backend(name)]
+    # Imported on demand: a backend's third-party package loads only when it is used.
+    return getattr(importlib.import_module(f"{__package__}.{module}"), cls)
 
 
 def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
@@ -490,7 +488,8 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
 
     Args:
         x_fluid, x_boundary: initial positions, m; together they set the search box.
-        x_moving: samples of moving rigid bodies (or None); they must stay in the box.
+        x_moving: samples of moving rigid bodies (None or (0, D): none); they must stay
+            in the box.
         cutoff: interaction radius H, m.
         skin: rebuild threshold, m: pairs up to H + skin are listed; the lists are rebuilt
             once any fluid particle moved more than skin/2.
@@ -498,12 +497,12 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         margin: empty space added around all particles, m (default 2·(H + skin)).
         origin, box: (D,) lower corner and edges of the search box, m, to re-create a
             stored run's box exactly (default: from the particles and ``margin``).
-        backend: one of ``NEIGHBOUR_BACKENDS`` for the fluid list ('auto': cKDTree on
-            CPUs, jax-md elsewhere).
+        backend: one of ``NEIGHBOUR_BACKENDS`` ('auto': cKDTree on CPUs, jax-md elsewhere).
     """
     x_fluid = np.asarray(x_fluid, float)
     x_boundary = np.asarray(x_boundary, float).reshape(-1, x_fluid.shape[1])
-    x_moving = np.zeros((0, x_fluid.shape[1])) if x_moving is None else np.asarray(x_moving, float)
+    x_moving = (np.zeros((0, x_fluid.shape[1])) if x_moving is None
+                else np.asarray(x_moving, float).reshape(-1, x_fluid.shape[1]))
     x_all = np.concatenate([x_fluid, x_moving, x_boundary])
     reach = cutoff + skin
     margin = 2.0 * reach if margin is None else margin
@@ -514,33 +513,8 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         box = x_all.max(0) + margin - lo
     else:
         lo, box = np.asarray(origin, float), np.asarray(box, float)
-
-    if resolve_backend(backend) == "kdtree":
-        fns = TreeListFns(skin=float(skin), capacity_multiplier=float(capacity_multiplier))
-    else:
-        disp, _ = space.free()
-        fns = partition.neighbor_list(disp, jnp.asarray(box), r_cutoff=cutoff, dr_threshold=skin,
-                                      capacity_multiplier=capacity_multiplier,
-                                      format=partition.Dense)
-
-    # Boundary lookup: every sample within reach of any point of the cell.
-    cell = reach
-    cells = np.maximum(np.floor(box / cell).astype(int), 1)
-    cell_size = float(np.max(box / cells))  # ≥ reach
-    ids = np.arange(int(np.prod(cells)))
-    grid = np.stack(np.unravel_index(ids, cells, order="F"), -1)  # x fastest, as _cell_of
-    centres = (grid + 0.5) * cell_size
-    xb = x_boundary - lo
-    if len(xb):
-        tree = cKDTree(xb)
-        half_diag = 0.5 * cell_size * math.sqrt(len(cells))
-        lists = tree.query_ball_point(centres, reach + half_diag)
-        width = max(max((len(l) for l in lists), default=0), 1)
-        table = np.full((len(lists), width), len(xb), np.int32)
-        for k, l in enumerate(lists):
-            table[k, :len(l)] = np.sort(l)
-    else:
-        table = np.zeros((len(centres), 1), np.int32)
-    return NeighbourSystem(fns=fns, origin=lo, box=box, n_fluid=len(x_fluid),
-                           n_boundary=len(xb), cell_size=cell_size, cells=cells, table=table,
-                           reach=reach, n_moving=len(x_moving), cutoff=float(cutoff))
+    cls = backend_class(backend)
+    return cls.create(x_boundary - lo, origin=lo, box=box, n_fluid=len(x_fluid),
+                      n_moving=len(x_moving), n_boundary=len(x_boundary), cutoff=float(cutoff),
+                      skin=float(skin), reach=float(reach),
+                      capacity_multiplier=float(capacity_multiplier))

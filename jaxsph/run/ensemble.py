@@ -18,9 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ..errors import NeighbourOverflowError
-from ..core.rigid import moving_positions
-from .rollout import MAX_REALLOCATIONS, _checkpoint_mode, _scan_fn
+from ..neighbours.system import run_with_regrow
+from .rollout import checkpoint_mode, compiled_rollout
 
 
 def stack_params(params_list):
@@ -50,28 +49,27 @@ def sweep(params, **values):
                                          for k, a in arrays.items()})
 
 
+def compiled_ensemble(config, neighbour_system, n_steps: int, checkpoint=False):
+    """The jitted ``run(state, nbrs, params) -> (state, nbrs, obs)`` over a batch of params.
+
+    ``params`` carries a leading axis B; ``state`` and ``nbrs`` are shared by all members,
+    and every output gets the leading (B,) axis. One function per (config, neighbour
+    system, n_steps, checkpoint scheme), cached: it compiles once per batch and list shape
+    (new parameter values reuse the program). ``checkpoint`` as in ``rollout``.
+    """
+    return _ensemble_fn(config, neighbour_system, int(n_steps),
+                        checkpoint_mode(checkpoint, int(n_steps)))
+
+
 @functools.lru_cache(maxsize=32)
 def _ensemble_fn(config, neighbour_system, n_steps: int, checkpoint):
-    run = _scan_fn(config, neighbour_system, n_steps, checkpoint)
+    run = compiled_rollout(config, neighbour_system, n_steps, checkpoint)
     # vmap the jitted scan over the params' leading axis; one compile per batch shape.
     return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
 
 
-def _combine_members(x):
-    """One neighbour state whose overflow flags are those of any member of the batch.
-
-    Flags are bools (B,) or jax-md's integer error codes (B,): combine those over the
-    batch; other leaves (indices, positions) are only read for shapes, take member 0.
-    """
-    x = np.asarray(x)
-    if x.dtype == bool:
-        return np.any(x, axis=0)
-    if np.issubdtype(x.dtype, np.integer) and x.ndim == 1:
-        return np.bitwise_or.reduce(x, axis=0)
-    return x[0]
-
-
-def ensemble(case, params, n_steps: int, *, state=None, checkpoint=False, devices=None):
+def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpoint=False,
+             devices=None, return_neighbours: bool = False):
     """Run ``n_steps`` for every member of a batched ``params`` in one compiled call.
 
     Args:
@@ -79,14 +77,18 @@ def ensemble(case, params, n_steps: int, *, state=None, checkpoint=False, device
         params: batched ``Params`` (e.g. from ``sweep`` or ``stack_params``), axis B.
         n_steps: steps per member (static).
         state: start state (default ``case.state``), shared by all members.
+        neighbours: the neighbour list to start from (default ``case.neighbours``), e.g.
+            one an earlier call grew (``return_neighbours=True``).
         checkpoint: as in ``rollout`` (False for forward sweeps; True to differentiate).
         devices: devices to shard the batch over (default ``jax.devices()``); the batch is
             sharded when there are several and B is a multiple of their number.
+        return_neighbours: also return the list the run started from (grown if needed).
 
     Returns:
-        (final ``State`` batched over B, ``Observables`` with shape (B, n_steps, ...)).
-        The neighbour list is shared: if any member overflows it, the list is grown and
-        the whole batch re-run (eager calls only, as for ``rollout``).
+        (final ``State`` batched over B, ``Observables`` with shape (B, n_steps, ...)), and
+        the start list used if ``return_neighbours``. The neighbour list is shared: if any
+        member overflows it, the list is grown and the whole batch re-run (eager calls
+        only, as for ``rollout``); ``case.neighbours`` is left as it was.
     """
     if int(n_steps) != n_steps or n_steps < 1:
         raise ValueError(f"n_steps={n_steps!r} must be a positive integer")
@@ -106,16 +108,16 @@ def ensemble(case, params, n_steps: int, *, state=None, checkpoint=False, device
             warnings.warn(f"batch of {b} is not a multiple of the {len(devices)} devices: running "
                           "it unsharded on one device (pad the batch to shard it)", stacklevel=2)
         params = jax.device_put(params, devices[0])
-    mode = _checkpoint_mode(checkpoint, int(n_steps))
-    for _ in range(MAX_REALLOCATIONS + 1):
-        fn = _ensemble_fn(case.config, case.neighbour_system, int(n_steps), mode)
-        final, final_nbrs, obs = fn(state, case.neighbours, params)
-        if isinstance(obs.neighbour_overflow, jax.core.Tracer) or not bool(
-                np.any(np.asarray(obs.neighbour_overflow))):
-            return final, obs
-        worst = jax.tree_util.tree_map(_combine_members, final_nbrs)
-        case.neighbours = case.neighbour_system.grow(
-            case.neighbours, state.fluid.x, state.boundary.x, overflowed=worst,
-            x_moving=moving_positions(state))
-    raise NeighbourOverflowError(
-        f"neighbour list still overflowing after {MAX_REALLOCATIONS} re-allocations")
+    fn = compiled_ensemble(case.config, case.neighbour_system, n_steps, checkpoint)
+
+    def run(nb):
+        final, final_nbrs, obs = fn(state, nb, params)
+        if isinstance(obs.neighbour_overflow, jax.core.Tracer):
+            return (final, obs), None
+        # (B,) flags: the shared list must hold the pairs of every member.
+        return (final, obs), final_nbrs.overflow
+
+    (final, obs), used, _ = run_with_regrow(run, case.neighbour_system,
+                                            case.neighbours if neighbours is None else neighbours,
+                                            state)
+    return (final, obs, used) if return_neighbours else (final, obs)

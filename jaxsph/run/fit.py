@@ -6,6 +6,7 @@ learning rate suits values of any magnitude (ν ~ 1e-3 m²/s next to k ~ 1e5 Pa)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import jax
@@ -14,8 +15,9 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
-from .rollout import rollout
 from ..core.state import Observables, validate_params
+from ..neighbours.system import run_with_regrow
+from .rollout import compiled_rollout
 
 
 @dataclasses.dataclass
@@ -28,6 +30,12 @@ class FitResult:
         values: name → (iterations,) parameter value before each update (SI units).
         best_iteration: index of the best loss.
         wall_time_s: total wall time, s.
+        neighbours: the neighbour list the last iteration ran with (grown if the fit
+            needed it; ``case.neighbours`` is left as it was): pass it to a later ``fit``,
+            ``rollout`` or ``ensemble`` from the same state as ``neighbours=``.
+        regrowths: how often the list had to grow during the fit.
+        traces: how often this fit traced (and compiled) its loss: once per new neighbour
+            list shape; 0 when an earlier fit of the same setup had compiled it already.
     """
 
     params: object
@@ -35,12 +43,44 @@ class FitResult:
     values: dict
     best_iteration: int
     wall_time_s: float
+    neighbours: object = None
+    regrowths: int = 0
+    traces: int = 0
+
+
+@functools.lru_cache(maxsize=16)
+def _loss_and_grad(config, neighbour_system, n_steps: int, checkpoint, names: tuple,
+                   weights: tuple):
+    """One jitted ``(theta, base, targets, state, nbrs) -> ((loss, overflow), grad)`` per
+    fit setup, and its trace counter (a one-entry list).
+
+    Everything that changes between iterations or fits — θ, the fixed params, the target
+    values, the start state and the neighbour list — is an argument, not a closure: a
+    grown list is a new input shape (one new compile of the same function), never a new
+    function. ``weights`` is ((name, weight), ...) of the targets (static: it fixes which
+    observables the loss reads).
+    """
+    run = compiled_rollout(config, neighbour_system, n_steps, checkpoint)
+    traces = [0]
+
+    def loss_fn(theta, base, targets, state, nbrs):
+        traces[0] += 1  # Python side effect: runs once per trace, not per call
+        params = dataclasses.replace(base, **{n: jnp.exp(theta[n]) for n in names})
+        _, final_nbrs, obs = run(state, nbrs, params)
+        total = 0.0
+        for k, w in weights:
+            t = targets[k]
+            pred = getattr(obs, k)[-t.shape[0]:]
+            total = total + w * jnp.mean((pred - t) ** 2) / (jnp.mean(t**2) + 1e-30)
+        return total, final_nbrs.overflow
+
+    return jax.jit(jax.value_and_grad(loss_fn, has_aux=True)), traces
 
 
 def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), init=None,
         iterations: int = 100, learning_rate: float = 0.2, optimizer=None,
         weights: dict | None = None, checkpoint=True, progress: bool = True,
-        tolerance: float | None = None) -> FitResult:
+        tolerance: float | None = None, neighbours=None) -> FitResult:
     """Recover ``names`` of ``Params`` so the run's observables match ``targets``.
 
     The loss is Σ_name w · mean((obs[-W:] − target)²) / mean(target²) over the last W steps
@@ -48,7 +88,7 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
     interval: ``targets={"wheel_angular_velocity": omega_star[-50:]}``.
 
     Args:
-        case: the scenario; its neighbour list is sized by a forward run first.
+        case: the scenario (config, start state, neighbour system).
         targets: ``Observables`` field name → (W,) target series (the last W steps).
         n_steps: rollout length (static).
         names: the ``Params`` fields to fit (positive ones: optimised as logarithms).
@@ -59,7 +99,11 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
         optimizer: an optax ``GradientTransformation`` instead.
         weights: name → weight of that target (default 1).
         checkpoint: as in ``rollout``.
+        progress: show a tqdm progress bar.
         tolerance: stop once the loss is below this.
+        neighbours: the neighbour list to start from (default ``case.neighbours``).
+            When it overflows, it is grown and the iteration redone (the one regrow rule,
+            ``neighbours.system.run_with_regrow``); the case's own list is not touched.
     """
     fields = {f.name for f in dataclasses.fields(Observables)}
     for k, v in targets.items():
@@ -81,30 +125,32 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
     def to_params(theta):
         return dataclasses.replace(base, **{n: jnp.exp(theta[n]) for n in names})
 
-    def loss_fn(theta):
-        _, obs = rollout(case, to_params(theta), n_steps, checkpoint=checkpoint)
-        total = 0.0
-        for k, t in tgt.items():
-            pred = getattr(obs, k)[-t.shape[0]:]
-            total = total + weights[k] * jnp.mean((pred - t) ** 2) / (jnp.mean(t**2) + 1e-30)
-        return total, jnp.any(obs.neighbour_overflow)
-
-    rollout(case, base, n_steps, checkpoint=False)  # eager: sizes the neighbour list
-    value_and_grad = jax.jit(jax.value_and_grad(loss_fn, has_aux=True))
+    value_and_grad, traces = _loss_and_grad(
+        case.config, case.neighbour_system, int(n_steps), checkpoint, tuple(names),
+        tuple((k, float(weights[k])) for k in sorted(tgt)))
+    traces_before = traces[0]
+    state, nbrs = case.state, case.neighbours if neighbours is None else neighbours
+    regrowths = 0
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, int(iterations),
                                                               alpha=0.02))
-    theta = {n: jnp.log(getattr(base, n)) for n in names}
+    # Strongly typed from the start: a weak-typed θ (from Python-float params) would turn
+    # strong after the first update and trace the loss a second time.
+    theta = {n: jnp.asarray(jnp.log(getattr(base, n)), jnp.result_type(getattr(base, n)))
+             for n in names}
     opt_state = opt.init(theta)
     losses, values = [], {n: [] for n in names}
     best, best_theta = np.inf, theta
     t0 = time.perf_counter()
     bar = tqdm(range(int(iterations)), desc="fit", disable=not progress)
+
+    def attempt(nb):
+        (loss, overflow), grad = value_and_grad(theta, base, tgt, state, nb)
+        return (loss, grad), overflow
+
     for _ in bar:
-        (loss, overflow), grad = value_and_grad(theta)
-        if bool(overflow):  # the list is too small for these parameters: grow, redo
-            rollout(case, to_params(theta), n_steps, checkpoint=False)
-            value_and_grad = jax.jit(jax.value_and_grad(loss_fn, has_aux=True))
-            (loss, overflow), grad = value_and_grad(theta)
+        # Too small a list for these parameters: grow it and redo this iteration.
+        (loss, grad), nbrs, grown = run_with_regrow(attempt, case.neighbour_system, nbrs, state)
+        regrowths += grown
         loss = float(loss)
         if not np.isfinite(loss):
             raise FloatingPointError(
@@ -123,4 +169,5 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
     bar.close()
     return FitResult(params=to_params(best_theta), loss=np.asarray(losses),
                      values={n: np.asarray(v) for n, v in values.items()},
-                     best_iteration=int(np.argmin(losses)), wall_time_s=time.perf_counter() - t0)
+                     best_iteration=int(np.argmin(losses)), wall_time_s=time.perf_counter() - t0,
+                     neighbours=nbrs, regrowths=regrowths, traces=traces[0] - traces_before)

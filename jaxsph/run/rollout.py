@@ -6,29 +6,55 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import lax
 
-from ..errors import NeighbourOverflowError
-from ..core.rigid import moving_positions
 from ..core.step import make_step
+from ..neighbours.system import MAX_REALLOCATIONS, run_with_regrow
 
-MAX_REALLOCATIONS = 6
+__all__ = ["CHECKPOINT_MODES", "MAX_REALLOCATIONS", "NESTED_MIN_STEPS", "checkpoint_mode",
+           "compiled_rollout", "rollout"]
 
-
-#: From this many steps on, ``checkpoint=True`` nests the checkpoints (see ``_scan_fn``).
+#: From this many steps on, ``checkpoint=True`` nests the checkpoints (see ``compiled_rollout``).
 NESTED_MIN_STEPS = 256
 CHECKPOINT_MODES = (False, True, "step", "nested")
 
 
+def checkpoint_mode(checkpoint, n_steps: int):
+    """The checkpointing scheme ``checkpoint`` (one of ``CHECKPOINT_MODES``) means for a run
+    of ``n_steps``: False, 'step' or 'nested' (True picks by length)."""
+    if checkpoint not in CHECKPOINT_MODES:
+        raise ValueError(f"checkpoint={checkpoint!r}: use True (automatic), False, 'step' or "
+                         "'nested'")
+    if checkpoint is True:
+        return "nested" if n_steps >= NESTED_MIN_STEPS else "step"
+    return checkpoint
+
+
+def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False):
+    """The jitted ``run(state, nbrs, params) -> (state, nbrs, obs)`` of ``n_steps`` steps.
+
+    One function per (config, neighbour system, n_steps, checkpoint scheme), cached: every
+    rollout of that setup calls the same jitted function, which compiles once per input
+    shape (a grown neighbour list is a new shape, new parameter values are not).
+
+    Args:
+        config: the case's static ``Config``.
+        neighbour_system: the case's ``NeighbourSystem``.
+        n_steps: steps per call (static).
+        checkpoint: as in ``rollout``: False (store everything: forward runs), 'step'
+            (rematerialise each step: reverse mode keeps one state + list per step),
+            'nested' (also segments of ~√n steps: memory O(√n) states for one more
+            forward pass) or True (by length).
+
+    Returns:
+        the jitted function; ``obs`` has a leading (n_steps,) axis on every field.
+    """
+    return _scan_fn(config, neighbour_system, int(n_steps), checkpoint_mode(checkpoint,
+                                                                            int(n_steps)))
+
+
 @functools.lru_cache(maxsize=64)
 def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
-    """jit of ``(state, nbrs, params) -> (state, nbrs, obs)`` over ``n_steps`` steps.
-
-    ``checkpoint``: False (store everything: forward runs), "step" (rematerialise each
-    step: reverse mode keeps one state + neighbour list per step) or "nested" (also
-    rematerialise segments of ~√n steps: memory O(√n) states for one more forward pass).
-    """
     # With checkpointing each step's physics is recomputed in the backward pass: reverse
     # mode holds one state per step instead of every intermediate of every iteration.
     step = make_step(config, neighbour_system, checkpoint=bool(checkpoint))
@@ -59,20 +85,12 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
     return jax.jit(run)
 
 
-def _checkpoint_mode(checkpoint, n_steps: int):
-    if checkpoint not in CHECKPOINT_MODES:
-        raise ValueError(f"checkpoint={checkpoint!r}: use True (automatic), False, 'step' or "
-                         "'nested'")
-    if checkpoint is True:
-        return "nested" if n_steps >= NESTED_MIN_STEPS else "step"
-    return checkpoint
-
-
 def _concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def rollout(case, params=None, n_steps: int = 100, *, state=None, checkpoint: bool = True):
+def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=None,
+            checkpoint: bool = True, return_neighbours: bool = False):
     """Advance ``n_steps`` fixed steps: ``final_state, obs = rollout(case, params, n_steps)``.
 
     Pure in ``params`` and ``state``: jit-able, and differentiable with ``jax.grad``,
@@ -80,37 +98,39 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, checkpoint: bo
     mode is forward-only).
 
     Args:
-        case: a ``Case`` from a scenario builder (gives config, neighbour list, state).
+        case: a ``Case`` from a scenario builder (gives config, neighbour system, state).
         params: ``Params`` pytree (default ``case.params``).
         n_steps: number of steps (static).
         state: start state (default ``case.state``).
+        neighbours: the neighbour list to start from (default ``case.neighbours``), e.g.
+            one a previous call grew (``return_neighbours=True``), so that this call need
+            not grow it again.
         checkpoint: bounded reverse-mode memory. True (default): rematerialise each step,
             and from ``NESTED_MIN_STEPS`` steps on also segments of ~√n steps, so memory
             grows as √n; 'step' or 'nested' force one scheme; False stores every
             intermediate (fastest forward, for runs you do not differentiate).
+        return_neighbours: also return the list the run started from (grown if needed).
 
     Returns:
-        (final ``State``, ``Observables`` with a leading (n_steps,) axis on every field).
+        (final ``State``, ``Observables`` with a leading (n_steps,) axis on every field),
+        and the start list used if ``return_neighbours``.
 
     If the neighbour list overflows while values are concrete (plain eager call), the list
-    is grown and the rollout re-run, so results never miss pairs. Under ``jit``/``grad`` the
-    flag cannot be inspected: check ``obs.neighbour_overflow.any()`` afterwards, or size the
-    list with ``case.neighbours = case.neighbour_system.allocate(x_f, x_b, min_fluid=...,
-    x_moving=rigid.moving_positions(state))``.
+    is grown and the rollout re-run from ``state`` (``neighbours.system.run_with_regrow``),
+    so results never miss pairs; ``case.neighbours`` is left as it was. Under
+    ``jit``/``grad`` the flag cannot be inspected: check ``obs.neighbour_overflow.any()``
+    afterwards, or size the list first with an eager call and pass it as ``neighbours``.
     """
     if int(n_steps) != n_steps or n_steps < 1:
         raise ValueError(f"n_steps={n_steps!r} must be a positive integer")
     params = case.params if params is None else params
     state = case.state if state is None else state
-    for _ in range(MAX_REALLOCATIONS + 1):
-        fn = _scan_fn(case.config, case.neighbour_system, int(n_steps),
-                      _checkpoint_mode(checkpoint, int(n_steps)))
-        final, final_nbrs, obs = fn(state, case.neighbours, params)
-        if not _concrete(obs.neighbour_overflow) or not bool(np.any(obs.neighbour_overflow)):
-            return final, obs
-        case.neighbours = case.neighbour_system.grow(case.neighbours, state.fluid.x,
-                                                     state.boundary.x, overflowed=final_nbrs,
-                                                     x_moving=moving_positions(state))
-    raise NeighbourOverflowError(
-        f"neighbour list still overflowing after {MAX_REALLOCATIONS} re-allocations"
-    )
+    nbrs = case.neighbours if neighbours is None else neighbours
+    fn = compiled_rollout(case.config, case.neighbour_system, n_steps, checkpoint)
+
+    def run(nb):
+        final, final_nbrs, obs = fn(state, nb, params)
+        return (final, obs), (final_nbrs.overflow if _concrete(obs.neighbour_overflow) else None)
+
+    (final, obs), used, _ = run_with_regrow(run, case.neighbour_system, nbrs, state)
+    return (final, obs, used) if return_neighbours else (final, obs)

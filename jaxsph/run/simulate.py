@@ -11,9 +11,10 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..core.config import positive_float
-from ..errors import NeighbourOverflowError, SimulationError
-from ..core.rigid import moving_positions
-from .rollout import MAX_REALLOCATIONS, _scan_fn
+from ..errors import SimulationError
+from ..core.rigid import has_body
+from ..neighbours.system import run_with_regrow
+from .rollout import compiled_rollout
 from ..core.state import Observables, validate_params
 from ..io.h5md import TrajectoryWriter, observables_of, read_trajectory
 from ..io.restart import load_case
@@ -28,12 +29,15 @@ class RunResult:
         observables: name → (S,) numpy array per step (plus 'step' and 'time').
         summary: particles, steps, wall time, throughput, density errors, rebuilds …
         path: the trajectory file, or None.
+        neighbours: the neighbour list that goes with ``state`` (grown if the run needed
+            it; ``case.neighbours`` is left as it was).
     """
 
     state: object
     observables: dict
     summary: dict
     path: object
+    neighbours: object = None
 
 
 def _frame_interval(n_chunks: int, chunk: int, frame_every: int | None) -> int:
@@ -102,6 +106,9 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
     origin = start_step if frame_origin is None else int(frame_origin)
 
     writer = None
+    # The list goes with the state from chunk to chunk (grown when a chunk overflows it);
+    # the case's own list is not touched.
+    nbrs = case.neighbours
     logged = tuple(observables_of(case))
     logs = {name: [] for name in ("step", "time", *logged)}
     if out is not None:
@@ -109,7 +116,7 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                  **(extra_metadata or {})}
         if continue_from is None:
             writer = TrajectoryWriter(out, case, params, extra=extra)
-            writer.write_frame(state, case.neighbours)
+            writer.write_frame(state, nbrs)
         else:
             source, frame = continue_from
             writer = TrajectoryWriter.continue_from(source, out, frame, extra=extra)
@@ -121,34 +128,33 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
     io_time = 0.0  # seconds spent writing frames and observables (the run waits for it)
     reallocations = 0
     bar = tqdm(total=n_steps, unit="step", disable=not progress, desc=case.scenario.get("name", "run"))
-    fn = _scan_fn(config, case.neighbour_system, chunk, False)  # one jit; retraces per capacity
+    fn = compiled_rollout(config, case.neighbour_system, chunk)  # one jit; retraces per capacity
+
+    def run_chunk(start, nb):
+        nonlocal compile_time
+        t0 = _time.perf_counter()
+        new_state, new_nbrs, obs = fn(start, nb, params)
+        jax.block_until_ready(new_state)
+        if compile_time is None:
+            compile_time = _time.perf_counter() - t0
+        return (new_state, new_nbrs, obs), new_nbrs.overflow
+
+    def blew_up(outputs) -> bool:
+        # A blow-up (NaN, escaped particles) overflows the list as a side effect: report
+        # the blow-up, not the overflow (growing would not help).
+        obs = outputs[2]
+        overflow = np.asarray(obs.neighbour_overflow)
+        healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
+        return not healthy.all() and np.argmin(healthy) <= np.argmax(overflow)
+
     try:
         for c in range(n_chunks):
-            nbrs = case.neighbours
-            for _ in range(MAX_REALLOCATIONS + 1):
-                t0 = _time.perf_counter()
-                new_state, new_nbrs, obs = fn(state, nbrs, params)
-                jax.block_until_ready(new_state)
-                if compile_time is None:
-                    compile_time = _time.perf_counter() - t0
-                overflow = np.asarray(obs.neighbour_overflow)
-                healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
-                if not overflow.any():
-                    break
-                # A blow-up (NaN, escaped particles) overflows the list as a side effect:
-                # report the blow-up, not the overflow.
-                if not healthy.all() and np.argmin(healthy) <= np.argmax(overflow):
-                    break
-                # Re-run this chunk from its saved start with a bigger list.
-                nbrs = case.neighbour_system.grow(nbrs, state.fluid.x, state.boundary.x,
-                                                  overflowed=new_nbrs,
-                                                  x_moving=moving_positions(state))
-                case.neighbours = nbrs
-                reallocations += 1
-            else:
-                raise NeighbourOverflowError(
-                    f"neighbour list still overflowing after {MAX_REALLOCATIONS} re-allocations "
-                    f"in chunk starting at step {int(state.step)}")
+            # On overflow the chunk is re-run from its saved start with a bigger list.
+            (new_state, new_nbrs, obs), _, grown = run_with_regrow(
+                lambda nb: run_chunk(state, nb), case.neighbour_system, nbrs, state,
+                accept=blew_up, where=f"in chunk starting at step {int(state.step)}")
+            reallocations += grown
+            healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
             obs_np = {f.name: np.asarray(getattr(obs, f.name)) for f in dataclasses.fields(Observables)}
             steps = int(state.step) + 1 + np.arange(chunk)
             n_ok = chunk if healthy.all() else int(np.argmin(healthy))
@@ -170,16 +176,15 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                     f"{what} at step {bad} (t = {t_bad:.4g} s): the run is unstable. "
                     f"Lower dt (now {config.dt:.3g} s), lower the stiffness, "
                     f"or raise the pressure iterations/viscosity"
-                    + (" or the wheel inertia. " if case.state.wheel_body is not None else ". ")
+                    + (" or the wheel inertia. " if has_body(case.state) else ". ")
                     + (f"Frames up to step {last_frame} are in {out}." if out else ""),
                     step=bad, time=t_bad)
-            state = new_state
-            case.neighbours = new_nbrs
+            state, nbrs = new_state, new_nbrs
             # Frames every `every` steps, and always the final state.
             if writer is not None and ((int(state.step) - origin) % every == 0
                                        or c == n_chunks - 1):
                 t_io = _time.perf_counter()
-                writer.write_frame(state, case.neighbours)
+                writer.write_frame(state, nbrs)
                 io_time += _time.perf_counter() - t_io
                 last_frame = int(state.step)
             bar.update(chunk)
@@ -207,16 +212,16 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             "density_error_mean": float(np.mean(observables["density_error_mean"])) if done else float("nan"),
             "neighbour_rebuilds": int(np.sum(observables["neighbour_rebuilt"])) if done else 0,
             "neighbour_reallocations": reallocations,
-            "neighbour_capacity": int(case.neighbours.max_occupancy),
+            "neighbour_capacity": int(nbrs.max_occupancy),
         }
         if continue_from is not None:
             summary["resumed_from_step"] = start_step
             summary["steps_this_run"] = run_now
-        if case.state.wheel_body is not None and done:
+        if has_body(case.state) and done:
             omega = observables["wheel_angular_velocity"]
             k = int(np.argmax(np.abs(omega)))
             summary.update({
-                "wheel_samples": int(case.state.wheel_body.samples.shape[0]),
+                "wheel_samples": case.state.wheel_body.n_samples,
                 "wheel_angle_final_rad": float(observables["wheel_angle"][-1]),
                 "wheel_omega_peak_rad_s": float(omega[k]),
                 "wheel_omega_peak_time_s": float(observables["time"][k]),
@@ -226,7 +231,7 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         if writer is not None:
             writer.finish(summary)
     return RunResult(state=state, observables=observables, summary=summary,
-                     path=None if out is None else str(out))
+                     path=None if out is None else str(out), neighbours=nbrs)
 
 
 def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
