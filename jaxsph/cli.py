@@ -1,6 +1,8 @@
-"""Command line: ``jaxsph run|info|export|surface|render|plot|blender-script``.
+"""Command line: ``jaxsph run|scene|info|export|surface|render|plot|blender-script``.
 
     jaxsph run waterwheel --out runs/ww.h5          simulate, write H5MD + pictures
+    jaxsph run my_scene.toml --dx 0.02              a scene file, with flag overrides
+    jaxsph scene dambreak > my_scene.toml           a built-in scene file to start from
     jaxsph run --resume runs/ww.h5 [--frame K]      continue a (killed) run from a frame
     jaxsph info runs/ww.h5                          what a trajectory holds
     jaxsph export runs/ww.h5 --format xyz --out ovito/    particles for OVITO/splashsurf/Blender
@@ -16,60 +18,35 @@ import json
 import sys
 from pathlib import Path
 
-SCENARIOS = ("dambreak", "waterwheel")
-DEFAULT_T_END = {"dambreak": 1.0, "waterwheel": 1.5}
-#: Wheel flags (argparse dests, named as the ``waterwheel`` arguments); an error for a dam break.
-WHEEL_FLAGS = ("paddles", "hub_radius", "paddle_length", "paddle_thickness", "axle",
-               "wheel_width", "wheel_density", "wheel_inertia", "wheel_friction", "wheel_load",
-               "wheel_omega")
+from .scenes import scenefile
+
+#: The built-in scenes (``jaxsph/data/scenes/*.toml``).
+SCENARIOS = scenefile.BUILTIN
+#: Simulated time of each built-in scene, s (its ``[output] t_end``).
+DEFAULT_T_END = {name: scenefile.load_scene(name).output().t_end for name in SCENARIOS}
 
 
 def _parser():
     p = argparse.ArgumentParser(prog="jaxsph", description="Differentiable SPH in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run a scenario and write an H5MD trajectory + pictures")
-    run.add_argument("scenario", nargs="?", help=f"one of {', '.join(SCENARIOS)}")
+    run = sub.add_parser(
+        "run", help="run a scene and write an H5MD trajectory + pictures",
+        description="Run a built-in scene or a scene file (TOML). Every scene key is also a "
+                    "flag here that overrides the scene's value (jaxsph scene NAME prints a "
+                    "complete file with each key's meaning and default).")
+    run.add_argument("scenario", nargs="?", metavar="SCENE",
+                     help=f"a built-in scene ({', '.join(SCENARIOS)}) or a scene file (.toml)")
     run.add_argument("--resume", metavar="FILE.h5",
                      help="continue the run stored in FILE.h5 (also a killed one) from --frame, "
                           "in the same file unless --out is given; physics flags are not allowed")
     run.add_argument("--frame", type=int, default=-1,
                      help="with --resume: index of the frame to continue from (default: last)")
-    run.add_argument("--dim", type=int, default=2, help="2 or 3 (default 2)")
-    run.add_argument("--dx", type=float, default=None, help="particle spacing, m")
-    run.add_argument("--t-end", type=float, default=None,
-                     help="simulated time, s (default 1 for the dam break, 1.5 for the waterwheel)")
-    run.add_argument("--out", default=None, help="trajectory file (default runs/SCENARIO.h5)")
-    run.add_argument("--viscosity", type=float, default=1e-6, help="kinematic, m²/s")
-    run.add_argument("--stiffness", type=float, default=None, help="Pa (default: from dt)")
-    run.add_argument("--rest-density", type=float, default=1000.0, help="kg/m^dim")
-    run.add_argument("--iterations", type=int, default=None,
-                     help="SESPH pressure iterations (default 10)")
-    run.add_argument("--tolerance", type=float, default=None,
-                     help="stop iterating at this mean density error (forward-only mode)")
-    run.add_argument("--dt", type=float, default=None, help="time step, s (default: stable max)")
-    run.add_argument("--solver", default="sesph", help="sesph (iterative) or basic")
-    run.add_argument("--kernel", default="cubic", help="cubic or wendland")
-    run.add_argument("--frame-every", type=int, default=None, help="steps between frames")
-    run.add_argument("--width", type=float, default=1.0, help="water column width a, m")
-    run.add_argument("--height", type=float, default=2.0, help="water column height, m")
-    run.add_argument("--no-plot", action="store_true", help="skip the pictures and the movie")
-    run.add_argument("--movie", default=None,
-                     help="animation file, .gif or .mp4 (default: next to --out, .gif)")
-    w = run.add_argument_group("waterwheel")
-    w.add_argument("--paddles", type=int, help="number of paddles (default 6)")
-    w.add_argument("--hub-radius", type=float, help="m (default 0.1·width)")
-    w.add_argument("--paddle-length", type=float, help="from the hub, m (default 0.4·width)")
-    w.add_argument("--paddle-thickness", type=float, help="m (default 3·dx)")
-    w.add_argument("--axle", type=float, nargs="+", metavar="X", help="axle position x y [z], m")
-    w.add_argument("--wheel-width", type=float, help="3D: extent along the axle, m")
-    w.add_argument("--wheel-density", type=float, help="kg/m^dim (default 0.5·rest density)")
-    w.add_argument("--wheel-inertia", type=float, help="kg·m² (2D: per m), instead of a density")
-    w.add_argument("--wheel-friction", type=float, help="axle friction, N·m·s (default 0)")
-    w.add_argument("--wheel-load", type=float, help="load torque, N·m (default 0)")
-    w.add_argument("--fixed-wheel", action="store_true",
-                   help="hold the wheel at --wheel-omega (default 0) and report its torque")
-    w.add_argument("--wheel-omega", type=float, help="initial (or held) ω, rad/s")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    # One flag per scene key, generated from the schema (defaults None: "as the scene says").
+    scenefile.add_arguments(run)
+    sc = sub.add_parser("scene", help="print a built-in scene file to start your own from "
+                                      "(jaxsph scene dambreak > my.toml)")
+    sc.add_argument("name", nargs="?", help=f"one of {', '.join(SCENARIOS)} (none: list them)")
     info = sub.add_parser("info", help="summarise a trajectory file")
     info.add_argument("file")
 
@@ -127,14 +104,15 @@ def _parser():
 
 
 #: ``run`` flags that go with --resume; any other flag given would be ignored, so it is an error.
-RESUME_FLAGS = ("resume", "frame", "t_end", "out", "quiet", "no_plot", "movie", "scenario",
+RESUME_FLAGS = ("resume", "frame", "t_end", "out", "quiet", "plot", "movie", "scenario",
                 "command")
 
 
 def _resume(args, parser_defaults) -> int:
     from .run.simulate import resume
 
-    given = sorted("--" + k.replace("_", "-") for k, v in vars(args).items()
+    given = sorted(scenefile.BY_NAME[k].flag if k in scenefile.BY_NAME else "--" + k.replace("_", "-")
+                   for k, v in vars(args).items()
                    if k not in RESUME_FLAGS and v != parser_defaults.get(k))
     if given:
         raise ValueError(f"{', '.join(given)} cannot be changed when resuming: the run continues "
@@ -148,7 +126,7 @@ def _resume(args, parser_defaults) -> int:
     print(f"resumed {args.resume} from step {s['resumed_from_step']}: {s['steps_this_run']} more "
           f"steps to t = {s['simulated_time_s']:.4g} s in {s['wall_time_s']:.1f} s wall")
     print(f"trajectory: {out}")
-    if not args.no_plot:
+    if args.plot is not False:
         _pictures(out, s["scenario"], args.movie, args.quiet)
     return 0
 
@@ -169,45 +147,34 @@ def _pictures(path, scenario, movie, quiet) -> None:
 
 def _run(args, parser_defaults) -> int:
     from .run.simulate import simulate
-    from .scenes.builders import dambreak, waterwheel
 
     if args.resume is not None:
         return _resume(args, parser_defaults)
     if args.frame != -1:
         raise ValueError("--frame goes with --resume FILE.h5")
     if args.scenario is None:
-        raise ValueError(f"give a scenario ({', '.join(SCENARIOS)}) or --resume FILE.h5")
-    if args.scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {args.scenario!r}: choose one of {list(SCENARIOS)}")
-    if args.solver.lower() == "basic" and (args.iterations is not None or args.tolerance is not None):
+        raise ValueError(f"give a scene ({', '.join(SCENARIOS)} or a .toml file) or "
+                         "--resume FILE.h5")
+    given = scenefile.overrides(args)
+    scene = scenefile.load_scene(args.scenario).with_overrides(given)
+    if (str(scene.values.get("solver", "sesph")).lower() == "basic"
+            and ("iterations" in given or "tolerance" in given)):
         raise ValueError("--iterations and --tolerance apply to --solver sesph only; "
                          "the basic solver has no pressure iterations")
-    wheel = {flag: getattr(args, flag) for flag in WHEEL_FLAGS if getattr(args, flag) is not None}
-    if args.out is None:
-        args.out = f"runs/{args.scenario}.h5"
-    if args.t_end is None:
-        args.t_end = DEFAULT_T_END[args.scenario]
-    common = dict(dim=args.dim, dx=args.dx, width=args.width, height=args.height,
-                  viscosity=args.viscosity, stiffness=args.stiffness,
-                  rest_density=args.rest_density,
-                  iterations=10 if args.iterations is None else args.iterations,
-                  tolerance=args.tolerance, dt=args.dt, solver=args.solver, kernel=args.kernel)
-    if args.scenario == "waterwheel":
-        if args.fixed_wheel:
-            wheel["wheel_motion"] = "prescribed"
-        case = waterwheel(**common, **wheel)
-    else:
-        if wheel or args.fixed_wheel:
-            given = sorted("--" + k.replace("_", "-") for k in wheel) + (
-                ["--fixed-wheel"] if args.fixed_wheel else [])
-            raise ValueError(f"{', '.join(given)} apply to the waterwheel scenario only")
-        case = dambreak(**common)
+    if scene.values.get("dtype") == "float64":
+        import jax  # a process-wide setting: this is the program, not the library
+
+        jax.config.update("jax_enable_x64", True)
+    case = scene.build()
+    output = scene.output()
     c = case.config
-    print(f"{args.scenario} {args.dim}D: {case.n_fluid} fluid + {case.n_boundary} boundary "
+    print(f"{scene.name} {c.dim}D: {case.n_fluid} fluid + {case.n_boundary} boundary "
           f"particles, dx={c.dx:g} m, dt={c.dt:.3g} s, stiffness={float(case.params.stiffness):.4g} Pa, "
           f"solver={c.solver.to_dict()}")
-    result = simulate(case, t_end=args.t_end, out=args.out, frame_every=args.frame_every,
-                      progress=not args.quiet)
+    # A user's scene file is named in the trajectory (the built-ins are named by their builder).
+    extra = {} if scene.file is None else {"scene_file": scene.file}
+    result = simulate(case, t_end=output.t_end, out=output.out, frame_every=output.frame_every,
+                      progress=not args.quiet, extra_metadata=extra)
     s = result.summary
     print(f"done: {s['fluid_particles']} fluid particles, {s['steps']} steps "
           f"({s['simulated_time_s']:.3f} s simulated) in {s['wall_time_s']:.1f} s wall "
@@ -219,9 +186,20 @@ def _run(args, parser_defaults) -> int:
         print(f"wheel: peak ω {s['wheel_omega_peak_rad_s']:.3g} rad/s at t = "
               f"{s['wheel_omega_peak_time_s']:.3f} s, final ω {s['wheel_omega_final_rad_s']:.3g} "
               f"rad/s, turned {s['wheel_angle_final_rad']:.3g} rad")
-    print(f"trajectory: {args.out}")
-    if not args.no_plot:
-        _pictures(args.out, args.scenario, args.movie, args.quiet)
+    print(f"trajectory: {output.out}")
+    if output.plot:
+        _pictures(output.out, case.scenario.get("name"), output.movie, args.quiet)
+    return 0
+
+
+def _scene(args) -> int:
+    if args.name is None:
+        for name in SCENARIOS:
+            lines = scenefile.scene_text(name).splitlines()
+            head = " ".join(ln.lstrip("# ") for ln in lines[:lines.index("#")])
+            print(f"{name:18s} {head.removeprefix('jaxsph scene: ').split('. ')[0].rstrip('.')}")
+        return 0
+    sys.stdout.write(scenefile.scene_text(args.name))
     return 0
 
 
@@ -329,7 +307,7 @@ def _blender(args) -> int:
     return 0
 
 
-COMMANDS = {"info": _info, "export": _export, "surface": _surface, "render": _render,
+COMMANDS = {"scene": _scene, "info": _info, "export": _export, "surface": _surface, "render": _render,
             "plot": _plot, "blender-script": _blender}
 
 

@@ -12,15 +12,13 @@ import jaxsph
 from jaxsph import cli
 from jaxsph.scenes import geometry
 from jaxsph.core import rigid
-from jaxsph.scenes.builders import _settings
+from jaxsph.scenes.numerics import Numerics
 
 RHO0, G = 1000.0, 9.81
 
 
-def settings(dim, dx, v_ref, **kw):
-    return _settings(dim, dx, v_ref, dt=kw.pop("dt", None), stiffness=None, solver="sesph",
-                     iterations=10, tolerance=None, kernel="cubic", support_radius=None,
-                     chunk_length=50, rest_density=RHO0, **kw)
+def settings(dim, dx, v_ref, wheel_motion="free", **kw):
+    return Numerics(**kw).resolve(dim, dx, v_ref, rest_density=RHO0, wheel_motion=wheel_motion)
 
 
 def test_paddle_wheel_samples_and_volumes():
@@ -156,7 +154,7 @@ def test_wheel_divergence_term_and_neighbour_rows():
     after the wheel has turned (prescribed ω) and the list was updated inside jit."""
     from scipy.spatial import cKDTree
 
-    from jaxsph.core import physics
+    from jaxsph.core import coupling, physics
     from jaxsph.core.pairs import build_pairs
     from jaxsph.core.step import make_step
 
@@ -190,7 +188,7 @@ def test_wheel_divergence_term_and_neighbour_rows():
     direct = physics.boundary_divergence(pairs, jnp.concatenate([state.fluid.v, v_w, walls.v, pad]))
     static = physics.boundary_divergence(
         pairs, jnp.concatenate([state.fluid.v, jnp.zeros_like(v_w), walls.v, pad]))
-    _, _, _, t_w = physics.wheel_moments(pairs, x_f, body.axle, n, mw)
+    _, _, _, t_w = coupling.wheel_moments(pairs, x_f, body.axle, n, mw)
     assert float(jnp.max(jnp.abs(direct - static))) > 0
     np.testing.assert_allclose(static + state.wheel.angular_velocity * t_w, direct,
                                rtol=1e-10, atol=1e-9 * float(jnp.max(jnp.abs(direct))))

@@ -1,200 +1,65 @@
-"""Scenario builders returning a ``Case``: initial state, default params, config, geometry."""
+"""Scenario builders returning a ``Case``: initial state, default params, config, geometry.
+
+Every builder takes its scene's geometry, the physical parameters and the shared numerics
+settings (``numerics.Numerics``: as ``numerics=Numerics(...)`` or as keyword arguments of the
+same names), and records its own arguments in ``case.scenario``, so that ``rebuild_case`` can
+re-create any case from the metadata a trajectory stores. A scene file (``scenefile``) names
+one of these builders and gives its arguments.
+
+* ``dambreak``: a water column at the back wall of a closed tank.
+* ``waterwheel``: the dam break driving a wheel on a fixed axle (paddle wheel or a mesh).
+* ``hydrostatic_tank``: water at rest.
+* ``custom``: your own tank, fluid (boxes, meshes), static bodies and optional wheel.
+
+All of them accept ``obstacles``: static bodies (boxes or closed meshes) put into the tank;
+fluid within dx/2 of a body is removed.
+"""
 from __future__ import annotations
 
-import dataclasses
+import inspect
 import math
-from typing import Any
+from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 
-from ..core.config import (CFL_FACTOR, Config, check_time_step, max_stable_dt, positive_float,
-    stiffness_for_gain)
-from .geometry import akinci_volumes, fluid_block, min_distance, rigid_body, tank_walls
-from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
-from ..core.rigid import WheelState, moving_positions, rotate
-from .geometry import paddle_wheel_inertia, paddle_wheel_samples
-from ..core.solvers import BasicSESPH, get_solver
-from ..core.state import BoundaryState, FluidState, Params, State, validate_params
+from ..core.config import Config, positive_float
+from ..core.state import Params
+from .case import Case, make_case
+from .geometry import (fluid_block, paddle_wheel_inertia, paddle_wheel_samples, remove_overlap,
+                       tank_walls)
+from .importers import boundary_from_mesh, fluid_from_mesh, load_mesh
+from .numerics import BASIC_MACH_FACTOR, DEFAULT_GAIN, Numerics
 
-#: Pressure gain (see ``config.pressure_gain``) used to pick a default stiffness for the
-#: iterative solver from dt: each iteration removes about this fraction of the error.
-DEFAULT_GAIN = 0.5
-#: Default sound speed of the basic solver as a multiple of the expected flow speed
-#: (weakly compressible rule of thumb: density error ~ (v/c)² ≈ 1 %).
-BASIC_MACH_FACTOR = 10.0
+__all__ = ["BASIC_MACH_FACTOR", "BODY_KEYS", "BUILDERS", "Case", "DEFAULT_GAIN", "FLUID_KEYS",
+           "Numerics", "builder_arguments", "custom", "dambreak", "hydrostatic_tank",
+           "make_case", "rebuild_case", "waterwheel"]
 
-
-@dataclasses.dataclass
-class Case:
-    """Everything a run needs. Not a pytree: pass ``case.params`` (a pytree) to transforms.
-
-    Attributes:
-        state: initial ``State``.
-        params: default ``Params``.
-        config: static ``Config``.
-        geometry: plain description (tank bounds, column size, particle counts, v_ref …).
-        neighbour_system: the jax-md neighbour machinery for this particle set.
-        neighbours: a neighbour list allocated for ``state`` (grown when it overflows).
-        scenario: builder name and arguments, enough to rebuild the case.
-    """
-
-    state: State
-    params: Params
-    config: Config
-    geometry: dict
-    neighbour_system: NeighbourSystem
-    neighbours: Any
-    scenario: dict
-
-    @property
-    def n_fluid(self) -> int:
-        return int(self.state.fluid.x.shape[0])
-
-    @property
-    def n_boundary(self) -> int:
-        return int(self.state.boundary.x.shape[0])
-
-
-def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower, tank_upper,
-              v_ref: float, scenario: dict | None = None, check_dt: bool = True,
-              extra_geometry: dict | None = None, dtype=None, wheel_samples=None, axle=None,
-              wheel_angle: float = 0.0, wheel_omega: float = 0.0) -> Case:
-    """Validate a particle set and assemble a Case.
-
-    Args:
-        fluid_x: (N, D) fluid particle positions, m.
-        boundary_x: (M, D) boundary samples of one static body (the tank), m.
-        config, params: settings; ``config.dt`` is checked against the CFL limit for
-            ``v_ref`` and the sound-speed limit of ``params.stiffness`` unless ``check_dt``
-            is False (then you own stability).
-        tank_lower, tank_upper: inner faces of the tank, m; fluid must lie inside.
-        v_ref: the largest flow speed expected, m/s (for the CFL check).
-        dtype: float dtype of the state (default: JAX's default float).
-        wheel_samples: optional (M_w, D) body-frame samples of a rigid body turning about a
-            fixed axle through ``axle`` (D,) (parallel to z in 3D): any shape, e.g. from
-            ``geometry.paddle_wheel_samples`` or sampled from a mesh. Its swept circle must
-            stay inside the tank and it must not overlap the fluid at the start.
-        wheel_angle, wheel_omega: initial θ (rad) and ω (rad/s) of the wheel; with
-            ``config.wheel_motion='prescribed'`` ω stays at ``wheel_omega``.
-    """
-    config = dataclasses.replace(config,
-                                 neighbour_backend=resolve_backend(config.neighbour_backend))
-    dim, dx = config.dim, config.dx
-    fluid_x = np.asarray(fluid_x, float)
-    boundary_x = np.asarray(boundary_x, float)
-    if fluid_x.ndim != 2 or fluid_x.shape[1] != dim or fluid_x.shape[0] == 0:
-        raise ValueError(f"fluid positions must have shape (N>0, {dim}), got {fluid_x.shape}")
-    if boundary_x.ndim != 2 or boundary_x.shape[1] != dim:
-        raise ValueError(f"boundary positions must have shape (M, {dim}), got {boundary_x.shape}")
-    validate_params(params, dim)
-    lo, hi = np.asarray(tank_lower, float), np.asarray(tank_upper, float)
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
-    outside = np.any((fluid_x < lo - tol) | (fluid_x > hi + tol), axis=1)
-    if outside.any():
-        k = int(np.argmax(outside))
-        raise ValueError(
-            f"{int(outside.sum())} fluid particles lie outside the tank {lo.tolist()}–{hi.tolist()} m "
-            f"(first: {fluid_x[k].tolist()}): shrink the fluid or enlarge the tank"
-        )
-    near = np.any((fluid_x < lo + 0.5 * dx - tol) | (fluid_x > hi - 0.5 * dx + tol), axis=1)
-    gap = min_distance(fluid_x, boundary_x)
-    if near.any() or gap < 0.5 * dx - 1e-9:
-        where = fluid_x[int(np.argmax(near))].tolist() if near.any() else None
-        raise ValueError(
-            "fluid overlaps the walls: particle centres must lie at least dx/2 = "
-            f"{0.5 * dx:.3g} m inside the tank faces and from every boundary sample "
-            f"(closest sample {gap:.3g} m" + (f"; first offender at {where}" if where else "")
-            + "): shrink or move the fluid"
-        )
-    wheel_x, wheel_info = None, {}
-    if wheel_samples is not None:
-        wheel_x, wheel_info = _check_wheel(wheel_samples, axle, wheel_angle, fluid_x, lo, hi, dx,
-                                           dim)
-        if config.wheel_motion == "prescribed":
-            v_ref = max(v_ref, abs(float(wheel_omega)) * wheel_info["swept_radius"])
-    elif config.wheel_motion != "free" or axle is not None:
-        raise ValueError("wheel settings given without wheel_samples: pass the wheel's body-frame "
-                         "samples, or leave axle/wheel_motion out")
-    if check_dt:
-        check_time_step(config, float(params.stiffness), float(params.rest_density), v_ref)
-
-    dtype = jnp.result_type(float) if dtype is None else dtype
-    h = config.support_radius
-    volume = akinci_volumes(boundary_x, config.kernel, h, dim)
-    rho0 = float(params.rest_density)
-    fluid = FluidState(
-        x=jnp.asarray(fluid_x, dtype), v=jnp.zeros(fluid_x.shape, dtype),
-        rho=jnp.full(fluid_x.shape[0], rho0, dtype), p=jnp.zeros(fluid_x.shape[0], dtype),
-    )
-    boundary = BoundaryState(
-        x=jnp.asarray(boundary_x, dtype), v=jnp.zeros(boundary_x.shape, dtype),
-        volume=jnp.asarray(volume, dtype),
-    )
-    wheel = body = None
-    if wheel_x is not None:
-        body = rigid_body(wheel_samples, axle, config.kernel, h, dim, dtype=dtype)
-        wheel = WheelState(angle=jnp.asarray(wheel_angle, dtype),
-                           angular_velocity=jnp.asarray(wheel_omega, dtype))
-    state = State(fluid=fluid, boundary=boundary, time=jnp.asarray(0.0, dtype),
-                  step=jnp.asarray(0, jnp.int32), wheel=wheel, wheel_body=body)
-    # The search box must hold every particle for the whole run: the closed tank does (the
-    # wheel's swept circle lies inside it).
-    # The wall table is built from the samples as stored (in the state's dtype), so a run
-    # re-created from its trajectory file gets the identical table (``load_case``).
-    nsys = make_neighbour_system(fluid_x, np.asarray(boundary.x, float), h, config.skin,
-                                 config.capacity_multiplier, x_moving=wheel_x,
-                                 backend=config.neighbour_backend)
-    nbrs = nsys.allocate(fluid.x, boundary.x, multiplier=config.capacity_multiplier,
-                         x_moving=moving_positions(state))
-    geometry = {
-        "tank_lower": lo.tolist(), "tank_upper": hi.tolist(), "v_ref": float(v_ref),
-        "n_fluid": int(fluid_x.shape[0]), "n_boundary": int(boundary_x.shape[0]),
-        "search_box_origin": nsys.origin.tolist(), "search_box": nsys.box.tolist(),
-        **(extra_geometry or {}),
-    }
-    if wheel_x is not None:
-        geometry["wheel"] = {**geometry.get("wheel", {}), **wheel_info}
-    return Case(state=state, params=params, config=config, geometry=geometry,
-                neighbour_system=nsys, neighbours=nbrs, scenario=scenario or {})
-
-
-def _check_wheel(samples, axle, angle, fluid_x, lo, hi, dx, dim):
-    """Validate a rigid wheel against the tank and the fluid; world positions + a summary."""
-    samples = np.asarray(samples, float)
-    if samples.ndim != 2 or samples.shape[1] != dim or samples.shape[0] == 0:
-        raise ValueError(f"wheel samples must have shape (M>0, {dim}), got {samples.shape}")
-    if axle is None:
-        raise ValueError("a wheel needs its axle position (axle=[x, y] or [x, y, z], m)")
-    c = np.asarray(axle, float).reshape(-1)
-    if c.shape != (dim,) or not np.all(np.isfinite(c)):
-        raise ValueError(f"axle={np.asarray(axle).tolist()} must be {dim} finite coordinates (m)")
-    if np.any(c[:2] <= lo[:2]) or np.any(c[:2] >= hi[:2]):
-        raise ValueError(f"axle {c.tolist()} lies outside the tank {lo.tolist()}–{hi.tolist()} m: "
-                         "move it inside")
-    # The body turns: everything its samples sweep (plus the dx/2 of solid beyond the
-    # outermost samples) must stay clear of the walls' inner faces.
-    swept = float(np.max(np.linalg.norm(samples[:, :2], axis=1))) + 0.5 * dx
-    room = float(np.min(np.concatenate([c[:2] - lo[:2], hi[:2] - c[:2]])))
-    if swept > room + 1e-9:
-        raise ValueError(
-            f"the wheel sweeps a circle of radius {swept:.4g} m about the axle {c.tolist()}, but "
-            f"the nearest wall face is {room:.4g} m away: shorten the paddles (or the body), or "
-            "move the axle")
-    if dim == 3:
-        z = samples[:, 2] + c[2]
-        if z.min() - 0.5 * dx < lo[2] - 1e-9 or z.max() + 0.5 * dx > hi[2] + 1e-9:
-            raise ValueError(
-                f"the wheel spans z = {z.min() - 0.5 * dx:.4g}…{z.max() + 0.5 * dx:.4g} m, outside "
-                f"the channel depth {lo[2]:.4g}…{hi[2]:.4g} m: narrow the wheel or centre it")
-    world = c + np.asarray(rotate(jnp.asarray(samples), float(angle)))
-    gap = min_distance(fluid_x, world)
-    if gap < 0.5 * dx - 1e-9:
-        raise ValueError(
-            f"the wheel overlaps the fluid at the start (closest fluid particle {gap:.3g} m from a "
-            f"wheel sample; at least dx/2 = {0.5 * dx:.3g} m needed): move the wheel or the water, "
-            "or remove the fluid inside it (geometry.remove_overlap)")
-    return world, {"axle": c.tolist(), "swept_radius": swept, "n_samples": int(len(samples))}
+#: Keys of one static body (an ``obstacles`` entry, a scene file's ``[[obstacle]]``):
+#: key → (kind, help). A body is a box (lower, upper) or a closed mesh (mesh, scale, translate).
+BODY_KEYS = {
+    "lower": ("floats", "box: lower corner, m (dim numbers)"),
+    "upper": ("floats", "box: upper corner, m (dim numbers)"),
+    "mesh": ("path", "a closed mesh file (OBJ, STL, PLY …) instead of a box; 2D uses its "
+                     "cross-section z = 0"),
+    "scale": ("float", "mesh: scale factor, applied first (e.g. 0.001 for millimetres)"),
+    "translate": ("floats", "mesh: translation applied after scaling, m (3 numbers)"),
+    "layers": ("int", "boundary sample layers inside the surface (default: the tank's layers)"),
+}
+#: Keys of one fluid entry (``custom(fluid=[...])``, a scene file's ``[[fluid]]``): a box
+#: filled on the dx lattice, or a closed mesh filled by ``importers.fluid_from_mesh``.
+FLUID_KEYS = {
+    "lower": ("floats", "box: lower corner, m (dim numbers)"),
+    "upper": ("floats", "box: upper corner, m (dim numbers)"),
+    "mesh": ("path", "a closed mesh file whose volume is filled with fluid, instead of a box"),
+    "scale": BODY_KEYS["scale"],
+    "translate": BODY_KEYS["translate"],
+    "clearance": ("float", "mesh: drop particles closer than this to its surface, m "
+                           "(default dx/2)"),
+}
+#: The built-in paddle wheel's own arguments (not used with a mesh wheel).
+PADDLE_ARGS = ("paddles", "hub_radius", "paddle_length", "paddle_thickness", "wheel_width")
+#: The mesh wheel's own arguments.
+MESH_ARGS = ("wheel_mesh_scale", "wheel_mesh_translate")
 
 
 def _magnitude(gravity) -> float:
@@ -202,52 +67,22 @@ def _magnitude(gravity) -> float:
     return float(np.linalg.norm(np.atleast_1d(np.asarray(gravity, float))))
 
 
-def _settings(dim, dx, v_ref, *, dt, stiffness, solver, iterations, tolerance, kernel,
-              support_radius, chunk_length, rest_density, boundary_pressure="akinci",
-              skin=None, wheel_motion="free", neighbour_backend="auto"):
-    """Pick a consistent (config, stiffness): fill in whatever the caller left as None."""
-    if isinstance(solver, str):
-        solver = solver.lower()
-        options = {} if solver == "basic" else {"iterations": iterations, "tolerance": tolerance}
-        solver_obj = get_solver(solver, **options)
-    else:
-        solver_obj = get_solver(solver)
-    base = dict(dim=dim, dx=dx, support_radius=support_radius, kernel=kernel, solver=solver_obj,
-                chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
-                wheel_motion=wheel_motion, neighbour_backend=neighbour_backend)
-    cfl_dt = CFL_FACTOR * dx / v_ref
-    basic = isinstance(solver_obj, BasicSESPH)
-    if stiffness is None:
-        if basic:
-            stiffness = rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2
-        else:
-            probe = Config(dt=dt or cfl_dt, **base)
-            stiffness = stiffness_for_gain(probe, rest_density, DEFAULT_GAIN)
-    if dt is None:
-        probe = Config(dt=cfl_dt, **base)
-        dt = max_stable_dt(probe, float(stiffness), rest_density, v_ref)
-    return Config(dt=dt, **base), float(stiffness)
+def _snapper(dx):
+    """v ↦ v rounded to whole cells of dx (at least one), so walls and fluid share a lattice."""
+    def snap(v):
+        return max(int(round(v / dx)), 1) * dx
+    return snap
 
 
-def _tank_case(dim, dx, fluid_hi, tank_hi, v_ref, scenario, layers, geometry, settings,
-               physical, check_dt, dtype, wheel: dict | None = None) -> Case:
-    """A fluid block [0, fluid_hi] in a closed layered tank [0, tank_hi]: shared by builders.
-
-    ``wheel``: optional ``make_case`` wheel arguments (wheel_samples, axle, …)."""
-    config, k = _settings(dim, dx, v_ref, rest_density=physical["rest_density"], **settings)
-    params = Params.create(dim, stiffness=k, dtype=dtype, **physical)
-    lower = [0.0] * dim
-    return make_case(fluid_block(lower, fluid_hi, dx), tank_walls(lower, tank_hi, dx, layers=layers),
-                     config, params, tank_lower=lower, tank_upper=tank_hi, v_ref=v_ref,
-                     scenario=scenario, check_dt=check_dt, dtype=dtype, extra_geometry=geometry,
-                     **(wheel or {}))
+def _check_dim(dim):
+    if dim not in (2, 3):
+        raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
 
 
 def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density) -> dict:
     """Validated dam-break geometry (column a × 2a at the back wall of a closed tank),
     snapped to whole cells of dx so walls and fluid share one lattice."""
-    if dim not in (2, 3):
-        raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
+    _check_dim(dim)
     width = positive_float("width", width, "the column width in metres")
     height = positive_float("height", height, "the column height in metres")
     if dx is None:
@@ -260,162 +95,207 @@ def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_densit
     depth = width if depth is None and dim == 3 else depth
     tank_length = 5.0 * width if tank_length is None else tank_length
     tank_height = 1.25 * height if tank_height is None else tank_height
-
-    def snap(v):
-        return max(int(round(v / dx)), 1) * dx
-
+    snap = _snapper(dx)
     return {"dx": dx, "width": width, "height": height, "depth": depth,
             "tank_length": tank_length, "tank_height": tank_height, "snap": snap,
             "col_hi": [snap(width), snap(height)] + ([snap(depth)] if dim == 3 else []),
             "tank_hi": [snap(tank_length), snap(tank_height)] + ([snap(depth)] if dim == 3 else [])}
 
 
-def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, height: float = 2.0,
-             depth: float | None = None, tank_length: float | None = None,
-             tank_height: float | None = None, layers: int = 3, viscosity: float = 1e-6,
-             stiffness: float | None = None, rest_density: float = 1000.0,
-             gravity: float = 9.81, dt: float | None = None, solver="sesph",
-             iterations: int = 10, tolerance: float | None = None, kernel="cubic",
-             support_radius: float | None = None, chunk_length: int = 50,
-             boundary_pressure: str = "akinci", skin: float | None = None,
-             neighbour_backend: str = "auto",
-             check_dt: bool = True, dtype=None) -> Case:
-    """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
-
-    Coordinates: the back wall's inner face is x = 0, the floor y = 0; in 3D the column spans
-    the full tank depth z ∈ [0, depth]. Lengths in m, times in s.
-
-    Args:
-        dim: 2 or 3.
-        dx: particle spacing, m (default width/50 in 2D, width/12 in 3D).
-        width, height: water column a × 2a (Martin & Moyce 1952 use height = 2·width).
-        depth: 3D only, tank and column depth (default = width).
-        tank_length: default 5·width (the front can run 4a before the far wall);
-            tank_height: default 1.25·height; both rounded to whole dx.
-        layers: boundary sample layers per wall (default 3).
-        viscosity (m²/s), stiffness (Pa), rest_density, gravity (m/s²): physical parameters.
-            ``stiffness`` None → chosen from dt (iterative SESPH: pressure gain 0.5 per
-            iteration; basic: sound speed 10× the Ritter front speed 2√(g·height)).
-        dt: time step, s (default: the largest stable one).
-        solver: 'sesph' (iterative, ``iterations`` fixed iterations, optional ``tolerance``)
-            or 'basic', or a Solver instance.
-        kernel: 'cubic' or 'wendland'; support_radius: H, m (default 2·dx).
-        boundary_pressure: 'akinci' (default, energy-consistent) or 'mirror' (see Config).
-        skin: neighbour-list skin, m (default 0.5·dx; see Config).
-        neighbour_backend: 'auto', 'kdtree' or 'jax-md' (see Config).
-        check_dt: reject a dt above the CFL / sound-speed limit (default True).
-        dtype: state dtype (default JAX's default float; float64 needs x64 enabled).
-    """
-    g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
-    dx, width, height, depth, tank_length, tank_height = (
-        g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
-    col_hi, tank_hi = g["col_hi"], g["tank_hi"]
-    v_ref = 2.0 * math.sqrt(_magnitude(gravity) * height)
-    scenario = {"name": "dambreak", "dim": dim, "dx": dx, "width": width, "height": height,
-                "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
-                "layers": layers}
-    return _tank_case(
-        dim, dx, col_hi, tank_hi, v_ref, scenario, layers,
-        {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers},
-        dict(dt=dt, stiffness=stiffness, solver=solver, iterations=iterations,
-             tolerance=tolerance, kernel=kernel, support_radius=support_radius,
-             chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
-             neighbour_backend=neighbour_backend),
-        dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
-        check_dt, dtype)
+# --------------------------------------------------------------------------- bodies and fluid
+def _path(p) -> str:
+    """An absolute path (what a case records, so a rebuild works from any directory)."""
+    return str(Path(p).expanduser().resolve())
 
 
-def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
-                     fill: float = 1.0, layers: int = 3, viscosity: float = 1e-6,
-                     stiffness: float | None = None, rest_density: float = 1000.0,
-                     gravity: float = 9.81, dt: float | None = None, solver="sesph",
-                     iterations: int = 10, tolerance: float | None = None, kernel="cubic",
-                     support_radius: float | None = None, chunk_length: int = 50,
-                     boundary_pressure: str = "akinci", skin: float | None = None,
-                     neighbour_backend: str = "auto",
-                     check_dt: bool = True, dtype=None) -> Case:
-    """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
+def _entry(spec, keys: dict, what: str, index: int, dim: int) -> dict:
+    """One body or fluid entry, checked and normalised (floats, absolute mesh path)."""
+    label = f"{what} #{index + 1}"
+    if not isinstance(spec, dict):
+        raise ValueError(f"{label} must be a table (dict) of {sorted(keys)}, got {spec!r}")
+    unknown = sorted(set(spec) - set(keys))
+    if unknown:
+        raise ValueError(f"{label}: unknown key(s) {', '.join(unknown)}; allowed: "
+                         f"{', '.join(keys)}")
+    box, mesh = ("lower" in spec or "upper" in spec), "mesh" in spec
+    if box == mesh:
+        raise ValueError(f"{label}: give either a box (lower and upper) or a mesh, "
+                         f"got {sorted(spec)}")
+    out = {}
+    if box:
+        extra = sorted(set(spec) & {"scale", "translate", "clearance"})
+        if extra or "lower" not in spec or "upper" not in spec:
+            raise ValueError(f"{label}: a box needs lower and upper ({dim} numbers each, m)"
+                             + (f" and takes no {', '.join(extra)}" if extra else ""))
+        lo, hi = (np.asarray(spec[k], float).reshape(-1) for k in ("lower", "upper"))
+        if lo.shape != (dim,) or hi.shape != (dim,) or not np.all(np.isfinite([lo, hi])):
+            raise ValueError(f"{label}: lower={spec['lower']!r} and upper={spec['upper']!r} must "
+                             f"be {dim} finite numbers each (m)")
+        if np.any(hi <= lo):
+            raise ValueError(f"{label}: upper={hi.tolist()} must exceed lower={lo.tolist()} on "
+                             "every axis")
+        out.update(lower=lo.tolist(), upper=hi.tolist())
+    else:
+        out["mesh"] = _path(spec["mesh"])
+        out["scale"] = positive_float(f"{label} scale", spec.get("scale", 1.0),
+                                      "the mesh's scale factor")
+        if spec.get("translate") is not None:
+            t = np.asarray(spec["translate"], float).reshape(-1)
+            if t.shape != (3,) or not np.all(np.isfinite(t)):
+                raise ValueError(f"{label}: translate={spec['translate']!r} must be 3 finite "
+                                 "numbers (m; meshes are 3D even for a 2D scene)")
+            out["translate"] = t.tolist()
+        if spec.get("clearance") is not None:
+            out["clearance"] = float(spec["clearance"])
+    if spec.get("layers") is not None:
+        if int(spec["layers"]) != spec["layers"] or spec["layers"] < 1:
+            raise ValueError(f"{label}: layers={spec['layers']!r} must be a whole number >= 1")
+        out["layers"] = int(spec["layers"])
+    return out
 
-    The analytic pressure is p = ρ0·g·(fill − y). The lid sits at 1.5·fill, above the water,
-    so nothing can leave the search box. Arguments as in ``dambreak``.
-    """
-    if dim not in (2, 3):
-        raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
-    dx = positive_float("dx", dx, "the particle spacing in metres")
 
-    def snap(v):
-        return max(int(round(v / dx)), 1) * dx
-
-    w, f = snap(width), snap(fill)
-    col_hi = [w, f] + ([w] if dim == 3 else [])
-    tank_hi = [w, snap(1.5 * fill)] + ([w] if dim == 3 else [])
-    v_ref = math.sqrt(2.0 * _magnitude(gravity) * fill)
-    scenario = {"name": "hydrostatic_tank", "dim": dim, "dx": dx, "width": width,
-                "fill": fill, "layers": layers}
-    return _tank_case(
-        dim, dx, col_hi, tank_hi, v_ref, scenario, layers, {"fill_height": f, "layers": layers},
-        dict(dt=dt, stiffness=stiffness, solver=solver, iterations=iterations,
-             tolerance=tolerance, kernel=kernel, support_radius=support_radius,
-             chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
-             neighbour_backend=neighbour_backend),
-        dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
-        check_dt, dtype)
+def _entries(specs, keys, what, dim) -> list:
+    if specs is None:
+        return []
+    if isinstance(specs, dict):
+        raise ValueError(f"{what}: give a list of tables (dicts), not one table")
+    return [_entry(s, keys, what, i, dim) for i, s in enumerate(specs)]
 
 
-def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
-               height: float = 2.0, depth: float | None = None,
-               tank_length: float | None = None, tank_height: float | None = None,
-               layers: int = 3, paddles: int = 6, hub_radius: float | None = None,
-               paddle_length: float | None = None, paddle_thickness: float | None = None,
-               axle=None, wheel_width: float | None = None, wheel_density: float | None = None,
-               wheel_inertia: float | None = None, wheel_friction: float = 0.0,
-               wheel_load: float = 0.0, wheel_motion: str = "free", wheel_omega: float = 0.0,
-               wheel_angle: float = 0.0, viscosity: float = 1e-6,
-               stiffness: float | None = None, rest_density: float = 1000.0,
-               gravity: float = 9.81, dt: float | None = None, solver="sesph",
-               iterations: int = 10, tolerance: float | None = None, kernel="cubic",
-               support_radius: float | None = None, chunk_length: int = 50,
-               boundary_pressure: str = "akinci", skin: float | None = None,
-               neighbour_backend: str = "auto",
-               check_dt: bool = True, dtype=None) -> Case:
-    """Waterwheel: a dam-break column (a × 2a) at the back wall surges into a paddle wheel.
+def _placed_mesh(entry):
+    """The trimesh of a mesh entry, scaled then translated."""
+    mesh = load_mesh(entry["mesh"])
+    if entry.get("scale", 1.0) != 1.0:
+        mesh.apply_scale(float(entry["scale"]))
+    if entry.get("translate") is not None:
+        mesh.apply_translation(np.asarray(entry["translate"], float))
+    return mesh
 
-    The closed channel and the column are those of ``dambreak`` (same arguments and
-    coordinates). The wheel — a hub plus ``paddles`` flat radial paddles, sampled with
-    layers of boundary samples in its own frame — turns on a fixed axle (the z axis in 3D)
-    under the fluid's pressure and viscous torque: I ω̇ = τ − c_f ω − τ_load.
 
-    Args (lengths in m, defaults scale with the column width a):
-        paddles: number of paddles (≥ 1, default 6; paddle 0 points down at θ = 0).
-        hub_radius: default 0.1·a. paddle_length: from the hub surface, default 0.4·a.
-        paddle_thickness: default 3·dx (≥ 2·dx so fluid on the two faces never interact);
-            rounded to whole dx.
-        axle: [x, y] (3D: [x, y, z]); default x = 2·a, y = tip radius + 0.1·a, z = depth/2.
-        wheel_width: 3D only, the paddles' extent along the axle (default depth − 4·dx).
-        wheel_density: solid density in kg/m^dim (default 0.5·rest_density) → the inertia
-            from the geometry (``geometry.paddle_wheel_inertia``), unless ``wheel_inertia``
-            (kg·m², per unit depth in 2D) is given.
-        wheel_friction: axle friction c_f (N·m·s); wheel_load: load torque τ_load (N·m),
-            acting against the counter-clockwise sense (the surge along the floor drives the
-            lower paddles, so the wheel turns counter-clockwise, ω > 0).
-        wheel_motion: 'free', or 'prescribed' to hold ω at ``wheel_omega`` (0: fixed wheel).
-        wheel_omega, wheel_angle: initial ω (rad/s) and θ (rad).
-        Everything else as in ``dambreak``.
-    """
-    if dim == 2 and wheel_width is not None:
-        raise ValueError("wheel_width is a 3D setting: leave it out for dim=2")
-    g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
-    dx, width, height, depth, tank_length, tank_height = (
-        g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
-    col_hi, tank_hi, snap = g["col_hi"], g["tank_hi"], g["snap"]
+def _body_samples(body, dim, dx, layers) -> np.ndarray:
+    """Layered boundary samples (M, dim) inside a box or mesh body, m."""
+    layers = body.get("layers", layers)
+    if "mesh" in body:
+        return boundary_from_mesh(body["mesh"], dx, layers=layers, dim=dim,
+                                  scale=body.get("scale", 1.0), translate=body.get("translate"))
+    lo, hi = np.asarray(body["lower"]), np.asarray(body["upper"])
+    x = fluid_block(lo, hi, dx)  # cell centres inside the box
+    if len(x) == 0:
+        raise ValueError(f"the box {lo.tolist()}–{hi.tolist()} m is thinner than dx={dx:g} m")
+    # Only the outer `layers` cells: a fluid particle at the surface sees a full kernel
+    # support of samples, and the hollow core costs nothing.
+    depth = np.minimum((x - lo).min(axis=1), (hi - x).min(axis=1))
+    return x[depth <= layers * dx + 1e-9 * dx]
+
+
+def _clear_of(fluid_x, body, dim, dx) -> np.ndarray:
+    """The fluid particles (N, dim) at least dx/2 outside ``body``'s surface: each particle
+    stands for a cell of dx^dim, so a centre closer than dx/2 puts water inside the solid."""
+    fluid_x = np.asarray(fluid_x, float)
+    margin = 0.5 * dx - 1e-10  # make_case accepts a gap of dx/2 − 1e-9
+    if "mesh" not in body:
+        lo, hi = np.asarray(body["lower"]), np.asarray(body["upper"])
+        outside = np.linalg.norm(np.maximum(np.maximum(lo - fluid_x, fluid_x - hi), 0.0), axis=1)
+        return fluid_x[outside >= margin]
+    import trimesh
+
+    mesh = _placed_mesh(body)
+    lo, hi = mesh.bounds[0][:dim] - dx, mesh.bounds[1][:dim] + dx
+    near = np.all((fluid_x >= lo) & (fluid_x <= hi), axis=1)  # exact distances only near it
+    pts = fluid_x[near] if dim == 3 else np.column_stack([fluid_x[near], np.zeros(near.sum())])
+    depth = np.concatenate([trimesh.proximity.signed_distance(mesh, pts[k:k + 50_000])
+                            for k in range(0, len(pts), 50_000)] or [np.zeros(0)])
+    keep = ~near
+    keep[np.flatnonzero(near)[-depth >= margin]] = True  # signed distance is > 0 inside
+    return fluid_x[keep]
+
+
+def _place_bodies(fluid_x, walls, bodies, dim, dx, layers, tank_hi):
+    """Static samples (walls + bodies) and the fluid with the bodies' room carved out."""
+    if not bodies:
+        return fluid_x, walls
+    hi = np.asarray(tank_hi, float)
+    solid = [walls]
+    for k, body in enumerate(bodies):
+        x = _body_samples(body, dim, dx, layers)
+        if np.any(x < -1e-9) or np.any(x > hi + 1e-9):
+            raise ValueError(f"obstacle #{k + 1} reaches outside the tank [0, {hi.tolist()}] m: "
+                             "move or shrink it")
+        # Overlapping bodies: the later one's samples on top of earlier ones are dropped.
+        solid.append(remove_overlap(x, np.concatenate(solid[1:]), 0.5 * dx) if k else x)
+        fluid_x = _clear_of(fluid_x, body, dim, dx)
+    if len(fluid_x) == 0:
+        raise ValueError("the obstacles leave no fluid: move them out of the water")
+    return fluid_x, np.concatenate(solid)
+
+
+def _fluid(entries, dim, dx) -> np.ndarray:
+    """Fluid particles (N, dim) of boxes and meshes; where entries overlap, the later one's
+    particles closer than dx/2 to earlier ones are dropped."""
+    parts = []
+    for k, e in enumerate(entries):
+        if "mesh" in e:
+            x = fluid_from_mesh(e["mesh"], dx, dim=dim, clearance=e.get("clearance"),
+                                scale=e.get("scale", 1.0), translate=e.get("translate"))
+        else:
+            x = fluid_block(e["lower"], e["upper"], dx)
+            if len(x) == 0:
+                raise ValueError(f"fluid #{k + 1}: the box is thinner than dx={dx:g} m")
+        parts.append(remove_overlap(x, np.concatenate(parts), 0.5 * dx) if parts else x)
+    return np.concatenate(parts)
+
+
+# --------------------------------------------------------------------------- wheels
+def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density, paddles,
+           hub_radius, paddle_length, paddle_thickness, axle, wheel_width, wheel_mesh,
+           wheel_mesh_scale, wheel_mesh_translate, wheel_density, wheel_inertia):
+    """Body-frame samples (M_w, dim), axle (dim,), inertia (kg·m², 2D per unit depth), the
+    wheel's geometry summary and its scenario arguments: a paddle wheel or a mesh."""
+    if wheel_mesh is not None:
+        given = [n for n, v in zip(PADDLE_ARGS, (paddles, hub_radius, paddle_length,
+                                                 paddle_thickness, wheel_width)) if v is not None]
+        if given:
+            raise ValueError(f"wheel_mesh replaces the built-in paddle wheel: leave out "
+                             f"{', '.join(given)}")
+        entry = _entry({"mesh": wheel_mesh, "scale": 1.0 if wheel_mesh_scale is None
+                        else wheel_mesh_scale, "translate": wheel_mesh_translate},
+                       BODY_KEYS, "wheel_mesh", 0, dim)
+        world = _body_samples(entry, dim, dx, layers)
+        if axle is None:  # the centre of the mesh's bounding box (z too: the body's middle)
+            axle = _placed_mesh(entry).bounds.mean(axis=0)[:dim]
+        axle = [float(a) for a in np.asarray(axle, float).reshape(-1)]
+        if len(axle) != dim:
+            raise ValueError(f"axle={axle} must be {dim} coordinates (m)")
+        samples = world - np.asarray(axle)
+        if wheel_inertia is None:
+            density = positive_float("wheel_density",
+                                     0.5 * rest_density if wheel_density is None else wheel_density,
+                                     "the wheel's solid density, kg/m^dim")
+            # The solid's cells on the dx lattice: I = ρ_w Σ dx^dim (r² + dx²/6) about the
+            # axle — each square cell's own polar moment is dx^dim·dx²/6 (exact for a box).
+            cells = fluid_from_mesh(entry["mesh"], dx, dim=dim, clearance=0.0,
+                                    scale=entry["scale"], translate=entry.get("translate"))
+            r2 = np.sum((cells[:, :2] - np.asarray(axle[:2])) ** 2, axis=1) + dx * dx / 6.0
+            wheel_inertia = density * dx**dim * float(r2.sum())
+        elif wheel_density is not None:
+            raise ValueError("give wheel_inertia or wheel_density, not both")
+        geometry = {"mesh": entry["mesh"], "scale": entry["scale"],
+                    "translate": entry.get("translate")}
+        scenario = {"wheel_mesh": entry["mesh"], "wheel_mesh_scale": entry["scale"],
+                    "wheel_mesh_translate": entry.get("translate"), "axle": axle}
+        return samples, axle, wheel_inertia, geometry, scenario
+
+    given = [n for n, v in zip(MESH_ARGS, (wheel_mesh_scale, wheel_mesh_translate)) if v is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} go with wheel_mesh: give the mesh or leave them out")
+    paddles = 6 if paddles is None else paddles
     if int(paddles) != paddles or paddles < 1:
         raise ValueError(f"paddles={paddles!r} must be a whole number >= 1")
     paddles = int(paddles)
-
-    hub_radius = positive_float("hub_radius", 0.1 * width if hub_radius is None else hub_radius,
+    hub_radius = positive_float("hub_radius", 0.1 * scale if hub_radius is None else hub_radius,
                                 "the hub radius in metres")
     paddle_length = positive_float(
-        "paddle_length", 0.4 * width if paddle_length is None else paddle_length,
+        "paddle_length", 0.4 * scale if paddle_length is None else paddle_length,
         "the paddle length from the hub surface, in metres")
     paddle_thickness = positive_float(
         "paddle_thickness", 3 * dx if paddle_thickness is None else paddle_thickness,
@@ -427,7 +307,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
     paddle_thickness = snap(paddle_thickness)
     tip = hub_radius + paddle_length
     if axle is None:
-        axle = [2.0 * width, tip + 0.1 * width] + ([0.5 * tank_hi[2]] if dim == 3 else [])
+        axle = default_axle(tip)
     axle = [float(a) for a in np.asarray(axle, float).reshape(-1)]
     if dim == 3:
         wheel_width = tank_hi[2] - 4 * dx if wheel_width is None else wheel_width
@@ -442,36 +322,325 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
         raise ValueError("give wheel_inertia or wheel_density, not both")
     samples = paddle_wheel_samples(dim, dx, paddles, hub_radius, paddle_length,
                                    paddle_thickness, wheel_width, phase=-0.5 * math.pi)
-    v_ref = 2.0 * math.sqrt(_magnitude(gravity) * height)
-    wheel_geometry = {"paddles": paddles, "hub_radius": hub_radius,
-                      "paddle_length": paddle_length, "paddle_thickness": paddle_thickness,
-                      "tip_radius": tip, "width": wheel_width}
+    geometry = {"paddles": paddles, "hub_radius": hub_radius, "paddle_length": paddle_length,
+                "paddle_thickness": paddle_thickness, "tip_radius": tip, "width": wheel_width}
+    scenario = {"paddles": paddles, "hub_radius": hub_radius, "paddle_length": paddle_length,
+                "paddle_thickness": paddle_thickness, "axle": axle, "wheel_width": wheel_width}
+    return samples, axle, wheel_inertia, geometry, scenario
+
+
+def _check_wheel_clear_of_bodies(samples, axle, solid_bodies, dx):
+    """A body in the wheel's swept circle would be hit by the turning wheel."""
+    if solid_bodies is None or len(solid_bodies) == 0:
+        return
+    swept = float(np.max(np.linalg.norm(samples[:, :2], axis=1))) + 0.5 * dx
+    r = np.linalg.norm(solid_bodies[:, :2] - np.asarray(axle[:2]), axis=1)
+    if np.any(r < swept + 0.5 * dx):
+        raise ValueError(f"an obstacle lies in the circle of radius {swept:.4g} m the wheel sweeps "
+                         f"about its axle {list(axle)}: move the obstacle or the axle")
+
+
+# --------------------------------------------------------------------------- assembly
+def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, physical: dict,
+              scenario: dict, geometry: dict, bodies=(), wheel: dict | None = None,
+              wheel_motion: str = "free") -> Case:
+    """A fluid set in a closed layered tank [0, tank_hi] with static bodies and an optional
+    wheel (``make_case`` arguments wheel_samples, axle, …): shared by all builders."""
+    config, k = numerics.resolve(dim, dx, v_ref, rest_density=physical["rest_density"],
+                                 wheel_motion=wheel_motion)
+    dtype = numerics.state_dtype
+    params = Params.create(dim, stiffness=k, dtype=dtype, **physical)
+    lower = [0.0] * dim
+    walls = tank_walls(lower, tank_hi, dx, layers=layers)
+    fluid_x, solid = _place_bodies(fluid_x, walls, list(bodies), dim, dx, layers, tank_hi)
+    if bodies:
+        geometry = {**geometry, "obstacle_samples": int(len(solid) - len(walls))}
+        if wheel is not None:
+            _check_wheel_clear_of_bodies(wheel["wheel_samples"], wheel["axle"], solid[len(walls):],
+                                         dx)
+    return make_case(fluid_x, solid, config, params, tank_lower=lower, tank_upper=tank_hi,
+                     v_ref=v_ref, scenario=scenario, check_dt=numerics.check_dt, dtype=dtype,
+                     extra_geometry=geometry, **(wheel or {}))
+
+
+# --------------------------------------------------------------------------- builders
+def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, height: float = 2.0,
+             depth: float | None = None, tank_length: float | None = None,
+             tank_height: float | None = None, layers: int = 3, obstacles=(),
+             viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
+             numerics: Numerics | None = None, **settings) -> Case:
+    """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
+
+    Coordinates: the back wall's inner face is x = 0, the floor y = 0; in 3D the column spans
+    the full tank depth z ∈ [0, depth]. Lengths in m, times in s.
+
+    Args:
+        dim: 2 or 3.
+        dx: particle spacing, m (default width/50 in 2D, width/12 in 3D).
+        width, height: water column a × 2a (Martin & Moyce 1952 use height = 2·width).
+        depth: 3D only, tank and column depth (default = width).
+        tank_length: default 5·width (the front can run 4a before the far wall);
+            tank_height: default 1.25·height; both rounded to whole dx.
+        layers: boundary sample layers per wall (default 3).
+        obstacles: static bodies, each a dict: a box ``{"lower": [..], "upper": [..]}`` (m)
+            or a closed mesh ``{"mesh": path, "scale": 1.0, "translate": [x, y, z]}``, and
+            optionally ``"layers"`` (see ``BODY_KEYS``); fluid within dx/2 of one is removed.
+        viscosity (m²/s), rest_density (kg/m^dim), gravity (m/s², a magnitude along −y or a
+            vector): physical parameters.
+        numerics: a ``Numerics``; any of its fields may also be given as keyword arguments
+            (``settings``), which win: dt (s, default the largest stable one), stiffness (Pa,
+            None → chosen from dt: iterative SESPH pressure gain 0.5 per iteration; basic:
+            sound speed 10× the Ritter front speed 2√(g·height)), solver ('sesph' with
+            ``iterations`` fixed iterations and optional ``tolerance``, 'basic', or a Solver),
+            kernel ('cubic', 'wendland'), support_radius (m, default 2·dx), chunk_length,
+            boundary_pressure ('akinci' default, energy-consistent; or 'mirror'), skin (m,
+            default dx/2), capacity_multiplier, neighbour_backend ('auto', 'kdtree',
+            'jax-md'), v_ref (m/s), check_dt (default True), dtype (state dtype, default
+            JAX's default float; float64 needs x64 enabled).
+    """
+    numerics = Numerics.collect(numerics, settings, caller="dambreak()")
+    g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
+    dx, width, height, depth, tank_length, tank_height = (
+        g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
+    col_hi, tank_hi = g["col_hi"], g["tank_hi"]
+    bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
+    v_ref = numerics.speed(2.0 * math.sqrt(_magnitude(gravity) * height))
+    scenario = {"name": "dambreak", "dim": dim, "dx": dx, "width": width, "height": height,
+                "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
+                "layers": layers, **({"obstacles": bodies} if bodies else {})}
+    return _assemble(
+        dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
+        dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
+        {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers}, bodies)
+
+
+def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
+                     fill: float = 1.0, layers: int = 3, obstacles=(), viscosity: float = 1e-6,
+                     rest_density: float = 1000.0, gravity=9.81,
+                     numerics: Numerics | None = None, **settings) -> Case:
+    """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
+
+    The analytic pressure is p = ρ0·g·(fill − y). The lid sits at 1.5·fill, above the water,
+    so nothing can leave the search box. Lengths in m; other arguments (obstacles, physics,
+    numerics) as in ``dambreak``; the expected speed is that of a free fall over the fill
+    height, √(2·g·fill).
+    """
+    numerics = Numerics.collect(numerics, settings, caller="hydrostatic_tank()")
+    _check_dim(dim)
+    dx = positive_float("dx", dx, "the particle spacing in metres")
+    snap = _snapper(dx)
+    w, f = snap(width), snap(fill)
+    col_hi = [w, f] + ([w] if dim == 3 else [])
+    tank_hi = [w, snap(1.5 * fill)] + ([w] if dim == 3 else [])
+    bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
+    v_ref = numerics.speed(math.sqrt(2.0 * _magnitude(gravity) * fill))
+    scenario = {"name": "hydrostatic_tank", "dim": dim, "dx": dx, "width": width,
+                "fill": fill, "layers": layers, **({"obstacles": bodies} if bodies else {})}
+    return _assemble(
+        dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
+        dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
+        {"fill_height": f, "layers": layers}, bodies)
+
+
+def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
+               height: float = 2.0, depth: float | None = None,
+               tank_length: float | None = None, tank_height: float | None = None,
+               layers: int = 3, obstacles=(), paddles: int | None = None,
+               hub_radius: float | None = None, paddle_length: float | None = None,
+               paddle_thickness: float | None = None, axle=None,
+               wheel_width: float | None = None, wheel_mesh=None,
+               wheel_mesh_scale: float | None = None, wheel_mesh_translate=None,
+               wheel_density: float | None = None, wheel_inertia: float | None = None,
+               wheel_friction: float = 0.0, wheel_load: float = 0.0, wheel_motion: str = "free",
+               wheel_omega: float = 0.0, wheel_angle: float = 0.0, viscosity: float = 1e-6,
+               rest_density: float = 1000.0, gravity=9.81, numerics: Numerics | None = None,
+               **settings) -> Case:
+    """Waterwheel: a dam-break column (a × 2a) at the back wall surges into a wheel.
+
+    The closed channel and the column are those of ``dambreak`` (same arguments and
+    coordinates). The wheel — by default a hub plus ``paddles`` flat radial paddles, sampled
+    with layers of boundary samples in its own frame; or any closed mesh — turns on a fixed
+    axle (the z axis in 3D) under the fluid's pressure and viscous torque:
+    I ω̇ = τ − c_f ω − τ_load.
+
+    Args (lengths in m, defaults scale with the column width a):
+        paddles: number of paddles (≥ 1, default 6; paddle 0 points down at θ = 0).
+        hub_radius: default 0.1·a. paddle_length: from the hub surface, default 0.4·a.
+        paddle_thickness: default 3·dx (≥ 2·dx so fluid on the two faces never interact);
+            rounded to whole dx.
+        axle: [x, y] (3D: [x, y, z]); default x = 2·a, y = tip radius + 0.1·a, z = depth/2
+            (mesh wheel: the centre of the mesh's bounding box).
+        wheel_width: 3D only, the paddles' extent along the axle (default depth − 4·dx).
+        wheel_mesh: a closed mesh file (placed in the scene's coordinates, scaled by
+            ``wheel_mesh_scale`` then moved by ``wheel_mesh_translate``, 3 numbers) sampled
+            into ``layers`` layers of body-frame samples about the axle, instead of the
+            paddle wheel (then leave the paddle arguments out).
+        wheel_density: solid density in kg/m^dim (default 0.5·rest_density) → the inertia
+            from the geometry (``geometry.paddle_wheel_inertia``; a mesh: ρ_w Σ dx^dim
+            (r² + dx²/6) over its cells on the dx lattice), unless ``wheel_inertia`` (kg·m², per unit depth in 2D) is given.
+        wheel_friction: axle friction c_f (N·m·s); wheel_load: load torque τ_load (N·m),
+            acting against the counter-clockwise sense (the surge along the floor drives the
+            lower paddles, so the wheel turns counter-clockwise, ω > 0).
+        wheel_motion: 'free', or 'prescribed' to hold ω at ``wheel_omega`` (0: fixed wheel).
+        wheel_omega, wheel_angle: initial ω (rad/s) and θ (rad).
+        Everything else (obstacles, physics, numerics) as in ``dambreak``.
+    """
+    numerics = Numerics.collect(numerics, settings, caller="waterwheel()")
+    if dim == 2 and wheel_width is not None:
+        raise ValueError("wheel_width is a 3D setting: leave it out for dim=2")
+    g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
+    dx, width, height, depth, tank_length, tank_height = (
+        g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
+    col_hi, tank_hi = g["col_hi"], g["tank_hi"]
+    bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
+
+    def default_axle(tip):
+        return [2.0 * width, tip + 0.1 * width] + ([0.5 * tank_hi[2]] if dim == 3 else [])
+
+    samples, axle, inertia, wheel_geometry, wheel_args = _wheel(
+        dim, dx, g["snap"], tank_hi, scale=width, default_axle=default_axle, layers=layers,
+        rest_density=rest_density, paddles=paddles, hub_radius=hub_radius,
+        paddle_length=paddle_length, paddle_thickness=paddle_thickness, axle=axle,
+        wheel_width=wheel_width, wheel_mesh=wheel_mesh, wheel_mesh_scale=wheel_mesh_scale,
+        wheel_mesh_translate=wheel_mesh_translate, wheel_density=wheel_density,
+        wheel_inertia=wheel_inertia)
+    v_ref = numerics.speed(2.0 * math.sqrt(_magnitude(gravity) * height))
     scenario = {"name": "waterwheel", "dim": dim, "dx": dx, "width": width, "height": height,
                 "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
-                "layers": layers, "paddles": paddles, "hub_radius": hub_radius,
-                "paddle_length": paddle_length, "paddle_thickness": paddle_thickness,
-                "axle": axle, "wheel_width": wheel_width, "wheel_omega": float(wheel_omega),
-                "wheel_angle": float(wheel_angle)}
-    return _tank_case(
-        dim, dx, col_hi, tank_hi, v_ref, scenario, layers,
-        {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers,
-         "wheel": wheel_geometry},
-        dict(dt=dt, stiffness=stiffness, solver=solver, iterations=iterations,
-             tolerance=tolerance, kernel=kernel, support_radius=support_radius,
-             chunk_length=chunk_length, boundary_pressure=boundary_pressure, skin=skin,
-             wheel_motion=wheel_motion, neighbour_backend=neighbour_backend),
+                "layers": layers, **wheel_args, "wheel_omega": float(wheel_omega),
+                "wheel_angle": float(wheel_angle), **({"obstacles": bodies} if bodies else {})}
+    return _assemble(
+        dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
         dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity,
-             wheel_inertia=wheel_inertia, wheel_friction=wheel_friction, wheel_load=wheel_load),
-        check_dt, dtype,
+             wheel_inertia=inertia, wheel_friction=wheel_friction, wheel_load=wheel_load),
+        scenario, {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers,
+                   "wheel": wheel_geometry}, bodies,
         wheel=dict(wheel_samples=samples, axle=axle, wheel_angle=wheel_angle,
-                   wheel_omega=wheel_omega))
+                   wheel_omega=wheel_omega), wheel_motion=wheel_motion)
 
 
-BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwheel": waterwheel}
+def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None = None,
+           tank_height: float | None = None, depth: float | None = None, layers: int = 3,
+           fluid=(), obstacles=(), paddles: int | None = None, hub_radius: float | None = None,
+           paddle_length: float | None = None, paddle_thickness: float | None = None,
+           axle=None, wheel_width: float | None = None, wheel_mesh=None,
+           wheel_mesh_scale: float | None = None, wheel_mesh_translate=None,
+           wheel_density: float | None = None, wheel_inertia: float | None = None,
+           wheel_friction: float = 0.0, wheel_load: float = 0.0, wheel_motion: str = "free",
+           wheel_omega: float = 0.0, wheel_angle: float = 0.0, viscosity: float = 1e-6,
+           rest_density: float = 1000.0, gravity=9.81, numerics: Numerics | None = None,
+           **settings) -> Case:
+    """Your own scene: fluid boxes and meshes, static bodies and an optional wheel in a
+    closed tank [0, tank_length] × [0, tank_height] (× [0, depth] in 3D), lengths in m.
+
+    Args:
+        dx: particle spacing, m (required); the tank is rounded to whole dx.
+        tank_length, tank_height (required), depth (3D only, required there): the tank's
+            inner size, m. layers: boundary sample layers per wall and body (default 3).
+        fluid: at least one entry, each a dict: a box ``{"lower": [..], "upper": [..]}``
+            filled on the dx lattice, or a closed mesh ``{"mesh": path, "scale", "translate",
+            "clearance"}`` filled by ``importers.fluid_from_mesh`` (see ``FLUID_KEYS``).
+        obstacles: static bodies as in ``dambreak``.
+        axle / wheel_mesh: give either to add a wheel — the built-in paddle wheel about
+            ``axle`` (its arguments as in ``waterwheel``; hub_radius default 0.1 m,
+            paddle_length 0.4 m) or a mesh. Wheel physics (wheel_density, wheel_inertia,
+            wheel_friction, wheel_load, wheel_motion, wheel_omega, wheel_angle) as in
+            ``waterwheel``.
+        viscosity, rest_density, gravity, numerics: as in ``dambreak``; the expected flow
+            speed (``v_ref``) defaults to the dam-break front speed 2√(g·h) of the highest
+            fluid particle, h its height above the floor.
+    """
+    numerics = Numerics.collect(numerics, settings, caller="custom()")
+    _check_dim(dim)
+    if dx is None:
+        raise ValueError("a custom scene needs dx, the particle spacing in metres")
+    dx = positive_float("dx", dx, "the particle spacing in metres")
+    if tank_length is None or tank_height is None:
+        raise ValueError("a custom scene needs tank_length and tank_height (m): the tank's "
+                         "inner size")
+    if (dim == 3) != (depth is not None):
+        raise ValueError("depth (m) is the tank's extent along z: give it for dim=3, and only "
+                         "then")
+    if not rest_density > 0:
+        raise ValueError(f"rest_density={rest_density!r} must be > 0 (e.g. 1000 kg/m^dim)")
+    snap = _snapper(dx)
+    sizes = [("tank_length", tank_length), ("tank_height", tank_height)] + (
+        [("depth", depth)] if dim == 3 else [])
+    tank_hi = [snap(positive_float(n, v, "the tank's inner size in metres")) for n, v in sizes]
+    entries = _entries(fluid, FLUID_KEYS, "fluid", dim)
+    if not entries:
+        raise ValueError("a custom scene needs fluid: at least one box (lower, upper) or mesh")
+    fluid_x = _fluid(entries, dim, dx)
+    bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
+    h = float(np.max(fluid_x[:, 1])) + 0.5 * dx
+    estimate = 2.0 * math.sqrt(_magnitude(gravity) * max(h, 0.0))
+    if numerics.v_ref is None and not estimate > 0:
+        raise ValueError("no gravity, so no flow speed to expect: give v_ref (m/s)")
+    v_ref = numerics.speed(estimate)
+    scenario = {"name": "custom", "dim": dim, "dx": dx, "tank_length": tank_length,
+                "tank_height": tank_height, "depth": depth, "layers": layers, "fluid": entries,
+                **({"obstacles": bodies} if bodies else {})}
+    geometry = {"layers": layers}
+    physical = dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity,
+                    wheel_friction=wheel_friction, wheel_load=wheel_load)
+    wheel = None
+    if axle is not None or wheel_mesh is not None:
+        def default_axle(tip):
+            raise ValueError("the paddle wheel of a custom scene needs its axle: axle = [x, y] "
+                             "(3D: [x, y, z]), m")
+
+        samples, axle, inertia, wheel_geometry, wheel_args = _wheel(
+            dim, dx, snap, tank_hi, scale=1.0, default_axle=default_axle, layers=layers,
+            rest_density=rest_density, paddles=paddles, hub_radius=hub_radius,
+            paddle_length=paddle_length, paddle_thickness=paddle_thickness, axle=axle,
+            wheel_width=wheel_width, wheel_mesh=wheel_mesh, wheel_mesh_scale=wheel_mesh_scale,
+            wheel_mesh_translate=wheel_mesh_translate, wheel_density=wheel_density,
+            wheel_inertia=wheel_inertia)
+        physical["wheel_inertia"] = inertia
+        scenario.update(wheel_args, wheel_omega=float(wheel_omega), wheel_angle=float(wheel_angle))
+        geometry["wheel"] = wheel_geometry
+        wheel = dict(wheel_samples=samples, axle=axle, wheel_angle=wheel_angle,
+                     wheel_omega=wheel_omega)
+    else:
+        stray = [n for n, v in (("paddles", paddles), ("hub_radius", hub_radius),
+                                ("paddle_length", paddle_length),
+                                ("paddle_thickness", paddle_thickness),
+                                ("wheel_width", wheel_width), ("wheel_density", wheel_density),
+                                ("wheel_mesh_scale", wheel_mesh_scale),
+                                ("wheel_mesh_translate", wheel_mesh_translate))
+                 if v is not None] + [n for n, v in (("wheel_omega", wheel_omega),
+                                                     ("wheel_angle", wheel_angle)) if v != 0]
+        if stray:
+            raise ValueError(f"{', '.join(stray)} describe a wheel, but the scene has none: give "
+                             "its axle (built-in paddle wheel) or wheel_mesh")
+        if wheel_inertia is not None:  # e.g. a stored run's params: harmless without a wheel
+            physical["wheel_inertia"] = wheel_inertia
+    return _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics, physical, scenario,
+                     geometry, bodies, wheel=wheel, wheel_motion=wheel_motion)
+
+
+BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwheel": waterwheel,
+            "custom": custom}
+
+
+def builder_arguments(name: str) -> dict:
+    """The keyword arguments builder ``name`` takes: name → default (``inspect.Parameter.empty``
+    if required), its own ones plus every ``Numerics`` field."""
+    if name not in BUILDERS:
+        raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
+    own = {p.name: p.default for p in inspect.signature(BUILDERS[name]).parameters.values()
+           if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and p.name != "numerics"}
+    defaults = Numerics()
+    return {**own, **{n: getattr(defaults, n) for n in Numerics.names()}}
 
 
 def rebuild_case(scenario: dict, config: dict, params: dict) -> Case:
     """Re-create a Case from the metadata a trajectory stores (``Trajectory.scenario`` etc.).
+
+    Works for every builder (and so for every scene file): the builder named in the scenario
+    gets back its recorded arguments, the numerics that reproduce ``config`` exactly and each
+    stored parameter or config value it takes by name (e.g. wheel_inertia, wheel_motion), so
+    the stored values win over the builder's defaults.
 
     Args:
         scenario: builder name and geometry arguments (``case.scenario``).
@@ -482,12 +651,10 @@ def rebuild_case(scenario: dict, config: dict, params: dict) -> Case:
     if name not in BUILDERS:
         raise ValueError(f"cannot rebuild scenario {name!r}: known builders are {sorted(BUILDERS)}")
     cfg = Config.from_dict(config)
-    if name == "waterwheel":
-        args.update(wheel_inertia=params["wheel_inertia"], wheel_friction=params["wheel_friction"],
-                    wheel_load=params["wheel_load"], wheel_motion=cfg.wheel_motion)
-    return BUILDERS[name](
-        **args, viscosity=params["viscosity"], stiffness=params["stiffness"],
-        rest_density=params["rest_density"], gravity=params["gravity"], dt=cfg.dt,
-        solver=cfg.solver, kernel=cfg.kernel.name, support_radius=cfg.support_radius,
-        chunk_length=cfg.chunk_length, boundary_pressure=cfg.boundary_pressure, skin=cfg.skin,
-        neighbour_backend=cfg.neighbour_backend)
+    # check_dt off: the stored dt already ran (or was deliberately unchecked).
+    numerics = Numerics.from_config(cfg, stiffness=params["stiffness"], check_dt=False)
+    takes = builder_arguments(name)
+    stored = {**{k: v for k, v in params.items() if k != "stiffness"},
+              **{k: v for k, v in cfg.to_dict().items() if k not in Numerics.names()}}
+    extra = {k: v for k, v in stored.items() if k in takes and k not in args}
+    return BUILDERS[name](**args, **extra, numerics=numerics)

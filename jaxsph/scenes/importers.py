@@ -151,7 +151,7 @@ def _read_xyz(path, frame, particles, species):
     if m:
         parts = m.group(1).split(":")
         columns = [(parts[k], parts[k + 1], int(parts[k + 2])) for k in range(0, len(parts) - 2, 3)]
-    offset, where, kinds = 0, {}, {}
+    offset, where = 0, {}
     for name, kind, width in columns:
         where[name.lower()] = slice(offset, offset + width)
         offset += width

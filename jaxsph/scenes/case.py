@@ -1,0 +1,190 @@
+"""The ``Case`` (everything a run needs) and ``make_case``, which validates a particle set and
+assembles one; the scenario builders (``builders``) and scene files end here."""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..core.config import Config, check_time_step
+from .geometry import akinci_volumes, min_distance, rigid_body
+from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
+from ..core.rigid import RigidBody, WheelState, moving_positions, rotate
+from ..core.state import BoundaryState, FluidState, Params, State, validate_params
+
+
+@dataclasses.dataclass
+class Case:
+    """Everything a run needs. Not a pytree: pass ``case.params`` (a pytree) to transforms.
+
+    Attributes:
+        state: initial ``State``.
+        params: default ``Params``.
+        config: static ``Config``.
+        geometry: plain description (tank bounds, column size, particle counts, v_ref …).
+        neighbour_system: the jax-md neighbour machinery for this particle set.
+        neighbours: a neighbour list allocated for ``state`` (the drivers grow a copy when
+            it overflows and return that; this one is never changed by them).
+        scenario: builder name and arguments, enough to rebuild the case.
+    """
+
+    state: State
+    params: Params
+    config: Config
+    geometry: dict
+    neighbour_system: NeighbourSystem
+    neighbours: Any
+    scenario: dict
+
+    @property
+    def n_fluid(self) -> int:
+        return int(self.state.fluid.x.shape[0])
+
+    @property
+    def n_boundary(self) -> int:
+        return int(self.state.boundary.x.shape[0])
+
+
+def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower, tank_upper,
+              v_ref: float, scenario: dict | None = None, check_dt: bool = True,
+              extra_geometry: dict | None = None, dtype=None, wheel_samples=None, axle=None,
+              wheel_angle: float = 0.0, wheel_omega: float = 0.0) -> Case:
+    """Validate a particle set and assemble a Case.
+
+    Args:
+        fluid_x: (N, D) fluid particle positions, m.
+        boundary_x: (M, D) boundary samples of one static body (the tank), m.
+        config, params: settings; ``config.dt`` is checked against the CFL limit for
+            ``v_ref`` and the sound-speed limit of ``params.stiffness`` unless ``check_dt``
+            is False (then you own stability).
+        tank_lower, tank_upper: inner faces of the tank, m; fluid must lie inside.
+        v_ref: the largest flow speed expected, m/s (for the CFL check).
+        dtype: float dtype of the state (default: JAX's default float).
+        wheel_samples: optional (M_w, D) body-frame samples of a rigid body turning about a
+            fixed axle through ``axle`` (D,) (parallel to z in 3D): any shape, e.g. from
+            ``geometry.paddle_wheel_samples`` or sampled from a mesh. Its swept circle must
+            stay inside the tank and it must not overlap the fluid at the start.
+        wheel_angle, wheel_omega: initial θ (rad) and ω (rad/s) of the wheel; with
+            ``config.wheel_motion='prescribed'`` ω stays at ``wheel_omega``.
+    """
+    config = dataclasses.replace(config,
+                                 neighbour_backend=resolve_backend(config.neighbour_backend))
+    dim, dx = config.dim, config.dx
+    fluid_x = np.asarray(fluid_x, float)
+    boundary_x = np.asarray(boundary_x, float)
+    if fluid_x.ndim != 2 or fluid_x.shape[1] != dim or fluid_x.shape[0] == 0:
+        raise ValueError(f"fluid positions must have shape (N>0, {dim}), got {fluid_x.shape}")
+    if boundary_x.ndim != 2 or boundary_x.shape[1] != dim:
+        raise ValueError(f"boundary positions must have shape (M, {dim}), got {boundary_x.shape}")
+    validate_params(params, dim)
+    lo, hi = np.asarray(tank_lower, float), np.asarray(tank_upper, float)
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
+    outside = np.any((fluid_x < lo - tol) | (fluid_x > hi + tol), axis=1)
+    if outside.any():
+        k = int(np.argmax(outside))
+        raise ValueError(
+            f"{int(outside.sum())} fluid particles lie outside the tank {lo.tolist()}–{hi.tolist()} m "
+            f"(first: {fluid_x[k].tolist()}): shrink the fluid or enlarge the tank"
+        )
+    near = np.any((fluid_x < lo + 0.5 * dx - tol) | (fluid_x > hi - 0.5 * dx + tol), axis=1)
+    gap = min_distance(fluid_x, boundary_x)
+    if near.any() or gap < 0.5 * dx - 1e-9:
+        where = fluid_x[int(np.argmax(near))].tolist() if near.any() else None
+        raise ValueError(
+            "fluid overlaps the walls: particle centres must lie at least dx/2 = "
+            f"{0.5 * dx:.3g} m inside the tank faces and from every boundary sample "
+            f"(closest sample {gap:.3g} m" + (f"; first offender at {where}" if where else "")
+            + "): shrink or move the fluid"
+        )
+    wheel_x, wheel_info = None, {}
+    if wheel_samples is not None:
+        wheel_x, wheel_info = _check_wheel(wheel_samples, axle, wheel_angle, fluid_x, lo, hi, dx,
+                                           dim)
+        if config.wheel_motion == "prescribed":
+            v_ref = max(v_ref, abs(float(wheel_omega)) * wheel_info["swept_radius"])
+    elif config.wheel_motion != "free" or axle is not None:
+        raise ValueError("wheel settings given without wheel_samples: pass the wheel's body-frame "
+                         "samples, or leave axle/wheel_motion out")
+    if check_dt:
+        check_time_step(config, float(params.stiffness), float(params.rest_density), v_ref)
+
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    h = config.support_radius
+    volume = akinci_volumes(boundary_x, config.kernel, h, dim)
+    rho0 = float(params.rest_density)
+    fluid = FluidState(
+        x=jnp.asarray(fluid_x, dtype), v=jnp.zeros(fluid_x.shape, dtype),
+        rho=jnp.full(fluid_x.shape[0], rho0, dtype), p=jnp.zeros(fluid_x.shape[0], dtype),
+    )
+    boundary = BoundaryState(
+        x=jnp.asarray(boundary_x, dtype), v=jnp.zeros(boundary_x.shape, dtype),
+        volume=jnp.asarray(volume, dtype),
+    )
+    # Without a wheel, the empty body: the same State structure, and it never moves.
+    wheel, body = WheelState.zero(dtype), RigidBody.empty(dim, dtype)
+    if wheel_x is not None:
+        body = rigid_body(wheel_samples, axle, config.kernel, h, dim, dtype=dtype)
+        wheel = WheelState(angle=jnp.asarray(wheel_angle, dtype),
+                           angular_velocity=jnp.asarray(wheel_omega, dtype))
+    state = State(fluid=fluid, boundary=boundary, time=jnp.asarray(0.0, dtype),
+                  step=jnp.asarray(0, jnp.int32), wheel=wheel, wheel_body=body)
+    # The search box must hold every particle for the whole run: the closed tank does (the
+    # wheel's swept circle lies inside it).
+    # The wall table is built from the samples as stored (in the state's dtype), so a run
+    # re-created from its trajectory file gets the identical table (``load_case``).
+    nsys = make_neighbour_system(fluid_x, np.asarray(boundary.x, float), h, config.skin,
+                                 config.capacity_multiplier, x_moving=wheel_x,
+                                 backend=config.neighbour_backend)
+    nbrs = nsys.allocate(fluid.x, boundary.x, multiplier=config.capacity_multiplier,
+                         x_moving=moving_positions(state))
+    geometry = {
+        "tank_lower": lo.tolist(), "tank_upper": hi.tolist(), "v_ref": float(v_ref),
+        "n_fluid": int(fluid_x.shape[0]), "n_boundary": int(boundary_x.shape[0]),
+        "search_box_origin": nsys.origin.tolist(), "search_box": nsys.box.tolist(),
+        **(extra_geometry or {}),
+    }
+    if wheel_x is not None:
+        geometry["wheel"] = {**geometry.get("wheel", {}), **wheel_info}
+    return Case(state=state, params=params, config=config, geometry=geometry,
+                neighbour_system=nsys, neighbours=nbrs, scenario=scenario or {})
+
+
+def _check_wheel(samples, axle, angle, fluid_x, lo, hi, dx, dim):
+    """Validate a rigid wheel against the tank and the fluid; world positions + a summary."""
+    samples = np.asarray(samples, float)
+    if samples.ndim != 2 or samples.shape[1] != dim or samples.shape[0] == 0:
+        raise ValueError(f"wheel samples must have shape (M>0, {dim}), got {samples.shape}")
+    if axle is None:
+        raise ValueError("a wheel needs its axle position (axle=[x, y] or [x, y, z], m)")
+    c = np.asarray(axle, float).reshape(-1)
+    if c.shape != (dim,) or not np.all(np.isfinite(c)):
+        raise ValueError(f"axle={np.asarray(axle).tolist()} must be {dim} finite coordinates (m)")
+    if np.any(c[:2] <= lo[:2]) or np.any(c[:2] >= hi[:2]):
+        raise ValueError(f"axle {c.tolist()} lies outside the tank {lo.tolist()}–{hi.tolist()} m: "
+                         "move it inside")
+    # The body turns: everything its samples sweep (plus the dx/2 of solid beyond the
+    # outermost samples) must stay clear of the walls' inner faces.
+    swept = float(np.max(np.linalg.norm(samples[:, :2], axis=1))) + 0.5 * dx
+    room = float(np.min(np.concatenate([c[:2] - lo[:2], hi[:2] - c[:2]])))
+    if swept > room + 1e-9:
+        raise ValueError(
+            f"the wheel sweeps a circle of radius {swept:.4g} m about the axle {c.tolist()}, but "
+            f"the nearest wall face is {room:.4g} m away: shorten the paddles (or the body), or "
+            "move the axle")
+    if dim == 3:
+        z = samples[:, 2] + c[2]
+        if z.min() - 0.5 * dx < lo[2] - 1e-9 or z.max() + 0.5 * dx > hi[2] + 1e-9:
+            raise ValueError(
+                f"the wheel spans z = {z.min() - 0.5 * dx:.4g}…{z.max() + 0.5 * dx:.4g} m, outside "
+                f"the channel depth {lo[2]:.4g}…{hi[2]:.4g} m: narrow the wheel or centre it")
+    world = c + np.asarray(rotate(jnp.asarray(samples), float(angle)))
+    gap = min_distance(fluid_x, world)
+    if gap < 0.5 * dx - 1e-9:
+        raise ValueError(
+            f"the wheel overlaps the fluid at the start (closest fluid particle {gap:.3g} m from a "
+            f"wheel sample; at least dx/2 = {0.5 * dx:.3g} m needed): move the wheel or the water, "
+            "or remove the fluid inside it (geometry.remove_overlap)")
+    return world, {"axle": c.tolist(), "swept_radius": swept, "n_samples": int(len(samples))}
+

@@ -1,0 +1,480 @@
+"""Scene files (TOML): a scenario builder, its arguments, numerics, parameters and outputs.
+
+A scene file names one builder of ``builders.BUILDERS`` and gives its keyword arguments,
+grouped into tables for reading; ``jaxsph run FILE.toml`` builds and runs it, and the
+built-in scenarios are such files shipped in ``jaxsph/data/scenes`` (``jaxsph scene NAME``
+prints one to start from)::
+
+    [scene]
+    builder = "waterwheel"      # dambreak | waterwheel | hydrostatic_tank | custom
+    dim = 2
+    dx = 0.05                   # m
+
+    [column]                    # the dam-break water column at the back wall
+    width = 1.0
+    height = 2.0
+
+    [tank]
+    length = 5.0                # → waterwheel(tank_length=5.0)
+    layers = 3
+
+    [[obstacle]]                # static bodies, any number: a box or a closed mesh
+    mesh = "rock.stl"           # relative to this file
+    translate = [3.0, 0.0, 0.0]
+
+    [wheel]
+    paddles = 6
+    axle = [2.0, 0.6]
+    friction = 0.1              # → wheel_friction
+
+    [params]
+    viscosity = 1e-6
+
+    [numerics]                  # the fields of numerics.Numerics
+    iterations = 10
+
+    [output]
+    t_end = 1.5                 # s
+
+One schema (``KEYS``: table, key, builder argument, kind, help) serves the file reader,
+the error messages and the ``jaxsph run`` flags (``add_arguments``): a key ``k`` of table
+``t`` is the builder argument ``t_k`` when that is its name (``[tank] length`` →
+``tank_length``, ``[wheel] friction`` → ``wheel_friction``), else ``k``; its flag is
+``--`` + the argument name with dashes (``--tank-length``, ``--wheel-friction``). Paths in
+a file are relative to the file; paths on the command line to the working directory.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+from .builders import BODY_KEYS, BUILDERS, FLUID_KEYS, builder_arguments
+from .case import Case
+from .numerics import Numerics
+
+#: Where the built-in scene files live (package data).
+SCENE_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
+#: The built-in scenes, in the order ``jaxsph scene`` lists them.
+BUILTIN = ("dambreak", "waterwheel", "hydrostatic_tank", "custom")
+
+
+def _setting(default, help: str, kind: str, *, check: str | None = None):
+    return dataclasses.field(default=default, metadata={"help": help, "kind": kind,
+                                                        "choices": (), "check": check})
+
+
+@dataclasses.dataclass(frozen=True)
+class Output:
+    """What a scene run writes: the ``[output]`` table, and the ``jaxsph run`` flags of
+    the same names."""
+
+    t_end: float = _setting(1.0, "simulated end time, s (rounded up to whole chunks)", "float",
+                            check="positive")
+    out: str | None = _setting(
+        None, "trajectory file, .h5 (default runs/<scene name>.h5 in the working directory)",
+        "path")
+    frame_every: int | None = _setting(
+        None, "steps between frames, a multiple of chunk_length (default: about 50 frames)",
+        "int", check="positive")
+    plot: bool = _setting(True, "write pictures and a movie next to the trajectory", "bool")
+    movie: str | None = _setting(None, "animation file, .gif or .mp4 (default: next to out, "
+                                       ".gif)", "path")
+
+
+@dataclasses.dataclass(frozen=True)
+class Key:
+    """One entry of the scene schema.
+
+    Attributes:
+        name: the builder keyword argument (or ``Numerics``/``Output`` field); the argparse
+            dest; the flag is ``--name-with-dashes``.
+        table: the TOML table it is written in.
+        kind: 'int', 'float', 'str', 'bool', 'path' (a string, resolved against the scene
+            file's folder), 'floats' (a list of numbers, e.g. a point), 'number_or_floats'
+            (gravity: a magnitude or a vector) or 'entries' (an array of tables).
+        help: what it is, with units.
+        choices: allowed strings (compared case-insensitively), if limited.
+        check: 'positive' or 'nonnegative' for numbers.
+        aliases: extra flags ``(flag, value, help)`` that set it to ``value`` (``--fixed-wheel``).
+    """
+
+    name: str
+    table: str
+    kind: str
+    help: str
+    choices: tuple = ()
+    check: str | None = None
+    aliases: tuple = ()
+
+    @property
+    def key(self) -> str:
+        """The key inside its table: the name without the ``<table>_`` prefix."""
+        prefix = self.table + "_"
+        return self.name[len(prefix):] if self.name.startswith(prefix) else self.name
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+
+def _from_fields(cls, table) -> list:
+    return [Key(f.name, table, f.metadata["kind"], f.metadata["help"], f.metadata["choices"],
+                f.metadata["check"]) for f in dataclasses.fields(cls)]
+
+
+P, NN = "positive", "nonnegative"
+#: The scene schema: every key a scene file may hold, in the order of a complete file.
+KEYS = (
+    Key("builder", "scene", "str", "the scenario builder", tuple(BUILDERS)),
+    Key("dim", "scene", "int", "spatial dimension, 2 or 3", (), None),
+    Key("dx", "scene", "float", "particle spacing, m (dam break / waterwheel default: column "
+                                "width/50 in 2D, /12 in 3D)", check=P),
+    Key("width", "column", "float", "water column width a, m (hydrostatic tank: the water's "
+                                    "and the tank's width)", check=P),
+    Key("height", "column", "float", "water column height, m (Martin & Moyce: 2a)", check=P),
+    Key("fill", "column", "float", "hydrostatic tank: water height, m", check=P),
+    Key("tank_length", "tank", "float", "inner tank length along x, m (dam break default "
+                                        "5·width)", check=P),
+    Key("tank_height", "tank", "float", "inner tank height along y, m (dam break default "
+                                        "1.25·column height)", check=P),
+    Key("depth", "tank", "float", "3D only: tank (and column) depth along z, m (dam break "
+                                  "default: the column width)", check=P),
+    Key("layers", "tank", "int", "boundary sample layers per wall and body (default 3)",
+        check=P),
+    Key("fluid", "fluid", "entries", "custom: fluid boxes (lower, upper) or closed meshes to "
+                                     "fill (mesh, scale, translate, clearance)"),
+    Key("obstacles", "obstacle", "entries", "static bodies: boxes (lower, upper) or closed "
+                                            "meshes (mesh, scale, translate), each with "
+                                            "optional layers; fluid inside them is removed"),
+    Key("paddles", "wheel", "int", "paddle wheel: number of paddles (default 6)", check=P),
+    Key("hub_radius", "wheel", "float", "paddle wheel: hub radius, m (default 0.1·width)",
+        check=P),
+    Key("paddle_length", "wheel", "float", "paddle wheel: paddle length from the hub, m "
+                                           "(default 0.4·width)", check=P),
+    Key("paddle_thickness", "wheel", "float", "paddle wheel: paddle thickness, m (default 3·dx)",
+        check=P),
+    Key("wheel_width", "wheel", "float", "3D paddle wheel: extent along the axle, m (default "
+                                         "depth − 4·dx)", check=P),
+    Key("wheel_mesh", "wheel", "path", "a closed mesh (OBJ/STL/PLY …, in scene coordinates) "
+                                       "sampled into the wheel, instead of the paddle wheel"),
+    Key("wheel_mesh_scale", "wheel", "float", "mesh wheel: scale factor, applied first",
+        check=P),
+    Key("wheel_mesh_translate", "wheel", "floats", "mesh wheel: translation after scaling, "
+                                                   "m (3 numbers)"),
+    Key("axle", "wheel", "floats", "axle position x y [z], m (waterwheel default: x = 2·width, "
+                                   "above the paddle tips; mesh: its bounding-box centre)"),
+    Key("wheel_density", "wheel", "float", "solid density, kg/m^dim (default 0.5·rest density) "
+                                           "→ the inertia", check=P),
+    Key("wheel_inertia", "wheel", "float", "moment of inertia, kg·m² (2D: per m), instead of "
+                                           "a density", check=P),
+    Key("wheel_friction", "wheel", "float", "axle friction, N·m·s (default 0)", check=NN),
+    Key("wheel_load", "wheel", "float", "load torque against the counter-clockwise sense, N·m "
+                                        "(default 0)"),
+    Key("wheel_motion", "wheel", "str", "free (turned by the fluid) or prescribed (ω held at "
+                                        "wheel_omega)", ("free", "prescribed"),
+        aliases=(("--fixed-wheel", "prescribed",
+                  "hold the wheel at --wheel-omega (default 0) and report its torque"),)),
+    Key("wheel_omega", "wheel", "float", "initial (or held) ω, rad/s (default 0)"),
+    Key("wheel_angle", "wheel", "float", "initial angle θ, rad (default 0)"),
+    Key("viscosity", "params", "float", "kinematic viscosity, m²/s (default 1e-6)", check=NN),
+    Key("rest_density", "params", "float", "rest density ρ0, kg/m^dim (default 1000)", check=P),
+    Key("gravity", "params", "number_or_floats", "gravity, m/s²: a magnitude along −y "
+                                                 "(default 9.81) or a vector"),
+    *_from_fields(Numerics, "numerics"),
+    *_from_fields(Output, "output"),
+)
+BY_NAME = {k.name: k for k in KEYS}
+#: Table → its keys, in schema order; entry tables ([[fluid]], [[obstacle]]) hold one key.
+TABLES: dict = {}
+for _k in KEYS:
+    TABLES.setdefault(_k.table, {})[_k.key] = _k
+ENTRY_KEYS = {"fluid": FLUID_KEYS, "obstacle": BODY_KEYS}
+OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(Output))
+#: One-line help per table (the argument groups of ``jaxsph run --help``).
+TABLE_HELP = {
+    "scene": "what to build",
+    "column": "the water column (dam break, waterwheel) or the resting water (hydrostatic tank)",
+    "tank": "the closed tank: x ∈ [0, length], y ∈ [0, height], z ∈ [0, depth]",
+    "wheel": "the wheel on a fixed axle (waterwheel, custom): paddle wheel or a mesh",
+    "params": "physical parameters (differentiable Params)",
+    "numerics": "time step, solver, kernel, neighbour search (jaxsph.scenes.numerics.Numerics)",
+    "output": "what the run writes",
+}
+
+
+# --------------------------------------------------------------------------- values
+_KIND_WORDS = {"int": "a whole number", "float": "a number", "str": "a string",
+               "bool": "true or false", "path": "a file path (string)",
+               "floats": "a list of numbers, e.g. [1.6, 0.6]",
+               "number_or_floats": "a number or a list of numbers"}
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _convert(kind: str, value, name: str, help: str, where: str, base: Path | None,
+             choices=(), check=None):
+    """``value`` as the schema says (floats, an absolute path …), or ValueError naming
+    ``where`` (file and table, or the flag), the key and what is allowed."""
+    def bad(what):
+        return ValueError(f"{where}: {name}={value!r} {what} ({help})")
+
+    if kind == "int":
+        if not (_is_number(value) and float(value).is_integer()):
+            raise bad(f"must be {_KIND_WORDS[kind]}")
+        value = int(value)
+    elif kind == "float":
+        if not _is_number(value):
+            raise bad(f"must be {_KIND_WORDS[kind]}")
+        value = float(value)
+    elif kind in ("str", "path"):
+        if not isinstance(value, str) or not value:
+            raise bad(f"must be {_KIND_WORDS[kind]}")
+        if choices and value.lower() not in choices:
+            raise bad(f"is not allowed: choose one of {', '.join(choices)}")
+        if kind == "path":
+            path = Path(value).expanduser()
+            path = path if path.is_absolute() or base is None else base / path
+            value = str(path.resolve())
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise bad(f"must be {_KIND_WORDS[kind]}")
+    elif kind in ("floats", "number_or_floats"):
+        if kind == "number_or_floats" and _is_number(value):
+            value = float(value)
+        elif (isinstance(value, (list, tuple)) and value
+              and all(_is_number(v) for v in value)):
+            value = [float(v) for v in value]
+        else:
+            raise bad(f"must be {_KIND_WORDS[kind]}")
+    else:  # pragma: no cover - a schema error
+        raise AssertionError(kind)
+    numbers = [value] if _is_number(value) else value if isinstance(value, list) else []
+    if any(not math.isfinite(v) for v in numbers):
+        raise bad("must be finite")
+    if check == "positive" and any(v <= 0 for v in numbers):
+        raise bad("must be a positive number")
+    if check == "nonnegative" and any(v < 0 for v in numbers):
+        raise bad("must be >= 0")
+    return value
+
+
+def _check_path(value: str, where: str, name: str):
+    if not Path(value).is_file():
+        raise ValueError(f"{where}: {name}: {value} does not exist (paths in a scene file are "
+                         "relative to the file, on the command line to the working directory)")
+
+
+def _entries(table: str, items, source: str, base: Path, dim_hint=None) -> list:
+    """An array of tables ([[obstacle]], [[fluid]]) checked against its entry keys."""
+    keys = ENTRY_KEYS[table]
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise ValueError(f"{source}: {table} must be an array of tables, written [[{table}]] "
+                         f"once per entry")
+    out = []
+    for n, item in enumerate(items):
+        where = f"{source} [[{table}]] #{n + 1}"
+        entry = {}
+        for k, v in item.items():
+            if k not in keys:
+                raise ValueError(f"{where}: unknown key '{k}'; allowed: {', '.join(keys)}")
+            kind, help = keys[k]
+            entry[k] = _convert(kind, v, k, help, where, base,
+                                check="positive" if k == "scale" else None)
+            if kind == "path":
+                _check_path(entry[k], where, k)
+        out.append(entry)
+    return out
+
+
+def _accepting(name: str) -> list:
+    return [b for b in BUILDERS if name in builder_arguments(b)]
+
+
+def _misplaced(name: str, builder: str) -> str:
+    """Where ``name`` does apply: e.g. 'the waterwheel scenario only (or a custom scene)'."""
+    named = [b for b in _accepting(name) if b != "custom"]
+    text = f"the {' / '.join(named)} scenario only" if named else "custom scenes only"
+    if named and "custom" in _accepting(name):
+        text += " (or a custom scene)"
+    return text
+
+
+# --------------------------------------------------------------------------- scenes
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """A parsed scene: builder, the arguments given (schema names → checked values, paths
+    absolute), a name (the built-in's, or the file's stem), where it came from (for
+    messages) and its file (None for a built-in scene).
+
+    ``values`` holds only what the file (or an override) gave: everything else takes the
+    builder's default. Output keys (``Output``) are in ``values`` too.
+    """
+
+    builder: str
+    values: dict
+    name: str
+    source: str
+    file: str | None = None
+
+    def builder_kwargs(self) -> dict:
+        """The keyword arguments for ``BUILDERS[self.builder]``."""
+        return {k: v for k, v in self.values.items() if k not in OUTPUT_NAMES}
+
+    def output(self) -> Output:
+        """The run's outputs, defaults filled in (``out``: runs/<name>.h5)."""
+        given = {k: v for k, v in self.values.items() if k in OUTPUT_NAMES}
+        out = Output(**given)
+        if out.out is None:
+            out = dataclasses.replace(out, out=str(Path("runs") / f"{self.name}.h5"))
+        return out
+
+    def with_overrides(self, overrides: dict, *, origin: str = "the command line") -> "Scene":
+        """This scene with ``overrides`` (schema name → value, e.g. from ``jaxsph run``
+        flags) on top, checked like file values; paths relative to the working directory.
+
+        Raises ValueError naming the flags that do not apply to this scene's builder.
+        """
+        if not overrides:
+            return self
+        takes = set(builder_arguments(self.builder)) | set(OUTPUT_NAMES)
+        foreign = [n for n in overrides if n not in takes]
+        if foreign:
+            flags = {n: "/".join([BY_NAME[n].flag] + [a[0] for a in BY_NAME[n].aliases])
+                     for n in foreign}
+            raise ValueError("; ".join(f"{flags[n]} applies to {_misplaced(n, self.builder)}"
+                                       for n in foreign)
+                             + f": {self.source} is a {self.builder} scene")
+        values = dict(self.values)
+        for n, v in overrides.items():
+            key = BY_NAME[n]
+            values[n] = _convert(key.kind, v, n, key.help, key.flag, Path.cwd(), key.choices,
+                                 key.check)
+            if key.kind == "path" and n != "out" and n != "movie":
+                _check_path(values[n], key.flag, n)
+        return dataclasses.replace(self, values=values)
+
+    def build(self) -> Case:
+        """The ``Case``; a builder's ValueError comes back prefixed with the scene's source."""
+        try:
+            return BUILDERS[self.builder](**self.builder_kwargs())
+        except ValueError as e:
+            raise ValueError(f"{self.source}: {e}") from e
+
+
+def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scene") -> Scene:
+    """A ``Scene`` from TOML text. ``base``: the folder relative paths are taken from
+    (default: the working directory); ``source`` names it in error messages."""
+    base = Path.cwd() if base is None else Path(base)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{source}: not valid TOML: {e}") from e
+    allowed_tables = [f"[{t}]" if t not in ENTRY_KEYS else f"[[{t}]]" for t in TABLES]
+    for table in doc:
+        if table not in TABLES:
+            raise ValueError(f"{source}: unknown table [{table}]; allowed: "
+                             f"{', '.join(allowed_tables)}")
+    scene = doc.get("scene", {})
+    if not isinstance(scene, dict) or "builder" not in scene:
+        raise ValueError(f"{source}: [scene] needs builder = one of "
+                         f"{', '.join(repr(b) for b in BUILDERS)}")
+    builder = _convert("str", scene["builder"], "builder", "the scenario builder",
+                       f"{source} [scene]", base, tuple(BUILDERS))
+    builder = builder.lower()
+    takes = set(builder_arguments(builder)) | set(OUTPUT_NAMES)
+    values = {}
+    for table, content in doc.items():
+        if table in ENTRY_KEYS:
+            name_ = TABLES[table][next(iter(TABLES[table]))].name
+            if name_ not in takes:
+                raise ValueError(f"{source}: [[{table}]] does not apply to builder '{builder}' "
+                                 f"(it goes with {_misplaced(name_, builder)})")
+            values[name_] = _entries(table, content, source, base)
+            continue
+        if not isinstance(content, dict):
+            raise ValueError(f"{source}: {table} must be a table, written [{table}]")
+        where = f"{source} [{table}]"
+        for k, v in content.items():
+            key = TABLES[table].get(k)
+            if key is None:
+                elsewhere = [f"[{t}]" for t, ks in TABLES.items() if k in ks and t != table]
+                raise ValueError(f"{where}: unknown key '{k}'"
+                                 + (f" (it belongs in {' or '.join(elsewhere)})" if elsewhere
+                                    else "")
+                                 + f"; allowed keys in [{table}]: {', '.join(TABLES[table])}")
+            if key.name == "builder":
+                continue
+            if key.name not in takes:
+                raise ValueError(f"{where}: {k} does not apply to builder '{builder}' (it goes "
+                                 f"with {_misplaced(key.name, builder)})")
+            values[key.name] = _convert(key.kind, v, k, key.help, where, base, key.choices,
+                                        key.check)
+            if key.kind == "path" and key.name not in ("out", "movie"):
+                _check_path(values[key.name], where, k)
+    return Scene(builder=builder, values=values, name=name, source=source)
+
+
+def load_scene(name_or_path) -> Scene:
+    """A built-in scene by name (``BUILTIN``) or a scene file (.toml)."""
+    text = str(name_or_path)
+    if text in BUILTIN and not Path(text).is_file():
+        path = SCENE_DIR / f"{text}.toml"
+        return parse_scene(path.read_text(), f"built-in scene {text!r}", base=path.parent,
+                           name=text)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ValueError(f"unknown scenario {text!r}: choose one of {', '.join(BUILTIN)} or "
+                         "give a scene file (.toml)"
+                         + (f"; {path} does not exist" if path.suffix else ""))
+    scene = parse_scene(path.read_text(), str(path), base=path.resolve().parent, name=path.stem)
+    return dataclasses.replace(scene, file=str(path.resolve()))
+
+
+def scene_text(name: str) -> str:
+    """The text of built-in scene ``name``: a complete, commented file to start from."""
+    if name not in BUILTIN:
+        raise ValueError(f"unknown scene {name!r}: choose one of {', '.join(BUILTIN)}")
+    return (SCENE_DIR / f"{name}.toml").read_text()
+
+
+# --------------------------------------------------------------------------- command line
+def add_arguments(parser) -> None:
+    """One ``jaxsph run`` option per schema key (grouped by table): ``--dx``, ``--tank-length``,
+    ``--wheel-friction``, ``--plot/--no-plot`` … Every default is None, meaning "as the
+    scene says"; ``overrides(args)`` collects the ones given."""
+    for table, keys in TABLES.items():
+        group = parser.add_argument_group(f"[{table}]", TABLE_HELP.get(table))
+        for key in keys.values():
+            if key.kind == "entries" or key.name == "builder":
+                continue
+            help = key.help + (f"; one of {', '.join(key.choices)}" if key.choices else "")
+            options = dict(dest=key.name, default=None, help=help)
+            if key.kind == "bool":
+                options["action"] = argparse.BooleanOptionalAction
+            elif key.kind in ("floats", "number_or_floats"):
+                options.update(type=float, nargs="+", metavar="X")
+            else:
+                options["type"] = {"int": int, "float": float}.get(key.kind, str)
+            group.add_argument(key.flag, **options)
+            for flag, value, alias_help in key.aliases:
+                group.add_argument(flag, dest=key.name, action="store_const", const=value,
+                                   help=alias_help)
+
+
+def overrides(args) -> dict:
+    """The schema values given as flags in ``args`` (an argparse Namespace from a parser
+    set up by ``add_arguments``)."""
+    given = {}
+    for key in KEYS:
+        value = getattr(args, key.name, None)
+        if value is None or key.kind == "entries" or key.name == "builder":
+            continue
+        if key.kind == "number_or_floats" and len(value) == 1:
+            value = value[0]
+        given[key.name] = value
+    return given
