@@ -74,8 +74,8 @@ def main():
         "wall_time_s": res.wall_time_s, "loss": res.loss.tolist(),
         "values": {k: v.tolist() for k, v in res.values.items()}}, indent=2))
 
-    from jaxsph.viz.plotting import _plt
-    plt = _plt()
+    from jaxsph.viz.plotting import pyplot
+    plt = pyplot()
     _, fitted_obs = jaxsph.rollout(case, res.params, n_steps=n, checkpoint=False)
     _, start_obs = jaxsph.rollout(case, init, n_steps=n, checkpoint=False)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))

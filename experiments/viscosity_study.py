@@ -25,7 +25,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402
-from jaxsph.viz.plotting import _plt, draw_frame  # noqa: E402
+from jaxsph.viz.plotting import draw_frame, pyplot  # noqa: E402
 
 OUT = Path("experiments/out/viscosity_study")
 DX = 0.04
@@ -52,7 +52,7 @@ def runs():
 
 
 def snapshot_figures(trajs):
-    plt = _plt()
+    plt = pyplot()
     for scenario in ("dambreak", "waterwheel"):
         fig, axes = plt.subplots(len(VISCOSITIES), len(TIMES),
                                  figsize=(3.6 * len(TIMES), 1.9 * len(VISCOSITIES)), squeeze=False)
@@ -72,7 +72,7 @@ def snapshot_figures(trajs):
 
 
 def omega_figure(trajs):
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for nu in VISCOSITIES:
         _, t, w = trajs["waterwheel", nu].observable("wheel/angular_velocity")
@@ -89,7 +89,9 @@ def omega_figure(trajs):
 
 def derivative_sweep():
     case = jaxsph.waterwheel(dim=2, dx=DX, viscosity=0.0)
-    _, obs = jaxsph.rollout(case, n_steps=600, checkpoint=False)
+    # the eager run also sizes the list the jitted sweep below uses
+    _, obs, case.neighbours = jaxsph.rollout(case, n_steps=600, checkpoint=False,
+                                             return_neighbours=True)
     hit = int(np.argmax(np.asarray(obs.wheel_angular_velocity) != 0))
     n, window = hit + 40, 40
 
@@ -110,7 +112,7 @@ def derivative_sweep():
         print(f"ν={r['viscosity']:<7g} mean ω {r['mean_omega']:+.4f} rad/s  AD dω/dν {r['ad_slope']:+.4e}"
               + (f"  secant to next {r['secant_to_next']:+.4e}" if "secant_to_next" in r else ""))
 
-    plt = _plt()
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
     x = np.asarray(SWEEP)
     a1.plot(x, values, "o-")

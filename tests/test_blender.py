@@ -1,15 +1,18 @@
-"""jaxsph.blender: the generated Blender script, against a fake ``bpy`` and (when there is one) a real one.
+"""jaxsph.viz.blender: the generated Blender script, against a fake ``bpy`` and (when there is one) a real one.
+
+The script is the source of :mod:`jaxsph.viz.blender_scene` with its settings filled in; the
+helpers that need no Blender are tested on that module directly.
 
 The real render tests run where ``JAXSPH_BPY_PYTHON`` names a Python with the ``bpy`` module, or a
 ``blender`` executable is on PATH; they render 48×32 pictures with 2 samples.
 """
 from __future__ import annotations
 
+import ast
 import json
 import math
 import os
 import re
-import runpy
 import shutil
 import subprocess
 import sys
@@ -20,7 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jaxsph.viz import blender_scene
 from jaxsph.viz.blender import blender_script
+from jaxsph.viz.blender_scene import camera_view, look_euler
 
 # ----------------------------------------------------------------------------- input files
 ICO_VERTS = [(-1, 1.618, 0), (1, 1.618, 0), (-1, -1.618, 0), (1, -1.618, 0), (0, -1, 1.618),
@@ -302,6 +307,88 @@ def ops(records, *names):
     return [r for r in records if r["op"] in names]
 
 
+def config_node(text):
+    """The script's ``CONFIG = {...}`` assignment (module level)."""
+    nodes = [node for node in ast.parse(text).body if isinstance(node, ast.Assign)
+             and [getattr(target, "id", None) for target in node.targets] == ["CONFIG"]]
+    assert len(nodes) == 1, f"{len(nodes)} CONFIG assignments"
+    return nodes[0]
+
+
+def read_config(script):
+    """The settings of a generated script, read as a literal (the script does not run)."""
+    return ast.literal_eval(config_node(Path(script).read_text()).value)
+
+
+# ----------------------------------------------------------------------------- the scene module
+SCENE_FILE = Path(blender_scene.__file__)
+
+
+def test_scene_module_imports_only_the_standard_library():
+    """At import time only the standard library; ``bpy`` only inside functions; no jaxsph."""
+    tree = ast.parse(SCENE_FILE.read_text())
+    inside = {id(node) for fn in ast.walk(tree) if isinstance(fn, ast.FunctionDef)
+              for node in ast.walk(fn)}
+    seen = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"line {node.lineno}: a relative import"
+            names = [node.module]
+        else:
+            continue
+        for name in names:
+            top = name.split(".")[0]
+            seen.append(top)
+            where = f"{SCENE_FILE.name}:{node.lineno}: import {name}"
+            if id(node) in inside:
+                assert top in sys.stdlib_module_names or top == "bpy", where
+            else:
+                assert top in sys.stdlib_module_names and top != "__future__", where
+    assert "bpy" in seen and "jaxsph" not in seen
+
+
+def test_scene_module_imports_and_refuses_to_run_without_settings(tmp_path):
+    code = textwrap.dedent(f"""
+        import importlib.util, sys
+        spec = importlib.util.spec_from_file_location("scene", {str(SCENE_FILE)!r})
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        assert module.CONFIG is None
+        print(sorted(m for m in ("bpy", "numpy", "jaxsph") if m in sys.modules))
+    """)
+    proc = subprocess.run([sys.executable, "-I", "-c", code], capture_output=True, text=True,
+                          timeout=60, cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout + proc.stderr
+    proc = subprocess.run([sys.executable, "-I", str(SCENE_FILE)], capture_output=True,
+                          text=True, timeout=60, cwd=tmp_path)
+    assert proc.returncode == 1 and "blender_script" in proc.stderr, proc.stdout + proc.stderr
+
+
+def test_script_is_the_module_source_with_settings(tmp_path):
+    mesh_frames(tmp_path / "m")
+    text = blender_script(tmp_path / "m", tmp_path / "r.py").read_text()
+    node = config_node(text)
+    lines = text.splitlines(keepends=True)
+    restored = lines[:node.lineno - 1] + ["CONFIG = None\n"] + lines[node.end_lineno:]
+    assert "".join(restored) == SCENE_FILE.read_text()
+
+
+def test_frame_selection_and_script_arguments():
+    select, script_argv = blender_scene.select, blender_scene.script_argv
+    assert select(None, 4) == [0, 1, 2, 3] and select("1:3", 4) == [1, 2]
+    assert select("::2", 5) == [0, 2, 4] and select("0, -1,2", 4) == [0, 3, 2]
+    assert select("-2:", 4) == [2, 3]
+    for bad in ("4", "1:2:3:4", "x"):
+        with pytest.raises((ValueError, IndexError)):
+            select(bad, 4)
+    assert script_argv(["blender", "-b", "-P", "r.py", "--", "--samples", "3"]) == ["--samples",
+                                                                                    "3"]
+    assert script_argv([blender_scene.__file__, "--frames", "0"]) == ["--frames", "0"]
+    assert script_argv(["blender", "-b"]) == []
+
+
 # ----------------------------------------------------------------------------- validation
 def test_validation_errors(tmp_path):
     frames = mesh_frames(tmp_path / "meshes")
@@ -333,7 +420,7 @@ def test_validation_errors(tmp_path):
         blender_script(ascii_ply, tmp_path / "r.py", kind="mesh")
     assert not (tmp_path / "r.py").exists()
     ok = blender_script(ascii_ply, tmp_path / "ok.py")  # auto: vertices only, so particles
-    config = runpy.run_path(str(ok), run_name="x")["CONFIG"]
+    config = read_config(ok)
     assert config["kind"] == "particles" and config["radius"] == {"fluid": pytest.approx(DX / 2)}
     (tmp_path / "noname.obj").write_text((tmp_path / "meshes" / "surface_9.obj").read_text())
     with pytest.raises(ValueError, match="no step number"):
@@ -356,7 +443,7 @@ def test_script_compiles_with_absolute_paths_in_step_order(tmp_path, monkeypatch
     where = [text.find(repr(str(tmp_path / "meshes" / f"surface_{s}.obj"))) for s in (9, 10, 100)]
     assert all(i > 0 for i in where) and where == sorted(where), where
     assert repr(str(tmp_path / "out" / "render")) in text  # default render folder, absolute
-    config = runpy.run_path(str(script), run_name="not_main")["CONFIG"]
+    config = read_config(script)
     assert [f["step"] for f in config["frames"]] == [9, 10, 100]
     assert config["kind"] == "mesh" and not config["planar"] and config["radius"] == {}
 
@@ -364,7 +451,7 @@ def test_script_compiles_with_absolute_paths_in_step_order(tmp_path, monkeypatch
 def test_particle_config_radius_and_companions(tmp_path):
     paths = particle_frames(tmp_path / "out")
     script = blender_script(tmp_path / "out", tmp_path / "render.py", render_dir=tmp_path / "png")
-    config = runpy.run_path(str(script), run_name="not_main")["CONFIG"]
+    config = read_config(script)
     assert config["kind"] == "particles" and config["planar"]
     assert [f["step"] for f in config["frames"]] == [0, 20, 40]
     assert [[(f["role"], f["path"]) for f in fr["files"]] for fr in config["frames"]] == [
@@ -380,7 +467,7 @@ def test_particle_config_radius_and_companions(tmp_path):
     assert hi[0] == pytest.approx(16 * DX, rel=1e-5)
     assert config["render_dir"] == str(tmp_path / "png")
     fixed = blender_script(tmp_path / "out", tmp_path / "r2.py", particle_radius=0.01)
-    assert set(runpy.run_path(str(fixed), run_name="x")["CONFIG"]["radius"].values()) == {0.01}
+    assert set(read_config(fixed)["radius"].values()) == {0.01}
 
 
 def test_ply_surface_config(tmp_path):
@@ -389,7 +476,7 @@ def test_ply_surface_config(tmp_path):
     write_ply_mesh(tmp_path / "surface_00000001.ply", 0.25 * verts, faces)
     (tmp_path / "surface_00000002.obj").write_text("v 0 0 0\n")  # PLY wins in a folder
     script = blender_script(tmp_path, tmp_path / "r.py", kind="auto")
-    config = runpy.run_path(str(script), run_name="x")["CONFIG"]
+    config = read_config(script)
     assert config["kind"] == "mesh" and [f["step"] for f in config["frames"]] == [1, 3]
     assert config["frames"][0]["files"][0]["shape"] == "faces" and not config["planar"]
     np.testing.assert_allclose(config["bbox"], [[-0.25, -0.25, -0.25], [1.25, 2.25, 3.25]],
@@ -401,7 +488,7 @@ def test_contour_config(tmp_path):
     write_contour(tmp_path / "surface_00000004.obj", contour_loops(0.1))
     write_particles(tmp_path / "boundary.ply", boundary_rows(), extra=False)
     script = blender_script(tmp_path, tmp_path / "r.py")
-    config = runpy.run_path(str(script), run_name="x")["CONFIG"]
+    config = read_config(script)
     assert config["kind"] == "mesh" and config["planar"]
     assert [fr["files"][0]["shape"] for fr in config["frames"]] == ["lines", "lines"]
     assert config["static"][0]["shape"] == "points" and set(config["radius"]) == {"boundary"}
@@ -418,11 +505,8 @@ def test_contour_config(tmp_path):
         blender_script(path, tmp_path / "r2.py")
 
 
-def test_camera_math(tmp_path):
+def test_camera_math(tmp_path, monkeypatch):
     mesh_frames(tmp_path / "m")
-    ns = runpy.run_path(str(blender_script(tmp_path / "m", tmp_path / "r.py")), run_name="x")
-    look_euler, camera_view = ns["look_euler"], ns["camera_view"]
-
     def matrix(euler):  # Blender's XYZ Euler: R = Rz Ry Rx
         a, b, c = euler
         rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
@@ -461,8 +545,9 @@ def test_camera_math(tmp_path):
     assert view["location"] == [0, 5, 0.5] and (view["type"], view["ortho_scale"]) == ("ORTHO", 3)
     assert matrix(view["rotation"]) @ [0, 0, -1] == pytest.approx([0, -1, 0], abs=1e-9)
     script = blender_script(tmp_path / "m", tmp_path / "c.py", camera=dict(user, lens=35))
-    ns = runpy.run_path(str(script), run_name="x")
-    assert ns["CONFIG"]["camera"]["lens"] == 35 and ns["camera_view"]((64, 48))["lens"] == 35
+    config = read_config(script)
+    monkeypatch.setattr(blender_scene, "CONFIG", config)  # as in the script: CONFIG's camera
+    assert config["camera"]["lens"] == 35 and camera_view((64, 48))["lens"] == 35
 
 
 # ----------------------------------------------------------------------------- fake bpy runs

@@ -9,11 +9,15 @@ import numpy as np
 from ..run.analysis import martin_moyce, surge_front
 
 
-def _plt():
+def pyplot():
+    """``matplotlib.pyplot``, on the Agg backend unless one was chosen already (no display)."""
     import matplotlib
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     return plt
+
+
+_plt = pyplot  # the name used inside this module
 
 
 def _save(fig, out, dpi=110):
