@@ -9,28 +9,36 @@ Quick use::
 """
 from .version import __version__
 
-from .core.config import Config, check_time_step, max_stable_dt, pressure_gain
-from .run.simulate import RunResult, simulate
-from .run.ensemble import ensemble, stack_params, sweep
 from .errors import NeighbourOverflowError, SimulationError
-from .run.fit import FitResult, fit
+# core: the physics
+from .core.config import Config, check_time_step, max_stable_dt, pressure_gain
 from .core.kernels import CubicSpline, Kernel, WendlandC2, get_kernel
-from .io.restart import load_case
-from .run.simulate import resume
-from .run.rollout import rollout
 from .core.rigid import RigidBody, WheelState
-from .scenes.builders import Case, dambreak, hydrostatic_tank, make_case, rebuild_case, waterwheel
-from .core.solvers import BasicSESPH, IterativeSESPH, Solver, get_solver
+from .core.solvers import (BasicSESPH, IterativeSESPH, PressureProblem, PressureResult, Solver,
+                           get_solver)
 from .core.state import BoundaryState, FluidState, Observables, Params, State
+# scenes: cases, builders, scene files
+from .scenes.builders import (Case, custom, dambreak, hydrostatic_tank, make_case, rebuild_case,
+                              waterwheel)
+from .scenes.numerics import Numerics
+from .scenes.scenefile import load_scene
+# io: trajectories and restart
 from .io.h5md import Trajectory, TrajectoryWriter, read_trajectory
+from .io.restart import load_case
+# run: rollouts, ensembles, the driver, fits
 from .run.analysis import martin_moyce, surge_front
+from .run.ensemble import ensemble, stack_params, sweep
+from .run.fit import FitResult, fit
+from .run.rollout import rollout
+from .run.simulate import RunResult, resume, simulate
 
 __all__ = [
     "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FitResult", "FluidState",
-    "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Observables", "Params", "RigidBody",
-    "RunResult",
-    "SimulationError", "Solver", "State", "Trajectory", "TrajectoryWriter", "WendlandC2",
-    "check_time_step", "dambreak", "ensemble", "fit", "get_kernel", "get_solver", "hydrostatic_tank", "load_case", "make_case",
-    "martin_moyce", "max_stable_dt", "pressure_gain", "read_trajectory", "rebuild_case",
-    "resume", "rollout", "simulate", "stack_params", "surge_front", "sweep", "waterwheel", "WheelState",
+    "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Numerics", "Observables", "Params",
+    "PressureProblem", "PressureResult", "RigidBody", "RunResult", "SimulationError", "Solver",
+    "State", "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState", "__version__",
+    "check_time_step", "custom", "dambreak", "ensemble", "fit", "get_kernel", "get_solver",
+    "hydrostatic_tank", "load_case", "load_scene", "make_case", "martin_moyce", "max_stable_dt",
+    "pressure_gain", "read_trajectory", "rebuild_case", "resume", "rollout", "simulate",
+    "stack_params", "surge_front", "sweep", "waterwheel",
 ]

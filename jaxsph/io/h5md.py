@@ -31,7 +31,7 @@ import numpy as np
 
 from ..version import __version__
 from ..neighbours.system import restart_record
-from ..core.rigid import moving_positions
+from ..core.rigid import has_body, moving_positions
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
 #: Per-step observables stored by every run: ``Observables`` field → path under /observables.
@@ -51,7 +51,7 @@ WHEEL_OBSERVABLES = {
 
 def observables_of(case) -> dict:
     """The ``Observables`` fields a trajectory of ``case`` stores → their H5MD paths."""
-    return {**OBSERVABLES, **(WHEEL_OBSERVABLES if case.state.wheel_body is not None else {})}
+    return {**OBSERVABLES, **(WHEEL_OBSERVABLES if has_body(case.state) else {})}
 
 
 def params_to_dict(params) -> dict:
@@ -128,7 +128,7 @@ class TrajectoryWriter:
         boundary.create_dataset("volume", data=np.asarray(case.state.boundary.volume))
 
         body = case.state.wheel_body
-        if body is not None:
+        if has_body(case.state):
             wheel = f.create_group("particles/wheel")
             self._box(wheel, case)
             wheel.create_dataset("body_samples", data=np.asarray(body.samples))
@@ -146,10 +146,10 @@ class TrajectoryWriter:
                                   "(search-box coordinates) and capacities, the wheel state")
         restart.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         restart.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
-        listed = n + (0 if body is None else int(body.samples.shape[0]))
+        listed = n + body.n_samples
         shapes = {"neighbour_reference": ((listed, dim), dtype), "neighbour_capacity": ((5,), np.int64),
                   "neighbour_error": ((), np.uint8)}
-        if body is not None:
+        if has_body(case.state):
             shapes["wheel_state"] = ((2,), dtype)
         for name, (shape, dt) in shapes.items():
             restart.create_dataset(name, (0,) + shape, maxshape=(None,) + shape, dtype=dt,
@@ -242,7 +242,7 @@ class TrajectoryWriter:
             rec = restart_record(nbrs)
             values = {"neighbour_reference": rec["reference"], "neighbour_capacity": rec["capacity"],
                       "neighbour_error": rec["error"]}
-            if state.wheel is not None:
+            if has_body(state):
                 values["wheel_state"] = np.stack([np.asarray(state.wheel.angle),
                                                   np.asarray(state.wheel.angular_velocity)])
             ds_step, ds_time, fields = self.restart

@@ -42,15 +42,15 @@ def load_case(path, frame: int = -1) -> Case:
         dtype = f["particles/fluid/position/value"].dtype
         xb = f["particles/boundary/position"][()]
         vol = f["particles/boundary/volume"][()]
-        body = None
+        body = RigidBody.empty(dim, dtype)
         if traj.has_wheel:
             w = f["particles/wheel"]
             body = RigidBody(samples=jnp.asarray(w["body_samples"][()]),
                              volume=jnp.asarray(w["volume"][()]), axle=jnp.asarray(w["axle"][()]))
     p = traj.params
     params = Params(**{k: jnp.asarray(np.asarray(v), dtype) for k, v in p.items()})
-    wheel = None
-    if body is not None:
+    wheel = WheelState.zero(dtype)
+    if traj.has_wheel:
         angle, omega = record["wheel_state"]
         wheel = WheelState(angle=jnp.asarray(angle), angular_velocity=jnp.asarray(omega))
     state = State(
@@ -61,7 +61,7 @@ def load_case(path, frame: int = -1) -> Case:
         time=jnp.asarray(fr["time"], dtype), step=jnp.asarray(fr["step"], jnp.int32),
         wheel=wheel, wheel_body=body)
     g = traj.geometry
-    moving = None if body is None else np.zeros((body.samples.shape[0], dim))
+    moving = np.zeros((body.n_samples, dim))  # (0, D) without a wheel: as None
     nsys = make_neighbour_system(np.asarray(fr["position"], float), np.asarray(xb, float),
                                  config.support_radius, config.skin, config.capacity_multiplier,
                                  x_moving=moving, origin=g["search_box_origin"],
