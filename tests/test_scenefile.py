@@ -140,7 +140,7 @@ def test_hydrostatic_tank_and_flag_overrides_reach_the_run(tmp_path):
 
 def test_tank_size_and_depth_flags():
     scene = scenefile.load_scene("dambreak").with_overrides(
-        {"dim": 3, "dx": 0.25, "depth": 0.5, "tank_length": 3.0, "tank_height": 2.5})
+        {"dim": 3, "dx": 0.125, "depth": 0.5, "tank_length": 3.0, "tank_height": 2.5})
     case = scene.build()
     assert case.geometry["tank_upper"] == [3.0, 2.5, 0.5]
 

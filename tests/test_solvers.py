@@ -107,11 +107,13 @@ def test_custom_solver_is_differentiable():
         _, obs = jaxsph.rollout(case, params, n_steps=20)
         return obs.kinetic_energy[-1]
 
-    g = jax.grad(energy)(case.params)
+    # a base viscosity the central difference stays positive around (ν < 0 is refused)
+    params = dataclasses.replace(case.params, viscosity=jnp.asarray(1e-3))
+    g = jax.grad(energy)(params)
     assert np.isfinite(float(g.viscosity)) and float(g.viscosity) < 0  # viscosity brakes
-    h = 1e-3 * float(case.params.viscosity) + 1e-6
-    fd = (energy(dataclasses.replace(case.params, viscosity=case.params.viscosity + h))
-          - energy(dataclasses.replace(case.params, viscosity=case.params.viscosity - h))) / (2 * h)
+    h = 1e-6
+    fd = (energy(dataclasses.replace(params, viscosity=params.viscosity + h))
+          - energy(dataclasses.replace(params, viscosity=params.viscosity - h))) / (2 * h)
     np.testing.assert_allclose(float(g.viscosity), float(fd), rtol=1e-4)
 
 

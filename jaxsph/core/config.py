@@ -19,6 +19,22 @@ CFL_FACTOR = 0.4
 MAX_PRESSURE_GAIN = 1.0
 #: 'free': the wheel turns under the fluid's torque; 'prescribed': ω is held at its start value.
 WHEEL_MOTIONS = ("free", "prescribed")
+#: Viscous time-step limit dt ≤ VISCOUS_FACTOR · h²/ν with h = H/2 (the smoothing length; dx
+#: for the default cubic spline). Morris et al. (1997) give 0.125; 0.1 was measured stable
+#: for the explicit viscosity of ``physics.viscosity_acceleration`` (2D dam break, ν = 1 m²/s).
+VISCOUS_FACTOR = 0.1
+#: Largest value of a 32-bit signed integer: step counters and loop bounds are int32.
+INT32_MAX = 2**31 - 1
+#: Upper bounds of the integer settings (far above any sensible value, well inside int32).
+MAX_ITERATIONS = 100_000
+MAX_CHUNK_LENGTH = 1_000_000
+#: The kernel support H must lie in [MIN_SUPPORT_FACTOR, MAX_SUPPORT_FACTOR]·dx: below, a
+#: particle hardly sees its lattice neighbours; above, neighbour lists grow as (H/dx)^dim.
+MIN_SUPPORT_FACTOR = 1.5
+MAX_SUPPORT_FACTOR = 8.0
+#: The neighbour-list skin may be at most this many dx, the capacity multiplier at most this.
+MAX_SKIN_FACTOR = 10.0
+MAX_CAPACITY_MULTIPLIER = 100.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,37 +78,66 @@ class Config:
     neighbour_backend: str = "auto"
 
     def __post_init__(self):
-        if self.dim not in (2, 3):
+        if isinstance(self.dim, bool) or self.dim not in (2, 3):
             raise ValueError(f"dim={self.dim!r} is not supported: use 2 or 3")
         set_ = functools.partial(object.__setattr__, self)
+        set_("dim", int(self.dim))
         set_("dx", positive_float("dx", self.dx, "the particle spacing in metres, e.g. 0.02"))
         set_("dt", positive_float("dt", self.dt, "the time step in seconds"))
+        if not isinstance(self.kernel, (Kernel, str)):
+            raise ValueError(f"kernel={self.kernel!r}: give a kernel name ('cubic', 'wendland') "
+                             "or a Kernel")
+        if not isinstance(self.solver, (Solver, str, dict)):
+            raise ValueError(f"solver={self.solver!r}: give a solver name ('sesph', 'basic') or "
+                             "a Solver")
         set_("kernel", get_kernel(self.kernel))
         set_("solver", get_solver(self.solver))
+        iterations = getattr(self.solver, "iterations", None)
+        if iterations is not None:
+            positive_int("iterations", iterations, "pressure iterations per step (e.g. 10)",
+                         MAX_ITERATIONS)
         if self.support_radius is None:
             set_("support_radius", self.kernel.support_factor * self.dx)
         set_("support_radius", positive_float("support_radius", self.support_radius,
                                               "the kernel support H, e.g. 2·dx"))
+        ratio = self.support_radius / self.dx
+        if not MIN_SUPPORT_FACTOR * (1 - 1e-9) <= ratio <= MAX_SUPPORT_FACTOR * (1 + 1e-9):
+            raise ValueError(
+                f"support_radius={self.support_radius:g} m is {ratio:.3g}·dx (dx={self.dx:g} m): "
+                f"it must lie between {MIN_SUPPORT_FACTOR:g}·dx and {MAX_SUPPORT_FACTOR:g}·dx "
+                f"(default {self.kernel.support_factor:g}·dx for the {self.kernel.name} kernel)")
         if self.skin is None:
             set_("skin", 0.5 * self.dx)
-        if not (self.skin >= 0 and math.isfinite(self.skin)):
-            raise ValueError(f"skin={self.skin!r} must be >= 0 (metres)")
-        set_("skin", float(self.skin))
-        if int(self.chunk_length) != self.chunk_length or self.chunk_length < 1:
-            raise ValueError(f"chunk_length={self.chunk_length!r} must be a positive integer")
-        set_("chunk_length", int(self.chunk_length))
-        if self.boundary_pressure not in BOUNDARY_PRESSURE:
+        try:
+            skin = float(self.skin)
+        except (TypeError, ValueError):
+            skin = math.nan
+        if not (0 <= skin <= MAX_SKIN_FACTOR * self.dx):
+            raise ValueError(f"skin={self.skin!r} must be a distance from 0 to "
+                             f"{MAX_SKIN_FACTOR:g}·dx = {MAX_SKIN_FACTOR * self.dx:g} m "
+                             "(default dx/2)")
+        set_("skin", skin)
+        set_("chunk_length", positive_int("chunk_length", self.chunk_length,
+                                          "steps per jitted chunk (default 50)", MAX_CHUNK_LENGTH))
+        if not isinstance(self.boundary_pressure, str) or (
+                self.boundary_pressure not in BOUNDARY_PRESSURE):
             raise ValueError(f"boundary_pressure={self.boundary_pressure!r}: choose one of "
                              f"{sorted(BOUNDARY_PRESSURE)}")
-        if self.wheel_motion not in WHEEL_MOTIONS:
+        if not isinstance(self.wheel_motion, str) or self.wheel_motion not in WHEEL_MOTIONS:
             raise ValueError(f"wheel_motion={self.wheel_motion!r}: choose one of {list(WHEEL_MOTIONS)}")
         # The backend is the neighbour package's business (core imports nothing above it):
         # names are checked, and 'auto' resolved, when a case builds its neighbour system.
         if not isinstance(self.neighbour_backend, str) or not self.neighbour_backend:
             raise ValueError(f"neighbour_backend={self.neighbour_backend!r} must be a backend "
                              "name such as 'auto', 'kdtree' or 'jax-md'")
-        if not self.capacity_multiplier >= 1.0:
-            raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be >= 1")
+        try:
+            cap = float(self.capacity_multiplier)
+        except (TypeError, ValueError):
+            cap = math.nan
+        if not 1.0 <= cap <= MAX_CAPACITY_MULTIPLIER:
+            raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be a number "
+                             f"from 1 to {MAX_CAPACITY_MULTIPLIER:g} (default 1.25)")
+        set_("capacity_multiplier", cap)
 
     @property
     def particle_volume(self) -> float:
@@ -135,6 +180,32 @@ def positive_float(name, value, what) -> float:
     return v
 
 
+def positive_int(name, value, what, upper: int = INT32_MAX) -> int:
+    """``int(value)`` if it is a whole number in [1, upper], else ValueError naming it."""
+    ok = False
+    if not isinstance(value, (bool, str)):
+        try:
+            v = int(value)
+            ok = v == value and 1 <= v <= upper
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+    if not ok:
+        raise ValueError(f"{name}={value!r} must be a whole number from 1 to {upper}: {what}")
+    return v
+
+
+def floor_digits(x: float, digits: int = 4) -> str:
+    """``x`` > 0 printed with ``digits`` significant digits, rounded *down*: a limit printed
+    this way is itself within the limit."""
+    if not (math.isfinite(x) and x > 0):
+        return f"{x:g}"
+    e = math.floor(math.log10(x)) - digits + 1
+    m = math.floor(x / 10.0**e * (1 + 1e-12))
+    while m * 10.0**e > x:  # guard against the rounding of 10**e
+        m -= 1
+    return f"{m * 10.0**e:.{digits}g}"
+
+
 @functools.lru_cache(maxsize=None)
 def lattice_gradient_sum(kernel: Kernel, dim: int, h_over_dx: float) -> float:
     """S̃ = dx^(2d+2) Σ_j |∇W_ij|² for a particle inside a full square/cubic lattice."""
@@ -160,10 +231,19 @@ def pressure_gain(config: Config, stiffness: float, rest_density: float) -> floa
     return (c * config.dt / config.dx) ** 2 * s
 
 
-def max_stable_dt(config: Config, stiffness: float, rest_density: float, v_max: float) -> float:
-    """The largest dt allowed by the CFL (speed ``v_max``, m/s) and sound-speed limits."""
+def viscous_dt(config: Config, viscosity: float) -> float:
+    """The viscous time-step limit VISCOUS_FACTOR·(H/2)²/ν, s (inf without viscosity)."""
+    if not viscosity > 0:
+        return math.inf
+    return VISCOUS_FACTOR * (0.5 * config.support_radius) ** 2 / viscosity
+
+
+def max_stable_dt(config: Config, stiffness: float, rest_density: float, v_max: float,
+                  viscosity: float = 0.0) -> float:
+    """The largest dt allowed by the CFL (speed ``v_max``, m/s), sound-speed and viscous
+    (kinematic ``viscosity``, m²/s) limits."""
     s = lattice_gradient_sum(config.kernel, config.dim, config.support_radius / config.dx)
-    limits = [CFL_FACTOR * config.dx / max(v_max, 1e-12)]
+    limits = [CFL_FACTOR * config.dx / max(v_max, 1e-12), viscous_dt(config, viscosity)]
     if stiffness > 0:
         c = math.sqrt(stiffness / rest_density)
         limits.append(math.sqrt(MAX_PRESSURE_GAIN / s) * config.dx / c)
@@ -177,20 +257,90 @@ def stiffness_for_gain(config: Config, rest_density: float, gain: float) -> floa
     return rest_density * c * c
 
 
-def check_time_step(config: Config, stiffness: float, rest_density: float, v_max: float) -> None:
-    """Raise ValueError if ``config.dt`` violates the CFL or sound-speed limit."""
+def check_time_step(config: Config, stiffness: float, rest_density: float, v_max: float,
+                    viscosity: float = 0.0) -> None:
+    """Raise ValueError if ``config.dt`` violates the CFL, sound-speed or viscous limit.
+
+    The limits are printed with 4 significant digits rounded down, so the printed value is
+    itself accepted.
+    """
+    if not (math.isfinite(v_max) and v_max >= 0):
+        raise ValueError(f"v_ref={v_max!r} must be a finite speed >= 0 (m/s), the largest flow "
+                         "speed expected")
+    tol = 1 + 1e-6  # parameters may have passed through float32
     cfl = CFL_FACTOR * config.dx / max(v_max, 1e-12)
-    if config.dt > cfl * (1 + 1e-6):  # tolerance: parameters may have passed through float32
+    if config.dt > cfl * tol:
         raise ValueError(
             f"dt={config.dt:g} s violates CFL for dx={config.dx:g} m and an expected speed of "
-            f"{v_max:.3g} m/s (dt ≤ {cfl:.3g} s): lower dt or coarsen dx"
+            f"{v_max:.3g} m/s (dt ≤ {floor_digits(cfl)} s): lower dt or coarsen dx"
         )
     if stiffness > 0:
         gain = pressure_gain(config, stiffness, rest_density)
-        if gain > MAX_PRESSURE_GAIN * (1 + 1e-6):
+        if gain > MAX_PRESSURE_GAIN * tol:
             limit = max_stable_dt(config, stiffness, rest_density, v_max)
             raise ValueError(
                 f"dt={config.dt:g} s exceeds the sound-speed limit of stiffness={stiffness:g} Pa "
-                f"(c = {math.sqrt(stiffness / rest_density):.3g} m/s, dt ≤ {limit:.3g} s at "
-                f"dx={config.dx:g} m): lower dt or lower the stiffness"
+                f"(c = {math.sqrt(stiffness / rest_density):.3g} m/s, dt ≤ {floor_digits(limit)} s "
+                f"at dx={config.dx:g} m): lower dt or lower the stiffness"
             )
+    visc = viscous_dt(config, viscosity)
+    if config.dt > visc * tol:
+        limit = max_stable_dt(config, stiffness, rest_density, v_max, viscosity)
+        raise ValueError(
+            f"dt={config.dt:g} s exceeds the viscous limit of viscosity={viscosity:g} m²/s "
+            f"(dt ≤ {VISCOUS_FACTOR:g}·(H/2)²/ν = {floor_digits(visc)} s at support_radius "
+            f"H={config.support_radius:g} m; largest stable dt {floor_digits(limit)} s): lower "
+            "dt (or leave it out to get the stable one) or lower the viscosity"
+        )
+
+
+#: Headroom kept below the dtype's largest finite number by ``check_representable``.
+REPRESENTABLE_MARGIN = 1e6
+
+
+def check_representable(config: Config | None, dim: int, dtype, *, stiffness: float,
+                        rest_density: float, viscosity: float = 0.0, gravity: float = 0.0,
+                        speed: float = 0.0) -> None:
+    """Raise ValueError if a product the step forms would overflow (or a mass underflow)
+    in ``dtype``: ρ0² (p/ρ²), the pressure k·(ρ/ρ0 − 1) summed over the iterations, the
+    kernel's value and gradient (1/H^dim, 1/H^(dim+1)), the particle mass ρ0·dx^dim and the
+    pressure and viscous accelerations. Each is compared with finfo(dtype).max /
+    REPRESENTABLE_MARGIN (and the mass with 1e6·finfo.tiny), naming the parameter to change.
+    """
+    info = np.finfo(np.dtype(dtype))
+    big, tiny = float(info.max) / REPRESENTABLE_MARGIN, float(info.tiny) * REPRESENTABLE_MARGIN
+    name = np.dtype(dtype).name
+    hint = " (or run in float64)" if info.bits < 64 else ""
+
+    def need(value, what, change):
+        if not (math.isfinite(value) and value <= big):
+            raise ValueError(f"{change} is not representable in {name}: {what} = {value:.3g} "
+                             f"exceeds {big:.3g} ({name}'s largest number / "
+                             f"{REPRESENTABLE_MARGIN:g}): use smaller units or values{hint}")
+
+    rho = float(rest_density)
+    need(4.0 * rho * rho, "(2·ρ0)² in p/ρ²", f"rest_density={rho:g}")
+    iterations = getattr(getattr(config, "solver", None), "iterations", 10)
+    need(10.0 * float(stiffness) * iterations, "the pressure 10·k summed over the iterations",
+         f"stiffness={float(stiffness):g}")
+    need(float(viscosity), "ν", f"viscosity={float(viscosity):g}")
+    need(float(gravity), "|g|", f"gravity={float(gravity):g}")
+    if config is None:
+        return
+    h, dx = config.support_radius, config.dx
+    with jax.ensure_compile_time_eval():
+        w0 = float(np.asarray(config.kernel.value(0.0, h, dim)))
+        r = np.linspace(0.05, 1.0, 20) * h
+        dw = float(np.max(np.abs(np.asarray(config.kernel.derivative(r, h, dim)))))
+    mass = rho * dx**dim
+    need(w0, "the kernel's W(0) ~ 1/H^dim", f"support_radius={h:g} m")
+    need(dw, "the kernel gradient ~ 1/H^(dim+1)", f"support_radius={h:g} m")
+    if not mass >= tiny:
+        raise ValueError(f"rest_density={rho:g} with dx={dx:g} m gives a particle mass "
+                         f"ρ0·dx^{dim} = {mass:.3g}, below {name}'s smallest normal number "
+                         f"×{REPRESENTABLE_MARGIN:g}: use larger units{hint}")
+    need(mass * dw * 100.0, "m·|∇W| summed over the neighbours", f"dx={dx:g} m")
+    need(100.0 * mass * 10.0 * float(stiffness) * iterations / rho**2 * dw,
+         "the pressure acceleration ~ Σ m·p/ρ²·|∇W|", f"stiffness={float(stiffness):g}")
+    need(100.0 * float(viscosity) * 2 * (dim + 2) * max(float(speed), 1.0) / dx * dw * dx**dim,
+         "the viscous acceleration", f"viscosity={float(viscosity):g}")

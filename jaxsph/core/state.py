@@ -68,11 +68,23 @@ def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def validate_params(params: Params, dim: int) -> None:
-    """Raise ValueError naming the bad value; silently skips traced values."""
+def validate_params(params: Params, dim, config=None) -> None:
+    """Raise ValueError naming the bad value; silently skips traced values.
+
+    ``dim`` is 2 or 3, or a ``Config`` (then also ``config``). Each scalar must be finite
+    and in range (stiffness > 0: without pressure the fluid is not a fluid), and the
+    products the step forms (ρ0², k·(ρ/ρ0 − 1), …) must be representable in the params'
+    dtype (``config.check_representable``; the kernel's and the mass's terms need ``config``).
+    """
+    from .config import Config, check_representable
+
+    if isinstance(dim, Config):
+        config, dim = dim, dim.dim
     checks = [
         ("viscosity", params.viscosity, lambda v: v >= 0, "must be >= 0 (kinematic, m²/s)"),
-        ("stiffness", params.stiffness, lambda v: v >= 0, "must be >= 0 (Pa); use e.g. 1e6"),
+        ("stiffness", params.stiffness, lambda v: v > 0,
+         "must be > 0 (Pa): the state equation p = k(ρ/ρ0 − 1) needs it; use e.g. 1e6, or "
+         "leave it out to get one matched to dt"),
         ("rest_density", params.rest_density, lambda v: v > 0, "must be > 0 (e.g. 1000 kg/m^dim)"),
         ("wheel_inertia", params.wheel_inertia, lambda v: v > 0,
          "must be > 0 (kg·m², per unit depth in 2D); give it or a positive wheel density"),
@@ -80,6 +92,7 @@ def validate_params(params: Params, dim: int) -> None:
          "must be >= 0 (axle friction, N·m·s)"),
         ("wheel_load", params.wheel_load, lambda v: True, "must be a finite torque (N·m)"),
     ]
+    values = {}
     for name, value, ok, what in checks:
         if not _is_concrete(value):
             continue
@@ -89,12 +102,45 @@ def validate_params(params: Params, dim: int) -> None:
         v = float(arr)
         if not (math.isfinite(v) and ok(v)):
             raise ValueError(f"{name}={v!r} is invalid: {what}")
+        values[name] = v
+    g_norm = 0.0
     if _is_concrete(params.gravity):
         g = np.asarray(params.gravity)
         if g.shape != (dim,):
             raise ValueError(f"gravity must have shape ({dim},) for dim={dim}, got {g.shape}")
         if not np.all(np.isfinite(g)):
             raise ValueError(f"gravity={g.tolist()} must be finite")
+        top = float(np.max(np.abs(g))) if g.size else 0.0
+        g_norm = top * float(np.linalg.norm(g / top)) if top > 0 else 0.0
+    if "stiffness" in values and "rest_density" in values:
+        dtype = np.result_type(np.asarray(params.rest_density), np.asarray(params.stiffness))
+        if not np.issubdtype(dtype, np.floating):
+            raise ValueError(f"params must be floating point, got {dtype}")
+        check_representable(config, dim, dtype, stiffness=values["stiffness"],
+                            rest_density=values["rest_density"],
+                            viscosity=values.get("viscosity", 0.0), gravity=g_norm)
+
+
+def validate_batch(params: Params, config) -> int:
+    """``validate_params`` for every member of a batched Params (leading axis B); a bad
+    member is named by its index. Returns B. Traced values are skipped."""
+    leaves = jax.tree_util.tree_leaves(params)
+    if not leaves or any(not _is_concrete(x) for x in leaves):
+        sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+        return next(iter(sizes)) if len(sizes) == 1 else None
+    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+    if len(sizes) != 1 or None in sizes:
+        raise ValueError("params must be batched: every field needs the same leading axis "
+                         "(use jaxsph.sweep or jaxsph.stack_params)")
+    b = sizes.pop()
+    host = jax.tree_util.tree_map(np.asarray, params)
+    for i in range(b):
+        member = jax.tree_util.tree_map(lambda x: x[i], host)
+        try:
+            validate_params(member, config)
+        except ValueError as e:
+            raise ValueError(f"ensemble member {i}: {e}") from None
+    return b
 
 
 @pytree_dataclass

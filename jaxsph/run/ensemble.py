@@ -18,8 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ..core.state import validate_batch
 from ..neighbours.system import run_with_regrow
-from .rollout import checkpoint_mode, compiled_rollout
+from .rollout import check_steps, checkpoint_mode, compiled_rollout
 
 
 def stack_params(params_list):
@@ -44,9 +45,17 @@ def sweep(params, **values):
         if k not in names:
             raise ValueError(f"{k!r} is not a Params field: choose from {sorted(names)}")
     b = next(iter(sizes))[0]
+    if b == 0:
+        raise ValueError("sweep values are empty: give at least one value per field")
+    for k, a in arrays.items():
+        if np.ndim(getattr(params, k)) != 0:
+            raise ValueError(f"{k!r} is not a scalar field (shape {np.shape(getattr(params, k))}): "
+                             "sweep scalar fields, or build members with stack_params")
     batch = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + jnp.shape(x)), params)
-    return dataclasses.replace(batch, **{k: jnp.asarray(a, getattr(params, k).dtype)
-                                         for k, a in arrays.items()})
+    batch = dataclasses.replace(batch, **{k: jnp.asarray(a, getattr(params, k).dtype)
+                                          for k, a in arrays.items()})
+    validate_batch(batch, int(np.shape(params.gravity)[-1]))
+    return batch
 
 
 def compiled_ensemble(config, neighbour_system, n_steps: int, checkpoint=False):
@@ -90,14 +99,14 @@ def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpo
         member overflows it, the list is grown and the whole batch re-run (eager calls
         only, as for ``rollout``); ``case.neighbours`` is left as it was.
     """
-    if int(n_steps) != n_steps or n_steps < 1:
-        raise ValueError(f"n_steps={n_steps!r} must be a positive integer")
+    n_steps = check_steps(n_steps)
     leaves = jax.tree_util.tree_leaves(params)
     sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
     if len(sizes) != 1 or None in sizes:
         raise ValueError("params must be batched: every field needs the same leading axis "
                          "(use jaxsph.sweep or jaxsph.stack_params)")
     b = sizes.pop()
+    validate_batch(params, case.config)  # every member; traced values are skipped
     state = case.state if state is None else state
     devices = list(jax.devices() if devices is None else devices)
     if len(devices) > 1 and b % len(devices) == 0:

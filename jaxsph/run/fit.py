@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import time
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -15,9 +17,13 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
+from ..core.config import positive_float, positive_int
 from ..core.state import Observables, validate_params
 from ..neighbours.system import run_with_regrow
-from .rollout import compiled_rollout
+from .rollout import check_steps, compiled_rollout
+
+#: ``fit`` warns (once) when the loss grows beyond this factor of its first value.
+LOSS_GROWTH_WARNING = 1e3
 
 
 @dataclasses.dataclass
@@ -105,20 +111,59 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
             When it overflows, it is grown and the iteration redone (the one regrow rule,
             ``neighbours.system.run_with_regrow``); the case's own list is not touched.
     """
+    n_steps = check_steps(n_steps)
+    iterations = positive_int("iterations", iterations, "the number of optimiser steps", 10**7)
+    if optimizer is None:
+        learning_rate = positive_float("learning_rate", learning_rate,
+                                       "the Adam step in log space, e.g. 0.2")
+    if tolerance is not None and not (isinstance(tolerance, (int, float, np.floating))
+                                      and math.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"tolerance={tolerance!r} must be a finite loss >= 0 (or None)")
     fields = {f.name for f in dataclasses.fields(Observables)}
+    if not isinstance(targets, dict) or not targets:
+        raise ValueError("targets must be a non-empty dict: observable name → (W,) series, e.g. "
+                         "{'wheel_angular_velocity': omega[-50:]}")
     for k, v in targets.items():
         if k not in fields:
             raise ValueError(f"target {k!r} is not an observable: choose from {sorted(fields)}")
-        if np.ndim(v) < 1 or len(v) < 1 or len(v) > n_steps:
+        try:
+            arr = np.asarray(v, float)
+        except (TypeError, ValueError):
+            raise ValueError(f"target {k!r} must be a series of numbers") from None
+        if arr.ndim < 1 or len(arr) < 1 or len(arr) > n_steps:
             raise ValueError(f"target {k!r} must be a series of 1..n_steps={n_steps} values")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"target {k!r} holds non-finite values: give a finite series")
+    if isinstance(names, str):
+        names = (names,)
+    names = tuple(names)
+    if not names:
+        raise ValueError("names is empty: give the Params fields to fit, e.g. ('viscosity',)")
     base = case.params if init is None else init
-    validate_params(base, case.config.dim)
+    validate_params(base, case.config)
     param_fields = {f.name for f in dataclasses.fields(base)}
+    scalars = sorted(n for n in param_fields if np.ndim(getattr(base, n)) == 0)
     for n in names:
         if n not in param_fields:
             raise ValueError(f"{n!r} is not a Params field: choose from {sorted(param_fields)}")
+        if np.ndim(getattr(base, n)) != 0:
+            raise ValueError(f"{n!r} is a vector (shape {np.shape(getattr(base, n))}): fit scalar "
+                             f"fields, one of {scalars}")
         if not float(getattr(base, n)) > 0:
             raise ValueError(f"{n}={float(getattr(base, n))!r} must start > 0 (fitted as a log)")
+    for k, v in targets.items():
+        if not np.any(np.asarray(v, float) != 0):
+            raise ValueError(
+                f"target {k!r} is all zeros: the loss mean((obs − target)²)/mean(target²) is "
+                "relative to the target's size, which is 0 here; fit a non-zero series (e.g. "
+                "another observable), or shift this one")
+    unknown = sorted(set(weights or {}) - set(targets))
+    if unknown:
+        raise ValueError(f"weights for {unknown} have no target: weight the targets "
+                         f"{sorted(targets)}")
+    for k, w in (weights or {}).items():
+        if not (isinstance(w, (int, float, np.floating)) and math.isfinite(w) and w >= 0):
+            raise ValueError(f"weights[{k!r}]={w!r} must be a finite number >= 0")
     weights = {k: 1.0 for k in targets} | (weights or {})
     tgt = {k: jnp.asarray(v, base.stiffness.dtype) for k, v in targets.items()}
 
@@ -140,6 +185,7 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
     opt_state = opt.init(theta)
     losses, values = [], {n: [] for n in names}
     best, best_theta = np.inf, theta
+    warned = False
     t0 = time.perf_counter()
     bar = tqdm(range(int(iterations)), desc="fit", disable=not progress)
 
@@ -156,6 +202,12 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
             raise FloatingPointError(
                 f"the loss became {loss} at {({n: float(jnp.exp(theta[n])) for n in names})}: "
                 "lower the learning rate or start closer")
+        if losses and loss > LOSS_GROWTH_WARNING * losses[0] and not warned:
+            warned = True
+            warnings.warn(
+                f"fit: the loss grew from {losses[0]:.3g} to {loss:.3g} (iteration "
+                f"{len(losses)}): the fit is diverging; lower learning_rate or start closer "
+                "(the best iterate is returned)", RuntimeWarning, stacklevel=2)
         losses.append(loss)
         for n in names:
             values[n].append(float(jnp.exp(theta[n])))

@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ..core.config import INT32_MAX, positive_int
+from ..core.state import validate_params
 from ..core.step import make_step
 from ..neighbours.system import MAX_REALLOCATIONS, run_with_regrow
 
@@ -85,6 +87,12 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
     return jax.jit(run)
 
 
+def check_steps(n_steps) -> int:
+    """``n_steps`` as an int in [1, 2³¹ − 1] (the step counter is int32), else ValueError."""
+    return positive_int("n_steps", n_steps, "the number of steps (the step counter is int32)",
+                        INT32_MAX)
+
+
 def _concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
@@ -121,9 +129,9 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
     ``jit``/``grad`` the flag cannot be inspected: check ``obs.neighbour_overflow.any()``
     afterwards, or size the list first with an eager call and pass it as ``neighbours``.
     """
-    if int(n_steps) != n_steps or n_steps < 1:
-        raise ValueError(f"n_steps={n_steps!r} must be a positive integer")
+    n_steps = check_steps(n_steps)
     params = case.params if params is None else params
+    validate_params(params, case.config)  # concrete values only: traced ones are skipped
     state = case.state if state is None else state
     nbrs = case.neighbours if neighbours is None else neighbours
     fn = compiled_rollout(case.config, case.neighbour_system, n_steps, checkpoint)

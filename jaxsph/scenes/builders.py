@@ -16,13 +16,15 @@ fluid within dx/2 of a body is removed.
 """
 from __future__ import annotations
 
+import contextvars
 import inspect
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
-from ..core.config import Config, positive_float
+from ..core.config import Config, floor_digits, positive_float, positive_int
 from ..core.state import Params
 from .case import Case, make_case
 from .geometry import (fluid_block, paddle_wheel_inertia, paddle_wheel_samples, remove_overlap,
@@ -31,7 +33,8 @@ from .importers import boundary_from_mesh, fluid_from_mesh, load_mesh
 from .numerics import BASIC_MACH_FACTOR, DEFAULT_GAIN, Numerics
 
 __all__ = ["BASIC_MACH_FACTOR", "BODY_KEYS", "BUILDERS", "Case", "DEFAULT_GAIN", "FLUID_KEYS",
-           "Numerics", "builder_arguments", "custom", "dambreak", "hydrostatic_tank",
+           "MIN_CELLS", "Numerics", "available_memory", "builder_arguments", "custom", "dambreak",
+           "estimate", "hydrostatic_tank",
            "make_case", "rebuild_case", "waterwheel"]
 
 #: Keys of one static body (an ``obstacles`` entry, a scene file's ``[[obstacle]]``):
@@ -62,9 +65,52 @@ PADDLE_ARGS = ("paddles", "hub_radius", "paddle_length", "paddle_thickness", "wh
 MESH_ARGS = ("wheel_mesh_scale", "wheel_mesh_translate")
 
 
-def _magnitude(gravity) -> float:
-    """|g| of a magnitude or a vector, m/s²."""
-    return float(np.linalg.norm(np.atleast_1d(np.asarray(gravity, float))))
+#: Fewest particles across every dimension of a water column, fluid block and tank: a dx
+#: coarser than that would change the geometry (the column rounded to a cell or two).
+MIN_CELLS = 4
+#: Most boundary sample layers per wall or body (3 cover the cubic spline's support).
+MAX_LAYERS = 50
+#: Most paddles of the built-in wheel (before the overlap check, which is stricter).
+MAX_PADDLES = 10_000
+
+
+def _gravity(gravity, dim) -> float:
+    """|g| of a magnitude or a (dim,) vector, m/s², checked finite."""
+    try:
+        g = np.asarray(gravity, float)
+    except (TypeError, ValueError):
+        g = None
+    if g is None or g.ndim > 1 or (g.ndim == 1 and g.shape != (dim,)):
+        raise ValueError(f"gravity={gravity!r} must be a magnitude (m/s², along −y) or {dim} "
+                         "numbers (a vector)")
+    if not np.all(np.isfinite(g)):
+        raise ValueError(f"gravity={np.asarray(g).tolist()!r} must be finite (m/s², e.g. 9.81)")
+    g = np.abs(np.atleast_1d(g))
+    top = float(g.max())
+    return top * float(np.linalg.norm(g / top)) if top > 0 else 0.0
+
+
+def _physics(dim, viscosity, rest_density, gravity) -> tuple[float, float]:
+    """Checked rest density and |g| (viscosity checked too), before anything derives from them."""
+    try:
+        nu = float(viscosity)
+    except (TypeError, ValueError):
+        nu = math.nan
+    if not (math.isfinite(nu) and nu >= 0):
+        raise ValueError(f"viscosity={viscosity!r} must be a finite number >= 0 (kinematic, "
+                         "m²/s, e.g. 1e-6)")
+    rho = positive_float("rest_density", rest_density, "the rest density, e.g. 1000 kg/m^dim")
+    return rho, _gravity(gravity, dim)
+
+
+def _finite(name, value, what) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v):
+        raise ValueError(f"{name}={value!r} must be a finite number: {what}")
+    return v
 
 
 def _snapper(dx):
@@ -74,32 +120,67 @@ def _snapper(dx):
     return snap
 
 
+def _cells(name, value, dx) -> int:
+    """``value`` (m) in whole cells of dx, at least MIN_CELLS of them, else ValueError."""
+    ratio = value / dx
+    if not ratio < 1e9:
+        raise ValueError(f"{name}={value:g} m is {ratio:.3g}·dx at dx={dx:g} m: far too many "
+                         "particles; raise dx")
+    n = int(round(ratio))
+    if n < MIN_CELLS:
+        raise ValueError(
+            f"{name}={value:g} m is only {ratio:.3g}·dx at dx={dx:g} m: at least {MIN_CELLS} "
+            f"particles are needed across it, so lower dx to ≤ {floor_digits(value / MIN_CELLS)} m "
+            f"or enlarge {name}")
+    return n
+
+
+def _layers(layers) -> int:
+    return positive_int("layers", layers, "boundary sample layers per wall (default 3)",
+                        MAX_LAYERS)
+
+
 def _check_dim(dim):
-    if dim not in (2, 3):
+    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim not in (2, 3):
         raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
 
 
 def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density) -> dict:
     """Validated dam-break geometry (column a × 2a at the back wall of a closed tank),
-    snapped to whole cells of dx so walls and fluid share one lattice."""
+    snapped to whole cells of dx so walls and fluid share one lattice (at least MIN_CELLS
+    across every dimension)."""
     _check_dim(dim)
     width = positive_float("width", width, "the column width in metres")
     height = positive_float("height", height, "the column height in metres")
     if dx is None:
         dx = width / (50 if dim == 2 else 12)
     dx = positive_float("dx", dx, "the particle spacing in metres")
-    if not rest_density > 0:
-        raise ValueError(f"rest_density={rest_density!r} must be > 0 (e.g. 1000 kg/m^dim)")
+    positive_float("rest_density", rest_density, "the rest density, e.g. 1000 kg/m^dim")
     if dim == 2 and depth is not None:
         raise ValueError("depth is a 3D setting: leave it out for dim=2")
-    depth = width if depth is None and dim == 3 else depth
-    tank_length = 5.0 * width if tank_length is None else tank_length
-    tank_height = 1.25 * height if tank_height is None else tank_height
+    if dim == 3:
+        depth = width if depth is None else positive_float("depth", depth,
+                                                           "the tank depth in metres")
+    tank_length = 5.0 * width if tank_length is None else positive_float(
+        "tank_length", tank_length, "the inner tank length in metres")
+    tank_height = 1.25 * height if tank_height is None else positive_float(
+        "tank_height", tank_height, "the inner tank height in metres")
     snap = _snapper(dx)
+    z = [_cells("depth", depth, dx) * dx] if dim == 3 else []
+    col = [_cells("width", width, dx), _cells("height", height, dx)]
+    tank = [_cells("tank_length", tank_length, dx), _cells("tank_height", tank_height, dx)]
+    for (what, size, n_col), (tank_name, tank_size, n_tank) in zip(
+            [("width", width, col[0]), ("height", height, col[1])],
+            [("tank_length", tank_length, tank[0]), ("tank_height", tank_height, tank[1])]):
+        if n_col > n_tank:
+            raise ValueError(f"the column ({what}={size:g} m) reaches outside the tank "
+                             f"({tank_name}={tank_size:g} m at dx={dx:g} m): enlarge "
+                             f"{tank_name} or shrink the column")
     return {"dx": dx, "width": width, "height": height, "depth": depth,
             "tank_length": tank_length, "tank_height": tank_height, "snap": snap,
-            "col_hi": [snap(width), snap(height)] + ([snap(depth)] if dim == 3 else []),
-            "tank_hi": [snap(tank_length), snap(tank_height)] + ([snap(depth)] if dim == 3 else [])}
+            "col_hi": [_cells("width", width, dx) * dx, _cells("height", height, dx) * dx] + z,
+            "tank_hi": [_cells("tank_length", tank_length, dx) * dx,
+                        _cells("tank_height", tank_height, dx) * dx] + z}
 
 
 # --------------------------------------------------------------------------- bodies and fluid
@@ -108,9 +189,10 @@ def _path(p) -> str:
     return str(Path(p).expanduser().resolve())
 
 
-def _entry(spec, keys: dict, what: str, index: int, dim: int) -> dict:
-    """One body or fluid entry, checked and normalised (floats, absolute mesh path)."""
-    label = f"{what} #{index + 1}"
+def _entry(spec, keys: dict, what: str, index: int, dim: int, arg: str | None = None) -> dict:
+    """One body or fluid entry, checked and normalised (floats, absolute mesh path);
+    ``arg`` names the builder argument it came in (in messages, when not ``what``)."""
+    label = f"{what} #{index + 1}" + (f" (in {arg})" if arg and arg != what else "")
     if not isinstance(spec, dict):
         raise ValueError(f"{label} must be a table (dict) of {sorted(keys)}, got {spec!r}")
     unknown = sorted(set(spec) - set(keys))
@@ -146,20 +228,26 @@ def _entry(spec, keys: dict, what: str, index: int, dim: int) -> dict:
                                  "numbers (m; meshes are 3D even for a 2D scene)")
             out["translate"] = t.tolist()
         if spec.get("clearance") is not None:
-            out["clearance"] = float(spec["clearance"])
+            c = _finite(f"{label} clearance", spec["clearance"], "a distance in metres")
+            if c < 0:
+                raise ValueError(f"{label}: clearance={c!r} must be >= 0 (m)")
+            out["clearance"] = c
     if spec.get("layers") is not None:
-        if int(spec["layers"]) != spec["layers"] or spec["layers"] < 1:
-            raise ValueError(f"{label}: layers={spec['layers']!r} must be a whole number >= 1")
-        out["layers"] = int(spec["layers"])
+        out["layers"] = positive_int(f"{label} layers", spec["layers"],
+                                     "boundary sample layers inside the body", MAX_LAYERS)
     return out
 
 
 def _entries(specs, keys, what, dim) -> list:
+    arg = {"obstacle": "obstacles"}.get(what, what)
     if specs is None:
         return []
     if isinstance(specs, dict):
-        raise ValueError(f"{what}: give a list of tables (dicts), not one table")
-    return [_entry(s, keys, what, i, dim) for i, s in enumerate(specs)]
+        raise ValueError(f"{arg}: give a list of tables (dicts), not one table")
+    if isinstance(specs, (str, bytes)) or not isinstance(specs, (list, tuple)):
+        raise ValueError(f"{arg}={specs!r} must be a list of tables (dicts) of "
+                         f"{', '.join(keys)}")
+    return [_entry(s, keys, what, i, dim, arg) for i, s in enumerate(specs)]
 
 
 def _placed_mesh(entry):
@@ -248,9 +336,18 @@ def _fluid(entries, dim, dx) -> np.ndarray:
 # --------------------------------------------------------------------------- wheels
 def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density, paddles,
            hub_radius, paddle_length, paddle_thickness, axle, wheel_width, wheel_mesh,
-           wheel_mesh_scale, wheel_mesh_translate, wheel_density, wheel_inertia):
-    """Body-frame samples (M_w, dim), axle (dim,), inertia (kg·m², 2D per unit depth), the
-    wheel's geometry summary and its scenario arguments: a paddle wheel or a mesh."""
+           wheel_mesh_scale, wheel_mesh_translate, wheel_density, wheel_inertia,
+           sized_by_width: bool = False) -> dict:
+    """The wheel, checked but not yet sampled: a dict with ``count`` (estimated samples),
+    ``radius`` (an upper bound of the swept radius, m), ``axle`` (dim,), ``geometry`` and
+    ``scenario`` (its summary and arguments) and ``build()`` → (body-frame samples (M_w, dim),
+    inertia kg·m², 2D per unit depth): a paddle wheel or a mesh."""
+    if wheel_inertia is not None and wheel_density is not None:
+        raise ValueError("give wheel_inertia or wheel_density, not both")
+    if wheel_inertia is None:
+        density = positive_float("wheel_density",
+                                 0.5 * rest_density if wheel_density is None else wheel_density,
+                                 "the wheel's solid density, kg/m^dim")
     if wheel_mesh is not None:
         given = [n for n, v in zip(PADDLE_ARGS, (paddles, hub_radius, paddle_length,
                                                  paddle_thickness, wheel_width)) if v is not None]
@@ -260,43 +357,45 @@ def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
         entry = _entry({"mesh": wheel_mesh, "scale": 1.0 if wheel_mesh_scale is None
                         else wheel_mesh_scale, "translate": wheel_mesh_translate},
                        BODY_KEYS, "wheel_mesh", 0, dim)
-        world = _body_samples(entry, dim, dx, layers)
+        bounds = np.asarray(_placed_mesh(entry).bounds, float)
         if axle is None:  # the centre of the mesh's bounding box (z too: the body's middle)
-            axle = _placed_mesh(entry).bounds.mean(axis=0)[:dim]
-        axle = [float(a) for a in np.asarray(axle, float).reshape(-1)]
-        if len(axle) != dim:
-            raise ValueError(f"axle={axle} must be {dim} coordinates (m)")
-        samples = world - np.asarray(axle)
-        if wheel_inertia is None:
-            density = positive_float("wheel_density",
-                                     0.5 * rest_density if wheel_density is None else wheel_density,
-                                     "the wheel's solid density, kg/m^dim")
-            # The solid's cells on the dx lattice: I = ρ_w Σ dx^dim (r² + dx²/6) about the
-            # axle — each square cell's own polar moment is dx^dim·dx²/6 (exact for a box).
-            cells = fluid_from_mesh(entry["mesh"], dx, dim=dim, clearance=0.0,
-                                    scale=entry["scale"], translate=entry.get("translate"))
-            r2 = np.sum((cells[:, :2] - np.asarray(axle[:2])) ** 2, axis=1) + dx * dx / 6.0
-            wheel_inertia = density * dx**dim * float(r2.sum())
-        elif wheel_density is not None:
-            raise ValueError("give wheel_inertia or wheel_density, not both")
+            axle = bounds.mean(axis=0)[:dim]
+        axle = _axle(axle, dim)
+        corners = np.abs(bounds[:, :2] - np.asarray(axle[:2]))
+        radius = float(np.linalg.norm(corners.max(axis=0))) + 0.5 * dx
+
+        def build():
+            samples = _body_samples(entry, dim, dx, layers) - np.asarray(axle)
+            inertia = wheel_inertia
+            if inertia is None:
+                # The solid's cells on the dx lattice: I = ρ_w Σ dx^dim (r² + dx²/6) about the
+                # axle — each square cell's own polar moment is dx^dim·dx²/6 (exact for a box).
+                cells = fluid_from_mesh(entry["mesh"], dx, dim=dim, clearance=0.0,
+                                        scale=entry["scale"], translate=entry.get("translate"))
+                r2 = np.sum((cells[:, :2] - np.asarray(axle[:2])) ** 2, axis=1) + dx * dx / 6.0
+                inertia = density * dx**dim * float(r2.sum())
+            return samples, inertia
+
         geometry = {"mesh": entry["mesh"], "scale": entry["scale"],
                     "translate": entry.get("translate")}
         scenario = {"wheel_mesh": entry["mesh"], "wheel_mesh_scale": entry["scale"],
                     "wheel_mesh_translate": entry.get("translate"), "axle": axle}
-        return samples, axle, wheel_inertia, geometry, scenario
+        extent = (bounds[1, :dim] - bounds[0, :dim]) / dx + 1
+        return {"count": _box_cells(extent), "radius": radius, "axle": axle,
+                "geometry": geometry, "scenario": scenario, "build": build, "default_axle": False}
 
     given = [n for n, v in zip(MESH_ARGS, (wheel_mesh_scale, wheel_mesh_translate)) if v is not None]
     if given:
         raise ValueError(f"{', '.join(given)} go with wheel_mesh: give the mesh or leave them out")
-    paddles = 6 if paddles is None else paddles
-    if int(paddles) != paddles or paddles < 1:
-        raise ValueError(f"paddles={paddles!r} must be a whole number >= 1")
-    paddles = int(paddles)
+    lengths_default = hub_radius is None or paddle_length is None
+    paddles = positive_int("paddles", 6 if paddles is None else paddles,
+                           "the number of paddles (default 6)", MAX_PADDLES)
     hub_radius = positive_float("hub_radius", 0.1 * scale if hub_radius is None else hub_radius,
                                 "the hub radius in metres")
     paddle_length = positive_float(
         "paddle_length", 0.4 * scale if paddle_length is None else paddle_length,
         "the paddle length from the hub surface, in metres")
+    thickness_default = paddle_thickness is None
     paddle_thickness = positive_float(
         "paddle_thickness", 3 * dx if paddle_thickness is None else paddle_thickness,
         "the paddle thickness in metres (at least 2·dx)")
@@ -304,29 +403,95 @@ def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
         raise ValueError(
             f"paddle_thickness={paddle_thickness:g} m rounds to fewer than 2 sample layers "
             f"(2·dx = {2 * dx:g} m): fluid on the two faces would interact through the paddle")
-    paddle_thickness = snap(paddle_thickness)
     tip = hub_radius + paddle_length
-    if axle is None:
-        axle = default_axle(tip)
-    axle = [float(a) for a in np.asarray(axle, float).reshape(-1)]
+    for name, value in (("hub_radius", hub_radius), ("paddle_length", paddle_length),
+                        ("paddle_thickness", paddle_thickness)):
+        if not value / dx < 1e6:
+            raise ValueError(f"{name}={value:g} m is {value / dx:.3g}·dx at dx={dx:g} m: far "
+                             "too large a wheel for this tank; shorten it")
+    paddle_thickness = snap(paddle_thickness)
+    # Adjacent paddles must stand apart at their tips by at least dx (room for a row of
+    # fluid particles between them): 2·R·sin(π/N) − t ≥ dx.
+    if paddles > 1 and 2 * tip * math.sin(math.pi / paddles) - paddle_thickness < dx * (1 - 1e-6):
+        ratio = (paddle_thickness + dx) / (2 * tip)
+        most = 1 if ratio > 1 else max(1, int(math.floor(math.pi / math.asin(ratio) + 1e-9)))
+        raise ValueError(
+            f"paddles={paddles}: adjacent paddles would overlap (at the tip radius {tip:.4g} m "
+            f"they stand {2 * tip * math.sin(math.pi / paddles):.3g} m apart, less than the "
+            f"paddle thickness {paddle_thickness:.3g} m + dx={dx:g} m): at most {most} paddles "
+            f"fit with hub_radius={hub_radius:g} m, paddle_length={paddle_length:g} m and "
+            f"paddle_thickness={paddle_thickness:g} m at dx={dx:g} m"
+            + (f"; or lower dx to ≤ {floor_digits(2 * tip * math.sin(math.pi / paddles) / 4)} m "
+               "(the default thickness is 3·dx)" if thickness_default else "")
+            + (f" (hub_radius and paddle_length default to 0.1 and 0.4 × width={scale:g} m)"
+               if sized_by_width and lengths_default else ""))
+    defaulted = axle is None
+    axle = _axle(default_axle(tip) if defaulted else axle, dim)
     if dim == 3:
-        wheel_width = tank_hi[2] - 4 * dx if wheel_width is None else wheel_width
+        if wheel_width is None:
+            wheel_width = tank_hi[2] - 4 * dx
+            if wheel_width < 0.5 * dx:
+                raise ValueError(
+                    f"the default wheel_width (depth − 4·dx = {wheel_width:.3g} m) leaves no wheel "
+                    f"at dx={dx:g} m in a channel {tank_hi[2]:g} m deep: lower dx to ≤ "
+                    f"{floor_digits(tank_hi[2] / 5)} m, or give wheel_width")
         wheel_width = snap(positive_float("wheel_width", wheel_width,
                                           "the wheel's extent along the axle, in metres"))
+        if not wheel_width / dx < 1e6:
+            raise ValueError(f"wheel_width={wheel_width:g} m is far wider than the channel")
     if wheel_inertia is None:
-        density = 0.5 * rest_density if wheel_density is None else wheel_density
-        density = positive_float("wheel_density", density, "the wheel's solid density, kg/m^dim")
         wheel_inertia = paddle_wheel_inertia(dim, density, paddles, hub_radius, paddle_length,
                                              paddle_thickness, wheel_width)
-    elif wheel_density is not None:
-        raise ValueError("give wheel_inertia or wheel_density, not both")
-    samples = paddle_wheel_samples(dim, dx, paddles, hub_radius, paddle_length,
-                                   paddle_thickness, wheel_width, phase=-0.5 * math.pi)
+    n_r, n_t = max(1, round(paddle_length / dx)), max(1, round(paddle_thickness / dx))
+    radial = hub_radius + (n_r - 0.5) * paddle_length / n_r
+    radius = max(math.hypot(radial, 0.5 * (n_t - 1) * dx), hub_radius) + 0.5 * dx
+    count = (int(math.pi * (hub_radius / dx + 1) ** 2) + paddles * n_r * n_t) * (
+        max(1, round(wheel_width / dx)) if dim == 3 else 1)
+
+    def build():
+        return paddle_wheel_samples(dim, dx, paddles, hub_radius, paddle_length,
+                                    paddle_thickness, wheel_width, phase=-0.5 * math.pi), \
+            wheel_inertia
+
     geometry = {"paddles": paddles, "hub_radius": hub_radius, "paddle_length": paddle_length,
                 "paddle_thickness": paddle_thickness, "tip_radius": tip, "width": wheel_width}
     scenario = {"paddles": paddles, "hub_radius": hub_radius, "paddle_length": paddle_length,
                 "paddle_thickness": paddle_thickness, "axle": axle, "wheel_width": wheel_width}
-    return samples, axle, wheel_inertia, geometry, scenario
+    return {"count": count, "radius": radius, "axle": axle, "geometry": geometry,
+            "scenario": scenario, "build": build, "default_axle": defaulted}
+
+
+def _axle(axle, dim) -> list:
+    try:
+        c = np.asarray(axle, float).reshape(-1)
+    except (TypeError, ValueError):
+        c = np.full(1, np.nan)
+    if c.shape != (dim,) or not np.all(np.isfinite(c)):
+        raise ValueError(f"axle={axle!r} must be {dim} finite coordinates (m)")
+    return [float(a) for a in c]
+
+
+def _check_wheel_fits(wheel, tank_hi, dx):
+    """The wheel's swept circle must lie inside the tank: checked before sampling, naming
+    the paddles when the axle was placed by default (``make_case`` checks it exactly)."""
+    c, hi = np.asarray(wheel["axle"][:2]), np.asarray(tank_hi[:2], float)
+    if not wheel["default_axle"] and (np.any(c <= 0) or np.any(c >= hi)):
+        raise ValueError(f"axle {wheel['axle']} lies outside the tank [0, {list(tank_hi)}] m: "
+                         "move it inside")
+    room = float(min(np.min(c), np.min(hi - c)))
+    radius = wheel["radius"]
+    if radius > room + 1e-6 * dx:
+        if wheel["default_axle"]:
+            g = wheel["geometry"]
+            raise ValueError(
+                f"the paddle wheel (hub_radius={g['hub_radius']:g} m + paddle_length="
+                f"{g['paddle_length']:g} m: it sweeps a circle of radius {radius:.4g} m) does "
+                f"not fit the tank {hi.tolist()} m with its default axle {wheel['axle']}: "
+                "shorten the paddles or the hub, or enlarge the tank")
+        raise ValueError(
+            f"the wheel sweeps a circle of radius {radius:.4g} m about the axle {wheel['axle']}, "
+            f"but the nearest wall face is {room:.4g} m away: shorten the paddles (or the body), "
+            "or move the axle")
 
 
 def _check_wheel_clear_of_bodies(samples, axle, solid_bodies, dx):
@@ -340,14 +505,144 @@ def _check_wheel_clear_of_bodies(samples, axle, solid_bodies, dx):
                          f"about its axle {list(axle)}: move the obstacle or the axle")
 
 
+# --------------------------------------------------------------------------- size guard
+#: Peak memory of building and running a case (kdtree backend, CPU), measured with
+#: ``resource.getrusage`` for the dam break (2D dx 0.02/0.01/0.005: 7.3k/24.5k/89k particles,
+#: 524/614/956 MiB; 3D dx 0.1/0.06: 17k/48.5k particles, 553/758 MiB) and fitted, rounded
+#: up: a fixed part (Python, JAX, compiled programs) plus bytes per particle.
+MEMORY_BASE = 500 * 2**20
+BYTES_PER_FLUID = {2: 6_000, 3: 18_000}
+BYTES_PER_SOLID = {2: 1_000, 3: 3_500}
+_ESTIMATING = contextvars.ContextVar("jaxsph_estimating", default=False)
+
+
+class _Estimated(Exception):
+    """Carries ``estimate``'s result out of a builder before it samples anything."""
+
+    def __init__(self, result):
+        super().__init__("estimate")
+        self.result = result
+
+
+def available_memory() -> int:
+    """Bytes of memory available on this machine: /proc/meminfo's MemAvailable, else
+    ``os.sysconf`` (available pages × page size)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return 2**63 - 1
+
+
+def _box_cells(extent) -> int:
+    """Lattice cells of a box ``extent`` (cells per axis, floats), as a Python int."""
+    return int(np.prod([max(int(round(float(e))), 0) for e in extent], dtype=object))
+
+
+def _shell_cells(cells, layers) -> int:
+    """Samples in the outer ``layers`` of a box of ``cells`` per axis (a body's samples)."""
+    inner = [max(c - 2 * layers, 0) for c in cells]
+    return _box_cells(cells) - _box_cells(inner)
+
+
+def _solid_count(bodies, dim, dx, layers) -> int:
+    n = 0
+    for body in bodies:
+        if "mesh" in body:
+            b = np.asarray(_placed_mesh(body).bounds, float)[:, :dim]
+        else:
+            b = np.asarray([body["lower"], body["upper"]], float)
+        n += _shell_cells(list((b[1] - b[0]) / dx + ("mesh" in body)), body.get("layers", layers))
+    return n
+
+
+def _fluid_count(entries, dim, dx) -> int:
+    n = 0
+    for e in entries:
+        if "mesh" in e:
+            b = np.asarray(_placed_mesh(e).bounds, float)[:, :dim]
+            n += _box_cells((b[1] - b[0]) / dx + 1)
+        else:
+            n += _box_cells((np.asarray(e["upper"]) - np.asarray(e["lower"])) / dx)
+    return n
+
+
+def _size_guard(dim, dx, numerics: Numerics, *, force, tank_hi, layers, fluid=(), bodies=(),
+                wheel=None, n_fluid=None):
+    """Estimate particles and peak memory before sampling anything; refuse (ValueError)
+    beyond the memory available unless ``force``. Under ``estimate`` it returns the
+    estimate to it instead of building."""
+    tank = [int(round(t / dx)) for t in tank_hi]
+    n_fluid = _fluid_count(fluid, dim, dx) if n_fluid is None else int(n_fluid)
+    n_boundary = _box_cells([t + 2 * layers for t in tank]) - _box_cells(tank)
+    n_boundary += _solid_count(bodies, dim, dx, layers)
+    n_wheel = 0 if wheel is None else int(wheel["count"])
+    # Neighbour lists grow as ((H + skin)/dx)^dim and with the headroom factor; a probe
+    # Config checks H, skin and the headroom (bounded multiples of dx) first.
+    probe = Config(dim=dim, dx=dx, dt=1.0, support_radius=numerics.support_radius,
+                   kernel=numerics.kernel, skin=numerics.skin,
+                   capacity_multiplier=numerics.capacity_multiplier)
+    scale = max(1.0, ((probe.support_radius + probe.skin) / dx / 2.5) ** dim
+                * probe.capacity_multiplier / 1.25)
+    need = MEMORY_BASE + scale * (BYTES_PER_FLUID[dim] * n_fluid
+                                  + BYTES_PER_SOLID[dim] * (n_boundary + 2 * n_wheel))
+    have = available_memory()
+    result = {"n_fluid": n_fluid, "n_boundary": n_boundary, "n_wheel": n_wheel,
+              "n_total": n_fluid + n_boundary + n_wheel, "bytes": int(need),
+              "available_bytes": int(have), "dim": dim, "dx": dx}
+    if _ESTIMATING.get():
+        raise _Estimated(result)
+    if need > have and not force:
+        raise ValueError(
+            f"{result['n_total']:,} particles ({n_fluid:,} fluid, {n_boundary:,} boundary, "
+            f"{n_wheel:,} wheel) at dx={dx:g} m: ~{need / 2**30:.1f} GiB needed, "
+            f"{have / 2**30:.1f} GiB available on this machine: raise --dx or pass --force "
+            "(force=True in Python)")
+    return result
+
+
+def estimate(name: str, **kwargs) -> dict:
+    """Particle counts and peak memory of building and running builder ``name`` with these
+    arguments, without building it: n_fluid, n_boundary, n_wheel, n_total, bytes (the peak
+    estimate: ``MEMORY_BASE`` plus ``BYTES_PER_FLUID``/``BYTES_PER_SOLID`` per particle),
+    available_bytes. The arguments are checked as the builder checks them. Meshes count as
+    the cells of their bounding boxes (an upper bound)."""
+    if name not in BUILDERS:
+        raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
+    kwargs.pop("force", None)
+    token = _ESTIMATING.set(True)
+    try:
+        BUILDERS[name](**kwargs)
+    except _Estimated as e:
+        return e.result
+    finally:
+        _ESTIMATING.reset(token)
+    raise AssertionError("the builder returned without reaching its size guard")  # pragma: no cover
+
+
 # --------------------------------------------------------------------------- assembly
 def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, physical: dict,
               scenario: dict, geometry: dict, bodies=(), wheel: dict | None = None,
-              wheel_motion: str = "free") -> Case:
+              wheel_motion: str = "free", gravity_speed: bool = True) -> Case:
     """A fluid set in a closed layered tank [0, tank_hi] with static bodies and an optional
     wheel (``make_case`` arguments wheel_samples, axle, …): shared by all builders."""
+    if wheel is not None:
+        # The wheel's tip speed |ω|·R enters the CFL speed (and so the default dt).
+        swept = float(np.max(np.linalg.norm(np.asarray(wheel["wheel_samples"])[:, :2], axis=1)))
+        v_ref = max(v_ref, abs(wheel["wheel_omega"]) * (swept + 0.5 * dx))
+    if not v_ref > 0:
+        raise ValueError(f"gravity={physical['gravity']!r} gives no flow speed to expect (the "
+                         "default speed scale is √(g·height)): give v_ref (m/s), the largest "
+                         "speed expected, for the CFL check and the default dt")
     config, k = numerics.resolve(dim, dx, v_ref, rest_density=physical["rest_density"],
-                                 wheel_motion=wheel_motion)
+                                 wheel_motion=wheel_motion,
+                                 viscosity=float(physical["viscosity"]))
     dtype = numerics.state_dtype
     params = Params.create(dim, stiffness=k, dtype=dtype, **physical)
     lower = [0.0] * dim
@@ -368,7 +663,8 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
              depth: float | None = None, tank_length: float | None = None,
              tank_height: float | None = None, layers: int = 3, obstacles=(),
              viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
-             numerics: Numerics | None = None, **settings) -> Case:
+             numerics: Numerics | None = None, force: bool = False,
+             **settings) -> Case:
     """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
 
     Coordinates: the back wall's inner face is x = 0, the floor y = 0; in 3D the column spans
@@ -397,14 +693,24 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
             default dx/2), capacity_multiplier, neighbour_backend ('auto', 'kdtree',
             'jax-md'), v_ref (m/s), check_dt (default True), dtype (state dtype, default
             JAX's default float; float64 needs x64 enabled).
+        force: build even when the estimated peak memory (``estimate``) exceeds the memory
+            available on this machine (otherwise a ValueError says so before sampling).
+
+    Every argument is checked first (a ValueError naming it); at least ``MIN_CELLS`` = 4
+    particles must fit across the column and the tank along every axis. With ``gravity=0``
+    give ``v_ref`` (the default speed scale is √(g·height)).
     """
     numerics = Numerics.collect(numerics, settings, caller="dambreak()")
     g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
     dx, width, height, depth, tank_length, tank_height = (
         g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
     col_hi, tank_hi = g["col_hi"], g["tank_hi"]
+    _, g_abs = _physics(dim, viscosity, rest_density, gravity)
+    layers = _layers(layers)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
-    v_ref = numerics.speed(2.0 * math.sqrt(_magnitude(gravity) * height))
+    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
+                fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
+    v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
     scenario = {"name": "dambreak", "dim": dim, "dx": dx, "width": width, "height": height,
                 "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
                 "layers": layers, **({"obstacles": bodies} if bodies else {})}
@@ -417,7 +723,8 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
 def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
                      fill: float = 1.0, layers: int = 3, obstacles=(), viscosity: float = 1e-6,
                      rest_density: float = 1000.0, gravity=9.81,
-                     numerics: Numerics | None = None, **settings) -> Case:
+                     numerics: Numerics | None = None, force: bool = False,
+             **settings) -> Case:
     """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
 
     The analytic pressure is p = ρ0·g·(fill − y). The lid sits at 1.5·fill, above the water,
@@ -428,12 +735,18 @@ def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
     numerics = Numerics.collect(numerics, settings, caller="hydrostatic_tank()")
     _check_dim(dim)
     dx = positive_float("dx", dx, "the particle spacing in metres")
+    width = positive_float("width", width, "the water's (and the tank's) width in metres")
+    fill = positive_float("fill", fill, "the water height in metres")
+    _, g_abs = _physics(dim, viscosity, rest_density, gravity)
+    layers = _layers(layers)
     snap = _snapper(dx)
-    w, f = snap(width), snap(fill)
+    w, f = _cells("width", width, dx) * dx, _cells("fill", fill, dx) * dx
     col_hi = [w, f] + ([w] if dim == 3 else [])
     tank_hi = [w, snap(1.5 * fill)] + ([w] if dim == 3 else [])
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
-    v_ref = numerics.speed(math.sqrt(2.0 * _magnitude(gravity) * fill))
+    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
+                fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
+    v_ref = numerics.speed(math.sqrt(2.0 * g_abs * fill))
     scenario = {"name": "hydrostatic_tank", "dim": dim, "dx": dx, "width": width,
                 "fill": fill, "layers": layers, **({"obstacles": bodies} if bodies else {})}
     return _assemble(
@@ -454,7 +767,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
                wheel_friction: float = 0.0, wheel_load: float = 0.0, wheel_motion: str = "free",
                wheel_omega: float = 0.0, wheel_angle: float = 0.0, viscosity: float = 1e-6,
                rest_density: float = 1000.0, gravity=9.81, numerics: Numerics | None = None,
-               **settings) -> Case:
+               force: bool = False, **settings) -> Case:
     """Waterwheel: a dam-break column (a × 2a) at the back wall surges into a wheel.
 
     The closed channel and the column are those of ``dambreak`` (same arguments and
@@ -483,7 +796,8 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
             lower paddles, so the wheel turns counter-clockwise, ω > 0).
         wheel_motion: 'free', or 'prescribed' to hold ω at ``wheel_omega`` (0: fixed wheel).
         wheel_omega, wheel_angle: initial ω (rad/s) and θ (rad).
-        Everything else (obstacles, physics, numerics) as in ``dambreak``.
+        Everything else (obstacles, physics, numerics, force) as in ``dambreak``. Adjacent
+        paddles must stand at least dx apart at their tips (2·R·sin(π/N) − thickness ≥ dx).
     """
     numerics = Numerics.collect(numerics, settings, caller="waterwheel()")
     if dim == 2 and wheel_width is not None:
@@ -492,30 +806,38 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
     dx, width, height, depth, tank_length, tank_height = (
         g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
     col_hi, tank_hi = g["col_hi"], g["tank_hi"]
+    rest_density, g_abs = _physics(dim, viscosity, rest_density, gravity)
+    layers = _layers(layers)
+    wheel_omega = _finite("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
+    wheel_angle = _finite("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
 
     def default_axle(tip):
         return [2.0 * width, tip + 0.1 * width] + ([0.5 * tank_hi[2]] if dim == 3 else [])
 
-    samples, axle, inertia, wheel_geometry, wheel_args = _wheel(
+    wheel = _wheel(
         dim, dx, g["snap"], tank_hi, scale=width, default_axle=default_axle, layers=layers,
         rest_density=rest_density, paddles=paddles, hub_radius=hub_radius,
         paddle_length=paddle_length, paddle_thickness=paddle_thickness, axle=axle,
         wheel_width=wheel_width, wheel_mesh=wheel_mesh, wheel_mesh_scale=wheel_mesh_scale,
         wheel_mesh_translate=wheel_mesh_translate, wheel_density=wheel_density,
-        wheel_inertia=wheel_inertia)
-    v_ref = numerics.speed(2.0 * math.sqrt(_magnitude(gravity) * height))
+        wheel_inertia=wheel_inertia, sized_by_width=True)
+    _check_wheel_fits(wheel, tank_hi, dx)
+    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
+                fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, wheel=wheel)
+    samples, inertia = wheel["build"]()
+    v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
     scenario = {"name": "waterwheel", "dim": dim, "dx": dx, "width": width, "height": height,
                 "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
-                "layers": layers, **wheel_args, "wheel_omega": float(wheel_omega),
-                "wheel_angle": float(wheel_angle), **({"obstacles": bodies} if bodies else {})}
+                "layers": layers, **wheel["scenario"], "wheel_omega": wheel_omega,
+                "wheel_angle": wheel_angle, **({"obstacles": bodies} if bodies else {})}
     return _assemble(
         dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
         dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity,
              wheel_inertia=inertia, wheel_friction=wheel_friction, wheel_load=wheel_load),
         scenario, {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers,
-                   "wheel": wheel_geometry}, bodies,
-        wheel=dict(wheel_samples=samples, axle=axle, wheel_angle=wheel_angle,
+                   "wheel": wheel["geometry"]}, bodies,
+        wheel=dict(wheel_samples=samples, axle=wheel["axle"], wheel_angle=wheel_angle,
                    wheel_omega=wheel_omega), wheel_motion=wheel_motion)
 
 
@@ -529,7 +851,7 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
            wheel_friction: float = 0.0, wheel_load: float = 0.0, wheel_motion: str = "free",
            wheel_omega: float = 0.0, wheel_angle: float = 0.0, viscosity: float = 1e-6,
            rest_density: float = 1000.0, gravity=9.81, numerics: Numerics | None = None,
-           **settings) -> Case:
+           force: bool = False, **settings) -> Case:
     """Your own scene: fluid boxes and meshes, static bodies and an optional wheel in a
     closed tank [0, tank_length] × [0, tank_height] (× [0, depth] in 3D), lengths in m.
 
@@ -548,7 +870,7 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
             ``waterwheel``.
         viscosity, rest_density, gravity, numerics: as in ``dambreak``; the expected flow
             speed (``v_ref``) defaults to the dam-break front speed 2√(g·h) of the highest
-            fluid particle, h its height above the floor.
+            fluid particle, h its height above the floor. force: as in ``dambreak``.
     """
     numerics = Numerics.collect(numerics, settings, caller="custom()")
     _check_dim(dim)
@@ -561,46 +883,39 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
     if (dim == 3) != (depth is not None):
         raise ValueError("depth (m) is the tank's extent along z: give it for dim=3, and only "
                          "then")
-    if not rest_density > 0:
-        raise ValueError(f"rest_density={rest_density!r} must be > 0 (e.g. 1000 kg/m^dim)")
+    rest_density, g_abs = _physics(dim, viscosity, rest_density, gravity)
+    layers = _layers(layers)
+    wheel_omega = _finite("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
+    wheel_angle = _finite("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
     snap = _snapper(dx)
     sizes = [("tank_length", tank_length), ("tank_height", tank_height)] + (
         [("depth", depth)] if dim == 3 else [])
-    tank_hi = [snap(positive_float(n, v, "the tank's inner size in metres")) for n, v in sizes]
+    tank_hi = [_cells(n, positive_float(n, v, "the tank's inner size in metres"), dx) * dx
+               for n, v in sizes]
     entries = _entries(fluid, FLUID_KEYS, "fluid", dim)
     if not entries:
         raise ValueError("a custom scene needs fluid: at least one box (lower, upper) or mesh")
-    fluid_x = _fluid(entries, dim, dx)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
-    h = float(np.max(fluid_x[:, 1])) + 0.5 * dx
-    estimate = 2.0 * math.sqrt(_magnitude(gravity) * max(h, 0.0))
-    if numerics.v_ref is None and not estimate > 0:
-        raise ValueError("no gravity, so no flow speed to expect: give v_ref (m/s)")
-    v_ref = numerics.speed(estimate)
     scenario = {"name": "custom", "dim": dim, "dx": dx, "tank_length": tank_length,
                 "tank_height": tank_height, "depth": depth, "layers": layers, "fluid": entries,
                 **({"obstacles": bodies} if bodies else {})}
     geometry = {"layers": layers}
     physical = dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity,
                     wheel_friction=wheel_friction, wheel_load=wheel_load)
-    wheel = None
+    spec = None
     if axle is not None or wheel_mesh is not None:
         def default_axle(tip):
             raise ValueError("the paddle wheel of a custom scene needs its axle: axle = [x, y] "
                              "(3D: [x, y, z]), m")
 
-        samples, axle, inertia, wheel_geometry, wheel_args = _wheel(
+        spec = _wheel(
             dim, dx, snap, tank_hi, scale=1.0, default_axle=default_axle, layers=layers,
             rest_density=rest_density, paddles=paddles, hub_radius=hub_radius,
             paddle_length=paddle_length, paddle_thickness=paddle_thickness, axle=axle,
             wheel_width=wheel_width, wheel_mesh=wheel_mesh, wheel_mesh_scale=wheel_mesh_scale,
             wheel_mesh_translate=wheel_mesh_translate, wheel_density=wheel_density,
             wheel_inertia=wheel_inertia)
-        physical["wheel_inertia"] = inertia
-        scenario.update(wheel_args, wheel_omega=float(wheel_omega), wheel_angle=float(wheel_angle))
-        geometry["wheel"] = wheel_geometry
-        wheel = dict(wheel_samples=samples, axle=axle, wheel_angle=wheel_angle,
-                     wheel_omega=wheel_omega)
+        _check_wheel_fits(spec, tank_hi, dx)
     else:
         stray = [n for n, v in (("paddles", paddles), ("hub_radius", hub_radius),
                                 ("paddle_length", paddle_length),
@@ -615,6 +930,18 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
                              "its axle (built-in paddle wheel) or wheel_mesh")
         if wheel_inertia is not None:  # e.g. a stored run's params: harmless without a wheel
             physical["wheel_inertia"] = wheel_inertia
+    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers, fluid=entries,
+                bodies=bodies, wheel=spec)
+    fluid_x = _fluid(entries, dim, dx)
+    h = float(np.max(fluid_x[:, 1])) + 0.5 * dx
+    v_ref = numerics.speed(2.0 * math.sqrt(g_abs * max(h, 0.0)))
+    wheel = None
+    if spec is not None:
+        samples, physical["wheel_inertia"] = spec["build"]()
+        scenario.update(spec["scenario"], wheel_omega=wheel_omega, wheel_angle=wheel_angle)
+        geometry["wheel"] = spec["geometry"]
+        wheel = dict(wheel_samples=samples, axle=spec["axle"], wheel_angle=wheel_angle,
+                     wheel_omega=wheel_omega)
     return _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics, physical, scenario,
                      geometry, bodies, wheel=wheel, wheel_motion=wheel_motion)
 
@@ -629,7 +956,8 @@ def builder_arguments(name: str) -> dict:
     if name not in BUILDERS:
         raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
     own = {p.name: p.default for p in inspect.signature(BUILDERS[name]).parameters.values()
-           if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and p.name != "numerics"}
+           if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)
+           and p.name not in ("numerics", "force")}
     defaults = Numerics()
     return {**own, **{n: getattr(defaults, n) for n in Numerics.names()}}
 

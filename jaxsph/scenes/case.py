@@ -8,8 +8,9 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.config import Config, check_time_step
+from ..core.config import Config, check_representable, check_time_step
 from .geometry import akinci_volumes, min_distance, rigid_body
+from .numerics import float_dtype
 from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
 from ..core.rigid import RigidBody, WheelState, moving_positions, rotate
 from ..core.state import BoundaryState, FluidState, Params, State, validate_params
@@ -69,17 +70,36 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
         wheel_angle, wheel_omega: initial θ (rad) and ω (rad/s) of the wheel; with
             ``config.wheel_motion='prescribed'`` ω stays at ``wheel_omega``.
     """
+    if not isinstance(config, Config):
+        raise TypeError(f"config must be a jaxsph Config, got {type(config).__name__}")
+    if not isinstance(params, Params):
+        raise TypeError(f"params must be a jaxsph Params, got {type(params).__name__}")
     config = dataclasses.replace(config,
                                  neighbour_backend=resolve_backend(config.neighbour_backend))
     dim, dx = config.dim, config.dx
-    fluid_x = np.asarray(fluid_x, float)
-    boundary_x = np.asarray(boundary_x, float)
-    if fluid_x.ndim != 2 or fluid_x.shape[1] != dim or fluid_x.shape[0] == 0:
-        raise ValueError(f"fluid positions must have shape (N>0, {dim}), got {fluid_x.shape}")
-    if boundary_x.ndim != 2 or boundary_x.shape[1] != dim:
-        raise ValueError(f"boundary positions must have shape (M, {dim}), got {boundary_x.shape}")
-    validate_params(params, dim)
-    lo, hi = np.asarray(tank_lower, float), np.asarray(tank_upper, float)
+    fluid_x = _points("fluid positions", fluid_x, dim, allow_empty=False)
+    boundary_x = _points("boundary positions", boundary_x, dim)
+    dtype = jnp.result_type(float) if dtype is None else float_dtype(dtype)
+    dtype = jnp.zeros((), dtype).dtype  # what JAX gives: float32 unless x64 is enabled
+    validate_params(params, config)
+    check_representable(config, dim, dtype, stiffness=float(params.stiffness),
+                        rest_density=float(params.rest_density),
+                        viscosity=float(params.viscosity),
+                        gravity=float(np.linalg.norm(np.asarray(params.gravity))))
+    try:
+        v_ref = float(v_ref)
+    except (TypeError, ValueError):
+        v_ref = float("nan")
+    if not (np.isfinite(v_ref) and v_ref >= 0):
+        raise ValueError(f"v_ref={v_ref!r} must be a finite speed >= 0 (m/s): the largest flow "
+                         "speed expected, for the CFL check")
+    wheel_angle = _finite_number("wheel_angle", wheel_angle, "rad")
+    wheel_omega = _finite_number("wheel_omega", wheel_omega, "rad/s")
+    lo = _points("tank_lower", np.reshape(np.asarray(tank_lower, float), (1, -1)), dim)[0]
+    hi = _points("tank_upper", np.reshape(np.asarray(tank_upper, float), (1, -1)), dim)[0]
+    if np.any(hi <= lo):
+        raise ValueError(f"tank_upper={hi.tolist()} must exceed tank_lower={lo.tolist()} on every "
+                         "axis (m)")
     tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
     outside = np.any((fluid_x < lo - tol) | (fluid_x > hi + tol), axis=1)
     if outside.any():
@@ -102,15 +122,16 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     if wheel_samples is not None:
         wheel_x, wheel_info = _check_wheel(wheel_samples, axle, wheel_angle, fluid_x, lo, hi, dx,
                                            dim)
-        if config.wheel_motion == "prescribed":
-            v_ref = max(v_ref, abs(float(wheel_omega)) * wheel_info["swept_radius"])
     elif config.wheel_motion != "free" or axle is not None:
         raise ValueError("wheel settings given without wheel_samples: pass the wheel's body-frame "
                          "samples, or leave axle/wheel_motion out")
+    if wheel_x is not None:
+        # The wheel's tip speed enters the CFL speed, free or prescribed.
+        v_ref = max(v_ref, abs(wheel_omega) * wheel_info["swept_radius"])
     if check_dt:
-        check_time_step(config, float(params.stiffness), float(params.rest_density), v_ref)
+        check_time_step(config, float(params.stiffness), float(params.rest_density), v_ref,
+                        viscosity=float(params.viscosity))
 
-    dtype = jnp.result_type(float) if dtype is None else dtype
     h = config.support_radius
     volume = akinci_volumes(boundary_x, config.kernel, h, dim)
     rho0 = float(params.rest_density)
@@ -151,11 +172,36 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
                 neighbour_system=nsys, neighbours=nbrs, scenario=scenario or {})
 
 
+def _points(what, x, dim, allow_empty=True) -> np.ndarray:
+    """``x`` as a finite (N, dim) float array, else ValueError naming ``what``."""
+    try:
+        x = np.asarray(x, float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what} must be an (N, {dim}) array of numbers (m): {e}") from None
+    if x.ndim != 2 or x.shape[1] != dim or (x.shape[0] == 0 and not allow_empty):
+        raise ValueError(f"{what} must have shape ({'N' if allow_empty else 'N>0'}, {dim}), got "
+                         f"{x.shape}")
+    bad = ~np.all(np.isfinite(x), axis=1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"{what}: {int(bad.sum())} are not finite (first: #{k} = "
+                         f"{x[k].tolist()}): every coordinate must be a finite number (m)")
+    return x
+
+
+def _finite_number(name, value, unit) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not np.isfinite(v):
+        raise ValueError(f"{name}={value!r} must be a finite number ({unit})")
+    return v
+
+
 def _check_wheel(samples, axle, angle, fluid_x, lo, hi, dx, dim):
     """Validate a rigid wheel against the tank and the fluid; world positions + a summary."""
-    samples = np.asarray(samples, float)
-    if samples.ndim != 2 or samples.shape[1] != dim or samples.shape[0] == 0:
-        raise ValueError(f"wheel samples must have shape (M>0, {dim}), got {samples.shape}")
+    samples = _points("wheel samples", samples, dim, allow_empty=False)
     if axle is None:
         raise ValueError("a wheel needs its axle position (axle=[x, y] or [x, y, z], m)")
     c = np.asarray(axle, float).reshape(-1)

@@ -19,6 +19,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..filesafety import open_h5
 from ..core.config import positive_float
 
 POINT_FORMATS = (".h5", ".hdf5", ".h5md", ".ply", ".xyz", ".extxyz", ".npy", ".npz")
@@ -90,7 +91,8 @@ def _frame_index(frame, n, path):
 
 
 def _read_h5md(path, frame, particles, species):
-    with h5py.File(path, "r", libver="latest", swmr=True) as f:
+    # never hangs on a truncated file (a plain SWMR open retries for hours)
+    with open_h5(path) as f:
         group = f.get(f"particles/{particles}")
         if group is None or "position" not in group:
             have = sorted(f["particles"]) if "particles" in f else []

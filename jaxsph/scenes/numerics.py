@@ -16,7 +16,13 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from ..core.config import CFL_FACTOR, Config, max_stable_dt, stiffness_for_gain
+import math
+
+import numpy as np
+
+from ..core.config import (CFL_FACTOR, MAX_CAPACITY_MULTIPLIER, MAX_CHUNK_LENGTH, MAX_ITERATIONS,
+                           Config, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
+                           viscous_dt)
 from ..core.solvers import BasicSESPH, get_solver
 
 #: Pressure gain (see ``config.pressure_gain``) used to pick a default stiffness for the
@@ -93,6 +99,48 @@ class Numerics:
         "float64 needs x64 enabled, which the command line does for you)", "str",
         choices=tuple(DTYPES))
 
+    def __post_init__(self):
+        """Each given value checked (a ValueError naming it); None stays "choose for me"."""
+        for name, what in (("dt", "the time step in seconds"),
+                           ("stiffness", "the state-equation stiffness in Pa, e.g. 1e6"),
+                           ("tolerance", "a fraction of the rest density, e.g. 1e-3"),
+                           ("support_radius", "the kernel support H in metres, e.g. 2·dx"),
+                           ("v_ref", "the largest flow speed expected, m/s")):
+            value = getattr(self, name)
+            if value is not None:
+                positive_float(name, value, what)
+        positive_int("iterations", self.iterations, "pressure iterations per step (e.g. 10)",
+                     MAX_ITERATIONS)
+        positive_int("chunk_length", self.chunk_length, "steps per jitted chunk (default 50)",
+                     MAX_CHUNK_LENGTH)
+        if self.skin is not None:
+            try:
+                skin = float(self.skin)
+            except (TypeError, ValueError):
+                skin = math.nan
+            if not (math.isfinite(skin) and skin >= 0):
+                raise ValueError(f"skin={self.skin!r} must be a distance >= 0 (m), default dx/2")
+        try:
+            cap = float(self.capacity_multiplier)
+        except (TypeError, ValueError):
+            cap = math.nan
+        if not 1.0 <= cap <= MAX_CAPACITY_MULTIPLIER:
+            raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be a number "
+                             f"from 1 to {MAX_CAPACITY_MULTIPLIER:g} (default 1.25)")
+        for name in ("kernel", "solver", "boundary_pressure", "neighbour_backend"):
+            value = getattr(self, name)
+            if isinstance(value, str) or (name in ("kernel", "solver")
+                                          and not isinstance(value, (list, dict, tuple, set))
+                                          and value is not None and hasattr(value, "name")):
+                continue
+            raise ValueError(f"{name}={value!r} must be a name (a string)"
+                             + ("" if name in ("boundary_pressure", "neighbour_backend")
+                                else f" or a {name.capitalize()} instance"))
+        if not isinstance(self.check_dt, (bool, np.bool_)):
+            raise ValueError(f"check_dt={self.check_dt!r} must be True or False")
+        if self.dtype is not None:
+            self.state_dtype  # noqa: B018 -- raises for a bad name or a non-float dtype
+
     @classmethod
     def names(cls) -> tuple:
         """The field names, i.e. the builder keyword arguments this class collects."""
@@ -132,26 +180,31 @@ class Numerics:
     @property
     def state_dtype(self):
         """The JAX dtype for the state (None: JAX's default float)."""
-        if self.dtype is None or not isinstance(self.dtype, str):
-            return self.dtype
-        if self.dtype not in DTYPES:
-            raise ValueError(f"dtype={self.dtype!r}: choose one of {list(DTYPES)}")
-        return DTYPES[self.dtype]
+        if self.dtype is None:
+            return None
+        if isinstance(self.dtype, str):
+            if self.dtype not in DTYPES:
+                raise ValueError(f"dtype={self.dtype!r}: choose one of {list(DTYPES)}")
+            return DTYPES[self.dtype]
+        return float_dtype(self.dtype)
 
     def speed(self, estimate: float) -> float:
         """The expected peak flow speed, m/s: ``v_ref`` if given, else the scene's ``estimate``."""
         return float(estimate) if self.v_ref is None else float(self.v_ref)
 
     def resolve(self, dim: int, dx: float, v_ref: float, rest_density: float,
-                wheel_motion: str = "free") -> tuple[Config, float]:
+                wheel_motion: str = "free", viscosity: float = 0.0) -> tuple[Config, float]:
         """A consistent ``(Config, stiffness)`` for spacing ``dx`` (m) and expected speed
         ``v_ref`` (m/s): whatever was left as None is filled in.
 
         Stiffness (Pa): basic solver ρ0·(10·v_ref)² (sound speed 10× the flow); iterative
         SESPH the k whose pressure gain (``config.pressure_gain``) is 0.5 at this dt (the
         CFL dt when dt is None). dt (s): the largest allowed by the CFL limit at v_ref and
-        the sound-speed limit of that stiffness (``config.max_stable_dt``).
+        the sound-speed limit of that stiffness and the viscous limit of ``viscosity``
+        (m²/s; ``config.max_stable_dt``). The iterative solver's stiffness is matched to
+        the smaller of the CFL and viscous dt.
         """
+        v_ref = positive_float("v_ref", v_ref, "the largest flow speed expected, m/s")
         solver = self.solver
         if isinstance(solver, str):
             solver = solver.lower()
@@ -166,15 +219,31 @@ class Numerics:
                     capacity_multiplier=self.capacity_multiplier, wheel_motion=wheel_motion,
                     neighbour_backend=self.neighbour_backend)
         cfl_dt = CFL_FACTOR * dx / v_ref
+        visc_dt = viscous_dt(Config(dt=cfl_dt, **base), viscosity)
+        # Both limits of the flow (not of the stiffness still to choose): the stiffness is
+        # matched to it, so a viscous dt does not leave the pressure too weak.
+        flow_dt = min(cfl_dt, visc_dt)
         stiffness, dt = self.stiffness, self.dt
         if stiffness is None:
             if isinstance(solver_obj, BasicSESPH):
                 stiffness = rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2
             else:
                 # `or`: a dt of 0 is reported by the Config below, not here
-                probe = Config(dt=dt or cfl_dt, **base)
+                probe = Config(dt=dt or flow_dt, **base)
                 stiffness = stiffness_for_gain(probe, rest_density, DEFAULT_GAIN)
         if dt is None:
-            probe = Config(dt=cfl_dt, **base)
-            dt = max_stable_dt(probe, float(stiffness), rest_density, v_ref)
+            probe = Config(dt=flow_dt, **base)
+            dt = max_stable_dt(probe, float(stiffness), rest_density, v_ref, viscosity)
         return Config(dt=dt, **base), float(stiffness)
+
+
+def float_dtype(dtype):
+    """``dtype`` as a NumPy float dtype (float32, float64 …), else ValueError naming it."""
+    try:
+        d = np.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"dtype={dtype!r} is not a dtype: use float32 or float64") from None
+    if not np.issubdtype(d, np.floating):
+        raise ValueError(f"dtype={d.name} must be a floating-point dtype (float32 or float64): "
+                         "positions and velocities would be truncated")
+    return jnp.dtype(d)

@@ -51,7 +51,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from .builders import BODY_KEYS, BUILDERS, FLUID_KEYS, builder_arguments
+from .builders import BODY_KEYS, BUILDERS, FLUID_KEYS, builder_arguments, estimate
 from .case import Case
 from .numerics import Numerics
 
@@ -71,7 +71,7 @@ class Output:
     """What a scene run writes: the ``[output]`` table, and the ``jaxsph run`` flags of
     the same names."""
 
-    t_end: float = _setting(1.0, "simulated end time, s (rounded up to whole chunks)", "float",
+    t_end: float = _setting(1.0, "simulated end time, s (the run ends at the step nearest it)", "float",
                             check="positive")
     out: str | None = _setting(
         None, "trajectory file, .h5 (default runs/<scene name>.h5 in the working directory)",
@@ -358,10 +358,23 @@ class Scene:
                 _check_path(values[n], key.flag, n)
         return dataclasses.replace(self, values=values)
 
-    def build(self) -> Case:
-        """The ``Case``; a builder's ValueError comes back prefixed with the scene's source."""
+    def estimate(self) -> dict:
+        """Particle counts and peak memory of building and running this scene, without
+        building it (``builders.estimate``): n_fluid, n_boundary, n_wheel, n_total, bytes
+        (peak estimate), available_bytes. A bad argument raises as ``build`` does."""
         try:
-            return BUILDERS[self.builder](**self.builder_kwargs())
+            return estimate(self.builder, **self.builder_kwargs())
+        except ValueError as e:
+            raise ValueError(f"{self.source}: {e}") from e
+
+    def build(self, force: bool = False) -> Case:
+        """The ``Case``; a builder's ValueError comes back prefixed with the scene's source.
+
+        Refused (ValueError "… ~X GiB needed, Y GiB available on this machine: raise --dx or
+        pass --force") when ``estimate()`` exceeds the memory available, unless ``force``.
+        """
+        try:
+            return BUILDERS[self.builder](**self.builder_kwargs(), force=bool(force))
         except ValueError as e:
             raise ValueError(f"{self.source}: {e}") from e
 
