@@ -1,6 +1,6 @@
 """The import graph, read from the source with ``ast`` (nothing is imported).
 
-(a) Layers, lowest first: ``errors``/``version`` ← ``core`` ← ``neighbours`` ← ``scenes`` ← ``io``
+(a) Layers, lowest first: ``errors``/``version``/``filesafety`` ← ``core`` ← ``neighbours`` ← ``scenes`` ← ``io``
     ← ``run`` ← ``viz`` ← ``cli`` and ``jaxsph/__init__.py``. A module imports only from its own
     layer or lower ones: every ``import`` counts, inside functions and ``if TYPE_CHECKING:`` too.
 (b) Heavy or optional third-party packages stay out of the low layers (direct imports; the
@@ -23,15 +23,17 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "jaxsph"
 
 #: Layer of each top-level name in jaxsph (``jaxsph/__init__.py`` itself: the top).
-LAYERS = {"errors": 0, "version": 0, "core": 1, "neighbours": 2, "scenes": 3, "io": 4, "run": 5,
+LAYERS = {"errors": 0, "version": 0, "filesafety": 0, "core": 1, "neighbours": 2, "scenes": 3, "io": 4, "run": 5,
           "viz": 6, "cli": 7}
 TOP = 7
-LAYER_NAMES = {0: "errors/version", 1: "core", 2: "neighbours", 3: "scenes", 4: "io", 5: "run",
+LAYER_NAMES = {0: "errors/version/filesafety", 1: "core", 2: "neighbours", 3: "scenes", 4: "io", 5: "run",
                6: "viz", 7: "cli/jaxsph"}
 _CORE_LIMITS = {"h5py", "matplotlib", "scipy", "jax_md", "trimesh", "tqdm", "optax"}
 #: Third-party packages a layer must not import itself.
 FORBIDDEN = {0: _CORE_LIMITS, 1: _CORE_LIMITS, 2: {"h5py", "matplotlib"}, 3: {"matplotlib"},
              4: {"matplotlib"}, 5: {"matplotlib"}}
+#: Modules allowed a package their layer bans: file safety reads HDF5 below every layer.
+ALLOWED = {"jaxsph.filesafety": {"h5py"}}
 
 
 # ----------------------------------------------------------------------------- reading imports
@@ -128,7 +130,7 @@ def third_party_violations(files, root: Path = ROOT):
     found = []
     for path in files:
         name = module_name(path, root)
-        banned = FORBIDDEN.get(layer_of(name), set())
+        banned = FORBIDDEN.get(layer_of(name), set()) - ALLOWED.get(name, set())
         for line, module, _, text in imports(ast.parse(path.read_text()), name,
                                              is_package(path)):
             top = module.split(".")[0]

@@ -84,8 +84,9 @@ def test_resume_from_any_frame_is_bit_for_bit(uninterrupted, tmp_path):
     for name in ("wheel_angular_velocity", "kinetic_energy", "step"):
         np.testing.assert_array_equal(r.observables[name], res.observables[name])
     np.testing.assert_array_equal(np.asarray(r.state.fluid.x), np.asarray(res.state.fluid.x))
-    # Resuming in place from the first frame also reproduces it.
-    jaxsph.resume(again, frame=0, progress=False)
+    # Resuming in place from the first frame (dropping the later ones: overwrite) also
+    # reproduces it.
+    jaxsph.resume(again, frame=0, progress=False, overwrite=True)
     assert_same_file(again, full)
 
 
@@ -167,7 +168,7 @@ def test_sigkilled_run_keeps_every_finished_frame_and_resumes(uninterrupted, tmp
     assert steps.size >= traj.steps[-1]
     np.testing.assert_array_equal(omega, want["observables/wheel/angular_velocity/value"][:steps.size])
     assert main(["info", str(out)]) == 0
-    assert "interrupted" in capsys.readouterr().out
+    assert "killed" in capsys.readouterr().out
     # Resume in place from the command line: the file becomes the uninterrupted run's.
     assert main(["run", "--resume", str(out), "--quiet", "--no-plot"]) == 0
     assert_same_file(out, full)
@@ -206,7 +207,7 @@ def test_resume_is_bit_for_bit_with_the_jax_md_backend_too(tmp_path):
     jaxsph.simulate(c, t_end=60 * c.config.dt, out=full, frame_every=20, progress=False)
     c = case()
     jaxsph.simulate(c, t_end=60 * c.config.dt, out=part, frame_every=20, progress=False)
-    jaxsph.resume(part, frame=1, progress=False)
+    jaxsph.resume(part, frame=1, progress=False, overwrite=True)
     assert_same_file(part, full)
     assert jaxsph.load_case(part).config.neighbour_backend == "jax-md"
 

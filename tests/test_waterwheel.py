@@ -409,7 +409,7 @@ def test_default_waterwheel_run(tmp_path):
                           t_end=cli.DEFAULT_T_END["waterwheel"], out=out, progress=False)
     assert res.summary["steps"] > 1500
     traj = jaxsph.read_trajectory(out)
-    assert traj.times[-1] >= 1.5
+    assert traj.times[-1] == pytest.approx(1.5, abs=traj.config["dt"])  # the step nearest t_end
     _, t, omega = traj.observable("wheel/angular_velocity")
     assert np.all(np.isfinite(omega))
     assert np.all(np.isfinite(traj.frame(-1)["position"]))

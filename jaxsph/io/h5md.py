@@ -15,9 +15,10 @@ Layout (see DESIGN.md)::
     /observables/wheel/force/{step,time,value[S,D]}
     /parameters                           config, params, scenario, geometry (JSON attrs)
 
-The file is opened in SWMR mode (HDF5 single-writer/multiple-reader): every dataset is
+The file is written in SWMR mode (HDF5 single-writer/multiple-reader): every dataset is
 created up front and flushed after each frame, so a reader — or a run killed mid-write —
-sees every finished frame.
+sees every finished frame. Readers open files through ``safety.open_h5``: a cut-short or
+damaged file fails at once with a message instead of hanging in HDF5's SWMR re-reads.
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ import numpy as np
 from ..version import __version__
 from ..neighbours.system import restart_record
 from ..core.rigid import has_body, moving_positions
+from .. import filesafety as safety
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
 #: Per-step observables stored by every run: ``Observables`` field → path under /observables.
@@ -109,7 +111,9 @@ class TrajectoryWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         dim, n = case.config.dim, case.n_fluid
         dtype = np.asarray(case.state.fluid.x).dtype
-        f = h5py.File(self.path, "w", libver="latest")
+        # jaxsph's own lock (``safety.WriteLock``, taken by ``simulate``) keeps other runs
+        # out; HDF5's flock would only make readers (``jaxsph info``) break the run.
+        f = h5py.File(self.path, "w", libver="latest", locking=False)
         self.file = f
         h5 = f.create_group("h5md")
         h5.attrs["version"] = np.array([1, 1], dtype=np.int32)
@@ -177,8 +181,14 @@ class TrajectoryWriter:
         r = f["restart"]
         self.restart = (r["step"], r["time"], {k: r[k] for k in RESTART_FIELDS if k in r})
 
+    @property
+    def n_frames(self) -> int:
+        """Frames written completely (every field has its step)."""
+        return min(s[0].shape[0] for s in self.frames.values())
+
     @classmethod
-    def continue_from(cls, source, out, frame: int, extra: dict | None = None) -> "TrajectoryWriter":
+    def continue_from(cls, source, out, frame: int, extra: dict | None = None,
+                      staging=None) -> "TrajectoryWriter":
         """Re-open ``source`` to append after its frame ``frame``, writing to ``out``.
 
         Everything after that frame (frames, observables, restart records) is dropped. The
@@ -189,6 +199,8 @@ class TrajectoryWriter:
         Args:
             source, out: trajectory files. frame: index of the last frame kept.
             extra: new ``/parameters`` 'extra' metadata (e.g. a later t_end).
+            staging: where the copy is made before it is moved onto ``out`` (default
+                ``<stem>.partial.h5`` next to ``out``; ``out`` itself: no move).
         """
         traj = read_trajectory(source)
         n = traj.n_frames
@@ -197,8 +209,8 @@ class TrajectoryWriter:
         last_step = int(traj.steps[frame])
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".partial")
-        with _open(source) as src, h5py.File(tmp, "w", libver="latest") as dst:
+        tmp = safety.partial_path(out) if staging is None else Path(staging)
+        with _open(source) as src, h5py.File(tmp, "w", libver="latest", locking=False) as dst:
             for name in src:
                 src.copy(src[name], dst, name=name)
             for key, value in src.attrs.items():
@@ -209,10 +221,11 @@ class TrajectoryWriter:
                 del attrs["summary"]
             if extra is not None:
                 attrs["extra"] = json.dumps(extra)
-        os.replace(tmp, out)
+        if tmp != out:
+            os.replace(tmp, out)
         self = cls.__new__(cls)
         self.path = out
-        self.file = h5py.File(out, "a", libver="latest")
+        self.file = h5py.File(out, "a", libver="latest", locking=False)
         self._handles()
         self.file.swmr_mode = True
         return self
@@ -269,13 +282,34 @@ class TrajectoryWriter:
         SWMR forbids new attributes while writing, so the file is re-opened briefly.
         """
         self.close()
-        with h5py.File(self.path, "a", libver="latest") as f:
+        with h5py.File(self.path, "a", libver="latest", locking=False) as f:
             f["parameters"].attrs["summary"] = json.dumps(summary, default=float)
+
+    def abandon(self) -> None:
+        """Close after a failed write (a full disk) without writing anything more: the file
+        stays as its last flush left it — every frame written before is readable, as after
+        a killed run. (HDF5 would otherwise try to write its pending metadata when the file
+        is closed or the program ends, and crash when that fails again.)"""
+        if not self.file.id.valid:
+            return
+        try:
+            fd = self.file.id.get_vfd_handle()
+            sink = os.open(os.devnull, os.O_RDWR)
+            os.dup2(sink, fd)  # HDF5's descriptor now writes nowhere; the file is untouched
+            os.close(sink)
+        except Exception:  # noqa: BLE001 - not the sec2 driver: close as well as we can
+            pass
+        try:
+            self.file.close()
+        except Exception:  # noqa: BLE001
+            pass
 
     def close(self) -> None:
         if self.file.id.valid:
-            self.file.flush()
-            self.file.close()
+            try:
+                self.file.flush()
+            finally:
+                self.file.close()
 
     def __enter__(self):
         return self
@@ -330,8 +364,30 @@ class Trajectory:
     def n_frames(self) -> int:
         return int(self.steps.size)
 
+    @property
+    def status(self) -> str:
+        """How the run that wrote the file stands: 'completed', 'interrupted' (Ctrl-C),
+        'failed' (the reason is ``summary['reason']``), 'running' (a live run holds the
+        file's lock) or 'killed' (no summary and no run: the process died)."""
+        if safety.lock_holder(self.path) is not None:
+            return "running"
+        if not self.summary:
+            return "killed"
+        if "status" in self.summary:
+            return self.summary["status"]
+        # written before runs recorded a status: complete if it reached its end time
+        t_end, dt = self.extra.get("t_end"), self.config.get("dt", 0.0)
+        done = t_end is None or (self.n_frames and self.times[-1] >= t_end - dt)
+        return "completed" if done else "interrupted"
+
+    @property
+    def reason(self) -> str | None:
+        """Why the run stopped (failed or interrupted runs), else None."""
+        return self.summary.get("reason")
+
     def frame(self, index: int) -> dict:
         """Frame ``index`` (negative counts from the end) as a dict of numpy arrays."""
+        index = _frame_index(index)
         n = self.n_frames
         if not -n <= index < n:
             raise IndexError(f"frame {index} out of range: the file holds {n} frames")
@@ -358,6 +414,7 @@ class Trajectory:
         'neighbour_capacity' (5,), 'neighbour_error', and 'wheel_state' (θ, ω) with a wheel.
 
         Raises KeyError if the frame has none (files written without neighbour state)."""
+        index = _frame_index(index)
         n = self.n_frames
         if not -n <= index < n:
             raise IndexError(f"frame {index} out of range: the file holds {n} frames")
@@ -398,11 +455,16 @@ def _observable_paths(f) -> list[str]:
     return sorted(names)
 
 
+def _frame_index(index) -> int:
+    if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)):
+        raise TypeError(f"frame index {index!r} must be a whole number (0, 1, …; -1 for the "
+                        "last frame)")
+    return int(index)
+
+
 def _open(path):
-    try:
-        return h5py.File(path, "r", libver="latest", swmr=True)
-    except OSError as e:
-        raise OSError(f"cannot read {path} as an HDF5 trajectory: {e}") from e
+    """Open a trajectory for reading (never hangs on a truncated file: ``safety.open_h5``)."""
+    return safety.open_h5(path)
 
 
 def read_trajectory(path) -> Trajectory:
@@ -420,6 +482,12 @@ def read_trajectory(path) -> Trajectory:
         if has_wheel:
             groups.append(f["particles/wheel/position"])
         n = min(min(g["step"].shape[0], g["time"].shape[0], g["value"].shape[0]) for g in groups)
+        if safety.is_flagged(path):
+            # a killed run's file (or a copy of it, perhaps cut short): count only the frames
+            # whose data is in the file (beyond its end HDF5 would read zeros)
+            size = os.path.getsize(path)
+            for g in groups:
+                n = safety.chunks_present(g["value"], n, size)
         par = f["parameters"].attrs
         return Trajectory(
             path=path, steps=pos["step"][:n], times=pos["time"][:n],

@@ -1,8 +1,12 @@
 """``simulate``: the long-run driver — jitted chunks, overflow re-runs, NaN stops, frames."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
+import signal
+import threading
 import time as _time
 from pathlib import Path
 
@@ -18,6 +22,12 @@ from .rollout import compiled_rollout
 from ..core.state import Observables, validate_params
 from ..io.h5md import TrajectoryWriter, observables_of, read_trajectory
 from ..io.restart import load_case
+from ..filesafety import (Busy, WriteLock, busy_message, check_output_path, check_room,
+                         disk_full, lock_holder, partial_path)
+
+
+#: The last step a run can reach: ``State.step`` is an int32.
+MAX_STEP = 2**31 - 1
 
 
 @dataclasses.dataclass
@@ -64,9 +74,150 @@ def _load_history(writer, logs, logged) -> None:
         logs[name].append(writer.observables[name][2][()])
 
 
+def _holds(path) -> str:
+    """What an existing file holds, in words (for the refusal to overwrite it)."""
+    try:
+        t = read_trajectory(path)
+        return f"a jaxsph trajectory of {t.n_frames} frames (run {t.status})"
+    except Exception:  # noqa: BLE001 - any unreadable file: say so, still refuse
+        return f"{os.path.getsize(path)} bytes that are not a readable jaxsph trajectory"
+
+
+def _exists(path) -> FileExistsError:
+    return FileExistsError(f"{path} exists and holds {_holds(path)}: pass --overwrite "
+                           "(overwrite=True) or choose another --out")
+
+
+def check_out(out, overwrite: bool = False) -> Path:
+    """Check now what ``simulate(..., out=out, overwrite=overwrite)`` checks before it runs:
+    ``out`` is a possible trajectory file name (not a folder, ``.h5``, a writable folder),
+    no other run writes it, and it does not exist unless ``overwrite``. Returns the Path."""
+    path = check_output_path(out)
+    holder = lock_holder(path)
+    if holder is not None:
+        raise Busy(busy_message(path, holder))
+    if not overwrite and path.exists() and path.stat().st_size > 0:
+        raise _exists(path)
+    return path
+
+
+class _Output:
+    """The files a run writes, locked for the run (see ``simulate``'s ``overwrite``).
+
+    ``target``: the trajectory asked for; ``path``: the file frames go to — ``target``, or
+    with ``aside`` its ``<stem>.partial.h5``, moved onto ``target`` when the run completes.
+    """
+
+    def __init__(self, out, overwrite: bool, continue_from=None):
+        self.target = check_output_path(out)
+        self.locks = []
+        try:
+            self._claim(overwrite, continue_from)
+        except BaseException:
+            self.release()
+            raise
+
+    def _claim(self, overwrite, continue_from):
+        target = self.target
+        self.staging = partial_path(target)
+        source = None if continue_from is None else Path(continue_from[0])
+        same = source is not None and target.exists() and os.path.samefile(source, target)
+        if source is not None:  # no run may write the source while it is copied
+            self.locks.append(WriteLock(source, write=same))
+        if same:
+            n, frame = read_trajectory(source).n_frames, continue_from[1]
+            last = frame in (-1, n - 1)
+            if not last and not overwrite:
+                raise ValueError(
+                    f"resuming {source} in place from frame {frame} would drop its frames "
+                    f"{frame % n + 1}…{n - 1}: pass --out NEW.h5 to write the continued run "
+                    f"to a new file, or --overwrite to replace {source} once the run completes")
+            self.aside = not last
+        elif target.exists() and target.stat().st_size > 0:
+            if not overwrite:
+                check_out(target)  # Busy if a run writes it, else FileExistsError
+            self.locks.append(WriteLock(target))
+            self.aside = True
+        else:
+            try:
+                self.locks.append(WriteLock(target, create="exclusive" if not target.exists()
+                                            else True))
+            except FileExistsError:  # another run has just created it
+                holder = lock_holder(target)
+                raise (Busy(busy_message(target, holder)) if holder else _exists(target)) from None
+            self.aside = False
+        if self.aside or source is not None:
+            self.locks.append(WriteLock(self.staging, create=True))
+        self.path = self.staging if self.aside else target
+
+    def complete(self) -> None:
+        if self.aside:
+            os.replace(self.path, self.target)
+            self.path = self.target
+
+    def release(self) -> None:
+        for lock in self.locks:
+            lock.release()
+        self.locks = []
+
+
+def _frames_note(output, n_frames: int) -> str:
+    """Where the frames of a stopped run are, for its error message."""
+    if output is None:
+        return ""
+    where = (f"Frames 0…{n_frames - 1} are in {output.path}" if n_frames
+             else f"No frame was written to {output.path}")
+    if output.aside:
+        where += (f" ({output.target} is unchanged; resume with jaxsph run --resume "
+                  f"{output.path})")
+    return where + "."
+
+
+@contextlib.contextmanager
+def _interrupts_between_chunks():
+    """Ctrl-C (SIGINT) while a chunk computes takes effect when it is done: raised inside
+    XLA (a neighbour-search callback) it would leave the runtime broken and the program
+    crashing at exit. A second Ctrl-C interrupts at once. Yields ``check()``, which raises
+    the pending ``KeyboardInterrupt``."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield lambda: None
+        return
+    pending = []
+
+    def handler(signum, frame):
+        if pending:
+            raise KeyboardInterrupt
+        pending.append(signum)
+
+    def check():
+        if pending:
+            raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGINT, handler)
+    try:
+        yield check
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _chunk_lengths(start: int, origin: int, n_steps: int, chunk: int) -> list[int]:
+    """Lengths of the chunks from step ``start`` for ``n_steps`` steps: chunk boundaries at
+    ``origin + k·chunk`` (so a resumed run repeats the uninterrupted one's), a shorter last
+    chunk to end exactly at the last step."""
+    lengths, done = [], 0
+    lead = (origin - start) % chunk
+    if lead:
+        lengths.append(min(lead, n_steps))
+        done = lengths[0]
+    full, rest = divmod(n_steps - done, chunk)
+    return lengths + [chunk] * full + ([rest] if rest else [])
+
+
 def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, params=None,
              state=None, progress: bool = True, extra_metadata: dict | None = None,
-             frame_origin: int | None = None, continue_from=None) -> RunResult:
+             frame_origin: int | None = None, continue_from=None,
+             overwrite: bool = False) -> RunResult:
     """Run ``case`` to time ``t_end`` (s) in jitted chunks, writing an H5MD trajectory.
 
     After each chunk of ``case.config.chunk_length`` steps: if the neighbour list overflowed
@@ -74,9 +225,14 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
     ever dropped); if any position or velocity is NaN/inf the run stops with a
     ``SimulationError`` naming the step, after writing everything computed before it.
 
+    The output file is locked for the run (a second run on it stops at once, naming this
+    one's pid), and an existing file is never destroyed without ``overwrite``; the summary
+    records how the run ended ('completed', 'interrupted', 'failed' with the reason). A full
+    disk stops the run with an ``OSError`` naming the frames that are intact.
+
     Args:
         case: from a scenario builder.
-        t_end: simulated end time, s (rounded up to whole chunks).
+        t_end: simulated end time, s (the run ends at the step nearest to it).
         out: path of the ``.h5`` trajectory, or None to keep results in memory only.
         frame_every: steps between frames (a multiple of the chunk length; default ≈ 50
             frames per run). The initial state is frame 0.
@@ -89,6 +245,10 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         continue_from: ``(file, frame)``: append to that trajectory after that frame
             instead of starting a new file (what ``restart.resume`` does; ``state`` and
             ``case.neighbours`` must be that frame's).
+        overwrite: if ``out`` exists (and is not the file continued in place), the run is
+            written aside to ``<stem>.partial.h5`` and moved onto ``out`` only when it
+            completes; if it fails, ``out`` is untouched. Without it an existing ``out``
+            raises ``FileExistsError`` before anything is done.
     """
     t_end = positive_float("t_end", t_end, "the simulated end time in seconds")
     params = case.params if params is None else params
@@ -100,74 +260,129 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
     t_start = start_step * config.dt  # time is step·dt (fixed dt), as the step computes it
     if t_end <= t_start:
         raise ValueError(f"t_end={t_end:g} s is not after the start state's time {t_start:g} s")
-    n_chunks = max(1, math.ceil(round((t_end - t_start) / config.dt, 6) / chunk))
-    n_steps = n_chunks * chunk
+    n_steps = max(1, int(round((t_end - t_start) / config.dt)))  # the step nearest t_end
+    if start_step + n_steps > MAX_STEP:
+        raise ValueError(f"t_end={t_end:g} s at dt={config.dt:.3g} s is {n_steps:.3g} steps, beyond "
+                         f"the step counter's {MAX_STEP} (int32): lower t_end or raise dt")
+    n_chunks = math.ceil(n_steps / chunk)
     every = _frame_interval(n_chunks, chunk, frame_every)
     origin = start_step if frame_origin is None else int(frame_origin)
+    lengths = _chunk_lengths(start_step, origin, n_steps, chunk)
 
+    output = None if out is None else _Output(out, overwrite, continue_from)
     writer = None
     # The list goes with the state from chunk to chunk (grown when a chunk overflows it);
     # the case's own list is not touched.
     nbrs = case.neighbours
     logged = tuple(observables_of(case))
     logs = {name: [] for name in ("step", "time", *logged)}
-    if out is not None:
-        extra = {"t_end": t_end, "frame_every": every, "frame_origin": origin,
-                 **(extra_metadata or {})}
-        if continue_from is None:
-            writer = TrajectoryWriter(out, case, params, extra=extra)
-            writer.write_frame(state, nbrs)
-        else:
-            source, frame = continue_from
-            writer = TrajectoryWriter.continue_from(source, out, frame, extra=extra)
-            _load_history(writer, logs, logged)
-    last_frame = start_step if writer is not None else None
-    previous = sum(len(v) for v in logs["step"])
+    frames_written = 0
+    broken = False  # a write failed half-way: the file is left as its last flush left it
+    itemsize = np.dtype(np.asarray(state.fluid.x).dtype).itemsize
+    n_listed = case.n_fluid + case.state.wheel_body.n_samples
+    frame_bytes = itemsize * (case.n_fluid * (2 * config.dim + 2) + 2 * n_listed * config.dim)
+
+    def write(what, *args, nbytes=0):
+        """A write to the file. A full disk stops the run with a message naming the frames
+        that are intact: seen coming (``check_room``), with the summary still written;
+        hit in HDF5, with the file left as after a killed run (every frame before is intact)."""
+        nonlocal io_time, broken
+        t_io = _time.perf_counter()
+        try:
+            check_room(output.path, nbytes)
+            try:
+                what(*args)
+            except Exception as e:
+                if disk_full(e):  # HDF5 holds metadata it cannot write: leave the file be
+                    broken = True
+                    writer.abandon()
+                raise
+        except Exception as e:  # noqa: BLE001 - h5py raises OSError or RuntimeError
+            last = frames_written - 1
+            where = (f"frames 0…{last} are intact in {output.path}" if frames_written
+                     else f"nothing was written to {output.path}")
+            after = f"after frame {last}" if frames_written else "before frame 0"
+            unchanged = f" ({output.target} is unchanged)" if output.aside else ""
+            if disk_full(e):
+                raise OSError(f"disk full {after}; {where}{unchanged}: free some "
+                              f"space, then continue with jaxsph run --resume {output.path}"
+                              ) from None
+            raise OSError(f"writing {output.path} failed {after} ({e}); "
+                          f"{where}{unchanged}") from None
+        io_time += _time.perf_counter() - t_io
+
+    io_time = 0.0  # seconds spent writing frames and observables (the run waits for it)
+    status, reason = "failed", None
     t_wall0 = _time.perf_counter()
     compile_time = None
-    io_time = 0.0  # seconds spent writing frames and observables (the run waits for it)
     reallocations = 0
-    bar = tqdm(total=n_steps, unit="step", disable=not progress, desc=case.scenario.get("name", "run"))
-    fn = compiled_rollout(config, case.neighbour_system, chunk)  # one jit; retraces per capacity
-
-    def run_chunk(start, nb):
-        nonlocal compile_time
-        t0 = _time.perf_counter()
-        new_state, new_nbrs, obs = fn(start, nb, params)
-        jax.block_until_ready(new_state)
-        if compile_time is None:
-            compile_time = _time.perf_counter() - t0
-        return (new_state, new_nbrs, obs), new_nbrs.overflow
-
-    def blew_up(outputs) -> bool:
-        # A blow-up (NaN, escaped particles) overflows the list as a side effect: report
-        # the blow-up, not the overflow (growing would not help).
-        obs = outputs[2]
-        overflow = np.asarray(obs.neighbour_overflow)
-        healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
-        return not healthy.all() and np.argmin(healthy) <= np.argmax(overflow)
-
+    previous = 0
+    bar = None
+    inflight = []  # the outputs of the chunk being computed
+    stack = contextlib.ExitStack()
     try:
-        for c in range(n_chunks):
+        interrupted = stack.enter_context(_interrupts_between_chunks())
+        if output is not None:
+            extra = {"t_end": t_end, "frame_every": every, "frame_origin": origin,
+                     **(extra_metadata or {})}
+            if continue_from is None:
+                write(lambda: None, nbytes=2 * frame_bytes)  # room for the file and frame 0?
+                writer = TrajectoryWriter(output.path, case, params, extra=extra)
+                write(writer.write_frame, state, nbrs, nbytes=frame_bytes)
+                frames_written = 1
+            else:
+                source, frame = continue_from
+                writer = TrajectoryWriter.continue_from(
+                    source, output.path, frame, extra=extra,
+                    staging=output.path if output.aside else output.staging)
+                _load_history(writer, logs, logged)
+                frames_written = writer.n_frames
+        last_frame = start_step if writer is not None else None
+        previous = sum(len(v) for v in logs["step"])
+        bar = tqdm(total=n_steps, unit="step", disable=not progress,
+                   desc=case.scenario.get("name", "run"))
+
+        def run_chunk(start, nb, fn):
+            nonlocal compile_time
+            t0 = _time.perf_counter()
+            new_state, new_nbrs, obs = fn(start, nb, params)
+            inflight.append((new_state, new_nbrs, obs))
+            del inflight[:-1]
+            jax.block_until_ready(new_state)
+            if compile_time is None:
+                compile_time = _time.perf_counter() - t0
+            return (new_state, new_nbrs, obs), new_nbrs.overflow
+
+        def blew_up(outputs) -> bool:
+            # A blow-up (NaN, escaped particles) overflows the list as a side effect: report
+            # the blow-up, not the overflow (growing would not help).
+            obs = outputs[2]
+            overflow = np.asarray(obs.neighbour_overflow)
+            healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
+            return not healthy.all() and np.argmin(healthy) <= np.argmax(overflow)
+
+        for c, length in enumerate(lengths):
+            # one jit per chunk length (at most three); retraces per capacity
+            fn = compiled_rollout(config, case.neighbour_system, length)
             # On overflow the chunk is re-run from its saved start with a bigger list.
             (new_state, new_nbrs, obs), _, grown = run_with_regrow(
-                lambda nb: run_chunk(state, nb), case.neighbour_system, nbrs, state,
+                lambda nb: run_chunk(state, nb, fn), case.neighbour_system, nbrs, state,
                 accept=blew_up, where=f"in chunk starting at step {int(state.step)}")
             reallocations += grown
+            interrupted()
             healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
             obs_np = {f.name: np.asarray(getattr(obs, f.name)) for f in dataclasses.fields(Observables)}
-            steps = int(state.step) + 1 + np.arange(chunk)
-            n_ok = chunk if healthy.all() else int(np.argmin(healthy))
+            steps = int(state.step) + 1 + np.arange(length)
+            n_ok = length if healthy.all() else int(np.argmin(healthy))
             logs["step"].append(steps[:n_ok])
             logs["time"].append(obs_np["time"][:n_ok])
             for name in logged:
                 logs[name].append(obs_np[name][:n_ok].astype(np.float64))
             if writer is not None:
-                t_io = _time.perf_counter()
-                writer.write_observables(steps[:n_ok], obs_np["time"][:n_ok],
-                                         {k: obs_np[k][:n_ok] for k in logged})
-                io_time += _time.perf_counter() - t_io
-            if n_ok < chunk:
+                write(writer.write_observables, steps[:n_ok], obs_np["time"][:n_ok],
+                      {k: obs_np[k][:n_ok] for k in logged},
+                      nbytes=8 * n_ok * (len(logged) + config.dim + 2))
+            if n_ok < length:
                 bad = int(steps[n_ok])
                 t_bad = float(obs_np["time"][n_ok])
                 what = ("non-finite positions or velocities" if not obs_np["finite"][n_ok]
@@ -177,27 +392,45 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                     f"Lower dt (now {config.dt:.3g} s), lower the stiffness, "
                     f"or raise the pressure iterations/viscosity"
                     + (" or the wheel inertia. " if has_body(case.state) else ". ")
-                    + (f"Frames up to step {last_frame} are in {out}." if out else ""),
+                    + (f"Frames up to step {last_frame} are in {output.path}"
+                       + (f" ({output.target} is unchanged)." if output.aside else ".")
+                       if output else ""),
                     step=bad, time=t_bad)
             state, nbrs = new_state, new_nbrs
             # Frames every `every` steps, and always the final state.
             if writer is not None and ((int(state.step) - origin) % every == 0
-                                       or c == n_chunks - 1):
-                t_io = _time.perf_counter()
-                writer.write_frame(state, nbrs)
-                io_time += _time.perf_counter() - t_io
+                                       or c == len(lengths) - 1):
+                write(writer.write_frame, state, nbrs, nbytes=frame_bytes)
+                frames_written += 1
                 last_frame = int(state.step)
-            bar.update(chunk)
+            bar.update(length)
             if progress:
                 bar.set_postfix(t=f"{float(state.time):.3f}s",
                                 rho_err=f"{float(obs_np['density_error_mean'].mean()):.2%}")
+        status = "completed"
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "KeyboardInterrupt"
+        try:  # let the chunk in flight finish: the program ending under it crashes
+            jax.block_until_ready(inflight)
+        except BaseException:  # noqa: BLE001 - a second Ctrl-C: go on stopping
+            pass
+        if output is not None and writer is not None:
+            raise KeyboardInterrupt(_frames_note(output, frames_written)) from None
+        raise
+    except BaseException as e:
+        reason = str(e) or type(e).__name__
+        raise
     finally:
-        bar.close()
+        stack.close()
+        if bar is not None:
+            bar.close()
         wall = _time.perf_counter() - t_wall0
         observables = {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in logs.items()}
         done = int(observables["step"].size)
         run_now = done - previous  # steps computed by this call (the rest came from the file)
         summary = {
+            "status": status,
+            **({"reason": reason} if reason else {}),
             "scenario": case.scenario.get("name", "custom"),
             "fluid_particles": case.n_fluid,
             "boundary_particles": case.n_boundary,
@@ -228,14 +461,30 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                 "wheel_omega_final_rad_s": float(omega[-1]),
                 "wheel_torque_peak": float(np.max(np.abs(observables["wheel_torque"]))),
             })
-        if writer is not None:
-            writer.finish(summary)
+        try:
+            if writer is not None and not broken:
+                try:
+                    writer.finish(summary)
+                except Exception as e:  # noqa: BLE001 - a full disk, most likely
+                    # the frames stay as written; without its summary the file reads 'killed'
+                    writer.abandon()
+                    if status == "completed":
+                        raise OSError(f"the run completed, but writing its summary to "
+                                      f"{output.path} failed ({e}); every frame is intact"
+                                      ) from None
+            if output is not None and status == "completed":
+                output.complete()
+        finally:
+            if output is not None:
+                if writer is None and output.path.exists() and not output.path.stat().st_size:
+                    output.path.unlink()  # created empty for its lock, never written
+                output.release()
     return RunResult(state=state, observables=observables, summary=summary,
-                     path=None if out is None else str(out), neighbours=nbrs)
+                     path=None if out is None else str(output.target), neighbours=nbrs)
 
 
 def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
-           progress: bool = True):
+           progress: bool = True, overwrite: bool = False):
     """Continue the run stored in ``path`` from its frame ``frame`` (default: the last).
 
     Frames, observables and restart records after that frame are dropped and the run goes
@@ -247,21 +496,41 @@ def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
         frame: index of the frame to continue from (negative: from the end).
         t_end: simulated end time, s (default: the stored t_end).
         out: write the continued trajectory here (default: ``path`` itself, rewritten).
+            Continuing ``path`` in place from a frame that is not its last needs
+            ``overwrite`` (its later frames are dropped, once the run completes); an
+            existing other ``out`` needs ``overwrite`` too.
         progress: show a progress bar.
+        overwrite: see above.
 
     Returns:
         the ``RunResult`` of the continued part; its observables cover the whole run.
     """
     path = Path(path)
+    target = path if out is None else check_output_path(out)
+    holder = lock_holder(path)
+    if holder is not None:
+        raise Busy(busy_message(path, holder))
     traj = read_trajectory(path)
+    n = traj.n_frames
+    if n and not -n <= frame < n:
+        raise IndexError(f"frame {frame} out of range: {path} holds {n} complete frames")
+    same = target.exists() and os.path.samefile(path, target)
+    if same and n and frame not in (-1, n - 1) and not overwrite:
+        raise ValueError(
+            f"resuming {path} in place from frame {frame} would drop its frames "
+            f"{frame % n + 1}…{n - 1}: pass --out NEW.h5 to write the continued run to a new "
+            f"file, or --overwrite to replace {path} once the run completes")
+    if not same:
+        check_out(target, overwrite)
     extra = traj.extra
     if t_end is None:
         if "t_end" not in extra:
             raise ValueError(f"{path} does not record its end time: pass t_end")
         t_end = float(extra["t_end"])
     case = load_case(path, frame)
-    return simulate(case, t_end=t_end, out=path if out is None else out,
+    return simulate(case, t_end=t_end, out=target,
                     frame_every=extra.get("frame_every"), progress=progress,
                     extra_metadata={k: v for k, v in extra.items()
                                     if k not in ("t_end", "frame_every", "frame_origin")},
-                    frame_origin=extra.get("frame_origin", 0), continue_from=(path, frame))
+                    frame_origin=extra.get("frame_origin", 0), continue_from=(path, frame),
+                    overwrite=overwrite)

@@ -1,0 +1,256 @@
+"""Fault tests with real processes: SIGKILL and SIGINT at random moments, a full disk,
+truncated copies, two runs on one file. After each, every completed frame reads back equal
+to an uninterrupted run's, and ``jaxsph info`` exits 0 and names the right status.
+
+Each case is time-boxed; the file runs in about a minute on 2 cores (also under -n 2).
+"""
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import jaxsph
+
+# dambreak at dx 0.1: 3 s simulated = 664 steps in chunks of 10, a frame every 10 steps
+FLAGS = ["dambreak", "--dx", "0.1", "--t-end", "3", "--chunk-length", "10",
+         "--frame-every", "10", "--no-plot", "--quiet"]
+TIMEOUT = 120
+
+
+def cli(*args, timeout=TIMEOUT, **kw):
+    return subprocess.run([sys.executable, "-m", "jaxsph.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def start(out, *extra, prefix=()):
+    return subprocess.Popen([sys.executable, *prefix, "-m", "jaxsph.cli", "run", *FLAGS,
+                             "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_frames(out, proc, k=1, timeout=TIMEOUT) -> int:
+    """Wait until ``out`` holds ≥ ``k`` frames (while ``proc`` runs); the frame count."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if out.exists():
+            try:
+                n = jaxsph.read_trajectory(out).n_frames
+                if n >= k:
+                    return n
+            except (OSError, ValueError, KeyError):
+                pass  # still being set up
+        assert proc.poll() is None, f"the run ended early: {proc.communicate()}"
+        time.sleep(0.02)
+    raise AssertionError(f"no {k} frames in {out} after {timeout} s")
+
+
+def info(path):
+    r = cli("info", path, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.splitlines()[0]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("faults") / "ref.h5"
+    r = cli("run", *FLAGS, "--out", out)
+    assert r.returncode == 0, r.stderr
+    return jaxsph.read_trajectory(out)
+
+
+def assert_frames_match(path, reference, at_least=1):
+    """Every frame of ``path`` at a step the reference has a frame at equals that frame."""
+    traj = jaxsph.read_trajectory(path)
+    assert traj.n_frames >= at_least
+    index = {int(s): i for i, s in enumerate(reference.steps)}
+    for i in range(traj.n_frames):
+        got = traj.frame(i)
+        if got["step"] in index:
+            want = reference.frame(index[got["step"]])
+            np.testing.assert_array_equal(got["position"], want["position"])
+            np.testing.assert_array_equal(got["velocity"], want["velocity"])
+    return traj
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sigkill_at_a_random_moment(seed, reference, tmp_path):
+    out = tmp_path / "k.h5"
+    proc = start(out)
+    try:
+        wait_for_frames(out, proc)
+        time.sleep(random.Random(seed).uniform(0, 1.0))
+        proc.kill()
+    finally:
+        proc.kill()
+        proc.wait()
+    traj = assert_frames_match(out, reference)
+    assert traj.status == "killed"
+    assert "killed" in info(out)
+    if seed:
+        return
+    # resumable in place (the last frame): the run completes equal to the uninterrupted one
+    r = cli("run", "--resume", out, "--quiet", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    traj = assert_frames_match(out, reference, at_least=reference.n_frames)
+    assert traj.status == "completed"
+
+
+@pytest.mark.parametrize("sig, rc", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_sigint_and_sigterm_stop_cleanly(reference, tmp_path, sig, rc):
+    out = tmp_path / "i.h5"
+    proc = start(out)
+    try:
+        wait_for_frames(out, proc)
+        time.sleep(random.Random(2).uniform(0, 0.5))
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == rc and "Traceback" not in err, err
+    assert "frames" in err.lower(), err  # says where the frames are
+    traj = assert_frames_match(out, reference)
+    assert traj.status == "interrupted"
+    assert "interrupted" in info(out)
+
+
+SECOND = """
+import sys
+from jaxsph.cli import main
+for extra in ([], ["--overwrite", "--viscosity", "1e-3"]):
+    print(main(sys.argv[1:] + extra), flush=True)
+main(["info", sys.argv[-1]])
+"""
+
+
+def test_a_second_run_on_the_same_file_is_refused(reference, tmp_path):
+    out = tmp_path / "same.h5"
+    first = start(out, "--t-end", "100")  # long enough to be still running
+    try:
+        wait_for_frames(out, first)
+        second = subprocess.run([sys.executable, "-c", SECOND, "run", *FLAGS, "--out", str(out)],
+                                capture_output=True, text=True, timeout=TIMEOUT)
+        assert first.poll() is None, "the first run ended too early"
+        assert [ln for ln in second.stdout.splitlines() if ln.isdigit()] == ["2", "2"], \
+            second.stderr
+        assert second.stderr.count(f"{out} is being written by another jaxsph run "
+                                   f"(pid {first.pid})") == 2, second.stderr
+        assert "running (being written by jaxsph pid" in second.stdout
+        first.send_signal(signal.SIGINT)
+        _, err = first.communicate(timeout=60)
+        assert first.returncode == 130, err
+    finally:
+        first.kill()
+        first.wait()
+    assert not list(tmp_path.glob("*partial*"))
+    traj = assert_frames_match(out, reference, at_least=2)
+    assert traj.status == "interrupted" and "interrupted" in info(out)
+
+
+FULL_DISK = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes past the limit fail with EFBIG
+limit = int(sys.argv[1])
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+from jaxsph import filesafety as safety
+if sys.argv[2] == "hdf5":
+    safety.MIN_FREE_BYTES = -(1 << 60)  # no early stop: HDF5 itself hits the full disk
+from jaxsph.cli import main
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+@pytest.mark.parametrize("how", ["seen_coming", "hdf5"])
+def test_full_disk(how, reference, tmp_path):
+    out = tmp_path / "full.h5"
+    r = subprocess.run([sys.executable, "-c", FULL_DISK, "800000", how, "run", *FLAGS,
+                        "--out", str(out)], capture_output=True, text=True, timeout=TIMEOUT)
+    assert r.returncode == 2, (r.returncode, r.stderr)  # no segfault (139)
+    assert "Traceback" not in r.stderr
+    assert "disk full after frame" in r.stderr and f"are intact in {out}" in r.stderr
+    n = int(r.stderr.split("frames 0…")[1].split(" ")[0]) + 1
+    traj = assert_frames_match(out, reference, at_least=n)
+    line = info(out)
+    if how == "seen_coming":
+        assert traj.status == "failed" and "disk full" in line
+    else:  # stopped inside HDF5: no summary could be written
+        assert traj.status == "killed" and "disk was full" in line
+
+
+READERS = """
+import json, sys, time
+from jaxsph.cli import main
+for args in json.loads(sys.argv[1]):
+    t0 = time.time()
+    rc = main(args)
+    print(json.dumps([rc, time.time() - t0]), flush=True)
+    print("--", file=sys.stderr, flush=True)
+"""
+
+
+def test_truncated_copies_fail_at_once(reference, tmp_path):
+    import json
+
+    full = reference.path
+    size = full.stat().st_size
+    cuts = (1000, size // 3, size // 2, size - 100)
+    calls, files = [], []
+    for i, cut in enumerate(cuts):
+        t = tmp_path / f"t{i}.h5"
+        t.write_bytes(full.read_bytes()[:cut])
+        files += [(t, cut)] * 6
+        calls += [["info", str(t)], ["export", str(t), "--format", "xyz", "--out",
+                                     str(tmp_path / "x")],
+                  ["run", "--resume", str(t), "--out", str(tmp_path / "r.h5")],
+                  ["plot", str(t), "--out", str(tmp_path / "p")],
+                  ["render", str(t), "--out", str(tmp_path / "m.gif")],
+                  ["surface", str(t), "--out", str(tmp_path / "s")]]
+    # one process for all the readers (each used to hang for ever), time-boxed
+    r = subprocess.run([sys.executable, "-c", READERS, json.dumps(calls)], capture_output=True,
+                       text=True, timeout=TIMEOUT)
+    results = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("[")]
+    errors = r.stderr.split("--\n")
+    assert len(results) == len(calls), r.stderr
+    for call, (t, cut), (rc, seconds), err in zip(calls, files, results, errors):
+        assert rc == 2 and seconds < 10 and "Traceback" not in err, (call, err)
+        assert f"{t} is truncated ({cut} of {size} bytes" in err, (call, err)
+
+
+def test_truncated_file_fails_at_once_in_read_points(reference, tmp_path):
+    # the particle importer (scenes layer) reads H5MD too: it used to hang like the readers
+    t = tmp_path / "t.h5"
+    t.write_bytes(reference.path.read_bytes()[:reference.path.stat().st_size // 2])
+    code = ("import sys\nfrom jaxsph.scenes.importers import read_points\n"
+            "try:\n    read_points(sys.argv[1])\nexcept ValueError as e:\n    print(e)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(t)], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and "is truncated (" in r.stdout, r.stdout + r.stderr
+
+
+def test_truncated_copy_of_a_killed_run(reference, tmp_path):
+    out = tmp_path / "k.h5"
+    proc = start(out)
+    try:
+        wait_for_frames(out, proc, k=5)
+        proc.kill()
+    finally:
+        proc.kill()
+        proc.wait()
+    size = out.stat().st_size
+    data = out.read_bytes()
+    for i, cut in enumerate((size // 2, size - 1000)):
+        t = tmp_path / f"t{i}.h5"
+        t.write_bytes(data[:cut])
+        r = cli("info", t, timeout=60)  # fails with a message, or reads the frames it has
+        assert "Traceback" not in r.stderr
+        if r.returncode == 0:
+            assert_frames_match(t, reference, at_least=0)
+        else:
+            assert r.returncode == 2 and ("damaged" in r.stderr or "truncated" in r.stderr)
+    shutil.rmtree(tmp_path / "x", ignore_errors=True)
