@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .scenes import scenefile
@@ -24,10 +27,27 @@ from .scenes import scenefile
 SCENARIOS = scenefile.BUILTIN
 #: Simulated time of each built-in scene, s (its ``[output] t_end``).
 DEFAULT_T_END = {name: scenefile.load_scene(name).output().t_end for name in SCENARIOS}
+#: Steps beyond which ``jaxsph run`` asks for --force (the default waterwheel takes ~1 700).
+MAX_STEPS = 1_000_000
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    """argparse taking every number as an option's value — ``--viscosity -1e-3``,
+    ``--wheel-load -inf`` (plain argparse takes only ``-5`` and ``-.5``, anything else that
+    starts with '-' as an option) — with its errors on one line (``run``'s usage is pages
+    long; ``--help`` shows it)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(
+            r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="jaxsph", description="Differentiable SPH in JAX.")
+    p = _ArgumentParser(prog="jaxsph", description="Differentiable SPH in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser(
         "run", help="run a scene and write an H5MD trajectory + pictures",
@@ -42,6 +62,13 @@ def _parser():
     run.add_argument("--frame", type=int, default=-1,
                      help="with --resume: index of the frame to continue from (default: last)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace an existing --out (the new run is written to "
+                          "<stem>.partial.h5 and moved onto it only when it completes); with "
+                          "--resume: allow continuing in place from a frame before the last")
+    run.add_argument("--force", action="store_true",
+                     help="build and run even when the memory estimate exceeds this machine's "
+                          f"memory or the run needs more than {MAX_STEPS:,} steps")
     # One flag per scene key, generated from the schema (defaults None: "as the scene says").
     scenefile.add_arguments(run)
     sc = sub.add_parser("scene", help="print a built-in scene file to start your own from "
@@ -49,6 +76,9 @@ def _parser():
     sc.add_argument("name", nargs="?", help=f"one of {', '.join(SCENARIOS)} (none: list them)")
     info = sub.add_parser("info", help="summarise a trajectory file")
     info.add_argument("file")
+    rp = sub.add_parser("repair", help="rewrite the file of a killed run so that any HDF5 "
+                                       "reader (plain h5py) opens it")
+    rp.add_argument("file")
 
     frames_help = "frames: 'all' (default), 'K', '-1', 'a:b[:s]' or a list '0,5,-1'"
     ex = sub.add_parser("export", help="write frames as extended XYZ / GSD (OVITO), VTP, PLY, "
@@ -57,8 +87,9 @@ def _parser():
     ex.add_argument("--format", required=True, help="xyz, gsd, vtp, ply or vtk")
     ex.add_argument("--out", required=True, help="output folder")
     ex.add_argument("--frames", default=None, help=frames_help)
-    ex.add_argument("--particles", default="fluid,boundary,wheel",
-                    help="comma list of particle sets (default fluid,boundary,wheel)")
+    ex.add_argument("--particles", default=None,
+                    help="comma list of particle sets: fluid, boundary, wheel (default: every "
+                         "set the file has)")
     ex.add_argument("--quiet", action="store_true", help="no progress bar")
 
     su = sub.add_parser("surface", help="reconstruct the fluid surface per frame (pysplashsurf; "
@@ -79,7 +110,8 @@ def _parser():
     re.add_argument("file")
     re.add_argument("--out", required=True, help="movie.mp4 or movie.gif")
     re.add_argument("--color-by", default="speed", help="speed (default), pressure or density")
-    re.add_argument("--fps", type=int, default=15)
+    re.add_argument("--fps", type=float, default=15,
+                    help="frames per second (default 15; at most 100 for .gif)")
     re.add_argument("--frames", default=None, help=frames_help)
     re.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -105,22 +137,67 @@ def _parser():
 
 #: ``run`` flags that go with --resume; any other flag given would be ignored, so it is an error.
 RESUME_FLAGS = ("resume", "frame", "t_end", "out", "quiet", "plot", "movie", "scenario",
-                "command")
+                "command", "overwrite", "force")
+
+
+def _stored_value(traj, name):
+    """The value of run flag ``name`` stored in trajectory ``traj`` (KeyError if none)."""
+    solver = traj.config.get("solver")
+    solver = solver if isinstance(solver, dict) else {}
+    if name == "solver" and "name" in solver:
+        return solver["name"]
+    for where in (traj.scenario, traj.config, traj.params, solver):
+        if name in where:
+            return where[name]
+    raise KeyError(name)
+
+
+def _same_value(given, stored, name) -> bool:
+    import numpy as np
+
+    if isinstance(given, list) and len(given) == 1:
+        given = given[0]
+    if name == "gravity" and not isinstance(given, list) and isinstance(stored, list):
+        # a magnitude along −y, as the scene schema reads it
+        given = [0.0, -float(given)] + [0.0] * (len(stored) - 2)
+    if isinstance(given, str) or isinstance(stored, str):
+        return str(given).lower() == str(stored).lower()
+    if given is None or stored is None:
+        return given is stored
+    try:
+        a, b = np.asarray(given, float), np.asarray(stored, float)
+    except (TypeError, ValueError):
+        return False
+    # stored values may be float32 (the run's dtype): equal to a few parts in 1e7
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=2e-6, atol=0.0))
 
 
 def _resume(args, parser_defaults) -> int:
+    from .io.h5md import read_trajectory
     from .run.simulate import resume
 
-    given = sorted(scenefile.BY_NAME[k].flag if k in scenefile.BY_NAME else "--" + k.replace("_", "-")
-                   for k, v in vars(args).items()
-                   if k not in RESUME_FLAGS and v != parser_defaults.get(k))
-    if given:
-        raise ValueError(f"{', '.join(given)} cannot be changed when resuming: the run continues "
-                         f"with the settings stored in {args.resume}")
+    given = {k: v for k, v in vars(args).items()
+             if k not in RESUME_FLAGS and v != parser_defaults.get(k)}
+    traj = read_trajectory(args.resume) if given else None
+    changed = []
+    for k, v in sorted(given.items()):
+        flag = scenefile.BY_NAME[k].flag if k in scenefile.BY_NAME else "--" + k.replace("_", "-")
+        try:
+            stored = _stored_value(traj, k)
+        except KeyError:
+            changed.append(flag)
+            continue
+        if not _same_value(v, stored, k):
+            shown = v[0] if isinstance(v, list) and len(v) == 1 else v
+            changed.append(f"{flag} (stored {stored}, given {shown})")
+    if changed:
+        raise ValueError(f"{', '.join(changed)} cannot be changed when resuming: the run continues "
+                         f"with the settings stored in {args.resume} (flags equal to the stored "
+                         "values are accepted)")
     if args.scenario is not None:
         raise ValueError("give a scenario or --resume FILE, not both")
     result = resume(args.resume, frame=args.frame, t_end=args.t_end, out=args.out,
-                    progress=not args.quiet)
+                    progress=not args.quiet, overwrite=args.overwrite)
     s = result.summary
     out = args.out or args.resume
     print(f"resumed {args.resume} from step {s['resumed_from_step']}: {s['steps_this_run']} more "
@@ -149,6 +226,8 @@ def _run(args, parser_defaults) -> int:
     from .run.simulate import simulate
 
     if args.resume is not None:
+        # (an existing --out is judged by resume itself: it may be the file resumed in place)
+        _check_outputs(args.out, args.movie if args.plot is not False else None, True)
         return _resume(args, parser_defaults)
     if args.frame != -1:
         raise ValueError("--frame goes with --resume FILE.h5")
@@ -165,16 +244,37 @@ def _run(args, parser_defaults) -> int:
         import jax  # a process-wide setting: this is the program, not the library
 
         jax.config.update("jax_enable_x64", True)
-    case = scene.build()
     output = scene.output()
+    # Every output is checked before anything is built or run (a bad --movie used to fail
+    # only after the whole run).
+    _check_outputs(output.out, output.movie if output.plot else None, args.overwrite)
+    # Particle count and memory first: a big case takes minutes to build, a too big one is
+    # refused (unless --force) before any of it is built.
+    est = scene.estimate()
+    sets = f"{est['n_fluid']} fluid + {est['n_boundary']} boundary" + (
+        f" + {est['n_wheel']} wheel" if est.get("n_wheel") else "")
+    fits = args.force or est["bytes"] <= est.get("available_bytes", float("inf"))
+    print(f"{scene.name}: {sets} particles, about {_size(est['bytes'])} of memory"
+          + ("; building …" if fits else ""), flush=True)
+    case = scene.build(force=args.force)
     c = case.config
+    n_steps = round(output.t_end / c.dt)
+    if n_steps > MAX_STEPS and not args.force:  # a run of days is a mistake until said otherwise
+        named = ", ".join(scenefile.BY_NAME[k].flag for k in given
+                          if k in scenefile.BY_NAME and k not in scenefile.OUTPUT_NAMES)
+        raise ValueError(
+            f"t_end={output.t_end:g} s at dt={c.dt:.3g} s is {n_steps:,} steps (more than "
+            f"{MAX_STEPS:,}); dt follows from the stability limits of the settings"
+            + (f" ({named} given)" if named else "")
+            + ": lower the viscosity or stiffness, raise --dt/--dx, shorten --t-end, "
+              "or pass --force")
     print(f"{scene.name} {c.dim}D: {case.n_fluid} fluid + {case.n_boundary} boundary "
           f"particles, dx={c.dx:g} m, dt={c.dt:.3g} s, stiffness={float(case.params.stiffness):.4g} Pa, "
           f"solver={c.solver.to_dict()}")
     # A user's scene file is named in the trajectory (the built-ins are named by their builder).
     extra = {} if scene.file is None else {"scene_file": scene.file}
     result = simulate(case, t_end=output.t_end, out=output.out, frame_every=output.frame_every,
-                      progress=not args.quiet, extra_metadata=extra)
+                      progress=not args.quiet, extra_metadata=extra, overwrite=args.overwrite)
     s = result.summary
     print(f"done: {s['fluid_particles']} fluid particles, {s['steps']} steps "
           f"({s['simulated_time_s']:.3f} s simulated) in {s['wall_time_s']:.1f} s wall "
@@ -190,6 +290,35 @@ def _run(args, parser_defaults) -> int:
     if output.plot:
         _pictures(output.out, case.scenario.get("name"), output.movie, args.quiet)
     return 0
+
+
+def _size(n_bytes) -> str:
+    """'12 MiB', '1.6 GiB': a memory size for people."""
+    n = float(n_bytes)
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024:
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} TiB"
+
+
+def _check_outputs(out, movie, overwrite=False) -> None:
+    """OSError/ValueError now if the trajectory ``out`` (and the pictures next to it) or
+    the ``movie`` could not be written after the run: a folder where a file is meant, a
+    folder that cannot be written, a movie that is not .gif/.mp4 or .mp4 without ffmpeg."""
+    from .io.exporters import check_writable
+    from .run.simulate import check_out
+
+    if out is not None:
+        check_writable(out, "--out")
+        check_out(out, overwrite)  # exists without --overwrite, or written by another run
+    if movie is not None:
+        from .viz.plotting import check_movie
+
+        try:
+            check_movie(movie)
+        except (ValueError, OSError) as e:
+            raise ValueError(f"--movie: {e}") from None
 
 
 def _scene(args) -> int:
@@ -208,10 +337,24 @@ def _info(args) -> int:
 
     from .io.h5md import read_trajectory
 
+    from . import filesafety as safety
+
     t = read_trajectory(args.file)
     size = os.path.getsize(t.path) / 2**20
     c, p = t.config, t.params
-    state = "complete" if t.summary else "no summary: the run was interrupted or is still going"
+    status = t.status
+    if status == "running":
+        pid, _ = safety.lock_holder(t.path) or (0, "")
+        state = f"running (being written by jaxsph pid {pid or 'unknown'})"
+    elif status == "killed":
+        state = "killed: the writing run ended without a summary (killed, or its disk was full)"
+        if safety.is_flagged(t.path):
+            state += f"; readable by jaxsph; for plain h5py run `jaxsph repair {t.path}`"
+    else:
+        state = f"{status}: {t.reason}" if t.reason else status
+    if status not in ("completed", "running") and t.n_frames and "--resume" not in state:
+        state += (f" (frames 0…{t.n_frames - 1} intact; continue with "
+                  f"jaxsph run --resume {t.path})")
     print(f"{t.path}: H5MD trajectory ({size:.1f} MiB), {t.dim}D, scenario "
           f"{t.scenario.get('name', 'custom')}, {state}")
     if t.n_frames:
@@ -236,6 +379,17 @@ def _info(args) -> int:
     return 0
 
 
+def _repair(args) -> int:
+    from . import filesafety as safety
+
+    path = Path(args.file)
+    flagged = path.exists() and safety.is_flagged(path)
+    safety.repair(path)
+    print(f"{path}: " + ("rewritten; any HDF5 reader opens it now" if flagged
+                         else "nothing to repair (not flagged as open for writing)"))
+    return 0
+
+
 def _frames(spec, path):
     from .io.exporters import parse_frames
     from .io.h5md import read_trajectory
@@ -246,7 +400,9 @@ def _frames(spec, path):
 def _export(args) -> int:
     from .io.exporters import export_trajectory
 
-    particles = tuple(p.strip() for p in args.particles.split(",") if p.strip())
+    # Default (None): every set the file has; naming 'wheel' on a wheel-less file is an error.
+    particles = (None if args.particles is None
+                 else tuple(p.strip() for p in args.particles.split(",") if p.strip()))
     files = export_trajectory(args.file, args.format, args.out, frames=_frames(args.frames, args.file),
                               particles=particles, progress=not args.quiet)
     print(f"wrote {len(files)} files to {args.out}")
@@ -254,12 +410,18 @@ def _export(args) -> int:
 
 
 def _surface(args) -> int:
-    from .viz.surface import reconstruct_surfaces
+    import math
+
+    from .viz.surface import COMMON_OPTIONS, reconstruct_surfaces
 
     options = {k: v for k, v in (("particle_radius", args.particle_radius),
                                  ("smoothing_length", args.smoothing_length),
                                  ("cube_size", args.cube_size),
                                  ("iso_surface_threshold", args.iso)) if v is not None}
+    for name, value in options.items():  # 2D and 3D alike (see reconstruct_surfaces)
+        flag, what = COMMON_OPTIONS[name]
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{flag} {value:g} is invalid: must be a positive number ({what})")
     files = reconstruct_surfaces(args.file, args.out, frames=_frames(args.frames, args.file),
                                  fmt=args.format, progress=not args.quiet, **options)
     print(f"wrote {len(files)} surface files to {args.out}")
@@ -267,23 +429,32 @@ def _surface(args) -> int:
 
 
 def _render(args) -> int:
-    from .viz.plotting import animate
+    from .viz.plotting import animate, check_movie
     from .io.h5md import read_trajectory
 
+    fps = int(args.fps) if float(args.fps).is_integer() else args.fps  # "fps=0", not 0.0
+    check_movie(args.out, fps)  # before reading and drawing anything
     traj = read_trajectory(args.file)
     frames = None if args.frames is None else _frames(args.frames, args.file)
-    out = animate(traj, args.out, color_by=args.color_by, fps=args.fps, frames=frames,
+    out = animate(traj, args.out, color_by=args.color_by, fps=fps, frames=frames,
                   progress=not args.quiet)
     print(f"movie: {out}")
     return 0
 
 
 def _plot(args) -> int:
-    from .viz.plotting import observables_plot, snapshots, surge_front_plot, wheel_plot
+    from .viz.plotting import (COLOR_BY, observables_plot, snapshots, surge_front_plot,
+                               wheel_plot)
+    from .io.exporters import check_writable
     from .io.h5md import read_trajectory
 
+    if args.color_by not in COLOR_BY:
+        raise ValueError(f"--color-by: color_by={args.color_by!r}: choose one of "
+                         f"{', '.join(COLOR_BY)}")
+    out = check_writable(args.out, "picture folder", folder=True)
     traj = read_trajectory(args.file)
-    out = Path(args.out)
+    if traj.n_frames == 0:
+        raise ValueError(f"{args.file} holds no frames to plot")
     stem = Path(args.file).stem
     written = [snapshots(traj, out / f"{stem}_snapshots.png", color_by=args.color_by),
                observables_plot(traj, out / f"{stem}_diagnostics.png")]
@@ -307,7 +478,7 @@ def _blender(args) -> int:
     return 0
 
 
-COMMANDS = {"scene": _scene, "info": _info, "export": _export, "surface": _surface, "render": _render,
+COMMANDS = {"scene": _scene, "info": _info, "repair": _repair, "export": _export, "surface": _surface, "render": _render,
             "plot": _plot, "blender-script": _blender}
 
 
@@ -316,6 +487,16 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from .errors import NeighbourOverflowError, SimulationError
 
+    terminated = []
+
+    def terminate(signum, frame):
+        # SIGTERM (kill, a batch system's time limit) stops like Ctrl-C: the run's SIGINT
+        # handler lets the chunk being computed finish, records 'interrupted', keeps frames
+        terminated.append(signum)
+        signal.getsignal(signal.SIGINT)(signal.SIGINT, frame)
+
+    in_main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, terminate) if in_main else None
     try:
         if args.command == "run":
             return _run(args, vars(parser.parse_args(["run"])))  # the run flags' defaults
@@ -329,9 +510,13 @@ def main(argv=None) -> int:
     except (SimulationError, NeighbourOverflowError) as e:
         print(f"jaxsph: run stopped: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("jaxsph: interrupted; frames written so far are kept", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        how = "terminated (SIGTERM)" if terminated else "interrupted"
+        print(f"jaxsph: {how}; {e or 'frames written so far are kept'}", file=sys.stderr)
+        return 143 if terminated else 130
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -22,6 +22,7 @@ the rigid rotation ω ẑ × (x − c) about the axle c, with ω from the logged
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -57,12 +58,23 @@ def parse_frames(spec, n_frames: int) -> list[int]:
         if n == 0:
             raise ValueError(f"no frames to export: {valid}")
         return list(range(n))
-    if isinstance(spec, (int, np.integer)):
+    if isinstance(spec, (int, np.integer)) and not isinstance(spec, bool):
         parts = [str(int(spec))]
     elif isinstance(spec, str):
         parts = [p.strip() for p in spec.split(",")]
     else:
-        parts = [str(int(p)) for p in spec]
+        try:
+            items = list(spec)
+        except TypeError:
+            raise ValueError(f"bad frames {spec!r}: use 'all', an index, a slice 'a:b:s', a "
+                             f"comma list or a list of indices; {valid}") from None
+        bad = [p for p in items if isinstance(p, bool) or not isinstance(p, (int, np.integer))]
+        if bad:
+            raise ValueError(f"bad frame {bad[0]!r} in {items!r}: frame indices are whole "
+                             f"numbers; {valid}")
+        if not items:
+            raise ValueError(f"frames {items!r} selects no frames: {valid}")
+        parts = [str(int(p)) for p in items]
     out = []
     for part in parts:
         if ":" in part:
@@ -116,10 +128,39 @@ def export_trajectory(path, fmt: str, out_dir, frames=None, particles=None,
     traj = read_trajectory(path)
     sets = _choose_sets(particles, traj.has_wheel, traj.path)
     indices = parse_frames(frames, traj.n_frames)
-    out_dir = Path(out_dir)
+    out_dir = check_writable(out_dir, "export folder", folder=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     frame_iter = tqdm(indices, desc=f"export {fmt}", unit="frame", disable=not progress)
     return _WRITERS[fmt](traj, _frames(traj, frame_iter, sets), out_dir)
+
+
+def check_writable(path, what: str, *, folder: bool = False) -> Path:
+    """``path`` if a file (``folder=False``) or a folder can be written there later, else an
+    OSError naming ``what`` and the reason — checked before a long run or export starts.
+
+    Missing folders on the way are fine (they are created when writing): the nearest
+    existing one must be a writable folder, which is probed by creating a temporary file
+    (permission bits alone say nothing for root or a read-only file system).
+    """
+    path = Path(path).expanduser()
+    if not str(path).strip():
+        raise ValueError(f"{what}: the path is empty")
+    if folder and path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"{what} {path} is a file, not a folder: give a folder")
+    if not folder and path.is_dir():
+        raise IsADirectoryError(f"{what} {path} is a folder: give a file name")
+    probe = path if folder else path.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise NotADirectoryError(f"{what} {path}: {probe} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as e:
+        raise PermissionError(f"{what} {path}: cannot write in {probe} "
+                              f"({e.strerror or e}): choose another place") from None
+    return path
 
 
 def _choose_sets(particles, has_wheel: bool, path) -> tuple[str, ...]:
@@ -127,7 +168,11 @@ def _choose_sets(particles, has_wheel: bool, path) -> tuple[str, ...]:
         return PARTICLE_SETS if has_wheel else PARTICLE_SETS[:2]
     if isinstance(particles, str):
         particles = [p.strip() for p in particles.split(",") if p.strip()]
-    bad = [p for p in particles if p not in PARTICLE_SETS]
+    try:
+        particles = list(particles)
+    except TypeError:
+        particles = [particles]
+    bad = [p for p in particles if not isinstance(p, str) or p not in PARTICLE_SETS]
     if bad or not particles:
         raise ValueError(f"bad particle sets {list(particles)!r}: choose from "
                          f"{', '.join(PARTICLE_SETS)}")

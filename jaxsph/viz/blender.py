@@ -232,6 +232,11 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
     if particle_radius is not None and not (particle_radius > 0 and math.isfinite(particle_radius)):
         raise ValueError(f"particle_radius must be positive, got {particle_radius!r}")
     camera = _check_camera(camera)
+    from ..io.exporters import check_writable
+
+    check_writable(out_py, "script")  # before reading any input
+    if render_dir is not None:
+        check_writable(render_dir, "render folder", folder=True)
 
     files = _expand(inputs, kind)
     roles = {"fluid": [], "boundary": [], "wheel": []}

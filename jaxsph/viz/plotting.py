@@ -180,44 +180,81 @@ def observables_plot(traj, out):
     return _save(fig, out)
 
 
+#: Frames per second a movie may have: GIF frame delays are whole hundredths of a second.
+MAX_FPS = {".gif": 100, ".mp4": 1000}
+
+
+def check_movie(out, fps=15) -> Path:
+    """``Path(out)`` if an animation can be written there at ``fps``, else ValueError (or
+    OSError) saying what to change: a .gif or .mp4 name, ffmpeg for .mp4, a writable
+    folder, 0 < fps ≤ ``MAX_FPS``. Checked before anything is drawn (or run)."""
+    from ..io.exporters import check_writable
+
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in MAX_FPS:
+        raise ValueError(f"animation {out}: use a .gif or .mp4 file name")
+    try:
+        ok = (not isinstance(fps, bool) and math.isfinite(float(fps))
+              and 0 < float(fps) <= MAX_FPS[suffix])
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"fps={fps!r} is invalid: frames per second must be a number > 0 and "
+                         f"≤ {MAX_FPS[suffix]} for a {suffix} movie")
+    if suffix == ".mp4" and not _ffmpeg_available():
+        raise ValueError("writing .mp4 needs ffmpeg: pip install imageio-ffmpeg "
+                         "(or jaxsph[movie]), or write a .gif instead")
+    return check_writable(out, "animation")
+
+
+def _ffmpeg_available() -> bool:
+    import matplotlib.animation as animation
+
+    plt = _plt()
+    try:
+        import imageio_ffmpeg
+        plt.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError):  # not installed, or its binary is missing
+        pass
+    return animation.FFMpegWriter.isAvailable()
+
+
 def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int = 120,
             progress: bool = False, frames=None):
     """Write an animation of the stored frames: ``.gif`` (Pillow, always available) or
     ``.mp4`` (needs ffmpeg: ``pip install imageio-ffmpeg`` or one on PATH). Returns the path.
 
-    ``frames``: frame indices to show (default: up to ``max_frames`` spread over the run).
+    ``frames``: frame indices to show, as for ``jaxsph.io.exporters.parse_frames`` (default:
+    up to ``max_frames`` spread over the run). ``fps``: frames per second, 0 < fps ≤
+    ``MAX_FPS``. Every argument is checked before the first frame is drawn.
     """
+    from ..io.exporters import parse_frames
+
     if color_by not in COLOR_BY:
         raise ValueError(f"color_by={color_by!r}: choose one of {list(COLOR_BY)}")
     import matplotlib.animation as animation
     from tqdm.auto import tqdm
 
-    out = Path(out)
-    suffix = out.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise ValueError(f"animation {out}: use a .gif or .mp4 file name")
-    plt = _plt()
-    if suffix == ".gif":
-        writer = animation.PillowWriter(fps=fps)
-    else:
-        try:
-            import imageio_ffmpeg
-            plt.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-        except ImportError:
-            pass
-        if not animation.FFMpegWriter.isAvailable():
-            raise ValueError("writing .mp4 needs ffmpeg: pip install imageio-ffmpeg "
-                             "(or jaxsph[movie]), or write a .gif instead")
-        # H.264 in yuv420p needs even pixel sizes; the figure's follow the tank's aspect.
-        writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=[
-            "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
+    out = check_movie(out, fps)
+    fps = float(fps)
     if traj.n_frames == 0:
         raise ValueError(f"{traj.path} holds no frames to animate")
     if frames is None:
+        if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)) \
+                or max_frames < 1:
+            raise ValueError(f"max_frames={max_frames!r} must be a whole number ≥ 1")
         idx = np.unique(np.linspace(0, traj.n_frames - 1, min(max_frames, traj.n_frames))
                         .round().astype(int))
     else:
-        idx = np.asarray(list(frames), int)
+        idx = np.asarray(parse_frames(frames, traj.n_frames), int)
+    plt = _plt()
+    if out.suffix.lower() == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+    else:
+        # H.264 in yuv420p needs even pixel sizes; the figure's follow the tank's aspect.
+        writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=[
+            "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
     b = traj.boundary_position
     aspect = (np.ptp(b[:, 1]) + 1e-9) / (np.ptp(b[:, 0]) + 1e-9)
     fig, ax = plt.subplots(figsize=(7, max(2.5, 7 * aspect + 0.8)))

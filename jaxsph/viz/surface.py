@@ -32,6 +32,20 @@ from ..io.h5md import read_trajectory
 
 FORMATS = ("obj", "ply", "vtk")
 _EXTRA = "pip install 'jaxsph[surface]'"
+#: The options of both dimensions (``jaxsph surface`` flags), in the 3D (splashsurf) sense;
+#: in 2D ``reconstruct_surfaces`` gives each the same meaning for :func:`contour_2d`.
+COMMON_OPTIONS = {
+    "particle_radius": ("--particle-radius", "metres (default dx/2)"),
+    "smoothing_length": ("--smoothing-length", "in multiples of the particle radius"),
+    "cube_size": ("--cube-size", "in multiples of the particle radius"),
+    "iso_surface_threshold": ("--iso", "a colour-field level, e.g. 0.6 (3D) or 0.5 (2D)"),
+}
+_CONTOUR_OPTIONS = ("support", "level", "spacing", "kernel")
+#: Limits that keep a reconstruction from asking for more memory or time than any sensible
+#: surface needs: kernel support per grid cell, 2D grid nodes, 3D cells along an axis.
+MAX_SUPPORT_CELLS = 64
+MAX_GRID_NODES_2D = 20_000_000
+MAX_CELLS_3D = 10_000
 
 
 def _need(module: str, what: str):
@@ -112,6 +126,10 @@ def surface_mesh(points, dx, *, particle_radius=None, smoothing_length=2.0, cube
     ps = _need("pysplashsurf", "3D surface reconstruction")
     if len(p) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int32)
+    cell = cube_size * radius
+    support = 2.0 * smoothing_length * radius
+    _check_grid(support / cell, float(np.max(np.ptp(p, axis=0)) + 2 * support) / cell,
+                MAX_CELLS_3D, "cells along an axis", 3)
     if smoothing_iters:
         kwargs.setdefault("mesh_smoothing_iters", int(smoothing_iters))
     mesh, reconstruction = ps.reconstruction_pipeline(
@@ -138,24 +156,41 @@ def surface_mesh(points, dx, *, particle_radius=None, smoothing_length=2.0, cube
 # --- 2D: colour field + marching squares --------------------------------------------------
 
 
+def _check_grid(support_cells, grid, limit, what, dim):
+    """ValueError if the kernel support spans more than ``MAX_SUPPORT_CELLS`` grid cells or
+    the grid is larger than ``limit`` (``what``): too fine a grid or too wide a kernel."""
+    options = ("--cube-size/--smoothing-length (3D: cube_size, smoothing_length)" if dim == 3
+               else "--cube-size/--smoothing-length (2D: spacing, support)")
+    if support_cells > MAX_SUPPORT_CELLS:
+        raise ValueError(f"the kernel support spans {support_cells:.3g} grid cells (at most "
+                         f"{MAX_SUPPORT_CELLS}): lower the smoothing length or raise the cell "
+                         f"size, {options}")
+    if grid > limit:
+        raise ValueError(f"the surface grid would have {grid:.3g} {what} (at most {limit:.3g}):"
+                         f" raise the cell size, {options}")
+
+
 def _colour_field(points, dx, support, spacing, kernel):
     """c(x) = Σ_j dx² W(x − x_j, H) on a grid: (xs (nx,), ys (ny,), c (ny, nx))."""
     # The grid reaches H + 2 spacings past the particles, so c = 0 on its border and every
     # contour closes inside it.
     lo = points.min(axis=0) - support - 2.0 * spacing
     hi = points.max(axis=0) + support + 2.0 * spacing
+    cells = (hi - lo) / spacing + 1
+    _check_grid(support / spacing, float(np.prod(cells)), MAX_GRID_NODES_2D, "nodes", 2)
     nx, ny = (np.ceil((hi - lo) / spacing).astype(np.int64) + 1).tolist()
     field = np.zeros(nx * ny)
     reach = int(math.ceil(support / spacing))
     offsets = np.arange(-reach, reach + 2)
     ox, oy = (o.ravel() for o in np.meshgrid(offsets, offsets, indexing="ij"))
+    chunk = max(1, 2**22 // len(ox))  # bounded memory per chunk whatever the support
     # Tabulate W(r) once: the jnp kernel on per-chunk arrays of varying size would compile
     # for every shape. Linear interpolation on 4097 samples is exact to ~1e-7 relative.
     r_table = np.linspace(0.0, support, 4097)
     w_table = np.asarray(kernel.value(r_table, support, 2), dtype=np.float64)
     # Splat each particle onto the nodes within its support, in chunks (bounded memory).
-    for start in range(0, len(points), 16384):
-        p = points[start:start + 16384]
+    for start in range(0, len(points), chunk):
+        p = points[start:start + chunk]
         base = np.floor((p - lo) / spacing).astype(np.int64)
         ix, iy = base[:, :1] + ox, base[:, 1:] + oy
         r = np.hypot(lo[0] + spacing * ix - p[:, :1], lo[1] + spacing * iy - p[:, 1:])
@@ -287,6 +322,35 @@ def _write_vtk(path, vertices, cell_type, cells):
                  binary=True)
 
 
+def _contour_options(kwargs, dx, traj) -> dict:
+    """The :func:`contour_2d` keywords (dx included) for 2D ``reconstruct_surfaces`` options:
+    the common ones translated (see there), the contour ones as given, defaults from the
+    file; ValueError for 3D-only ones."""
+    kwargs = {k: v for k, v in kwargs.items() if v is not None}
+    wrong = [k for k in kwargs if k not in COMMON_OPTIONS and k not in _CONTOUR_OPTIONS]
+    if wrong:
+        raise ValueError(f"{', '.join(wrong)}: 3D (splashsurf) option(s); {traj.path} is 2D, "
+                         f"whose contours take {', '.join(COMMON_OPTIONS)} or "
+                         f"{', '.join(_CONTOUR_OPTIONS)}")
+    for common, own in (("iso_surface_threshold", "level"), ("cube_size", "spacing"),
+                        ("smoothing_length", "support")):
+        if common in kwargs and own in kwargs:
+            raise ValueError(f"give {common} or {own}, not both")
+    radius = kwargs.pop("particle_radius", None)
+    r = dx / 2.0 if radius is None else radius
+    out = {"dx": 2.0 * r,
+           "support": traj.config.get("support_radius"),
+           "kernel": traj.config.get("kernel", "cubic")}
+    if "iso_surface_threshold" in kwargs:
+        out["level"] = kwargs.pop("iso_surface_threshold")
+    if "cube_size" in kwargs:
+        out["spacing"] = kwargs.pop("cube_size") * r
+    if "smoothing_length" in kwargs:
+        out["support"] = 2.0 * kwargs.pop("smoothing_length") * r
+    out.update(kwargs)
+    return out
+
+
 def _loops_to_graph(polylines):
     """Closed polylines → (vertices (V, 3) with z = 0, index loops, edges (E, 2) int32)."""
     loops, chunks, edges, start = [], [], [], 0
@@ -321,31 +385,46 @@ def reconstruct_surfaces(path, out_dir, frames=None, fmt="obj", progress=True,
         **surface_kwargs: passed to :func:`surface_mesh` (3D) or :func:`contour_2d` (2D).
             Defaults come from the file: ``dx`` the simulation's spacing, 3D
             ``rest_density`` its rest density, 2D ``support`` and ``kernel`` its kernel.
+            The options of ``COMMON_OPTIONS`` mean the same in 2D as in 3D: a particle of
+            radius ``particle_radius`` r (default dx/2) has the area (2r)², the kernel
+            support is 2·``smoothing_length``·r (default: the simulation's), the
+            marching-squares cell ``cube_size``·r (default dx/2) and
+            ``iso_surface_threshold`` is the contour ``level`` (default 0.5).
 
     Returns:
         The written paths, in frame order.
 
     Raises:
-        ValueError: unknown ``fmt`` or bad ``frames``.
+        ValueError: unknown ``fmt``, bad ``frames``, an option that is not positive and
+            finite or does not apply to the file's dimension.
         ImportError: a 3D file without pysplashsurf, or PLY/VTK without plyfile/meshio
             (``pip install 'jaxsph[surface]'``).
     """
+    from ..io.exporters import check_writable
+
     fmt = str(fmt).lower().lstrip(".")
     if fmt not in FORMATS:
         raise ValueError(f"unknown surface format {fmt!r}: choose one of {list(FORMATS)}")
     traj = read_trajectory(path)
     indices = parse_frames(frames, traj.n_frames)
     kwargs = dict(surface_kwargs)
-    dx = kwargs.pop("dx", traj.config["dx"])
+    dx = positive_float("dx", kwargs.pop("dx", traj.config["dx"]), "the particle spacing in "
+                                                                    "metres")
+    for name, (flag, what) in COMMON_OPTIONS.items():
+        if kwargs.get(name) is not None:
+            kwargs[name] = positive_float(name, kwargs[name], what)
     if traj.dim == 3:
+        wrong = [k for k in kwargs if k in _CONTOUR_OPTIONS]
+        if wrong:
+            raise ValueError(f"{', '.join(wrong)} apply to 2D contours only; {traj.path} is "
+                             f"3D: use {', '.join(COMMON_OPTIONS)}")
         _need("pysplashsurf", "3D surface reconstruction")
         kwargs.setdefault("rest_density", traj.params["rest_density"])
     else:
-        kwargs.setdefault("support", traj.config.get("support_radius"))
-        kwargs.setdefault("kernel", traj.config.get("kernel", "cubic"))
+        kwargs = _contour_options(kwargs, dx, traj)
     if fmt != "obj":  # fail before the first frame, not after it
         _need({"ply": "plyfile", "vtk": "meshio"}[fmt], f"writing {fmt.upper()}")
-    out_dir = Path(out_dir)
+    out_dir = check_writable(out_dir, "surface folder", folder=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for i in tqdm(indices, desc=f"surface {fmt}", unit="frame", disable=not progress):
@@ -362,8 +441,7 @@ def reconstruct_surfaces(path, out_dir, frames=None, fmt="obj", progress=True,
             else:
                 _write_vtk(out, vertices, "triangle", triangles)
         else:
-            vertices, loops, edges = _loops_to_graph(
-                contour_2d(frame["position"], dx, **kwargs))
+            vertices, loops, edges = _loops_to_graph(contour_2d(frame["position"], **kwargs))
             if fmt == "obj":
                 _write_obj_lines(out, vertices, loops, header)
             elif fmt == "ply":
