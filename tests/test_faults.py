@@ -1,10 +1,9 @@
-"""Fault tests with real processes: SIGKILL and SIGINT at random moments, a full disk,
+"""Fault tests with real processes: SIGKILL, SIGINT and SIGTERM at random moments, a full disk,
 truncated copies, two runs on one file. After each, every completed frame reads back equal
 to an uninterrupted run's, and ``jaxsph info`` exits 0 and names the right status.
 
 Each case is time-boxed; the file runs in about a minute on 2 cores (also under -n 2).
 """
-import os
 import random
 import shutil
 import signal

@@ -267,6 +267,7 @@ def workdir(tmp_path_factory):
 @example(scene="dambreak", flags=[(["--viscosity", "1e6"], "viscosity", ["1e6"])])
 @example(scene="waterwheel", flags=[(["--wheel-omega", "nan"], "wheel_omega", ["nan"])])
 @example(scene="waterwheel", flags=[(["--paddle-length", "5"], "paddle_length", ["5"])])
+@example(scene="waterwheel", flags=[(["--tank-length", "1.25"], "tank_length", ["1.25"])])
 def test_run_flags_run_or_name_the_bad_value(workdir, scene, flags):
     out = workdir / f"r{next(_COUNTER)}.h5"
     argv = ["run", scene, "--dx", "0.1", "--t-end", "0.01", "--no-plot", "--quiet",
@@ -345,6 +346,7 @@ BUILDS = st.sampled_from(list(BASE)).flatmap(lambda b: st.tuples(st.just(b), kwa
 @example(build=("dambreak", {"width": float("nan")}))
 @example(build=("dambreak", {"dtype": jax.numpy.int32}))
 @example(build=("dambreak", {"v_ref": float("nan")}))
+@example(build=("waterwheel", {"wheel_inertia": ""}))  # found by the fuzzer (seed 11)
 def test_builders_build_finite_cases_or_name_the_argument(build):
     builder, kwargs = build
     args = {**BASE[builder], **kwargs}

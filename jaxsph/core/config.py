@@ -130,14 +130,7 @@ class Config:
         if not isinstance(self.neighbour_backend, str) or not self.neighbour_backend:
             raise ValueError(f"neighbour_backend={self.neighbour_backend!r} must be a backend "
                              "name such as 'auto', 'kdtree' or 'jax-md'")
-        try:
-            cap = float(self.capacity_multiplier)
-        except (TypeError, ValueError):
-            cap = math.nan
-        if not 1.0 <= cap <= MAX_CAPACITY_MULTIPLIER:
-            raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be a number "
-                             f"from 1 to {MAX_CAPACITY_MULTIPLIER:g} (default 1.25)")
-        set_("capacity_multiplier", cap)
+        set_("capacity_multiplier", capacity_multiplier(self.capacity_multiplier))
 
     @property
     def particle_volume(self) -> float:
@@ -166,6 +159,18 @@ class Config:
         d = dict(d)
         d["solver"] = get_solver(d["solver"])
         return cls(**d)
+
+
+def capacity_multiplier(value) -> float:
+    """The neighbour-list headroom factor as a float; ValueError unless 1 ≤ value ≤ 100."""
+    try:
+        cap = float(value)
+    except (TypeError, ValueError):
+        cap = math.nan
+    if not 1.0 <= cap <= MAX_CAPACITY_MULTIPLIER:
+        raise ValueError(f"capacity_multiplier={value!r} must be a number "
+                         f"from 1 to {MAX_CAPACITY_MULTIPLIER:g} (default 1.25)")
+    return cap
 
 
 def positive_float(name, value, what) -> float:

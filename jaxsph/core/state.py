@@ -46,20 +46,20 @@ class Params:
         ``dtype`` defaults to JAX's default float (float64 only with x64 enabled).
         """
         dtype = jnp.result_type(float) if dtype is None else dtype
-        g = np.asarray(gravity, dtype=float)
+        values = dict(viscosity=viscosity, stiffness=stiffness, rest_density=rest_density,
+                      gravity=gravity, wheel_inertia=wheel_inertia,
+                      wheel_friction=wheel_friction, wheel_load=wheel_load)
+        for name, value in values.items():  # a string or a dict: name it, not numpy's words
+            try:
+                values[name] = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}={value!r} must be a number") from None
+        g = values["gravity"]
         if g.ndim == 0:
             vec = np.zeros(dim)
             vec[1] = -float(g)
-            g = vec
-        p = cls(
-            viscosity=jnp.asarray(viscosity, dtype),
-            stiffness=jnp.asarray(stiffness, dtype),
-            rest_density=jnp.asarray(rest_density, dtype),
-            gravity=jnp.asarray(g, dtype),
-            wheel_inertia=jnp.asarray(wheel_inertia, dtype),
-            wheel_friction=jnp.asarray(wheel_friction, dtype),
-            wheel_load=jnp.asarray(wheel_load, dtype),
-        )
+            values["gravity"] = vec
+        p = cls(**{name: jnp.asarray(v, dtype) for name, v in values.items()})
         validate_params(p, dim)
         return p
 

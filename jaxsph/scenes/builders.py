@@ -486,8 +486,10 @@ def _check_wheel_fits(wheel, tank_hi, dx):
             raise ValueError(
                 f"the paddle wheel (hub_radius={g['hub_radius']:g} m + paddle_length="
                 f"{g['paddle_length']:g} m: it sweeps a circle of radius {radius:.4g} m) does "
-                f"not fit the tank {hi.tolist()} m with its default axle {wheel['axle']}: "
-                "shorten the paddles or the hub, or enlarge the tank")
+                f"not fit the tank (tank_length={hi[0]:.4g} m, tank_height={hi[1]:.4g} m, "
+                f"on the dx grid) with its default axle {[round(a, 6) for a in wheel['axle']]}: "
+                "enlarge tank_length/tank_height, shorten the paddles or the hub, or give "
+                "the axle")
         raise ValueError(
             f"the wheel sweeps a circle of radius {radius:.4g} m about the axle {wheel['axle']}, "
             f"but the nearest wall face is {room:.4g} m away: shorten the paddles (or the body), "

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from ..core.config import (CFL_FACTOR, MAX_CAPACITY_MULTIPLIER, MAX_CHUNK_LENGTH, MAX_ITERATIONS,
+from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, capacity_multiplier,
                            Config, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
                            viscous_dt)
 from ..core.solvers import BasicSESPH, get_solver
@@ -120,13 +120,7 @@ class Numerics:
                 skin = math.nan
             if not (math.isfinite(skin) and skin >= 0):
                 raise ValueError(f"skin={self.skin!r} must be a distance >= 0 (m), default dx/2")
-        try:
-            cap = float(self.capacity_multiplier)
-        except (TypeError, ValueError):
-            cap = math.nan
-        if not 1.0 <= cap <= MAX_CAPACITY_MULTIPLIER:
-            raise ValueError(f"capacity_multiplier={self.capacity_multiplier!r} must be a number "
-                             f"from 1 to {MAX_CAPACITY_MULTIPLIER:g} (default 1.25)")
+        capacity_multiplier(self.capacity_multiplier)
         for name in ("kernel", "solver", "boundary_pressure", "neighbour_backend"):
             value = getattr(self, name)
             if isinstance(value, str) or (name in ("kernel", "solver")
