@@ -78,6 +78,21 @@ def test_3d_surface_meshes_for_blender(tmp_path):
     assert main(["blender-script", str(tmp_path / "m"), "--out", str(tmp_path / "b.py")]) == 0
     assert str(mesh) in (tmp_path / "b.py").read_text()
 
+    # 3D snapshots show a mid-depth slab: the side walls (z = ends) are not drawn over it
+    from jaxsph.viz import plotting
+
+    traj = jaxsph.read_trajectory(out)
+    plt = plotting.pyplot()
+    fig, ax = plt.subplots()
+    plotting.draw_frame(ax, traj, -1)
+    walls, fluid = (len(col.get_offsets()) for col in ax.collections[:2])
+    lo, hi = plotting.slab(traj)
+    z_b, z_f = traj.boundary_position[:, 2], traj.frame(-1)["position"][:, 2]
+    assert walls == np.sum((z_b >= lo) & (z_b <= hi)) < 0.5 * len(z_b)
+    assert 0 < fluid == np.sum((z_f >= lo) & (z_f <= hi)) < len(z_f)
+    assert "slab z" in ax.get_title()
+    plt.close(fig)
+
 
 def test_io_commands_reject_bad_input(wheel_run, tmp_path, capsys):
     assert main(["export", str(wheel_run), "--format", "stl", "--out", str(tmp_path)]) == 2

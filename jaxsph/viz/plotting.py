@@ -35,33 +35,55 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
     """Scatter fluid particles of frame ``index`` coloured by 'speed' (m/s), 'pressure' (Pa)
     or 'density' (kg/m^D); walls grey, the wheel (if any) red.
 
-    3D trajectories are shown projected on the x–y plane. Pass ``frame`` (from
-    ``traj.frame(index)``) if it is already loaded. ``vmax`` fixes the top of the colour
-    scale (e.g. shared between frames of a movie).
+    3D trajectories are shown as a mid-depth slab (``slab``) seen along z: projecting every
+    particle would draw the side walls' samples as a grid over the whole picture. Pass
+    ``frame`` (from ``traj.frame(index)``) if it is already loaded. ``vmax`` fixes the top
+    of the colour scale (e.g. shared between frames of a movie).
     """
     fr = traj.frame(index) if frame is None else frame
     x = fr["position"]
     c = color_values(fr, color_by)
+    b = traj.boundary_position
+    wheel = fr.get("wheel_position")
+    title = f"t = {fr['time']:.3f} s"
+    if traj.dim == 3:
+        lo, hi = slab(traj)
+        def inside(p):
+            return (p[:, 2] >= lo) & (p[:, 2] <= hi)
+
+        keep = inside(x)
+        x, c, b = x[keep], c[keep], b[inside(b)]
+        if wheel is not None:
+            wheel = wheel[inside(wheel)]
+        title += f", slab z = {lo:.2f}…{hi:.2f} m"
     vmin = 0.0
     if color_by == "density":  # around ρ0: compression of a few per cent is what matters
         rho0 = float(traj.params["rest_density"])
         vmin, vmax = 0.98 * rho0, (1.03 * rho0 if vmax is None else vmax)
-    b = traj.boundary_position
     dx = traj.config["dx"]
-    size = max(0.5, 4000.0 / max(len(x), 1)) if traj.dim == 3 else max(0.3, 20000.0 / max(len(x), 1))
+    size = max(0.3, 20000.0 / max(len(x), 1))
     ax.scatter(b[:, 0], b[:, 1], s=size, c="0.6", marker="s", linewidths=0)
     sc = ax.scatter(x[:, 0], x[:, 1], s=size, c=c, cmap="viridis", vmin=vmin, vmax=vmax,
                     linewidths=0)
-    if "wheel_position" in fr:
-        w = fr["wheel_position"]
-        ax.scatter(w[:, 0], w[:, 1], s=size, c="firebrick", marker="s", linewidths=0)
+    if wheel is not None:
+        ax.scatter(wheel[:, 0], wheel[:, 1], s=size, c="firebrick", marker="s", linewidths=0)
     ax.set_aspect("equal")
-    ax.set_title(f"t = {fr['time']:.3f} s")
+    ax.set_title(title)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_xlim(b[:, 0].min() - dx, b[:, 0].max() + dx)
-    ax.set_ylim(b[:, 1].min() - dx, b[:, 1].max() + dx)
+    whole = traj.boundary_position
+    ax.set_xlim(whole[:, 0].min() - dx, whole[:, 0].max() + dx)
+    ax.set_ylim(whole[:, 1].min() - dx, whole[:, 1].max() + dx)
     return sc
+
+
+def slab(traj) -> tuple[float, float]:
+    """(z_lo, z_hi), m: the mid-depth slab a 3D frame is drawn from — a fifth of the tank's
+    depth, at least 4 particle spacings (so a thin tank still shows whole particles)."""
+    z = traj.boundary_position[:, 2]
+    mid, depth = 0.5 * (z.min() + z.max()), z.max() - z.min()
+    half = max(0.1 * depth, 2.0 * traj.config["dx"])
+    return float(mid - half), float(mid + half)
 
 
 COLOR_BY = {"speed": "speed [m/s]", "pressure": "pressure [Pa]", "density": "density [kg/m^D]"}
