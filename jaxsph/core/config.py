@@ -173,6 +173,17 @@ def capacity_multiplier(value) -> float:
     return cap
 
 
+def finite_float(name, value, what) -> float:
+    """``float(value)`` if it is a finite number, else ValueError naming it and ``what``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v):
+        raise ValueError(f"{name}={value!r} must be a finite number: {what}")
+    return v
+
+
 def positive_float(name, value, what) -> float:
     """``float(value)`` if it is a finite number > 0, else ValueError naming it and ``what``."""
     try:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.config import Config, floor_digits, positive_float, positive_int
+from ..core.config import Config, finite_float, floor_digits, positive_float, positive_int
 from ..core.state import Params
 from .case import Case, make_case
 from .geometry import (fluid_block, paddle_wheel_inertia, paddle_wheel_samples, remove_overlap,
@@ -101,16 +101,6 @@ def _physics(dim, viscosity, rest_density, gravity) -> tuple[float, float]:
                          "m²/s, e.g. 1e-6)")
     rho = positive_float("rest_density", rest_density, "the rest density, e.g. 1000 kg/m^dim")
     return rho, _gravity(gravity, dim)
-
-
-def _finite(name, value, what) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    if not math.isfinite(v):
-        raise ValueError(f"{name}={value!r} must be a finite number: {what}")
-    return v
 
 
 def _snapper(dx):
@@ -228,7 +218,7 @@ def _entry(spec, keys: dict, what: str, index: int, dim: int, arg: str | None = 
                                  "numbers (m; meshes are 3D even for a 2D scene)")
             out["translate"] = t.tolist()
         if spec.get("clearance") is not None:
-            c = _finite(f"{label} clearance", spec["clearance"], "a distance in metres")
+            c = finite_float(f"{label} clearance", spec["clearance"], "a distance in metres")
             if c < 0:
                 raise ValueError(f"{label}: clearance={c!r} must be >= 0 (m)")
             out["clearance"] = c
@@ -810,8 +800,8 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
     col_hi, tank_hi = g["col_hi"], g["tank_hi"]
     rest_density, g_abs = _physics(dim, viscosity, rest_density, gravity)
     layers = _layers(layers)
-    wheel_omega = _finite("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
-    wheel_angle = _finite("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
+    wheel_omega = finite_float("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
+    wheel_angle = finite_float("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
 
     def default_axle(tip):
@@ -887,8 +877,8 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
                          "then")
     rest_density, g_abs = _physics(dim, viscosity, rest_density, gravity)
     layers = _layers(layers)
-    wheel_omega = _finite("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
-    wheel_angle = _finite("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
+    wheel_omega = finite_float("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
+    wheel_angle = finite_float("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
     snap = _snapper(dx)
     sizes = [("tank_length", tank_length), ("tank_height", tank_height)] + (
         [("depth", depth)] if dim == 3 else [])

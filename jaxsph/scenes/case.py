@@ -8,7 +8,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.config import Config, check_representable, check_time_step
+from ..core.config import Config, check_representable, check_time_step, finite_float
 from .geometry import akinci_volumes, min_distance, rigid_body
 from .numerics import float_dtype
 from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
@@ -93,8 +93,8 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     if not (np.isfinite(v_ref) and v_ref >= 0):
         raise ValueError(f"v_ref={v_ref!r} must be a finite speed >= 0 (m/s): the largest flow "
                          "speed expected, for the CFL check")
-    wheel_angle = _finite_number("wheel_angle", wheel_angle, "rad")
-    wheel_omega = _finite_number("wheel_omega", wheel_omega, "rad/s")
+    wheel_angle = finite_float("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
+    wheel_omega = finite_float("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
     lo = _points("tank_lower", np.reshape(np.asarray(tank_lower, float), (1, -1)), dim)[0]
     hi = _points("tank_upper", np.reshape(np.asarray(tank_upper, float), (1, -1)), dim)[0]
     if np.any(hi <= lo):
@@ -187,16 +187,6 @@ def _points(what, x, dim, allow_empty=True) -> np.ndarray:
         raise ValueError(f"{what}: {int(bad.sum())} are not finite (first: #{k} = "
                          f"{x[k].tolist()}): every coordinate must be a finite number (m)")
     return x
-
-
-def _finite_number(name, value, unit) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = float("nan")
-    if not np.isfinite(v):
-        raise ValueError(f"{name}={value!r} must be a finite number ({unit})")
-    return v
 
 
 def _check_wheel(samples, axle, angle, fluid_x, lo, hi, dx, dim):
