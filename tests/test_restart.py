@@ -196,22 +196,6 @@ def test_restart_errors(uninterrupted, tmp_path, capsys):
     assert "--resume" in capsys.readouterr().err
 
 
-def test_resume_is_bit_for_bit_with_the_jax_md_backend_too(tmp_path):
-    def case():
-        return jaxsph.waterwheel(dim=2, dx=0.05, chunk_length=10, wheel_omega=4.0,
-                                 neighbour_backend="jax-md")
-
-    c = case()
-    assert c.config.neighbour_backend == "jax-md"
-    full, part = tmp_path / "full.h5", tmp_path / "part.h5"
-    jaxsph.simulate(c, t_end=60 * c.config.dt, out=full, frame_every=20, progress=False)
-    c = case()
-    jaxsph.simulate(c, t_end=60 * c.config.dt, out=part, frame_every=20, progress=False)
-    jaxsph.resume(part, frame=1, progress=False, overwrite=True)
-    assert_same_file(part, full)
-    assert jaxsph.load_case(part).config.neighbour_backend == "jax-md"
-
-
 def test_info_on_a_wheel_run_killed_before_its_first_frame(tmp_path, capsys):
     case = make_case()  # noqa: F821
     out = tmp_path / "empty.h5"

@@ -1,0 +1,132 @@
+"""Every registered neighbour backend passes the same tests.
+
+A backend is one line in ``neighbours.system.BACKENDS``; these tests are parametrised over
+that registry, so a new backend is covered the moment it is registered: the same pairs as
+brute force (fluid, moving wheel samples and walls, 2D and 3D), bit-for-bit resume, AD
+against central finite differences (float64), and an ensemble equal to its single runs.
+Overflow recovery per backend is in ``test_neighbours.py`` (parametrised the same way).
+"""
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import jaxsph
+from jaxsph.core.rigid import moving_positions
+from jaxsph.neighbours.system import BACKENDS as REGISTRY
+
+from test_restart import assert_same_file
+
+EVERY_BACKEND = pytest.mark.parametrize("backend", list(REGISTRY))
+
+
+def pairs_of(case, nbrs):
+    """(i, j) pairs of the merged rows, j in particle order [fluid | moving | walls]."""
+    merged = np.asarray(nbrs.merged)
+    n_total = case.neighbour_system.n_total
+    return {(i, int(j)) for i in range(case.n_fluid) for j in merged[i] if j < n_total}
+
+
+def brute_force(case, state, radius):
+    """Every pair closer than ``radius`` of a fluid particle, in the same particle order."""
+    x = np.concatenate([np.asarray(state.fluid.x), np.asarray(moving_positions(state)),
+                        np.asarray(state.boundary.x)])
+    out = set()
+    for i, nb in enumerate(cKDTree(x).query_ball_point(x[: case.n_fluid], radius)):
+        out.update((i, j) for j in nb if j != i)
+    return out
+
+
+@EVERY_BACKEND
+@pytest.mark.parametrize("dim", [2, 3])
+def test_no_pair_lost_with_a_turning_wheel(backend, dim):
+    """After the flow moved (rebuilds happened), the list holds every pair within H of
+    brute force — fluid, wheel samples and walls — and nothing beyond H + skin."""
+    dx = 0.05 if dim == 2 else 0.1
+    # The axle moved up to the column: paddles (from x ≈ 1.01 m) within reach of the water
+    # (to x ≈ 0.98 m) from the first step.
+    axle = (1.45, 0.6) if dim == 2 else (1.5, 0.6, 0.5)
+    case = jaxsph.waterwheel(dim=dim, dx=dx, axle=axle, wheel_omega=4.0,
+                             neighbour_backend=backend)
+    assert case.config.neighbour_backend == backend
+    assert case.neighbour_system.n_moving > 0
+    state, obs = jaxsph.rollout(case, n_steps=60)
+    assert bool(np.any(np.asarray(obs.neighbour_rebuilt)))
+    assert not bool(np.any(np.asarray(obs.neighbour_overflow)))
+    nsys = case.neighbour_system
+    nbrs = nsys.update(case.neighbours, state.fluid.x, state.boundary.x,
+                       x_moving=moving_positions(state))
+    # Rebuild at exactly these positions, so the listed pairs are those within H + skin now.
+    here = nsys.listed_positions(state.fluid.x, moving_positions(state))
+    nbrs = nsys.restore(here, nbrs.capacities, 0, state.boundary.x)
+    listed = pairs_of(case, nbrs)
+    needed = brute_force(case, state, case.config.support_radius)
+    assert needed <= listed, f"{len(needed - listed)} pairs within H missing"
+    reach = brute_force(case, state, nsys.reach * (1 + 1e-6))
+    assert listed <= reach, f"{len(listed - reach)} listed pairs beyond H + skin"
+    assert any(case.n_fluid <= j < case.n_fluid + nsys.n_moving for _, j in listed)
+
+
+@EVERY_BACKEND
+def test_resume_is_bit_for_bit(backend, tmp_path):
+    def case():
+        return jaxsph.waterwheel(dim=2, dx=0.05, chunk_length=10, wheel_omega=4.0,
+                                 neighbour_backend=backend)
+
+    c = case()
+    full, part = tmp_path / "full.h5", tmp_path / "part.h5"
+    jaxsph.simulate(c, t_end=60 * c.config.dt, out=full, frame_every=20, progress=False)
+    c = case()
+    jaxsph.simulate(c, t_end=60 * c.config.dt, out=part, frame_every=20, progress=False)
+    jaxsph.resume(part, frame=1, progress=False, overwrite=True)
+    assert_same_file(part, full)
+    assert jaxsph.load_case(part).config.neighbour_backend == backend
+
+
+def central_difference(f, params, name, rel=1e-5):
+    p0 = getattr(params, name)
+    h = rel * float(p0)
+    up = f(dataclasses.replace(params, **{name: p0 + h}))
+    down = f(dataclasses.replace(params, **{name: p0 - h}))
+    return float((up - down) / (2 * h))
+
+
+@EVERY_BACKEND
+def test_gradient_matches_finite_differences(backend):
+    import jax
+
+    case = jaxsph.dambreak(dim=2, dx=0.1, viscosity=1e-3, neighbour_backend=backend)
+
+    def loss(params):
+        _, obs = jaxsph.rollout(case, params, n_steps=30)
+        return jnp.mean(obs.kinetic_energy[-10:])
+
+    grads = jax.grad(loss)(case.params)
+    for name in ("viscosity", "stiffness"):
+        fd = central_difference(loss, case.params, name)
+        ad = float(getattr(grads, name))
+        assert np.isfinite(ad) and ad != 0.0
+        assert abs(ad - fd) <= 1e-4 * abs(fd), (backend, name, ad, fd)
+
+
+@EVERY_BACKEND
+def test_ensemble_equals_single_runs(backend):
+    """Members that move differently rebuild at different steps: the batched update must
+    give each member the rows it would have had alone."""
+    case = jaxsph.waterwheel(dim=2, dx=0.05, neighbour_backend=backend)
+    nus = [1e-4, 2e-2]
+    n = 60
+    final, obs = jaxsph.ensemble(case, jaxsph.sweep(case.params, viscosity=nus), n)
+    rebuilt = np.asarray(obs.neighbour_rebuilt)
+    for i, nu in enumerate(nus):
+        state, single = jaxsph.rollout(
+            case, dataclasses.replace(case.params, viscosity=jnp.asarray(nu)), n,
+            checkpoint=False)
+        np.testing.assert_allclose(np.asarray(final.fluid.x[i]), np.asarray(state.fluid.x),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(obs.wheel_angular_velocity[i], single.wheel_angular_velocity,
+                                   rtol=1e-10, atol=1e-12)
+        np.testing.assert_array_equal(rebuilt[i], np.asarray(single.neighbour_rebuilt))
+    assert rebuilt.any()
