@@ -11,6 +11,10 @@ experiments/out/viscosity_study/:
 * ``domega_dnu.png`` — the mean ω over the first 40 steps after the surge reaches the
   wheel, along a denser ν sweep (one vmapped call), with dω/dν from forward-mode AD at
   every sweep point next to the finite slope between neighbouring points.
+
+``runs`` and ``study_figure`` (snapshots and ω(t) in one picture) are also what
+``experiments/gallery.py`` draws its viscosity figure with, at the course project's values
+ν = 0, 0.002, 0.02 m²/s.
 """
 from __future__ import annotations
 
@@ -19,13 +23,11 @@ import json
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
-jax.config.update("jax_enable_x64", True)  # process-wide: scripts only, never the library
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import jaxsph  # noqa: E402
-from jaxsph.viz.plotting import draw_frame, pyplot  # noqa: E402
+import jaxsph
+from jaxsph.viz.plotting import draw_frame, pyplot
 
 OUT = Path("experiments/out/viscosity_study")
 DX = 0.04
@@ -34,14 +36,18 @@ TIMES = (0.3, 0.6, 1.0, 1.5)
 SWEEP = (0.0, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
 
 
-def runs():
+def runs(viscosities=VISCOSITIES, scenarios=("dambreak", "waterwheel"), dx=DX, t_end=TIMES[-1],
+         out=OUT):
+    """2D runs of each scenario at each viscosity ν (m²/s), a frame per chunk, written to
+    ``out/{scenario}_nu{ν}.h5``; returns {(scenario, ν): Trajectory}."""
     trajs = {}
-    for scenario in ("dambreak", "waterwheel"):
-        for nu in VISCOSITIES:
-            case = getattr(jaxsph, scenario)(dim=2, dx=DX, viscosity=nu)
-            path = OUT / f"{scenario}_nu{nu:g}.h5"
-            res = jaxsph.simulate(case, t_end=TIMES[-1], out=path, frame_every=case.config.chunk_length,
-                                  progress=False)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    for scenario in scenarios:
+        for nu in viscosities:
+            case = getattr(jaxsph, scenario)(dim=2, dx=dx, viscosity=nu)
+            path = Path(out) / f"{scenario}_nu{nu:g}.h5"
+            res = jaxsph.simulate(case, t_end=t_end, out=path, frame_every=case.config.chunk_length,
+                                  progress=False, overwrite=True)
             s = res.summary
             print(f"{scenario:10} ν={nu:<6g} {s['steps']} steps, {s['wall_time_s']:.1f} s, density "
                   f"error mean {s['density_error_mean']:.3%}"
@@ -51,21 +57,36 @@ def runs():
     return trajs
 
 
+def _snapshot_grid(axes, trajs, scenario, viscosities, times):
+    """Row r, column c of ``axes``: the frame of run (scenario, ν_r) nearest t_c, speed-coloured."""
+    for r, nu in enumerate(viscosities):
+        traj = trajs[scenario, nu]
+        for c, t in enumerate(times):
+            i = int(np.argmin(np.abs(traj.times - t)))
+            ax = axes[r][c]
+            draw_frame(ax, traj, i, vmax=8.0)
+            ax.set_title(f"ν = {nu:g} m²/s, t = {traj.times[i]:.2f} s", fontsize=8)
+            ax.set_xlabel("")
+            ax.set_ylabel("")
+            ax.tick_params(labelsize=6)
+
+
+def _omega_axes(ax, trajs, viscosities):
+    for nu in viscosities:
+        _, t, w = trajs["waterwheel", nu].observable("wheel/angular_velocity")
+        ax.plot(t, w, label=f"ν = {nu:g} m²/s")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("ω [rad/s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
 def snapshot_figures(trajs):
     plt = pyplot()
     for scenario in ("dambreak", "waterwheel"):
         fig, axes = plt.subplots(len(VISCOSITIES), len(TIMES),
                                  figsize=(3.6 * len(TIMES), 1.9 * len(VISCOSITIES)), squeeze=False)
-        for r, nu in enumerate(VISCOSITIES):
-            traj = trajs[scenario, nu]
-            for c, t in enumerate(TIMES):
-                i = int(np.argmin(np.abs(traj.times - t)))
-                ax = axes[r, c]
-                draw_frame(ax, traj, i, vmax=8.0)
-                ax.set_title(f"ν = {nu:g} m²/s, t = {traj.times[i]:.2f} s", fontsize=8)
-                ax.set_xlabel("")
-                ax.set_ylabel("")
-                ax.tick_params(labelsize=6)
+        _snapshot_grid(axes, trajs, scenario, VISCOSITIES, TIMES)
         fig.tight_layout()
         fig.savefig(OUT / f"snapshots_{scenario}.png", dpi=100)
         plt.close(fig)
@@ -74,17 +95,32 @@ def snapshot_figures(trajs):
 def omega_figure(trajs):
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for nu in VISCOSITIES:
-        _, t, w = trajs["waterwheel", nu].observable("wheel/angular_velocity")
-        ax.plot(t, w, label=f"ν = {nu:g} m²/s")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("ω [rad/s]")
+    _omega_axes(ax, trajs, VISCOSITIES)
     ax.set_title(f"waterwheel, dx = {DX} m: wheel angular velocity per viscosity")
-    ax.grid(alpha=0.3)
-    ax.legend()
     fig.tight_layout()
     fig.savefig(OUT / "omega.png", dpi=110)
     plt.close(fig)
+
+
+def study_figure(trajs, viscosities, times, out, dpi=80):
+    """One picture of the waterwheel runs ``trajs[("waterwheel", ν)]``: rows ν, columns the
+    frames nearest ``times`` (s), and below them ω(t) of every ν. Returns the path."""
+    plt = pyplot()
+    rows, cols = len(viscosities), len(times)
+    fig = plt.figure(figsize=(3.2 * cols, 1.7 * rows + 2.6))
+    grid = fig.add_gridspec(rows + 1, cols, height_ratios=[1.0] * rows + [1.5])
+    axes = [[fig.add_subplot(grid[r, c]) for c in range(cols)] for r in range(rows)]
+    _snapshot_grid(axes, trajs, "waterwheel", viscosities, times)
+    ax = fig.add_subplot(grid[rows, :])
+    _omega_axes(ax, trajs, viscosities)
+    dx = trajs["waterwheel", viscosities[0]].config["dx"]
+    ax.set_title(f"waterwheel, dx = {dx:g} m: wheel angular velocity per viscosity", fontsize=9)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
 
 
 def derivative_sweep():
@@ -138,6 +174,7 @@ def derivative_sweep():
 
 
 def main():
+    jax.config.update("jax_enable_x64", True)  # process-wide: scripts only, never the library
     OUT.mkdir(parents=True, exist_ok=True)
     trajs = runs()
     snapshot_figures(trajs)

@@ -113,6 +113,8 @@ def _parser():
     re.add_argument("--fps", type=float, default=15,
                     help="frames per second (default 15; at most 100 for .gif)")
     re.add_argument("--frames", default=None, help=frames_help)
+    re.add_argument("--dpi", type=int, default=90,
+                    help="pixels per inch of the 7-inch-wide movie (default 90)")
     re.add_argument("--quiet", action="store_true", help="no progress bar")
 
     pl = sub.add_parser("plot", help="PNG pictures: snapshots, diagnostics (density error, "
@@ -132,6 +134,10 @@ def _parser():
     bl.add_argument("--samples", type=int, default=32, help="Cycles samples per pixel")
     bl.add_argument("--resolution", type=int, nargs=2, default=(960, 540), metavar=("W", "H"))
     bl.add_argument("--particle-radius", type=float, help="m (particles: default from spacing)")
+    bl.add_argument("--device", default="CPU", type=str.upper, choices=("CPU", "GPU"),
+                    help="Cycles device: CPU (default) or GPU — the script uses the first of "
+                         "OptiX, CUDA, HIP, Metal, oneAPI that Blender finds and otherwise "
+                         "renders on the CPU, saying so")
     return p
 
 
@@ -437,7 +443,7 @@ def _render(args) -> int:
     traj = read_trajectory(args.file)
     frames = None if args.frames is None else _frames(args.frames, args.file)
     out = animate(traj, args.out, color_by=args.color_by, fps=fps, frames=frames,
-                  progress=not args.quiet)
+                  dpi=args.dpi, progress=not args.quiet)
     print(f"movie: {out}")
     return 0
 
@@ -473,7 +479,7 @@ def _blender(args) -> int:
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     out = blender_script(inputs, args.out, kind=args.kind, render_dir=args.render_dir,
                          resolution=tuple(args.resolution), samples=args.samples,
-                         particle_radius=args.particle_radius)
+                         particle_radius=args.particle_radius, device=args.device)
     print(f"script: {out}\nrender with: blender -b -P {out}")
     return 0
 

@@ -13,7 +13,6 @@ import json
 import math
 import os
 import re
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -24,7 +23,7 @@ import numpy as np
 import pytest
 
 from jaxsph.viz import blender_scene
-from jaxsph.viz.blender import blender_script
+from jaxsph.viz.blender import blender_command, blender_script
 from jaxsph.viz.blender_scene import camera_view, look_euler
 
 # ----------------------------------------------------------------------------- input files
@@ -250,6 +249,45 @@ FAKE_BPY = textwrap.dedent('''
     utils = Stub("bpy.utils")
 
 
+    class _Device:
+        def __init__(self, name, kind):
+            self.name, self.type, self.use = name, kind, False
+
+
+    class _CyclesPreferences:
+        """Cycles' add-on preferences as on Linux (no METAL); a GPU if FAKE_BPY_GPU names one."""
+        BUILT = ("NONE", "CUDA", "OPTIX", "HIP", "ONEAPI")
+
+        def __init__(self):
+            self._type = "NONE"
+            gpu = os.environ.get("FAKE_BPY_GPU")
+            self.devices = [_Device("fake CPU", "CPU")]
+            if gpu:
+                self.devices.append(_Device("fake GPU", gpu))
+
+        @property
+        def compute_device_type(self):
+            return self._type
+
+        @compute_device_type.setter
+        def compute_device_type(self, value):
+            if value not in self.BUILT:
+                raise TypeError('enum "%s" not found in %r' % (value, self.BUILT))
+            self._type = value
+
+        def refresh_devices(self):
+            pass
+
+        def get_devices_for_type(self, kind):
+            return [d for d in self.devices if d.type in (kind, "CPU")]
+
+
+    cycles_preferences = _CyclesPreferences()
+    context.preferences = Stub("preferences")
+    context.preferences.addons["cycles"] = Stub("addon")
+    context.preferences.addons["cycles"].preferences = cycles_preferences
+
+
     class _Operators:
         def __init__(self, module):
             self._module = module
@@ -271,6 +309,8 @@ FAKE_BPY = textwrap.dedent('''
                     record.update(filepath=r.filepath, resolution=[r.resolution_x, r.resolution_y],
                                   engine=r.engine, samples=scene.cycles.samples,
                                   device=scene.cycles.device,
+                                  compute=cycles_preferences.compute_device_type,
+                                  used=[d.name for d in cycles_preferences.devices if d.use],
                                   alive=[o.source for o in data.objects if o.source])
                     if kwargs.get("write_still"):
                         open(r.filepath, "wb").close()
@@ -614,17 +654,50 @@ def test_fake_bpy_errors_exit_nonzero(tmp_path):
     assert proc.returncode == 1 and "RuntimeError: fake failure in render.render" in proc.stderr
 
 
+def test_gpu_device_selection_and_fallback(tmp_path, capsys, monkeypatch):
+    """--device GPU: the script picks the first back end with a device, else says so and
+    renders on the CPU; the default stays the CPU."""
+    from jaxsph.cli import main
+
+    particle_frames(tmp_path / "out", steps=(0,), wheel_steps=())
+    assert read_config(blender_script(tmp_path / "out", tmp_path / "cpu.py"))["device"] == "CPU"
+    assert main(["blender-script", str(tmp_path / "out"), "--out", str(tmp_path / "gpu.py"),
+                 "--device", "gpu"]) == 0
+    script = tmp_path / "gpu.py"
+    assert read_config(script)["device"] == "GPU"
+    text = script.read_text()
+    assert "get_devices_for_type" in text and "compute_device_type" in text
+    with pytest.raises(ValueError, match="valid devices: CPU, GPU"):
+        blender_script(tmp_path / "out", tmp_path / "x.py", device="TPU")
+    with pytest.raises(SystemExit):
+        main(["blender-script", str(tmp_path / "out"), "--out", str(tmp_path / "x.py"),
+              "--device", "TPU"])
+    assert "invalid choice" in capsys.readouterr().err
+
+    records, stdout = run_fake(script, [], tmp_path)  # no GPU: fall back, say so, render
+    (r,) = ops(records, "render.render")
+    assert (r["device"], r["compute"], r["used"]) == ("CPU", "NONE", [])
+    assert "no GPU for Cycles (tried OPTIX, CUDA, HIP, METAL, ONEAPI): rendering on the CPU" in stdout
+    for gpu in ("CUDA", "HIP"):  # a GPU of that back end: used, without the CPU beside it
+        monkeypatch.setenv("FAKE_BPY_GPU", gpu)
+        records, stdout = run_fake(script, [], tmp_path)
+        (r,) = ops(records, "render.render")
+        assert (r["device"], r["compute"], r["used"]) == ("GPU", gpu, ["fake GPU"])
+        assert f"device GPU: {gpu} | fake GPU" in stdout
+    monkeypatch.setenv("FAKE_BPY_GPU", "OPTIX")
+    # a CPU-device script keeps the CPU even where a GPU exists; --device overrides
+    records, _ = run_fake(tmp_path / "cpu.py", [], tmp_path)
+    assert ops(records, "render.render")[0]["device"] == "CPU"
+    records, _ = run_fake(tmp_path / "cpu.py", ["--device", "gpu"], tmp_path)
+    assert ops(records, "render.render")[0]["compute"] == "OPTIX"
+
+
 # ----------------------------------------------------------------------------- real renders
 def bpy_command():
-    """How to run a script in Blender's Python: JAXSPH_BPY_PYTHON or ``blender`` on PATH."""
-    python = os.environ.get("JAXSPH_BPY_PYTHON")
-    if python:
-        return lambda script, args: [python, str(script), *args]
-    blender = shutil.which("blender")
-    if blender:
-        return lambda script, args: [blender, "-b", "--factory-startup", "--python-exit-code", "1",
-                                     "-P", str(script), "--", *args]
-    return None
+    """How to run a script in Blender's Python (``blender_command``), or None."""
+    if blender_command("script.py") is None:
+        return None
+    return blender_command
 
 
 needs_bpy = pytest.mark.skipif(bpy_command() is None,
@@ -724,3 +797,14 @@ def test_real_render_contours(tmp_path):
         assert not mask[row(0.2), col(0.2)], "the hole is filled"
         assert mask[row(0.2), col(0.05)] and mask[row(0.05), col(0.2)], "the water is missing"
         assert mask[row(0.14), col(0.54)], "the droplet is missing"
+
+
+@needs_bpy
+def test_real_render_gpu_request(tmp_path):
+    """--device GPU in real Blender: a GPU where it finds one, else the CPU; a picture anyway."""
+    write_obj(tmp_path / "surface_00000000.obj", *icosphere(1))
+    png = tmp_path / "png"
+    script = blender_script(tmp_path, tmp_path / "render.py", render_dir=png, device="GPU")
+    stdout = render(script, tmp_path)
+    assert ("rendering on the CPU" in stdout) != ("[jaxsph-blender] device GPU:" in stdout), stdout
+    foreground(load_png(png / "frame_00000000.png"))

@@ -30,11 +30,13 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["blender_script", "KINDS", "ENGINES"]
+__all__ = ["blender_script", "KINDS", "ENGINES", "DEVICES", "blender_command"]
 
 KINDS = ("auto", "mesh", "particles")
 #: Render engines the script knows; EEVEE is ``BLENDER_EEVEE_NEXT`` in Blender 4.2–4.4.
 ENGINES = ("CYCLES", "BLENDER_EEVEE", "BLENDER_EEVEE_NEXT", "BLENDER_WORKBENCH")
+#: Cycles devices of the script (``GPU`` falls back to the CPU where Blender finds none).
+DEVICES = ("CPU", "GPU")
 _ENGINE_ALIASES = {"EEVEE": "BLENDER_EEVEE", "WORKBENCH": "BLENDER_WORKBENCH"}
 CAMERA_KEYS = ("type", "location", "target", "up", "ortho_scale", "lens", "clip_start",
                "clip_end")
@@ -186,7 +188,7 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
                    kind: str = "auto", render_dir: str | Path | None = None,
                    resolution: tuple[int, int] = (960, 540), samples: int = 32, fps: float = 25,
                    particle_radius: float | None = None, camera: dict | None = None,
-                   engine: str = "CYCLES") -> Path:
+                   engine: str = "CYCLES", device: str = "CPU") -> Path:
     """Write a Blender script that renders one PNG per frame; returns its path.
 
     Args:
@@ -199,8 +201,12 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
             ``'particles'`` (a sphere on every vertex) or ``'auto'`` (mesh if the first frame has
             faces or edges, else particles).
         render_dir: where ``frame_{step:08d}.png`` go (default: ``render/`` next to ``out_py``).
-        resolution, samples, engine: image size in pixels, Cycles samples (on the CPU), render
+        resolution, samples, engine: image size in pixels, Cycles samples, render
             engine (``CYCLES``, ``BLENDER_EEVEE``, ``BLENDER_WORKBENCH``).
+        device: Cycles device, ``'CPU'`` (default) or ``'GPU'``: the script looks, inside
+            Blender, for OptiX, CUDA, HIP, Metal and oneAPI devices in that order and uses the
+            first back end that has one; with none it prints so and renders on the CPU.
+            Overridable when rendering (``-- --device GPU``).
         fps: frame rate of the scene (and of the ffmpeg command the script prints at the end).
         particle_radius: sphere radius for particle files, in data units (default: half the median
             nearest-neighbour distance of each set — fluid, boundary, wheel — in its first frame).
@@ -216,6 +222,8 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
     """
     if kind not in KINDS:
         raise ValueError(f"unknown kind {kind!r}; valid kinds: {', '.join(map(repr, KINDS))}")
+    if str(device).upper() not in DEVICES:
+        raise ValueError(f"unknown device {device!r}; valid devices: {', '.join(DEVICES)}")
     eng = _ENGINE_ALIASES.get(str(engine).upper(), str(engine).upper())
     if eng not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; valid engines: {', '.join(ENGINES)}")
@@ -305,6 +313,7 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
         "samples": int(samples),
         "fps": float(fps),
         "engine": eng,
+        "device": str(device).upper(),
     }
     out_py.parent.mkdir(parents=True, exist_ok=True)
     text = _script_text(config)
@@ -337,6 +346,27 @@ def _check_camera(camera):
                 raise ValueError(f"camera {key} must be positive, got {value!r}")
             out[key] = float(value)
     return out
+
+
+# --------------------------------------------------------------------------- running it
+def blender_command(script: str | Path, args: Sequence[str] = ()) -> list[str] | None:
+    """The command line that runs a written ``script`` (with its ``args``) in Blender, or None.
+
+    Looks, in this order, for ``JAXSPH_BPY_PYTHON`` (a Python with the ``bpy`` module, e.g. the
+    ``.venv-bpy`` that ``.ci/run`` makes: bpy pins NumPy < 2, so it lives apart from jaxsph) and
+    for a ``blender`` executable on PATH.
+    """
+    import shutil
+
+    args = [str(a) for a in args]
+    python = os.environ.get("JAXSPH_BPY_PYTHON")
+    if python:
+        return [python, str(script), *args]
+    blender = shutil.which("blender")
+    if blender:
+        return [blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(script),
+                "--", *args]
+    return None
 
 
 # --------------------------------------------------------------------------- the script

@@ -4,8 +4,10 @@
     python THIS_SCRIPT.py [overrides]            # where bpy is installed as a Python module
 
 Overrides: --samples N, --resolution W H, --frames A:B[:C] (frame indices, as a Python slice; or
-I,J,K), --render-dir DIR, --engine NAME, --threads N (0: all cores), --no-denoise,
---transparent (alpha background), --skip-existing (keep PNGs already rendered).
+I,J,K), --render-dir DIR, --engine NAME, --device CPU|GPU (Cycles; GPU: the first of OptiX,
+CUDA, HIP, Metal, oneAPI that Blender finds, else the CPU with a message), --threads N (0: all
+cores), --no-denoise, --transparent (alpha background), --skip-existing (keep PNGs already
+rendered).
 Each frame is imported, rendered to frame_{step:08d}.png and deleted again.
 
 The source is the module jaxsph.viz.blender_scene, written out with its CONFIG line replaced by
@@ -29,6 +31,9 @@ MATERIALS = {
     "wheel": dict(color=(0.45, 0.28, 0.15, 1.0), roughness=0.5, transmission=0.0, ior=1.5),
 }
 WORLD_COLOR = (0.85, 0.88, 0.92, 1.0)
+DEVICES = ("CPU", "GPU")
+#: Cycles GPU back ends, in the order tried: OptiX before CUDA on NVIDIA cards (RT cores).
+GPU_BACKENDS = ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI")
 TAG = "[jaxsph-blender]"
 
 
@@ -56,6 +61,8 @@ def parse_args(argv):
                    help="frame indices: A:B[:C] (a Python slice) or I,J,K (default: all)")
     p.add_argument("--render-dir", default=CONFIG["render_dir"])
     p.add_argument("--engine", default=CONFIG["engine"])
+    p.add_argument("--device", default=CONFIG.get("device", "CPU"), type=str.upper,
+                   choices=DEVICES, help="Cycles device: CPU, or GPU where Blender finds one")
     p.add_argument("--threads", type=int, default=0, help="render threads (0: all cores)")
     p.add_argument("--no-denoise", action="store_true", help="no denoiser (Cycles)")
     p.add_argument("--transparent", action="store_true", help="transparent background (RGBA)")
@@ -348,7 +355,41 @@ def set_engine(scene, engine):
     raise RuntimeError("render engine %s is not available" % engine)
 
 
-def setup_render(scene, args):
+def select_device(bpy, scene, wanted):
+    """Point Cycles at ``wanted`` ('CPU' or 'GPU'); returns (device, back end or None).
+
+    'GPU' takes the first of ``GPU_BACKENDS`` this Blender was built with (setting an
+    unknown one raises TypeError, e.g. METAL off macOS) that has a device of its own type,
+    and enables those devices only (not the CPU entry Cycles lists beside them). With none,
+    Cycles renders on the CPU and the log says why.
+    """
+    if wanted == "GPU":
+        prefs = bpy.context.preferences.addons["cycles"].preferences
+        if hasattr(prefs, "refresh_devices"):  # Blender >= 3.0: fills prefs.devices
+            prefs.refresh_devices()
+        else:
+            prefs.get_devices()
+        for backend in GPU_BACKENDS:
+            try:
+                prefs.compute_device_type = backend
+            except TypeError:
+                continue
+            listed = list(prefs.get_devices_for_type(backend))
+            gpus = [d for d in listed if d.type == backend]
+            if gpus:
+                for d in listed:
+                    d.use = d.type == backend
+                scene.cycles.device = "GPU"
+                log("device GPU:", backend, "|", ", ".join(d.name for d in gpus))
+                return "GPU", backend
+        prefs.compute_device_type = "NONE"
+        log("device GPU requested, but Blender found no GPU for Cycles (tried %s): rendering on "
+            "the CPU" % ", ".join(GPU_BACKENDS))
+    scene.cycles.device = "CPU"
+    return "CPU", None
+
+
+def setup_render(bpy, scene, args):
     engine = set_engine(scene, args.engine.upper())
     r = scene.render
     r.resolution_x, r.resolution_y = args.resolution
@@ -362,7 +403,7 @@ def setup_render(scene, args):
         r.threads_mode = "FIXED"
         r.threads = args.threads
     if engine == "CYCLES":
-        scene.cycles.device = "CPU"
+        select_device(bpy, scene, args.device)
         scene.cycles.samples = args.samples
         scene.cycles.use_denoising = not args.no_denoise
     elif engine.startswith("BLENDER_EEVEE"):
@@ -381,7 +422,7 @@ def main(argv=None):
     log("Blender", bpy.app.version_string, "|", len(args.indices), "of", len(CONFIG["frames"]),
         "frames (%s)" % CONFIG["kind"], "->", args.render_dir)
     scene = reset_scene(bpy)
-    engine = setup_render(scene, args)
+    engine = setup_render(bpy, scene, args)
     log("engine", engine, "| samples", args.samples, "| resolution %dx%d" % tuple(args.resolution))
     materials = {role: make_material(bpy, "jaxsph_" + role, spec)
                  for role, spec in MATERIALS.items()}

@@ -1,6 +1,7 @@
 """matplotlib pictures of trajectories (no display needed: the Agg backend is used)."""
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
@@ -242,15 +243,52 @@ def _ffmpeg_available() -> bool:
     return animation.FFMpegWriter.isAvailable()
 
 
+def _gif_writer(fps: float, colors: int = 128):
+    """A matplotlib movie writer for GIFs whose frames share one palette, not dithered.
+
+    Pillow's default (a palette per frame, Floyd–Steinberg dithering) fills the flat
+    background and the colour map with noise that GIF's LZW compression cannot shrink and
+    that flickers from frame to frame; one adaptive palette of ``colors`` colours taken from
+    the middle frame (whose colour range is the movie's) without dithering makes files about
+    a third smaller and steady.
+    """
+    import matplotlib.animation as animation
+    from PIL import Image
+
+    class PaletteGifWriter(animation.AbstractMovieWriter):
+        def setup(self, fig, outfile, dpi=None):
+            super().setup(fig, outfile, dpi=dpi)
+            self._frames = []
+
+        def grab_frame(self, **savefig_kwargs):
+            buf = io.BytesIO()
+            self.fig.savefig(buf, **{**savefig_kwargs, "format": "rgba", "dpi": self.dpi})
+            w, h = self.frame_size
+            self._frames.append(Image.frombuffer("RGBA", (w, h), buf.getbuffer(), "raw",
+                                                 "RGBA", 0, 1).convert("RGB"))
+
+        def finish(self):
+            palette = self._frames[len(self._frames) // 2].quantize(
+                colors=colors, dither=Image.Dither.NONE)
+            frames = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in self._frames]
+            frames[0].save(self.outfile, save_all=True, append_images=frames[1:],
+                           duration=round(1000 / self.fps), loop=0, optimize=True)
+
+    return PaletteGifWriter(fps=fps)
+
+
 def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int = 120,
-            progress: bool = False, frames=None):
+            progress: bool = False, frames=None, dpi: int = 90):
     """Write an animation of the stored frames: ``.gif`` (Pillow, always available) or
     ``.mp4`` (needs ffmpeg: ``pip install imageio-ffmpeg`` or one on PATH). Returns the path.
 
     ``frames``: frame indices to show, as for ``jaxsph.io.exporters.parse_frames`` (default:
     up to ``max_frames`` spread over the run). ``fps``: frames per second, 0 < fps ≤
-    ``MAX_FPS``. Every argument is checked before the first frame is drawn.
+    ``MAX_FPS``. ``dpi``: pixels per inch of the 7-inch-wide figure (90: 630 pixels wide).
+    Every argument is checked before the first frame is drawn.
     """
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or not 10 <= dpi <= 600:
+        raise ValueError(f"dpi={dpi!r} must be a whole number from 10 to 600")
     from ..io.exporters import parse_frames
 
     if color_by not in COLOR_BY:
@@ -272,7 +310,7 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         idx = np.asarray(parse_frames(frames, traj.n_frames), int)
     plt = _plt()
     if out.suffix.lower() == ".gif":
-        writer = animation.PillowWriter(fps=fps)
+        writer = _gif_writer(fps)
     else:
         # H.264 in yuv420p needs even pixel sizes; the figure's follow the tank's aspect.
         writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=[
@@ -287,7 +325,7 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         last = traj.frame(int(idx[len(idx) // 2]))
         vmax = float(np.linalg.norm(last["velocity"], axis=1).max()) or 1.0
     out.parent.mkdir(parents=True, exist_ok=True)
-    with writer.saving(fig, str(out), dpi=90):
+    with writer.saving(fig, str(out), dpi=dpi):
         for i in tqdm(idx, desc="animate", unit="frame", disable=not progress):
             ax.clear()
             draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax)
