@@ -6,6 +6,7 @@ import functools
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .kernels import Kernel, get_kernel
@@ -23,6 +24,14 @@ WHEEL_MOTIONS = ("free", "prescribed")
 #: for the default cubic spline). Morris et al. (1997) give 0.125; 0.1 was measured stable
 #: for the explicit viscosity of ``physics.viscosity_acceleration`` (2D dam break, ν = 1 m²/s).
 VISCOUS_FACTOR = 0.1
+#: 'fixed': every step is ``Config.dt`` (differentiable; time = step·dt). 'adaptive': each
+#: step takes the largest dt the CFL, viscous and sound-speed limits allow at the current
+#: state, at most ``Config.dt`` (forward-only; see ``adaptive_dt``).
+TIME_STEPS = ("fixed", "adaptive")
+#: The adaptive CFL step is never below this fraction of ``Config.dt``: a flow 1 000× faster
+#: than the speed the dt was chosen for has blown up (the NaN / escape checks stop it), and
+#: the floor keeps the number of steps per simulated second bounded meanwhile.
+MIN_ADAPTIVE_FRACTION = 1e-3
 #: Largest value of a 32-bit signed integer: step counters and loop bounds are int32.
 INT32_MAX = 2**31 - 1
 #: Upper bounds of the integer settings (far above any sensible value, well inside int32).
@@ -62,6 +71,9 @@ class Config:
             on the host, called from jit: fastest on CPUs), 'jax-md' (jax-md's cell list,
             on the device: for GPUs), or 'auto' (resolved at construction: 'kdtree' when
             JAX runs on the CPU).
+        time_step: 'fixed' (every step is ``dt``: differentiable, time = step·dt) or
+            'adaptive' (forward runs: each step's dt from the current state by
+            ``adaptive_dt``, at most ``dt``; ``jax.grad``/``jax.jvp`` through it raise).
     """
 
     dim: int
@@ -76,6 +88,7 @@ class Config:
     boundary_pressure: str = "akinci"
     wheel_motion: str = "free"
     neighbour_backend: str = "auto"
+    time_step: str = "fixed"
 
     def __post_init__(self):
         if isinstance(self.dim, bool) or self.dim not in (2, 3):
@@ -131,6 +144,14 @@ class Config:
             raise ValueError(f"neighbour_backend={self.neighbour_backend!r} must be a backend "
                              "name such as 'auto', 'kdtree' or 'jax-md'")
         set_("capacity_multiplier", capacity_multiplier(self.capacity_multiplier))
+        if not isinstance(self.time_step, str) or self.time_step not in TIME_STEPS:
+            raise ValueError(f"time_step={self.time_step!r}: choose one of {list(TIME_STEPS)} "
+                             "('adaptive' is for forward runs; 'fixed' to differentiate)")
+
+    @property
+    def adaptive(self) -> bool:
+        """True if each step's dt is chosen from the state (``time_step='adaptive'``)."""
+        return self.time_step == "adaptive"
 
     @property
     def particle_volume(self) -> float:
@@ -152,6 +173,8 @@ class Config:
             "boundary_pressure": self.boundary_pressure,
             "wheel_motion": self.wheel_motion,
             "neighbour_backend": self.neighbour_backend,
+            # only when not the default: files of fixed-step runs stay as they were
+            **({"time_step": self.time_step} if self.adaptive else {}),
         }
 
     @classmethod
@@ -266,6 +289,31 @@ def max_stable_dt(config: Config, stiffness: float, rest_density: float, v_max: 
     return min(limits)
 
 
+def adaptive_dt(config: Config, speed, viscosity, stiffness, rest_density):
+    """The step of an adaptive run, s (traced; a scalar of ``speed``'s dtype):
+    min(``config.dt``, CFL_FACTOR·dx/``speed``, the viscous limit VISCOUS_FACTOR·(H/2)²/ν,
+    the sound-speed limit √(MAX_PRESSURE_GAIN/S̃)·dx/c with c = √(k/ρ0)) — the limits of
+    ``max_stable_dt``, with the current largest speed (m/s, fluid and moving samples) in
+    place of the expected one. ``config.dt`` caps it (the step the run was set up and
+    checked for, and the one the default stiffness was matched to); the CFL part is floored
+    at MIN_ADAPTIVE_FRACTION·``config.dt`` so a blowing-up run cannot stall.
+
+    Args: ``speed``, m/s; ``viscosity`` ν, m²/s; ``stiffness`` k, Pa; ``rest_density`` ρ0,
+    kg/m^dim (scalars, traced: a parameter sweep gets each member's limits).
+    """
+    dtype = jnp.result_type(speed)
+    dt_max = jnp.asarray(config.dt, dtype)
+    cfl = jnp.where(speed > 0, CFL_FACTOR * config.dx / jnp.where(speed > 0, speed, 1.0),
+                    jnp.inf)
+    cfl = jnp.maximum(cfl, MIN_ADAPTIVE_FRACTION * dt_max)
+    half_h2 = (0.5 * config.support_radius) ** 2
+    visc = jnp.where(viscosity > 0, VISCOUS_FACTOR * half_h2 / jnp.where(viscosity > 0,
+                                                                         viscosity, 1.0), jnp.inf)
+    s = lattice_gradient_sum(config.kernel, config.dim, config.support_radius / config.dx)
+    sound = math.sqrt(MAX_PRESSURE_GAIN / s) * config.dx * jnp.sqrt(rest_density / stiffness)
+    return jnp.minimum(jnp.minimum(dt_max, cfl), jnp.minimum(visc, sound)).astype(dtype)
+
+
 def stiffness_for_gain(config: Config, rest_density: float, gain: float) -> float:
     """The stiffness k (Pa) that gives pressure gain ``gain`` at this dt (inverse of above)."""
     s = lattice_gradient_sum(config.kernel, config.dim, config.support_radius / config.dx)
@@ -275,7 +323,8 @@ def stiffness_for_gain(config: Config, rest_density: float, gain: float) -> floa
 
 def check_time_step(config: Config, stiffness: float, rest_density: float, v_max: float,
                     viscosity: float = 0.0) -> None:
-    """Raise ValueError if ``config.dt`` violates the CFL, sound-speed or viscous limit.
+    """Raise ValueError if ``config.dt`` violates the CFL, sound-speed or viscous limit
+    (adaptive runs: the sound-speed or viscous limit; their steps keep the CFL limit).
 
     The limits are printed with 4 significant digits rounded down, so the printed value is
     itself accepted.
@@ -285,7 +334,9 @@ def check_time_step(config: Config, stiffness: float, rest_density: float, v_max
                          "speed expected")
     tol = 1 + 1e-6  # parameters may have passed through float32
     cfl = CFL_FACTOR * config.dx / max(v_max, 1e-12)
-    if config.dt > cfl * tol:
+    # An adaptive run keeps the CFL limit of its current speed every step: the expected
+    # speed does not bound its cap ``dt``; the limits of the parameters still do.
+    if config.dt > cfl * tol and not config.adaptive:
         raise ValueError(
             f"dt={config.dt:g} s violates CFL for dx={config.dx:g} m and an expected speed of "
             f"{v_max:.3g} m/s (dt ≤ {floor_digits(cfl)} s): lower dt or coarsen dx"

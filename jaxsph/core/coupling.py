@@ -69,7 +69,7 @@ class RigidCoupling:
         mass: fluid particle mass m, kg (kg/m in 2D) (scalar).
         force_visc: (D,) viscous force of the fluid on the body, N.
         torque_visc: viscous torque of the fluid about the axle, N·m (scalar).
-        dt: time step, s (static).
+        dt: time step, s (a float, or a traced scalar with an adaptive time step).
         own: 1 + e, the boundary-pressure weight of the pressure force ('akinci': 1,
             'mirror': 2) (static).
         free: True if ω follows the torque ('free' wheel motion with samples); False for a
@@ -84,7 +84,7 @@ class RigidCoupling:
     mass: jax.Array
     force_visc: jax.Array
     torque_visc: jax.Array
-    dt: float = static_field()
+    dt: jax.Array
     own: float = static_field()
     free: bool = static_field()
     n_samples: int = static_field()
@@ -124,7 +124,7 @@ class RigidCoupling:
 
 
 def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x_f, mass,
-           params, dt: float, boundary_pressure: str, wheel_motion: str) -> RigidCoupling:
+           params, dt, boundary_pressure: str, wheel_motion: str) -> RigidCoupling:
     """The ``RigidCoupling`` of one step.
 
     Args:
@@ -136,7 +136,7 @@ def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x
         x_f: (N, D) fluid positions, m.
         mass: fluid particle mass, kg (kg/m in 2D).
         params: ``Params`` (wheel_inertia, wheel_friction, wheel_load).
-        dt: time step, s.
+        dt: time step, s (a float or a traced scalar).
         boundary_pressure: 'akinci' or 'mirror' (see ``Config``).
         wheel_motion: 'free' or 'prescribed' (ω held).
     """

@@ -38,7 +38,7 @@ class PressureProblem:
             ``body.divergence``), kg/(m^D s).
         stiffness: k, Pa (scalar). rest_density: ρ0, kg/m^D (scalar).
         body: the ``RigidCoupling`` of the step (the empty body without a wheel).
-        dt: time step, s (static).
+        dt: time step, s (a float, or a traced scalar with an adaptive time step).
         boundary_pressure: 'akinci' or 'mirror' (static; see ``Config``).
     """
 
@@ -49,7 +49,7 @@ class PressureProblem:
     stiffness: jax.Array
     rest_density: jax.Array
     body: RigidCoupling
-    dt: float = static_field()
+    dt: jax.Array
     boundary_pressure: str = static_field()
 
     def predicted_density(self, v, omega):

@@ -190,6 +190,10 @@ class State:
         wheel_body: ``RigidBody`` (body-frame samples, volumes, axle); without a wheel the
             empty body (no samples: ``rigid.has_body`` is False). Left out (None), both
             are filled in, so every State has the same structure with or without a wheel.
+        time_residual: the part of the simulated time ``time`` has not absorbed yet, s
+            (scalar, ``time``'s dtype): adaptive steps add their varying dt by compensated
+            (Kahan) summation, the true time being ``time − time_residual``; always 0 with
+            fixed steps (time = step·dt). Left out (None), 0.
     """
 
     fluid: FluidState
@@ -198,6 +202,7 @@ class State:
     step: jax.Array
     wheel: object = None
     wheel_body: object = None
+    time_residual: object = None
 
     def __post_init__(self):
         # Only a State built by hand leaves the body out (pytree transforms rebuild it
@@ -209,6 +214,9 @@ class State:
                 object.__setattr__(self, "wheel_body", RigidBody.empty(x.shape[-1], x.dtype))
             if self.wheel is None:
                 object.__setattr__(self, "wheel", WheelState.zero(x.dtype))
+        t = self.time
+        if self.time_residual is None and isinstance(t, (jax.Array, np.ndarray, float)):
+            object.__setattr__(self, "time_residual", jnp.zeros((), jnp.result_type(t)))
 
 
 @pytree_dataclass
@@ -251,3 +259,15 @@ class Observables:
     wheel_torque_pressure: jax.Array
     wheel_torque_viscous: jax.Array
     wheel_force: jax.Array
+
+
+@pytree_dataclass
+class AdaptiveObservables(Observables):
+    """``Observables`` of a run with ``Config.time_step='adaptive'``, plus
+
+    Attributes:
+        time_step: the dt this step took, s (0 for a step skipped after the run's stop time:
+            ``rollout``'s chunks are fixed-length, the steps past ``t_stop`` do nothing).
+    """
+
+    time_step: jax.Array

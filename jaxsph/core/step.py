@@ -13,35 +13,64 @@ import jax.numpy as jnp
 from jax import lax
 
 from . import coupling, physics, rigid
-from .config import Config
+from .config import Config, adaptive_dt
 from .pairs import build_pairs
 from .solvers import PressureProblem, PressureResult
-from .state import Observables, Params, State
+from .state import AdaptiveObservables, Observables, Params, State
 
 
 def make_step(config: Config, neighbours, update_neighbours: bool = True,
               checkpoint: bool = False):
-    """Return ``step(state, nbrs, params) -> (state, nbrs, Observables)``, pure and jit-able.
+    """Return ``step(state, nbrs, params, t_stop=None) -> (state, nbrs, Observables)``,
+    pure and jit-able.
 
     ``update_neighbours=False`` keeps the given list as is (for profiling the neighbour
     search share only: results are wrong once particles move past the skin).
     ``checkpoint=True`` rematerialises the physics of the step in reverse mode but not
     the neighbour update: the list is integer data the backward pass only reads, and
     rebuilding it again would cost about half a step.
+
+    With ``config.time_step='adaptive'`` each step takes ``config.adaptive_dt`` of the
+    state at its start (deterministic: a resumed run repeats it bit for bit), the time
+    advances by compensated summation (``State.time_residual``) and the observables are
+    ``AdaptiveObservables`` (with the step's ``time_step``). ``t_stop`` (s, a scalar of
+    the time's dtype; adaptive only) ends the run exactly there: the step that would pass
+    it is shortened to land on it (the one before it halved when less than two steps are
+    left, so that no sliver of a step remains), and later steps do nothing (``time_step``
+    0, state and list unchanged). The adaptive dt depends on the flow's largest speed, a
+    non-smooth function of the state: differentiating through it raises ValueError.
     """
-    dim, h, dt = config.dim, config.support_radius, config.dt
+    dim, h = config.dim, config.support_radius
     kernel, solver = config.kernel, config.solver
+    adaptive = config.adaptive
     n_fluid = neighbours.n_fluid
     with jax.ensure_compile_time_eval():  # a constant, even when built under an outer jit
         w0 = float(kernel.value(0.0, h, dim))
     box_lo = neighbours.origin
     box_hi = neighbours.origin + neighbours.box
 
-    def step(state: State, nbrs, params: Params):
+    def step(state: State, nbrs, params: Params, t_stop=None):
         if state.wheel_body.n_samples != neighbours.n_moving:
             raise ValueError(f"the state's wheel has {state.wheel_body.n_samples} samples but the "
                              f"neighbour system expects {neighbours.n_moving}: build both with "
                              "the same scenario")
+        if not adaptive:
+            if t_stop is not None:
+                raise ValueError("t_stop is for time_step='adaptive' runs: a fixed-step run "
+                                 "ends after its number of steps")
+            # Time from the integer step count: no float32 drift over long runs.
+            t_new = (state.step + 1).astype(state.time.dtype) * config.dt
+            return take(state, nbrs, params, config.dt, t_new, state.time_residual)
+        dt, t_new, residual, idle = _adaptive_clock(config, state, params, t_stop)
+        if idle is None:
+            return take(state, nbrs, params, dt, t_new, residual)
+        # Past t_stop: skip the whole step (neighbour search included), not compute and drop.
+        shapes = jax.eval_shape(take, state, nbrs, params, dt, t_new, residual)
+        return lax.cond(idle, lambda *_: _idle(state, nbrs, shapes),
+                        take, state, nbrs, params, dt, t_new, residual)
+
+    def take(state: State, nbrs, params: Params, dt, t_new, residual):
+        """One step of length ``dt`` (s) ending at time ``t_new`` (residual ``residual``)."""
         # Indices carry no gradient; keep the list's internals out of AD entirely.
         x_f, x_b = lax.stop_gradient(state.fluid.x), lax.stop_gradient(state.boundary.x)
         x_w = lax.stop_gradient(rigid.moving_positions(state))
@@ -49,11 +78,16 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         rebuilt = jnp.any(new_nbrs.reference_position != nbrs.reference_position)
         # The sums run over this step's pairs within H only (the list holds H + skin).
         rows, new_nbrs = neighbours.within_support(new_nbrs, x_f, x_b, x_moving=x_w)
-        new_state, obs = advance(state, new_nbrs, rows, rebuilt, params)
+        new_state, obs = advance(state, new_nbrs, rows, rebuilt, params, dt)
+        new_state = dataclasses.replace(new_state, time=t_new, time_residual=residual)
+        obs = dataclasses.replace(obs, time=t_new)
+        if adaptive:
+            obs = AdaptiveObservables(**vars(obs), time_step=jnp.asarray(dt, t_new.dtype))
         return new_state, new_nbrs, obs
 
-    def advance(state: State, new_nbrs, rows, rebuilt, params: Params):
-        """Everything of the step but the neighbour update (the differentiable part)."""
+    def advance(state: State, new_nbrs, rows, rebuilt, params: Params, dt):
+        """Everything of the step but the neighbour update (the differentiable part); the
+        state's and observables' time are set by ``take``."""
         fluid, walls, wheel, body = state.fluid, state.boundary, state.wheel, state.wheel_body
         x_w, v_w = coupling.sample_kinematics(body, wheel)
         rho0 = params.rest_density
@@ -81,19 +115,86 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         result = solver.solve(problem)
 
         x_new = fluid.x + dt * result.v
-        # Time from the integer step count: no float32 drift over long runs.
-        t_new = (state.step + 1).astype(state.time.dtype) * dt
         new_wheel = rigid_body.advance(wheel, result.omega)
-        obs = _observables(result, rigid_body, rho, x_new, t_new, new_wheel, mass, rho0,
+        obs = _observables(result, rigid_body, rho, x_new, state.time, new_wheel, mass, rho0,
                            new_nbrs, rebuilt, box_lo, box_hi)
         new_fluid = dataclasses.replace(fluid, x=x_new, v=result.v, rho=rho, p=result.p)
-        new_state = dataclasses.replace(state, fluid=new_fluid, time=t_new,
-                                        step=state.step + 1, wheel=new_wheel)
+        new_state = dataclasses.replace(state, fluid=new_fluid, step=state.step + 1,
+                                        wheel=new_wheel)
         return new_state, obs
 
     if checkpoint:
         advance = jax.checkpoint(advance)
     return step
+
+
+#: An adaptive step may exceed its dt by this fraction to land on ``t_stop`` (the sum of
+#: the steps of a segment misses a frame time by round-off, ~1e-5 of a step in float32).
+LANDING_TOLERANCE = 1e-4
+
+
+def _adaptive_clock(config: Config, state: State, params: Params, t_stop):
+    """(dt, time after the step, its residual, idle) of an adaptive step from ``state``.
+
+    dt is ``config.adaptive_dt`` of the largest speed now (fluid, and the wheel's samples,
+    whose tip speed the fluid near it takes), shortened to land on ``t_stop``; the time is
+    summed with Kahan's compensation, so that it is carried to round-off however many
+    steps are added, and set to ``t_stop`` exactly on the landing step. ``idle``: a bool
+    scalar, True once ``t_stop`` is reached (None without ``t_stop``).
+    """
+    dtype = state.time.dtype
+    _, v_w = coupling.sample_kinematics(state.wheel_body, state.wheel)
+    speed2 = jnp.max(jnp.sum(state.fluid.v**2, -1))
+    if v_w.shape[0]:
+        speed2 = jnp.maximum(speed2, jnp.max(jnp.sum(v_w**2, -1)))
+    dt = _forward_only(adaptive_dt(config, jnp.sqrt(speed2).astype(dtype), params.viscosity,
+                                   params.stiffness, params.rest_density).astype(dtype))
+    t, r = state.time, state.time_residual
+    idle = None
+    if t_stop is not None:
+        t_stop = jnp.asarray(t_stop, dtype)
+        left = (t_stop - t) + r  # the true time is t − r
+        idle = left <= 0
+        # within round-off of one step: land (a fixed-length segment's last step would
+        # otherwise be split in two)
+        last = left <= dt * (1 + LANDING_TOLERANCE)
+        dt = jnp.where(last, left, jnp.where(left < 2 * dt, 0.5 * left, dt))
+    y = dt - r
+    t_new = t + y
+    r_new = (t_new - t) - y  # what the sum could not absorb (Kahan)
+    if t_stop is not None:
+        t_new, r_new = jnp.where(last, t_stop, t_new), jnp.where(last, 0.0, r_new).astype(dtype)
+    return dt, t_new, r_new, idle
+
+
+def _idle(state: State, nbrs, shapes):
+    """The outputs of a step skipped past ``t_stop``: state and list as they are, and
+    observables that say so (``time_step`` 0, the current time and wheel state)."""
+    _, _, obs_shape = shapes
+    obs = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), obs_shape)
+    obs = dataclasses.replace(
+        obs, time=state.time, finite=jnp.ones((), bool), in_domain=jnp.ones((), bool),
+        neighbour_overflow=jnp.asarray(nbrs.did_buffer_overflow, obs.neighbour_overflow.dtype),
+        wheel_angle=state.wheel.angle.astype(obs.wheel_angle.dtype),
+        wheel_angular_velocity=state.wheel.angular_velocity.astype(
+            obs.wheel_angular_velocity.dtype))
+    return state, nbrs, obs
+
+
+@jax.custom_jvp
+def _forward_only(dt):
+    """The adaptive dt, unchanged; any derivative through it raises (see ``make_step``)."""
+    return dt
+
+
+@_forward_only.defjvp
+def _forward_only_jvp(primals, tangents):
+    raise ValueError(
+        "time_step='adaptive' is forward-only: each step's dt follows the flow's largest "
+        "speed (a max, not differentiable, and a derivative through the step sizes is not "
+        "what a fit wants). Differentiate a time_step='fixed' run (the default; "
+        "time_step='fixed' in the builder or dataclasses.replace(case.config, "
+        "time_step='fixed'))")
 
 
 def _observables(result: PressureResult, body: coupling.RigidCoupling, rho, x_new, t_new,

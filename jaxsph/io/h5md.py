@@ -10,7 +10,7 @@ Layout (see DESIGN.md)::
     /particles/boundary/box
     /particles/wheel/position/{step,time,value[T,M_w,D]}   wheel samples (world frame)
     /particles/wheel/{body_samples[M_w,D], volume[M_w], axle[D]}   rigid-body description
-    /observables/<name>/{step,time,value[S]}
+    /observables/<name>/{step,time,value[S]}   (time_step: each step's dt, s)
     /observables/wheel/{angle,angular_velocity,torque,torque_pressure,torque_viscous}
     /observables/wheel/force/{step,time,value[S,D]}
     /parameters                           config, params, scenario, geometry (JSON attrs)
@@ -37,9 +37,10 @@ from .. import filesafety as safety
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
 #: Per-step observables stored by every run: ``Observables`` field → path under /observables.
+#: ``time_step`` (s) is ``AdaptiveObservables``' field; fixed-step runs store their constant dt.
 OBSERVABLES = {name: name for name in ("density_error_mean", "density_error_max",
                                        "kinetic_energy", "max_speed", "iterations",
-                                       "neighbour_rebuilt")}
+                                       "neighbour_rebuilt", "time_step")}
 #: ... and by runs with a wheel. ``wheel/force`` is (S, D); the rest are (S,).
 WHEEL_OBSERVABLES = {
     "wheel_angle": "wheel/angle",
@@ -91,7 +92,9 @@ def _append(series, steps, times, values) -> None:
 
 
 #: Per-frame restart records under /restart (with /restart/{step,time}): see ``write_frame``.
-RESTART_FIELDS = ("neighbour_reference", "neighbour_capacity", "neighbour_error", "wheel_state")
+#: ``time_residual`` (``State.time_residual``) only in adaptive runs (fixed ones: always 0).
+RESTART_FIELDS = ("neighbour_reference", "neighbour_capacity", "neighbour_error", "wheel_state",
+                  "time_residual")
 
 
 class TrajectoryWriter:
@@ -155,6 +158,8 @@ class TrajectoryWriter:
                   "neighbour_error": ((), np.uint8)}
         if has_body(case.state):
             shapes["wheel_state"] = ((2,), dtype)
+        if case.config.adaptive:
+            shapes["time_residual"] = ((), dtype)
         for name, (shape, dt) in shapes.items():
             restart.create_dataset(name, (0,) + shape, maxshape=(None,) + shape, dtype=dt,
                                    chunks=(1,) + shape)
@@ -259,6 +264,8 @@ class TrajectoryWriter:
                 values["wheel_state"] = np.stack([np.asarray(state.wheel.angle),
                                                   np.asarray(state.wheel.angular_velocity)])
             ds_step, ds_time, fields = self.restart
+            if "time_residual" in fields:
+                values["time_residual"] = np.asarray(state.time_residual)
             k = ds_step.shape[0]
             # the records first, /restart/step last (as in ``_append``)
             for ds, value in [(fields[name], v) for name, v in values.items()] + [
@@ -411,7 +418,8 @@ class Trajectory:
 
     def restart_record(self, index: int) -> dict:
         """The restart record of frame ``index``: 'neighbour_reference' (N + M_w, D),
-        'neighbour_capacity' (5,), 'neighbour_error', and 'wheel_state' (θ, ω) with a wheel.
+        'neighbour_capacity' (5,), 'neighbour_error', 'wheel_state' (θ, ω) with a wheel,
+        'time_residual' (s) in adaptive runs.
 
         Raises KeyError if the frame has none (files written without neighbour state)."""
         index = _frame_index(index)

@@ -3,7 +3,7 @@ goes on from it).
 
 A frame holds the fluid state; its restart record (``/restart`` in the file) holds what the
 state does not: the neighbour list's positions at its last rebuild and its capacities, and
-the wheel's (θ, ω). With both, the resumed run repeats the uninterrupted one bit for bit:
+the wheel's (θ, ω) and, in adaptive runs, the time's residual. With both, the resumed run repeats the uninterrupted one bit for bit:
 the same rows in the same order, the same rebuild decisions, the same chunk boundaries.
 """
 from __future__ import annotations
@@ -59,7 +59,8 @@ def load_case(path, frame: int = -1) -> Case:
         boundary=BoundaryState(x=jnp.asarray(xb), v=jnp.zeros(xb.shape, dtype),
                                volume=jnp.asarray(vol)),
         time=jnp.asarray(fr["time"], dtype), step=jnp.asarray(fr["step"], jnp.int32),
-        wheel=wheel, wheel_body=body)
+        wheel=wheel, wheel_body=body,
+        time_residual=jnp.asarray(record.get("time_residual", 0.0), dtype))
     g = traj.geometry
     moving = np.zeros((body.n_samples, dim))  # (0, D) without a wheel: as None
     nsys = make_neighbour_system(np.asarray(fr["position"], float), np.asarray(xb, float),

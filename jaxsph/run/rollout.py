@@ -49,7 +49,10 @@ def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False):
             forward pass) or True (by length).
 
     Returns:
-        the jitted function; ``obs`` has a leading (n_steps,) axis on every field.
+        the jitted function; ``obs`` has a leading (n_steps,) axis on every field. With
+        ``config.time_step='adaptive'`` it also takes ``t_stop`` (s; default None: no stop):
+        ``run(state, nbrs, params, t_stop)`` lands exactly on ``t_stop`` and does nothing
+        in the steps after it (``obs.time_step`` 0; see ``core.step.make_step``).
     """
     return _scan_fn(config, neighbour_system, int(n_steps), checkpoint_mode(checkpoint,
                                                                             int(n_steps)))
@@ -61,10 +64,10 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
     # mode holds one state per step instead of every intermediate of every iteration.
     step = make_step(config, neighbour_system, checkpoint=bool(checkpoint))
 
-    def run(state, nbrs, params):
+    def run(state, nbrs, params, t_stop=None):
         def body(carry, _):
             s, nb = carry
-            s, nb, obs = step(s, nb, params)
+            s, nb, obs = step(s, nb, params, t_stop)
             return (s, nb), obs
 
         if checkpoint != "nested":
@@ -99,11 +102,13 @@ def _concrete(x) -> bool:
 
 def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=None,
             checkpoint: bool = True, return_neighbours: bool = False):
-    """Advance ``n_steps`` fixed steps: ``final_state, obs = rollout(case, params, n_steps)``.
+    """Advance ``n_steps`` steps: ``final_state, obs = rollout(case, params, n_steps)``.
 
     Pure in ``params`` and ``state``: jit-able, and differentiable with ``jax.grad``,
     ``jax.jvp`` and ``vmap`` (iterative SESPH with a fixed iteration count; the tolerance
-    mode is forward-only).
+    mode is forward-only). With ``case.config.time_step='adaptive'`` the steps are
+    adaptive (``obs`` is ``AdaptiveObservables``, with each step's ``time_step``), and the
+    rollout is forward-only: ``jax.grad``/``jax.jvp`` raise ValueError.
 
     Args:
         case: a ``Case`` from a scenario builder (gives config, neighbour system, state).

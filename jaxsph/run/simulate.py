@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 import os
 import signal
@@ -11,6 +12,7 @@ import time as _time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -50,12 +52,16 @@ class RunResult:
     neighbours: object = None
 
 
-def _frame_interval(n_chunks: int, chunk: int, frame_every: int | None) -> int:
+def _frame_interval(n_chunks: int, chunk: int, frame_every: int | None,
+                    whole_chunks: bool = True) -> int:
+    """Steps between frames: ``frame_every``, or ≈ 50 frames in ``n_chunks`` chunks.
+    ``whole_chunks``: it must be a multiple of ``chunk`` (fixed steps: frames go between
+    chunks; adaptive runs put frames at times, not steps)."""
     if frame_every is None:
         return chunk * max(1, round(n_chunks / 50))  # ~50 frames per run
     if int(frame_every) != frame_every or frame_every < 1:
         raise ValueError(f"frame_every={frame_every!r} must be a positive number of steps")
-    if frame_every % chunk:
+    if whole_chunks and frame_every % chunk:
         raise ValueError(
             f"frame_every={frame_every} must be a multiple of the chunk length {chunk} "
             f"(frames are written between jitted chunks): use {chunk * max(1, round(frame_every / chunk))}"
@@ -214,10 +220,35 @@ def _chunk_lengths(start: int, origin: int, n_steps: int, chunk: int) -> list[in
     return lengths + [chunk] * full + ([rest] if rest else [])
 
 
+def frame_times(t_start: float, t_origin: float, interval: float, t_end: float,
+                dt_max: float, dtype):
+    """The frame times of an adaptive run after ``t_start`` (s), as floats of ``dtype``
+    (the state's time dtype, so that a step can land on them exactly):
+    ``t_origin + k·interval`` (computed afresh from k each time, so a run resumed from any
+    frame gets the same ones), then ``t_end``; a grid time within dt_max/2 before
+    ``t_end`` is left out (no sliver of a last segment)."""
+    def cast(t):
+        return float(np.asarray(t, dtype))
+
+    k = max(0, math.floor((t_start - t_origin) / interval))
+    while k > 0 and cast(t_origin + (k - 1) * interval) > t_start:
+        k -= 1
+    while cast(t_origin + k * interval) <= t_start:
+        k += 1
+    end = cast(t_end)
+    while True:
+        t = cast(t_origin + k * interval)
+        if t > end - 0.5 * dt_max:
+            yield end
+            return
+        yield t
+        k += 1
+
+
 def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, params=None,
              state=None, progress: bool = True, extra_metadata: dict | None = None,
              frame_origin: int | None = None, continue_from=None,
-             overwrite: bool = False) -> RunResult:
+             overwrite: bool = False, frame_origin_time: float | None = None) -> RunResult:
     """Run ``case`` to time ``t_end`` (s) in jitted chunks, writing an H5MD trajectory.
 
     After each chunk of ``case.config.chunk_length`` steps: if the neighbour list overflowed
@@ -230,18 +261,29 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
     records how the run ended ('completed', 'interrupted', 'failed' with the reason). A full
     disk stops the run with an ``OSError`` naming the frames that are intact.
 
+    With ``case.config.time_step='adaptive'`` the number of steps is not known in advance:
+    chunks of ``chunk_length`` steps run until t_end, which the last step lands on exactly
+    (the steps of the last chunk after it do nothing and are not recorded); frames go at
+    the times a fixed-step run has them (every ``frame_every·dt`` seconds), each reached
+    exactly the same way, and a run resumed from any frame repeats the uninterrupted one bit
+    for bit. Each step's dt is the ``time_step`` observable.
+
     Args:
         case: from a scenario builder.
-        t_end: simulated end time, s (the run ends at the step nearest to it).
+        t_end: simulated end time, s (fixed steps: the run ends at the step nearest to it;
+            adaptive: exactly at it).
         out: path of the ``.h5`` trajectory, or None to keep results in memory only.
         frame_every: steps between frames (a multiple of the chunk length; default ≈ 50
-            frames per run). The initial state is frame 0.
+            frames per run); adaptive: frames every ``frame_every·dt`` seconds, any whole
+            number. The initial state is frame 0.
         params: ``Params`` (default ``case.params``).
         state: start state (default ``case.state``).
         progress: show a tqdm progress bar.
         extra_metadata: more JSON-able metadata for the file's ``/parameters``.
         frame_origin: frames go at steps ``frame_origin + k·frame_every`` (default: the
             start step).
+        frame_origin_time: adaptive: frames go at times ``frame_origin_time +
+            k·frame_every·dt`` (s; default: the start time).
         continue_from: ``(file, frame)``: append to that trajectory after that frame
             instead of starting a new file (what ``restart.resume`` does; ``state`` and
             ``case.neighbours`` must be that frame's).
@@ -257,17 +299,24 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
     config = case.config
     chunk = config.chunk_length
     start_step = int(state.step)
-    t_start = start_step * config.dt  # time is step·dt (fixed dt), as the step computes it
-    if t_end <= t_start:
+    if config.adaptive:
+        t_start = float(state.time)
+        ends = float(np.asarray(t_end, state.time.dtype)) > t_start
+    else:
+        t_start = start_step * config.dt  # time is step·dt (fixed dt), as the step computes it
+        ends = t_end > t_start
+    if not ends:
         raise ValueError(f"t_end={t_end:g} s is not after the start state's time {t_start:g} s")
+    # Adaptive runs take at least this many steps (each at most dt): the guards use it.
     n_steps = max(1, int(round((t_end - t_start) / config.dt)))  # the step nearest t_end
     if start_step + n_steps > MAX_STEP:
         raise ValueError(f"t_end={t_end:g} s at dt={config.dt:.3g} s is {n_steps:.3g} steps, beyond "
                          f"the step counter's {MAX_STEP} (int32): lower t_end or raise dt")
     n_chunks = math.ceil(n_steps / chunk)
-    every = _frame_interval(n_chunks, chunk, frame_every)
+    every = _frame_interval(n_chunks, chunk, frame_every, whole_chunks=not config.adaptive)
     origin = start_step if frame_origin is None else int(frame_origin)
     lengths = _chunk_lengths(start_step, origin, n_steps, chunk)
+    t_origin = t_start if frame_origin_time is None else float(frame_origin_time)
 
     output = None if out is None else _Output(out, overwrite, continue_from)
     writer = None
@@ -324,6 +373,7 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         interrupted = stack.enter_context(_interrupts_between_chunks())
         if output is not None:
             extra = {"t_end": t_end, "frame_every": every, "frame_origin": origin,
+                     **({"frame_origin_time": t_origin} if config.adaptive else {}),
                      **(extra_metadata or {})}
             if continue_from is None:
                 write(lambda: None, nbytes=2 * frame_bytes)  # room for the file and frame 0?
@@ -335,11 +385,16 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                 writer = TrajectoryWriter.continue_from(
                     source, output.path, frame, extra=extra,
                     staging=output.path if output.aside else output.staging)
+                # a file written before an observable existed goes on without it
+                logged = tuple(n for n in logged if n in writer.observables)
+                logs = {name: [] for name in ("step", "time", *logged)}
                 _load_history(writer, logs, logged)
                 frames_written = writer.n_frames
         last_frame = start_step if writer is not None else None
         previous = sum(len(v) for v in logs["step"])
-        bar = tqdm(total=n_steps, unit="step", disable=not progress,
+        # adaptive: the steps are not known in advance, the bar counts simulated seconds
+        bar = tqdm(total=round(t_end - t_start, 9) if config.adaptive else n_steps,
+                   unit="s" if config.adaptive else "step", disable=not progress,
                    desc=case.scenario.get("name", "run"))
 
         def run_chunk(start, nb, fn):
@@ -361,19 +416,36 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
             return not healthy.all() and np.argmin(healthy) <= np.argmax(overflow)
 
-        for c, length in enumerate(lengths):
+        def run_and_log(length, t_stop=None):
+            """One chunk of ``length`` steps from ``state`` (to ``t_stop`` at most: adaptive),
+            re-run on overflow, its observables logged and written; stops the run on a
+            blow-up. Returns the number of steps taken."""
+            nonlocal state, nbrs, reallocations
+            if int(state.step) + length > MAX_STEP:
+                raise ValueError(f"the run reached step {int(state.step)} at t = "
+                                 f"{float(state.time):.4g} s: {length} more would pass the step "
+                                 f"counter's {MAX_STEP} (int32): lower t_end")
             # one jit per chunk length (at most three); retraces per capacity
             fn = compiled_rollout(config, case.neighbour_system, length)
+            if t_stop is not None:
+                stop = jnp.asarray(t_stop, state.time.dtype)
+                fn = functools.partial(lambda f, *a: f(*a, stop), fn)
             # On overflow the chunk is re-run from its saved start with a bigger list.
             (new_state, new_nbrs, obs), _, grown = run_with_regrow(
                 lambda nb: run_chunk(state, nb, fn), case.neighbour_system, nbrs, state,
                 accept=blew_up, where=f"in chunk starting at step {int(state.step)}")
             reallocations += grown
             interrupted()
-            healthy = np.asarray(obs.finite) & np.asarray(obs.in_domain)
-            obs_np = {f.name: np.asarray(getattr(obs, f.name)) for f in dataclasses.fields(Observables)}
-            steps = int(state.step) + 1 + np.arange(length)
-            n_ok = length if healthy.all() else int(np.argmin(healthy))
+            obs_np = {f.name: np.asarray(getattr(obs, f.name)) for f in dataclasses.fields(obs)}
+            if "time_step" in obs_np:  # adaptive: the steps after t_stop did nothing
+                taken = int(np.count_nonzero(obs_np["time_step"] > 0))
+                obs_np = {k: v[:taken] for k, v in obs_np.items()}
+            else:
+                taken = length
+                obs_np["time_step"] = np.full(length, config.dt)
+            healthy = obs_np["finite"] & obs_np["in_domain"]
+            steps = int(state.step) + 1 + np.arange(taken)
+            n_ok = taken if healthy.all() else int(np.argmin(healthy))
             logs["step"].append(steps[:n_ok])
             logs["time"].append(obs_np["time"][:n_ok])
             for name in logged:
@@ -382,31 +454,54 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                 write(writer.write_observables, steps[:n_ok], obs_np["time"][:n_ok],
                       {k: obs_np[k][:n_ok] for k in logged},
                       nbytes=8 * n_ok * (len(logged) + config.dim + 2))
-            if n_ok < length:
+            if n_ok < taken:
                 bad = int(steps[n_ok])
                 t_bad = float(obs_np["time"][n_ok])
                 what = ("non-finite positions or velocities" if not obs_np["finite"][n_ok]
                         else "fluid particles left the domain (through a wall)")
                 raise SimulationError(
                     f"{what} at step {bad} (t = {t_bad:.4g} s): the run is unstable. "
-                    f"Lower dt (now {config.dt:.3g} s), lower the stiffness, "
-                    f"or raise the pressure iterations/viscosity"
+                    f"Lower dt (now {config.dt:.3g} s"
+                    + (f", adaptive: {float(obs_np['time_step'][n_ok]):.3g} s at this step), "
+                       if config.adaptive else "), ")
+                    + "lower the stiffness, or raise the pressure iterations/viscosity"
                     + (" or the wheel inertia. " if has_body(case.state) else ". ")
                     + (f"Frames up to step {last_frame} are in {output.path}"
                        + (f" ({output.target} is unchanged)." if output.aside else ".")
                        if output else ""),
                     step=bad, time=t_bad)
+            t_before = float(state.time)
             state, nbrs = new_state, new_nbrs
-            # Frames every `every` steps, and always the final state.
-            if writer is not None and ((int(state.step) - origin) % every == 0
-                                       or c == len(lengths) - 1):
+            bar.update(taken if t_stop is None else float(state.time) - t_before)
+            if progress and taken:
+                bar.set_postfix(t=f"{float(state.time):.3f}s",
+                                rho_err=f"{float(obs_np['density_error_mean'].mean()):.2%}")
+            return taken
+
+        def frame() -> None:
+            nonlocal frames_written, last_frame
+            if writer is not None:
                 write(writer.write_frame, state, nbrs, nbytes=frame_bytes)
                 frames_written += 1
                 last_frame = int(state.step)
-            bar.update(length)
-            if progress:
-                bar.set_postfix(t=f"{float(state.time):.3f}s",
-                                rho_err=f"{float(obs_np['density_error_mean'].mean()):.2%}")
+
+        if not config.adaptive:
+            for c, length in enumerate(lengths):
+                run_and_log(length)
+                # Frames every `every` steps, and always the final state.
+                if (int(state.step) - origin) % every == 0 or c == len(lengths) - 1:
+                    frame()
+        else:
+            # Frames at the times t_origin + k·every·dt (where a fixed-step run has them),
+            # the last at t_end: chunks of `chunk` steps run to each frame time, the step
+            # that would pass it landing on it exactly.
+            for t_stop in frame_times(float(state.time), t_origin, every * config.dt, t_end,
+                                      config.dt, state.time.dtype):
+                while float(state.time) != t_stop:
+                    if not run_and_log(chunk, t_stop):  # pragma: no cover - a bug, not a run
+                        raise RuntimeError(f"no step was taken towards t = {t_stop!r} s from "
+                                           f"t = {float(state.time)!r} s")
+                frame()
         status = "completed"
     except KeyboardInterrupt:
         status, reason = "interrupted", "KeyboardInterrupt"
@@ -447,6 +542,10 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             "neighbour_reallocations": reallocations,
             "neighbour_capacity": int(nbrs.max_occupancy),
         }
+        if config.adaptive:
+            dts = observables["time_step"][previous:] if done > previous else np.zeros(1)
+            summary.update({"time_step": "adaptive", "dt_min_s": float(np.min(dts)),
+                            "dt_mean_s": float(np.mean(dts))})
         if continue_from is not None:
             summary["resumed_from_step"] = start_step
             summary["steps_this_run"] = run_now
@@ -531,6 +630,7 @@ def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
     return simulate(case, t_end=t_end, out=target,
                     frame_every=extra.get("frame_every"), progress=progress,
                     extra_metadata={k: v for k, v in extra.items()
-                                    if k not in ("t_end", "frame_every", "frame_origin")},
+                                    if k not in ("t_end", "frame_every", "frame_origin",
+                                                 "frame_origin_time")},
                     frame_origin=extra.get("frame_origin", 0), continue_from=(path, frame),
-                    overwrite=overwrite)
+                    overwrite=overwrite, frame_origin_time=extra.get("frame_origin_time"))

@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
-from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, capacity_multiplier,
-                           Config, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
+from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, TIME_STEPS,
+                           capacity_multiplier, Config, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
                            viscous_dt)
 from ..core.solvers import BasicSESPH, get_solver
 
@@ -94,6 +94,11 @@ class Numerics:
         "float", check="positive")
     check_dt: bool = _setting(
         True, "reject a dt above the CFL / sound-speed limit (false: you own stability)", "bool")
+    time_step: str = _setting(
+        "fixed", "fixed (every step is dt: differentiable, the default) or adaptive (forward "
+        "runs: each step the largest dt the CFL limit at the current peak speed and the "
+        "viscous and sound-speed limits allow, at most dt; recorded per step as the "
+        "time_step observable)", "str", choices=("fixed", "adaptive"))
     dtype: Any = _setting(
         None, "float dtype of the state: float32 or float64 (default JAX's default float; "
         "float64 needs x64 enabled, which the command line does for you)", "str",
@@ -121,6 +126,11 @@ class Numerics:
             if not (math.isfinite(skin) and skin >= 0):
                 raise ValueError(f"skin={self.skin!r} must be a distance >= 0 (m), default dx/2")
         capacity_multiplier(self.capacity_multiplier)
+        if isinstance(self.time_step, str):  # scene files and flags compare without case
+            object.__setattr__(self, "time_step", self.time_step.lower())
+        if self.time_step not in TIME_STEPS:
+            raise ValueError(f"time_step={self.time_step!r}: choose one of {list(TIME_STEPS)} "
+                             "('adaptive' is for forward runs; 'fixed' to differentiate)")
         for name in ("kernel", "solver", "boundary_pressure", "neighbour_backend"):
             value = getattr(self, name)
             if isinstance(value, str) or (name in ("kernel", "solver")
@@ -168,7 +178,7 @@ class Numerics:
                       support_radius=config.support_radius, chunk_length=config.chunk_length,
                       boundary_pressure=config.boundary_pressure, skin=config.skin,
                       capacity_multiplier=config.capacity_multiplier,
-                      neighbour_backend=config.neighbour_backend)
+                      neighbour_backend=config.neighbour_backend, time_step=config.time_step)
         return cls(**{**values, **overrides})
 
     @property
@@ -193,7 +203,8 @@ class Numerics:
 
         Stiffness (Pa): basic solver ρ0·(10·v_ref)² (sound speed 10× the flow); iterative
         SESPH the k whose pressure gain (``config.pressure_gain``) is 0.5 at this dt (the
-        CFL dt when dt is None). dt (s): the largest allowed by the CFL limit at v_ref and
+        CFL dt when dt is None, or with ``time_step='adaptive'``, whose dt is only a cap: up
+        to the sound-speed limit of that k, √2 × the CFL dt, is accepted). dt (s): the largest allowed by the CFL limit at v_ref and
         the sound-speed limit of that stiffness and the viscous limit of ``viscosity``
         (m²/s; ``config.max_stable_dt``). The iterative solver's stiffness is matched to
         the smaller of the CFL and viscous dt.
@@ -211,7 +222,7 @@ class Numerics:
                     solver=solver_obj, chunk_length=self.chunk_length,
                     boundary_pressure=self.boundary_pressure, skin=self.skin,
                     capacity_multiplier=self.capacity_multiplier, wheel_motion=wheel_motion,
-                    neighbour_backend=self.neighbour_backend)
+                    neighbour_backend=self.neighbour_backend, time_step=self.time_step)
         cfl_dt = CFL_FACTOR * dx / v_ref
         visc_dt = viscous_dt(Config(dt=cfl_dt, **base), viscosity)
         # Both limits of the flow (not of the stiffness still to choose): the stiffness is
@@ -222,8 +233,10 @@ class Numerics:
             if isinstance(solver_obj, BasicSESPH):
                 stiffness = rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2
             else:
-                # `or`: a dt of 0 is reported by the Config below, not here
-                probe = Config(dt=dt or flow_dt, **base)
+                # `or`: a dt of 0 is reported by the Config below, not here. An adaptive
+                # run's dt is a cap: its steps are the flow's, so is the stiffness.
+                probe = Config(dt=flow_dt if self.time_step == "adaptive" else dt or flow_dt,
+                               **base)
                 stiffness = stiffness_for_gain(probe, rest_density, DEFAULT_GAIN)
         if dt is None:
             probe = Config(dt=flow_dt, **base)
