@@ -1,9 +1,11 @@
 """Throughput of the dam break and the waterwheel, one table: compile time, ms/step, steps
 per simulated second, wall seconds per simulated second, particle-steps/s, neighbour share,
-distance to a measured roofline, peak RSS, density error.
+distance to a measured roofline, peak RSS, peak device memory, density error.
 
-    python experiments/benchmark.py                # all cases, float32
+    python experiments/benchmark.py                # all cases but the GPU sizes, float32
     python experiments/benchmark.py --cases jaxsph-db sph-3d --repeats 5 --steps 50
+    python experiments/benchmark.py --platform gpu --cases 3d-100k 3d-1m --steps 10
+        # on a GPU (neighbour backend jax-cells by default there); experiments/gpu_benchmark.sh
 
 Each case: build, compile one chunk (timed), advance ``--warmup`` steps so the flow is
 moving (neighbour rebuilds happen; the waterwheel: 600 steps, until the surge drives the
@@ -52,7 +54,13 @@ CASES = {
     "3d-50k": dict(builder="dambreak", dim=3, dx=1 / 29),            # 48 778 fluid
     # the default waterwheel (README main job); warmed up until the surge drives the wheel
     "wheel-2d": dict(builder="waterwheel", dim=2, dx=0.02, warmup=600),
+    # GPU sizes (issue 13): 3D dam breaks of ≈ 100k and ≈ 1M fluid particles (column 1 × 2 ×
+    # 1 m); the 1M build exceeds the size guard's CPU memory estimate on small hosts: forced
+    "3d-100k": dict(builder="dambreak", dim=3, dx=1 / 37),          # 101 306 fluid
+    "3d-1m": dict(builder="dambreak", dim=3, dx=1 / 79, force=True),  # 986 078 fluid
 }
+#: Cases left out of the default set (all cases): sized for a GPU.
+GPU_CASES = ("3d-100k", "3d-1m")
 #: Peers' numbers on this machine kind (issue 6): wall seconds per simulated second.
 PEERS = {"jaxsph-db": ("JAX-SPH", 123.0), "sph-3d": ("SPlisHSPlasH PCISPH", 4.1),
          "sph-3d-tol": ("SPlisHSPlasH PCISPH", 4.1)}
@@ -102,6 +110,31 @@ def roofline_pass(case, nbrs, state, repeats):
     return t, rows.shape[1]
 
 
+def device_peak_bytes():
+    """Peak bytes in use on the default device (``memory_stats``), or None where the
+    platform does not report it (CPUs)."""
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
+
+
+def select_platform(platform):
+    """Make ``platform`` ('cpu', 'gpu'; None: JAX's default) the default device, or exit
+    with a message saying why not."""
+    if platform is None:
+        return
+    try:
+        devices = jax.devices(platform)
+    except RuntimeError as e:
+        devices, why = [], str(e)
+    else:
+        why = "no devices"
+    if not devices:
+        raise SystemExit(f"--platform {platform}: JAX finds no {platform.upper()} ({why}); "
+                         "install a matching jaxlib plugin (GPU: pip install "
+                         "\"jax[cuda12]==<your jax version>\") or choose --platform cpu")
+    jax.config.update("jax_default_device", devices[0])
+
+
 def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
     spec = dict(CASES[name])
     builder = spec.pop("builder")
@@ -115,8 +148,11 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
     compile_s = time.perf_counter() - t0
     # warm up into a moving flow (an eager rollout grows the list if it overflows, and
     # returns the grown one)
-    state, _, nbrs = jaxsph.rollout(case, params, n_steps=warmup, state=case.state,
-                                    checkpoint=False, return_neighbours=True)
+    if warmup:
+        state, _, nbrs = jaxsph.rollout(case, params, n_steps=warmup, state=case.state,
+                                        checkpoint=False, return_neighbours=True)
+    else:  # --warmup 0: time from the start state
+        state, nbrs = case.state, case.neighbours
     if nbrs.capacities != case.neighbours.capacities:
         compiled = fn.lower(state, nbrs, params).compile()  # the list grew
     walls = []
@@ -162,6 +198,8 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
         "density_error_mean": float(np.mean(np.asarray(obs.density_error_mean))),
         "list_capacity": int(nbrs.capacities.merged), "support_capacity": int(k_h),
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+        "platform": jax.devices()[0].platform, "device": str(jax.devices()[0].device_kind),
+        "device_peak_gb": None if device_peak_bytes() is None else device_peak_bytes() / 1e9,
     }
     if name in PEERS:
         peer, peer_wall = PEERS[name]
@@ -172,20 +210,31 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--cases", nargs="+", choices=list(CASES),
+                    default=[c for c in CASES if c not in GPU_CASES],
+                    help=f"default: all but the GPU sizes {', '.join(GPU_CASES)}")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=150)
     ap.add_argument("--skin", type=float, default=None, help="neighbour skin in units of dx")
-    ap.add_argument("--backend", default="auto", help="neighbour backend: auto, kdtree, jax-md")
+    ap.add_argument("--backend", default=None,
+                    help="neighbour backend (default: auto; jax-cells with --platform gpu)")
+    ap.add_argument("--platform", choices=("cpu", "gpu"), default=None,
+                    help="device to run on (default: JAX's default); gpu fails unless JAX "
+                         "finds one")
     ap.add_argument("--out", default="experiments/out/benchmark.json")
     args = ap.parse_args()
+    select_platform(args.platform)
+    if args.backend is None:
+        args.backend = "jax-cells" if args.platform == "gpu" else "auto"
     rows = []
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}, float32, "
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform} "
+          f"({jax.devices()[0].device_kind}), float32, "
           f"medians of {args.repeats} × {args.steps} steps, neighbour backend {args.backend}, "
           f"skin {args.skin or 0.5}·dx")
     head = (f"{'case':9} {'fluid':>6} {'bound':>6} {'comp s':>6} {'ms/step':>7} {'step/s':>6} "
-            f"{'wall/s':>7} {'p-step/s':>8} {'nbr':>4} {'×roof':>5} {'RSS GB':>6} {'ρ err':>6}")
+            f"{'wall/s':>7} {'p-step/s':>8} {'nbr':>4} {'×roof':>5} {'RSS GB':>6} {'ρ err':>6}"
+            f"{'  dev GB' if args.platform == 'gpu' else ''}")
     print(head)
     for name in args.cases:
         r = bench(name, args.steps, args.repeats, args.warmup, args.skin, args.backend)
@@ -196,6 +245,8 @@ def main():
               f"{r['ms_per_step']:7.1f} {r['steps_per_sim_s']:6.0f} {r['wall_per_sim_s']:7.2f} "
               f"{r['particle_steps_per_s']:8.3g} {r['neighbour_share']:4.0%} "
               f"{r['x_roofline']:5.2f} {r['peak_rss_gb']:6.2f} {r['density_error_mean']:6.2%}"
+              + ("" if args.platform != "gpu" or r["device_peak_gb"] is None
+                 else f" {r['device_peak_gb']:7.2f}")
               + peer, flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=2))

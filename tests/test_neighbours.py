@@ -1,5 +1,6 @@
 """Neighbour lists: no pair lost (vs brute force), overflow recovery, skin-based rebuilds."""
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -15,7 +16,7 @@ from jaxsph.neighbours.system import (BACKENDS as REGISTRY, NEIGHBOUR_BACKENDS, 
                                       Overflow, backend_class, make_neighbour_system,
                                       resolve_backend, restart_record, run_with_regrow)
 
-BACKENDS = pytest.mark.parametrize("backend", ["kdtree", "jax-md"])
+BACKENDS = pytest.mark.parametrize("backend", list(REGISTRY))
 
 
 def small_dambreak(**kw):
@@ -165,7 +166,7 @@ def test_capacities_and_flags_keep_the_restart_layout():
 
 def test_backend_registry():
     assert set(NEIGHBOUR_BACKENDS) == {"auto", *REGISTRY}
-    with pytest.raises(ValueError, match=r"choose one of \['auto', 'kdtree', 'jax-md'\]"):
+    with pytest.raises(ValueError, match=re.escape(f"choose one of {list(NEIGHBOUR_BACKENDS)}")):
         resolve_backend("octree")
     assert resolve_backend("auto") == ("kdtree" if jax.default_backend() == "cpu" else "jax-md")
     x = np.array([[0.0, 0.0], [0.05, 0.0], [0.1, 0.0]])

@@ -1,7 +1,8 @@
 """The 'kdtree' backend: every rebuild on the host, with scipy's cKDTree.
 
-One host call (a ``pure_callback`` from jit) builds the wall rows and the merged rows at
-once. On a CPU that takes a tenth of the time of jax-md's cell-list rebuild plus the jitted
+One host call (a ``pure_callback`` from jit, through ``host_rebuild.rebuild_if``: none
+when nothing moved, one per step for a whole ensemble under ``vmap``) builds the wall rows
+and the merged rows at once. On a CPU that takes a tenth of the time of jax-md's cell-list rebuild plus the jitted
 wall-row compaction, whose dense candidate rows and scatters dominate a 3D step; on an
 accelerator the host round trip makes 'jax-md' the better choice. The listed particles'
 own rows are not built, only counted (the merged rows hold their pairs).
@@ -12,12 +13,11 @@ import dataclasses
 import math
 from typing import ClassVar
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 from scipy.spatial import cKDTree
 
+from .host_rebuild import rebuild_if
 from .rows import pack
 from .system import Capacities, NeighbourSystem, Neighbours, Overflow
 
@@ -28,10 +28,13 @@ class KDTreeSystem(NeighbourSystem):
 
     Attributes:
         cache: the walls' tree, built once per run (the walls never move).
+        stats: host-call counters: "calls" (host calls from jit) and "members" (member
+            rebuilds; an ensemble step makes one call that rebuilds only some members).
     """
 
     name: ClassVar[str] = "kdtree"
     cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+    stats: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     def _host_rows(self, xl, xb, kf: int, kb: int, k: int):
         """Host rebuild of every part, in search-box coordinates.
@@ -99,30 +102,29 @@ class KDTreeSystem(NeighbourSystem):
         return dataclasses.replace(nbrs, capacities=dataclasses.replace(nbrs.capacities,
                                                                         support=k_h))
 
+    def _host_build(self, xl, xb, walls_out, merged_out) -> np.ndarray:
+        """One member's rebuild for ``host_rebuild.rebuild_if``: rows into ``walls_out``
+        (N, K_b) and ``merged_out`` (N, K), the (3,) largest counts returned."""
+        rows, merged, counts = self._host_rows(xl, xb, 0, walls_out.shape[1],
+                                               merged_out.shape[1])
+        walls_out[...], merged_out[...] = rows, merged
+        return counts
+
     def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
-        # Under vmap (ensembles) the cond becomes a select and every member rebuilds at
-        # every step — as jax-md's own update does there (measured: no slower than it).
+        # No host call when nothing moved; under vmap (ensembles) one call per step
+        # rebuilds only the members that moved (``host_rebuild``).
         xl = self.listed_positions(x_fluid, x_moving)
         moved = jnp.sum((xl - nbrs.reference_position) ** 2, -1)
+        flag = jnp.any(moved > (0.5 * self.skin) ** 2)
         caps = nbrs.capacities
-        kf, kb, k = caps.listed, caps.walls, caps.merged
-
-        def rebuild(args):
-            xl, xb = args
-            i32 = jnp.int32
-            shapes = (jax.ShapeDtypeStruct(nbrs.walls.shape, i32),
-                      jax.ShapeDtypeStruct(nbrs.merged.shape, i32),
-                      jax.ShapeDtypeStruct((3,), i32))
-            rows, merged, counts = jax.pure_callback(
-                lambda a, b: self._host_rows(a, b, kf, kb, k), shapes, xl, xb,
-                vmap_method="sequential")
-            found = dataclasses.replace(nbrs.overflow, listed=counts[0] > kf,
-                                        walls=counts[1] > kb, merged=counts[2] > k)
-            return dataclasses.replace(nbrs, reference_position=xl, walls=rows, merged=merged,
-                                       overflow=nbrs.overflow | found)
-
-        return lax.cond(jnp.any(moved > (0.5 * self.skin) ** 2), rebuild, lambda _: nbrs,
-                        (xl, self.shift(x_boundary)))
+        walls, merged, counts = rebuild_if(self._host_build, self.stats, flag, xl,
+                                           self.shift(x_boundary), nbrs.walls, nbrs.merged)
+        found = dataclasses.replace(nbrs.overflow, listed=counts[0] > caps.listed,
+                                    walls=counts[1] > caps.walls,
+                                    merged=counts[2] > caps.merged)
+        return dataclasses.replace(nbrs, reference_position=jnp.where(flag, xl,
+                                                                      nbrs.reference_position),
+                                   walls=walls, merged=merged, overflow=nbrs.overflow | found)
 
     def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
         ref, caps, flags = self._read_record(reference, capacity, error)

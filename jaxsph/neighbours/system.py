@@ -303,6 +303,11 @@ class NeighbourSystem(abc.ABC):
         need the pairs within H. Compacting once per step lets the skin be large (rare
         rebuilds) without every pass paying for the skin's extra pairs.
 
+        With skin 0 the list is rebuilt whenever a particle moved, so the merged rows
+        already hold just the pairs within H at these positions: they are returned as they
+        are (no pruning pass; K_H = K). A pair that the search's rounding keeps at r ≈ H
+        adds nothing: the kernel and its gradient vanish for r ≥ H.
+
         Args:
             nbrs: the list (after ``update``).
             x_fluid (N, D), x_boundary (M, D), x_moving (M_w, D) or None: world positions, m.
@@ -311,6 +316,8 @@ class NeighbourSystem(abc.ABC):
             (rows (N, K_H) int32 in particle order, padding N + M_w + M; ``nbrs`` with its
             ``overflow.support`` flag updated).
         """
+        if self.skin == 0:
+            return nbrs.merged, nbrs
         x_all = self.all_positions(x_fluid, x_moving, x_boundary)
         keep = self._support_mask(nbrs.merged, x_fluid, x_all)
         rows, overflow = compact(nbrs.merged, keep, nbrs.capacities.support, self.n_total)
@@ -320,7 +327,10 @@ class NeighbourSystem(abc.ABC):
     def support_capacity(self, merged, k: int, x_fluid, x_moving, x_boundary,
                          multiplier: float, minimum: int) -> int:
         """K_H for new merged rows (N, K): the most pairs within H of any particle now,
-        with the same headroom as the other rows, at least ``minimum``, at most K."""
+        with the same headroom as the other rows, at least ``minimum``, at most K (K itself
+        with skin 0: ``within_support`` then hands over the merged rows)."""
+        if self.skin == 0:
+            return k
         x_all = self.all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
         within = np.asarray(self._support_mask(merged, jnp.asarray(x_fluid), x_all))
         k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2,
@@ -458,6 +468,8 @@ def run_with_regrow(run_fn: Callable, system: NeighbourSystem, nbrs: Neighbours,
 BACKENDS = {
     "kdtree": ("kdtree", "KDTreeSystem"),   # scipy cKDTree on the host: fastest on CPUs
     "jax-md": ("jaxmd", "JaxMDSystem"),     # jax-md cell list, all on the device: GPUs
+    "numba": ("numba_cells", "NumbaCellSystem"),  # compiled multithreaded cell list: CPUs
+    "jax-cells": ("jax_cells", "JaxCellSystem"),  # sort-based cell list inside XLA: GPUs
 }
 #: Valid values of ``Config.neighbour_backend``.
 NEIGHBOUR_BACKENDS = ("auto", *BACKENDS)

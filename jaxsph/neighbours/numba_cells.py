@@ -1,0 +1,371 @@
+"""The 'numba' backend: a compiled, multithreaded cell list on the host that writes the
+padded rows directly.
+
+Each rebuild is one host call (``host_rebuild.rebuild_if``: skipped when nothing moved,
+one call per step for a whole ensemble under ``vmap``). On the host:
+
+1. the listed particles [fluid | moving samples] are counting-sorted by cell (cells of
+   edge ≥ H + skin, x fastest), their positions copied in that order so that the three
+   x-neighbouring cells of a row lie contiguous in memory;
+2. a parallel loop over the occupied cells (``prange``, a few neighbouring cells per work
+   item) gathers each cell's candidates — the listed particles and the wall samples of
+   the 3^D cells around it — once into contiguous scratch arrays; every particle of the
+   cell tests them in a vectorised loop and appends its hits without a branch, writing
+   its merged row (listed neighbours, then wall samples + N + M_w) and its wall row
+   straight into the padded output, counting past the capacity instead of writing; the
+   moving samples' rows are only counted (the merged rows hold their pairs). Measured on
+   ``sph-3d``: per-particle scans (with or without cells of reach/2 and runs trimmed to
+   the sphere) and branching appends were 1.5–2.5× slower;
+3. the walls never move: their cell-sorted copy is built once per run and cached.
+
+No pairs are sorted or packed. Row order is the scan order (cells in a fixed order, each
+cell's particles by index): not ascending, but the same input gives the same rows bit for
+bit, so ``restore`` reproduces a run's rows exactly. A pair is listed when its distance,
+computed in float64 from the given positions, is below H + skin (strictly).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import ClassVar
+
+import jax.numpy as jnp
+import numba
+import numpy as np
+
+from .host_rebuild import rebuild_if
+from .system import Capacities, NeighbourSystem, Neighbours, Overflow
+
+#: A grid never gets more cells than this many per particle (plus a floor): a search box
+#: much larger than the particles' extent coarsens the cells instead of allocating millions.
+_CELLS_PER_PARTICLE = 8
+_MIN_CELLS = 1 << 16
+#: Occupied cells per parallel work item (each allocates its scratch arrays once).
+_CELLS_PER_ITEM = 8
+#: Cells per reach along each axis (cell edge ≈ (H + skin)/this); 1 measured fastest
+#: (2: 1.5×, 3: 3× slower on ``sph-3d``: more gathering per particle).
+_SUBDIVISION = 1
+
+
+# ------------------------------------------------------------------ compiled kernels
+@numba.njit(inline="always")
+def _clip_cell(f, n):
+    """Cell index of the floored coordinate ``f`` on an axis of ``n`` cells, clipped (NaN:
+    0). Clipping moves a point's cell by no more than it moves the point, so a point
+    outside the grid still finds every neighbour (in the border cells)."""
+    if f >= n - 1:  # also +inf
+        return n - 1
+    if f >= 0:  # NaN fails this test
+        return int(f)
+    return 0
+
+
+@numba.njit(cache=True)
+def _sort_by_cell(x, cell_size, cells):
+    """Counting sort of points (P, D≤3) into the cells of a grid (x fastest), serial.
+
+    Returns (positions (P, 3) float64 in cell order (z = 0 in 2D), order (P,) int32: the
+    original index of each sorted point, start (n_cells + 1,) int32: cell c holds sorted
+    points start[c]:start[c+1]); points are clipped into the grid (``_clip_cell``).
+    """
+    p, d = x.shape
+    n_cells = cells[0] * cells[1] * cells[2]
+    cid = np.empty(p, np.int64)
+    for i in range(p):
+        c = 0
+        stride = 1
+        for a in range(d):
+            c += _clip_cell(math.floor(x[i, a] / cell_size), cells[a]) * stride
+            stride *= cells[a]
+        cid[i] = c
+    start = np.zeros(n_cells + 1, np.int32)
+    for i in range(p):
+        start[cid[i] + 1] += 1
+    for c in range(n_cells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(p, np.int32)
+    xs = np.zeros((p, 3), np.float64)
+    for i in range(p):
+        s = fill[cid[i]]
+        fill[cid[i]] += 1
+        order[s] = i
+        for a in range(d):
+            xs[s, a] = x[i, a]
+    return xs, order, start
+
+
+@numba.njit(inline="always")
+def _gather(xs, order, start, cells, span, cx, cy, cz, gx, gy, gz, gi):
+    """Copy the points of the cells within ``span`` cells of cell (cx, cy, cz) into the
+    scratch arrays gx, gy, gz (positions) and gi (original indices); returns how many.
+    The (y, z) columns are scanned in a fixed order, each as one contiguous run of x cells."""
+    nx, ny, nz = cells[0], cells[1], cells[2]
+    x0, x1 = max(cx - span, 0), min(cx + span, nx - 1)
+    n = 0
+    for z in range(max(cz - span, 0), min(cz + span, nz - 1) + 1):
+        for y in range(max(cy - span, 0), min(cy + span, ny - 1) + 1):
+            row = nx * (y + ny * z)
+            for q in range(start[row + x0], start[row + x1 + 1]):
+                gx[n] = xs[q, 0]
+                gy[n] = xs[q, 1]
+                gz[n] = xs[q, 2]
+                gi[n] = order[q]
+                n += 1
+    return n
+
+
+@numba.njit(inline="always")
+def _stencil_size(start, cells, span, cx, cy, cz):
+    """How many points the cells within ``span`` cells of cell (cx, cy, cz) hold."""
+    nx, ny, nz = cells[0], cells[1], cells[2]
+    x0, x1 = max(cx - span, 0), min(cx + span, nx - 1)
+    n = 0
+    for z in range(max(cz - span, 0), min(cz + span, nz - 1) + 1):
+        for y in range(max(cy - span, 0), min(cy + span, ny - 1) + 1):
+            row = nx * (y + ny * z)
+            n += start[row + x1 + 1] - start[row + x0]
+    return n
+
+
+@numba.njit(inline="always")
+def _cell_rows(xs, order, start, c, gx, gy, gz, gi, n_c, bx, by, bz, bi, n_b, hit, row_m,
+               row_w, r2, n_fluid, n_listed, n_total, walls_out, merged_out, counts):
+    """The rows of the particles of cell ``c`` from its gathered candidates (see
+    ``_fill_rows``)."""
+    kb = walls_out.shape[1]
+    k = merged_out.shape[1]
+    n_walls = n_total - n_listed
+    for s in range(start[c], start[c + 1]):
+        p = order[s]
+        xi, yi, zi = xs[s, 0], xs[s, 1], xs[s, 2]
+        for t in range(n_c):
+            d2 = (gx[t] - xi) ** 2 + (gy[t] - yi) ** 2 + (gz[t] - zi) ** 2
+            hit[t] = (d2 < r2) & (gi[t] != p)
+        if p >= n_fluid:  # a moving sample: its listed row is only counted
+            n_l = 0
+            for t in range(n_c):
+                n_l += hit[t]
+            counts[p, 0] = n_l
+            counts[p, 1] = 0
+            counts[p, 2] = 0
+            continue
+        n_m = 0
+        for t in range(n_c):
+            row_m[min(n_m, k)] = gi[t]
+            n_m += hit[t]
+        n_l = n_m
+        for t in range(n_b):
+            d2 = (bx[t] - xi) ** 2 + (by[t] - yi) ** 2 + (bz[t] - zi) ** 2
+            hit[t] = d2 < r2
+        n_w = 0
+        for t in range(n_b):
+            j = bi[t]
+            row_w[min(n_w, kb)] = j
+            row_m[min(n_m, k)] = j + n_listed
+            n_w += hit[t]
+            n_m += hit[t]
+        for t in range(min(n_w, kb)):
+            walls_out[p, t] = row_w[t]
+        for t in range(n_w, kb):
+            walls_out[p, t] = n_walls
+        for t in range(min(n_m, k)):
+            merged_out[p, t] = row_m[t]
+        for t in range(n_m, k):
+            merged_out[p, t] = n_total
+        counts[p, 0] = n_l
+        counts[p, 1] = n_w
+        counts[p, 2] = n_m
+
+
+@numba.njit(parallel=True, cache=True)
+def _fill_rows(xs, order, start, occupied, cells, span, reach, ws, w_order, w_start,
+               n_fluid, n_listed, n_total, walls_out, merged_out, counts):
+    """Write every fluid particle's wall row and merged row, count every listed row.
+
+    Work goes by cell: the candidates of a cell (the points of the cells within ``span``
+    of it, listed and walls) are gathered once into contiguous scratch arrays, then every
+    particle of the cell tests them in one loop the compiler vectorises, and appends its
+    hits without a branch (each candidate is written at the next free slot of a scratch
+    row, which advances on a hit: a branch would mispredict on most candidates).
+
+    Args:
+        xs, order, start: the listed particles sorted by cell (``_sort_by_cell``).
+        occupied: (C,) int64 flat ids of the cells holding listed particles.
+        cells: (3,) cells per axis; span: cells to scan on each side (cell edge ≥
+            reach / span); reach: H + skin, m.
+        ws, w_order, w_start: the walls sorted by cell on the same grid.
+        n_fluid, n_listed, n_total: N, N + M_w, N + M_w + M (the merged padding).
+        walls_out: (N, K_b) int32, filled with wall indices, padding M.
+        merged_out: (N, K) int32, filled with listed indices, then wall indices + N + M_w,
+            in scan order, padding n_total.
+        counts: (N + M_w, 3) int32 out: listed, wall and merged neighbours of each
+            listed particle (rows past N: listed only), also those past a capacity.
+    """
+    nx, ny = cells[0], cells[1]
+    kb = walls_out.shape[1]
+    k = merged_out.shape[1]
+    r2 = reach * reach
+    n_items = (len(occupied) + _CELLS_PER_ITEM - 1) // _CELLS_PER_ITEM
+    for item in numba.prange(n_items):
+        first = item * _CELLS_PER_ITEM
+        last = min(first + _CELLS_PER_ITEM, len(occupied))
+        # Scratch sized once per work item, for its largest stencil.
+        most_c = 1
+        most_b = 1
+        for w in range(first, last):
+            c = occupied[w]
+            cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
+            most_c = max(most_c, _stencil_size(start, cells, span, cx, cy, cz))
+            most_b = max(most_b, _stencil_size(w_start, cells, span, cx, cy, cz))
+        gx, gy, gz = np.empty(most_c), np.empty(most_c), np.empty(most_c)
+        gi = np.empty(most_c, np.int32)
+        bx, by, bz = np.empty(most_b), np.empty(most_b), np.empty(most_b)
+        bi = np.empty(most_b, np.int32)
+        hit = np.empty(max(most_c, most_b), np.bool_)
+        # Scratch rows one slot longer than the output: the slot past the capacity takes
+        # every candidate once a row is full (its count still goes on).
+        row_m = np.empty(k + 1, np.int32)
+        row_w = np.empty(kb + 1, np.int32)
+        for w in range(first, last):
+            c = occupied[w]
+            cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
+            n_c = _gather(xs, order, start, cells, span, cx, cy, cz, gx, gy, gz, gi)
+            n_b = _gather(ws, w_order, w_start, cells, span, cx, cy, cz, bx, by, bz, bi)
+            _cell_rows(xs, order, start, c, gx, gy, gz, gi, n_c, bx, by, bz, bi, n_b, hit,
+                       row_m, row_w, r2, n_fluid, n_listed, n_total, walls_out, merged_out,
+                       counts)
+
+
+# ------------------------------------------------------------------ the backend
+@dataclasses.dataclass(frozen=True, eq=False)
+class NumbaCellSystem(NeighbourSystem):
+    """Compiled cell-list neighbour search on the host (see the module doc and
+    ``NeighbourSystem``).
+
+    Attributes:
+        cell_size: edge of the cubic cells, m (≥ (H + skin)/``_SUBDIVISION``).
+        cells: (3,) int64 cells per axis (1 along z in 2D).
+        span: cells scanned on each side of a particle's cell (cell_size · span ≥ H + skin).
+        cache: the walls sorted by cell, built once per run (the walls never move).
+        stats: host-call counters: "calls" (host calls from jit) and "members" (member
+            rebuilds; an ensemble step makes one call that rebuilds only some members).
+    """
+
+    cell_size: float = 0.0
+    cells: np.ndarray = None
+    span: int = 1
+    cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+    stats: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    name: ClassVar[str] = "numba"
+
+    @classmethod
+    def create(cls, x_boundary_shifted, **settings) -> "NumbaCellSystem":
+        box, reach = np.asarray(settings["box"], float), float(settings["reach"])
+        if box.shape not in ((2,), (3,)):
+            raise ValueError(f"the 'numba' backend searches 2D or 3D boxes, got box {box}")
+        if not (reach > 0 and math.isfinite(reach)):
+            raise ValueError(f"reach={reach!r} (H + skin) must be a positive distance, m")
+        n_total = settings["n_fluid"] + settings["n_moving"] + settings["n_boundary"]
+        most = max(_CELLS_PER_PARTICLE * n_total, _MIN_CELLS)
+        edge = reach / _SUBDIVISION
+        while np.prod(np.maximum(np.floor(box / edge), 1)) > most:
+            edge *= 1.25
+        cells = np.maximum(np.floor(box / edge).astype(np.int64), 1)
+        cell_size = float(np.max(box / cells))  # ≥ edge
+        cells = np.concatenate([cells, np.ones(3 - len(box), np.int64)])
+        span = int(math.ceil(reach / cell_size))
+        if span > 1 and (span - 1) * cell_size >= reach:  # ceil rounded up
+            span -= 1
+        return cls(cell_size=cell_size, cells=cells, span=span, **settings)
+
+    # -------------------------------------------------------------- host side
+    def _walls(self, xb: np.ndarray):
+        """The walls (M, D) sorted by cell; cached, keyed by their exact values."""
+        hit = self.cache.get("walls")
+        if hit is None or hit[0].dtype != xb.dtype or not np.array_equal(hit[0], xb):
+            ws, order, start = _sort_by_cell(np.ascontiguousarray(xb), self.cell_size,
+                                                self.cells)
+            hit = (xb.copy(), ws, order, start)
+            self.cache["walls"] = hit
+        return hit[1:]
+
+    def _host_build(self, xl, xb, walls_out, merged_out) -> np.ndarray:
+        """One rebuild in search-box coordinates (``host_rebuild.Build``): rows written into
+        ``walls_out`` (N, K_b) and ``merged_out`` (N, K); returns the (3,) largest counts of
+        listed, wall and merged neighbours (above a capacity: overflow)."""
+        xl, xb = np.asarray(xl), np.asarray(xb)
+        ws, w_order, w_start = self._walls(xb)
+        xs, order, start = _sort_by_cell(np.ascontiguousarray(xl), self.cell_size, self.cells)
+        occupied = np.flatnonzero(np.diff(start))
+        counts = np.empty((len(xl), 3), np.int32)
+        _fill_rows(xs, order, start, occupied, self.cells, self.span, self.reach, ws,
+                   w_order, w_start,
+                   self.n_fluid, self.n_listed, self.n_total, walls_out, merged_out, counts)
+        top = counts.max(0, initial=0)
+        # Only fluid rows have wall and merged counts.
+        return np.array([top[0], counts[:self.n_fluid, 1].max(initial=0),
+                         counts[:self.n_fluid, 2].max(initial=0)], np.int32)
+
+    def _build(self, xl, xb, caps: Capacities, overflow: Overflow | None = None) -> Neighbours:
+        """``Neighbours`` from one host rebuild at listed ``xl`` and walls ``xb`` (search-box
+        coordinates), outside jit; ``overflow`` is OR-ed into the flags found."""
+        walls = np.empty((self.n_fluid, caps.walls), np.int32)
+        merged = np.empty((self.n_fluid, caps.merged), np.int32)
+        counts = self._host_build(np.asarray(xl), np.asarray(xb), walls, merged)
+        found = Overflow(listed=jnp.asarray(bool(counts[0] > caps.listed)),
+                         cell_list=jnp.asarray(False),
+                         walls=jnp.asarray(bool(counts[1] > caps.walls)),
+                         merged=jnp.asarray(bool(counts[2] > caps.merged)),
+                         support=jnp.asarray(False))
+        return Neighbours(reference_position=jnp.asarray(xl), walls=jnp.asarray(walls),
+                          merged=jnp.asarray(merged),
+                          overflow=found if overflow is None else overflow | found,
+                          capacities=caps)
+
+    def _counts(self, xl, xb) -> np.ndarray:
+        """(3,) exact largest counts at these positions (rows of length 1, discarded)."""
+        return self._host_build(np.asarray(xl), np.asarray(xb),
+                                np.empty((self.n_fluid, 1), np.int32),
+                                np.empty((self.n_fluid, 1), np.int32))
+
+    # -------------------------------------------------------------- the protocol
+    def allocate(self, x_fluid, x_boundary, *, x_moving=None, minimum: Capacities | None = None,
+                 multiplier: float = 1.5) -> Neighbours:
+        minimum = Capacities.zero() if minimum is None else minimum
+        xb = self.shift(jnp.asarray(x_boundary, jnp.asarray(x_fluid).dtype))
+        xl = self.listed_positions(x_fluid, x_moving)
+        counts = self._counts(xl, xb)  # exact counts first, then headroom
+        # The same capacity rule as the kdtree backend (listed rows take the system's own
+        # multiplier, as jax-md's do).
+        kf = min(max(int(counts[0] * self.capacity_multiplier), minimum.listed, 1),
+                 max(self.n_listed - 1, 1))
+        kb = min(max(int(math.ceil(counts[1] * multiplier)) + 2, minimum.walls, 1),
+                 max(self.n_boundary, 1))
+        k = min(max(int(math.ceil(counts[2] * multiplier)) + 2, minimum.merged, 1), kf + kb)
+        nbrs = self._build(xl, xb, Capacities(listed=kf, cell_list=-1, walls=kb, merged=k,
+                                              support=1))
+        k_h = self.support_capacity(nbrs.merged, k, x_fluid, x_moving, x_boundary, multiplier,
+                                    minimum.support)
+        return dataclasses.replace(nbrs, capacities=dataclasses.replace(nbrs.capacities,
+                                                                        support=k_h))
+
+    def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
+        xl = self.listed_positions(x_fluid, x_moving)
+        moved = jnp.sum((xl - nbrs.reference_position) ** 2, -1)
+        flag = jnp.any(moved > (0.5 * self.skin) ** 2)
+        caps = nbrs.capacities
+        walls, merged, counts = rebuild_if(self._host_build, self.stats, flag, xl,
+                                           self.shift(x_boundary), nbrs.walls, nbrs.merged)
+        found = dataclasses.replace(nbrs.overflow, listed=counts[0] > caps.listed,
+                                    walls=counts[1] > caps.walls,
+                                    merged=counts[2] > caps.merged)
+        return dataclasses.replace(nbrs, reference_position=jnp.where(flag, xl,
+                                                                      nbrs.reference_position),
+                                   walls=walls, merged=merged, overflow=nbrs.overflow | found)
+
+    def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
+        ref, caps, flags = self._read_record(reference, capacity, error)
+        return self._build(ref, self.shift(jnp.asarray(x_boundary, ref.dtype)), caps,
+                           overflow=flags)
