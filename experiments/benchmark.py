@@ -231,7 +231,7 @@ def main():
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} "
           f"({jax.devices()[0].device_kind}), float32, "
           f"medians of {args.repeats} × {args.steps} steps, neighbour backend {args.backend}, "
-          f"skin {args.skin or 0.5}·dx")
+          f"skin {0.5 if args.skin is None else args.skin}·dx")
     head = (f"{'case':9} {'fluid':>6} {'bound':>6} {'comp s':>6} {'ms/step':>7} {'step/s':>6} "
             f"{'wall/s':>7} {'p-step/s':>8} {'nbr':>4} {'×roof':>5} {'RSS GB':>6} {'ρ err':>6}"
             f"{'  dev GB' if args.platform == 'gpu' else ''}")

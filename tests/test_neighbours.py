@@ -168,7 +168,7 @@ def test_backend_registry():
     assert set(NEIGHBOUR_BACKENDS) == {"auto", *REGISTRY}
     with pytest.raises(ValueError, match=re.escape(f"choose one of {list(NEIGHBOUR_BACKENDS)}")):
         resolve_backend("octree")
-    assert resolve_backend("auto") == ("kdtree" if jax.default_backend() == "cpu" else "jax-md")
+    assert resolve_backend("auto") == ("numba" if jax.default_backend() == "cpu" else "jax-cells")
     x = np.array([[0.0, 0.0], [0.05, 0.0], [0.1, 0.0]])
     walls = np.array([[0.0, -0.05], [0.05, -0.05]])
     for name in REGISTRY:

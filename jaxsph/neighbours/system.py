@@ -476,12 +476,24 @@ NEIGHBOUR_BACKENDS = ("auto", *BACKENDS)
 
 
 def resolve_backend(name: str) -> str:
-    """The backend ``name`` stands for: 'auto' → 'kdtree' on CPUs, 'jax-md' elsewhere."""
+    """The backend ``name`` stands for: 'auto' → 'numba' on CPUs (the compiled cell list;
+    'kdtree' where numba cannot be imported), 'jax-cells' elsewhere (the search stays on
+    the accelerator: no host round trip)."""
     if name not in NEIGHBOUR_BACKENDS:
         raise ValueError(f"neighbour_backend={name!r}: choose one of {list(NEIGHBOUR_BACKENDS)}")
     if name == "auto":
-        return "kdtree" if jax.default_backend() == "cpu" else "jax-md"
+        if jax.default_backend() != "cpu":
+            return "jax-cells"
+        return "numba" if _numba_available() else "kdtree"
     return name
+
+
+def _numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # an install without it (numba has no wheel for this platform)
+        return False
+    return True
 
 
 def backend_class(name: str) -> type:
@@ -509,7 +521,7 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         margin: empty space added around all particles, m (default 2·(H + skin)).
         origin, box: (D,) lower corner and edges of the search box, m, to re-create a
             stored run's box exactly (default: from the particles and ``margin``).
-        backend: one of ``NEIGHBOUR_BACKENDS`` ('auto': cKDTree on CPUs, jax-md elsewhere).
+        backend: one of ``NEIGHBOUR_BACKENDS`` ('auto': see ``resolve_backend``).
     """
     x_fluid = np.asarray(x_fluid, float)
     x_boundary = np.asarray(x_boundary, float).reshape(-1, x_fluid.shape[1])
