@@ -277,6 +277,10 @@ def _run(args, parser_defaults) -> int:
     print(f"{scene.name} {c.dim}D: {case.n_fluid} fluid + {case.n_boundary} boundary "
           f"particles, dx={c.dx:g} m, dt={c.dt:.3g} s, stiffness={float(case.params.stiffness):.4g} Pa, "
           f"solver={c.solver.to_dict()}")
+    if c.probes is not None:
+        n_p, n_v, n_g = c.probes.counts
+        print(f"probes: {n_p} pressure, {n_v} velocity, {n_g} gauges "
+              "(per step under /observables/probes)")
     # A user's scene file is named in the trajectory (the built-ins are named by their builder).
     extra = {} if scene.file is None else {"scene_file": scene.file}
     result = simulate(case, t_end=output.t_end, out=output.out, frame_every=output.frame_every,

@@ -51,6 +51,7 @@ import jax  # noqa: E402
 import jaxsph  # noqa: E402
 from jaxsph.cli import main  # noqa: E402
 from jaxsph.scenes import scenefile  # noqa: E402
+from jaxsph.neighbours.system import BACKENDS  # noqa: E402
 from jaxsph.scenes.builders import builder_arguments  # noqa: E402
 
 EXAMPLES = int(os.environ.get("JAXSPH_FUZZ_EXAMPLES", "0") or 0)
@@ -157,12 +158,12 @@ def flag_strategy(key):
         values = int_word(key.name).map(lambda w: [w])
     elif key.kind == "float":
         values = number_word(key.name, key.kind).map(lambda w: [w])
-    elif key.kind in ("floats", "number_or_floats"):
+    elif key.kind in ("floats", "number_or_floats", "points"):
         values = st.lists(number_word(key.name, key.kind), min_size=1, max_size=3)
     elif key.kind == "path":
         values = st.sampled_from(["missing.stl", "", "/", ".", "x.h5"]).map(lambda w: [w])
     else:  # str
-        choices = list(key.choices) or (["auto", "kdtree", "jax-md"]
+        choices = list(key.choices) or (["auto", *BACKENDS]
                                         if key.name == "neighbour_backend" else [])
         values = st.sampled_from(choices + [c.upper() for c in choices[:1]] + STRING_WORDS) \
             .map(lambda w: [w])

@@ -271,3 +271,39 @@ class AdaptiveObservables(Observables):
     """
 
     time_step: jax.Array
+
+
+@pytree_dataclass
+class ProbeObservables(Observables):
+    """``Observables`` of a run with probes (``Config.probes``; see ``core.probes``), plus
+
+    Attributes:
+        probe_pressure: (P,) Shepard-interpolated fluid pressure at the pressure probes, Pa.
+        probe_velocity: (Q, D) Shepard-interpolated fluid velocity at the velocity probes, m/s.
+        gauge_height: (G,) water height above the gauge floor at each gauge, m.
+
+    Each is read from the state at the end of the step and is differentiable, so ``fit``
+    can take it as a target.
+    """
+
+    probe_pressure: jax.Array
+    probe_velocity: jax.Array
+    gauge_height: jax.Array
+
+
+@pytree_dataclass
+class AdaptiveProbeObservables(ProbeObservables, AdaptiveObservables):
+    """``ProbeObservables`` of an adaptive run: also each step's ``time_step``, s."""
+
+
+#: The probe fields of ``ProbeObservables``.
+PROBE_FIELDS = ("probe_pressure", "probe_velocity", "gauge_height")
+
+
+def observables_class(config) -> type:
+    """The ``Observables`` class a run of ``config`` returns: with ``time_step`` for
+    ``time_step='adaptive'``, with the probe fields when ``config.probes`` is set."""
+    probed = getattr(config, "probes", None) is not None
+    if config.adaptive:
+        return AdaptiveProbeObservables if probed else AdaptiveObservables
+    return ProbeObservables if probed else Observables

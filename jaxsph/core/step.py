@@ -12,11 +12,11 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from . import coupling, physics, rigid
+from . import coupling, physics, probes as probes_, rigid
 from .config import Config, adaptive_dt
 from .pairs import build_pairs
 from .solvers import PressureProblem, PressureResult
-from .state import AdaptiveObservables, Observables, Params, State
+from .state import Observables, Params, State, observables_class
 
 
 def make_step(config: Config, neighbours, update_neighbours: bool = True,
@@ -39,6 +39,10 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
     left, so that no sliver of a step remains), and later steps do nothing (``time_step``
     0, state and list unchanged). The adaptive dt depends on the flow's largest speed, a
     non-smooth function of the state: differentiating through it raises ValueError.
+
+    With ``config.probes`` the observables also hold the probes' readings of the state at
+    the end of each step (``ProbeObservables``; ``core.probes.probe_readings``), computed
+    inside the checkpointed part, so reverse mode keeps no (probes × particles) matrix.
     """
     dim, h = config.dim, config.support_radius
     kernel, solver = config.kernel, config.solver
@@ -48,6 +52,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         w0 = float(kernel.value(0.0, h, dim))
     box_lo = neighbours.origin
     box_hi = neighbours.origin + neighbours.box
+    probes = config.probes
+    obs_class = observables_class(config)
 
     def step(state: State, nbrs, params: Params, t_stop=None):
         if state.wheel_body.n_samples != neighbours.n_moving:
@@ -78,16 +84,19 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         rebuilt = jnp.any(new_nbrs.reference_position != nbrs.reference_position)
         # The sums run over this step's pairs within H only (the list holds H + skin).
         rows, new_nbrs = neighbours.within_support(new_nbrs, x_f, x_b, x_moving=x_w)
-        new_state, obs = advance(state, new_nbrs, rows, rebuilt, params, dt)
+        new_state, obs, extra = advance(state, new_nbrs, rows, rebuilt, params, dt)
         new_state = dataclasses.replace(new_state, time=t_new, time_residual=residual)
         obs = dataclasses.replace(obs, time=t_new)
         if adaptive:
-            obs = AdaptiveObservables(**vars(obs), time_step=jnp.asarray(dt, t_new.dtype))
+            extra = {**extra, "time_step": jnp.asarray(dt, t_new.dtype)}
+        if extra:  # AdaptiveObservables, ProbeObservables or both
+            obs = obs_class(**vars(obs), **extra)
         return new_state, new_nbrs, obs
 
     def advance(state: State, new_nbrs, rows, rebuilt, params: Params, dt):
-        """Everything of the step but the neighbour update (the differentiable part); the
-        state's and observables' time are set by ``take``."""
+        """Everything of the step but the neighbour update (the differentiable part):
+        (state, ``Observables``, the probes' readings — {} without probes); the state's
+        and observables' time are set by ``take``."""
         fluid, walls, wheel, body = state.fluid, state.boundary, state.wheel, state.wheel_body
         x_w, v_w = coupling.sample_kinematics(body, wheel)
         rho0 = params.rest_density
@@ -121,7 +130,12 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         new_fluid = dataclasses.replace(fluid, x=x_new, v=result.v, rho=rho, p=result.p)
         new_state = dataclasses.replace(state, fluid=new_fluid, step=state.step + 1,
                                         wheel=new_wheel)
-        return new_state, obs
+        readings = {}
+        if probes is not None:
+            # What the frame of this step stores: x_new, v_new, and the ρ and p that acted.
+            readings = probes_.probe_readings(probes, kernel, h, config.dx, x_new, result.v,
+                                              rho, result.p, mass)
+        return new_state, obs, readings
 
     if checkpoint:
         advance = jax.checkpoint(advance)

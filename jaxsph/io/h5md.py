@@ -13,6 +13,9 @@ Layout (see DESIGN.md)::
     /observables/<name>/{step,time,value[S]}   (time_step: each step's dt, s)
     /observables/wheel/{angle,angular_velocity,torque,torque_pressure,torque_viscous}
     /observables/wheel/force/{step,time,value[S,D]}
+    /observables/probes/pressure/{step,time,value[S,P]; position[P,D]}   runs with probes
+    /observables/probes/velocity/{step,time,value[S,Q,D]; position[Q,D]}
+    /observables/probes/gauge/{step,time,value[S,G]; position[G,D−1]; attrs floor, top}
     /parameters                           config, params, scenario, geometry (JSON attrs)
 
 The file is written in SWMR mode (HDF5 single-writer/multiple-reader): every dataset is
@@ -52,9 +55,31 @@ WHEEL_OBSERVABLES = {
 }
 
 
+#: ... and by runs with probes (``Config.probes``), each only when it has entries:
+#: pressure (S, P) Pa, velocity (S, Q, D) m/s, gauge heights above the floor (S, G) m.
+PROBE_OBSERVABLES = {
+    "probe_pressure": "probes/pressure",
+    "probe_velocity": "probes/velocity",
+    "gauge_height": "probes/gauge",
+}
+
+
 def observables_of(case) -> dict:
     """The ``Observables`` fields a trajectory of ``case`` stores → their H5MD paths."""
-    return {**OBSERVABLES, **(WHEEL_OBSERVABLES if has_body(case.state) else {})}
+    probes = case.config.probes
+    counts = dict(zip(PROBE_OBSERVABLES, probes.counts)) if probes is not None else {}
+    return {**OBSERVABLES, **(WHEEL_OBSERVABLES if has_body(case.state) else {}),
+            **{k: v for k, v in PROBE_OBSERVABLES.items() if counts.get(k)}}
+
+
+def _observable_shape(name, config) -> tuple:
+    """The per-step shape of observable ``name`` in a run of ``config``."""
+    probes, dim = config.probes, config.dim
+    return {"wheel_force": (dim,),
+            **({"probe_pressure": (len(probes.pressure),),
+                "probe_velocity": (len(probes.velocity), dim),
+                "gauge_height": (len(probes.gauges),)} if probes is not None else {}),
+            }.get(name, ())
 
 
 def params_to_dict(params) -> dict:
@@ -145,7 +170,12 @@ class TrajectoryWriter:
 
         obs = f.create_group("observables")
         for name, path in observables_of(case).items():
-            _series(obs, path, (dim,) if name == "wheel_force" else (), np.float64, 4096)
+            shape = _observable_shape(name, case.config)
+            probe = name in PROBE_OBSERVABLES  # chunks of ~4096 numbers
+            _series(obs, path, shape, np.float64,
+                    max(1, 4096 // max(1, int(np.prod(shape)))) if probe else 4096)
+        if case.config.probes is not None:  # where each probe sits (static)
+            self._probe_positions(obs, case.config.probes)
 
         # Restart records: what a frame's State does not hold but a bit-for-bit resume needs.
         restart = f.create_group("restart")
@@ -175,13 +205,27 @@ class TrajectoryWriter:
         f.swmr_mode = True
         f.flush()
 
+    @staticmethod
+    def _probe_positions(group, probes):
+        for name, points in (("pressure", probes.pressure), ("velocity", probes.velocity),
+                             ("gauge", probes.gauges)):
+            if points:
+                group[f"probes/{name}"].create_dataset("position", data=np.asarray(points, float))
+        if probes.gauges:
+            gauge = group["probes/gauge"]
+            gauge.attrs["floor"], gauge.attrs["top"] = probes.gauge_floor, probes.gauge_top
+            gauge.attrs["about"] = ("water height above the floor (m): the highest point of the "
+                                    "vertical line at position (x in 2D, x z in 3D) where the "
+                                    "SPH colour field reaches 0.5")
+
     def _handles(self):
         f = self.file
         series = lambda g: (g["step"], g["time"], g["value"])  # noqa: E731
         self.frames = {name: series(f[f"particles/fluid/{name}"]) for name in FRAME_FIELDS}
         self.wheel = series(f["particles/wheel/position"]) if "particles/wheel" in f else None
         self.observables = {name: series(f[f"observables/{path}"])
-                            for name, path in {**OBSERVABLES, **WHEEL_OBSERVABLES}.items()
+                            for name, path in {**OBSERVABLES, **WHEEL_OBSERVABLES,
+                                               **PROBE_OBSERVABLES}.items()
                             if f"observables/{path}" in f}
         r = f["restart"]
         self.restart = (r["step"], r["time"], {k: r[k] for k in RESTART_FIELDS if k in r})

@@ -21,7 +21,7 @@ from ..errors import SimulationError
 from ..core.rigid import has_body
 from ..neighbours.system import run_with_regrow
 from .rollout import compiled_rollout
-from ..core.state import Observables, validate_params
+from ..core.state import validate_params
 from ..io.h5md import TrajectoryWriter, observables_of, read_trajectory
 from ..io.restart import load_case
 from ..filesafety import (Busy, WriteLock, busy_message, check_output_path, check_room,
@@ -38,7 +38,8 @@ class RunResult:
 
     Attributes:
         state: final ``State``.
-        observables: name → (S,) numpy array per step (plus 'step' and 'time').
+        observables: name → (S, ...) numpy array per step (plus 'step' and 'time'): (S,)
+            scalars, (S, D) wheel force, (S, P)/(S, Q, D)/(S, G) probe readings.
         summary: particles, steps, wall time, throughput, density errors, rebuilds …
         path: the trajectory file, or None.
         neighbours: the neighbour list that goes with ``state`` (grown if the run needed
@@ -453,7 +454,8 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             if writer is not None:
                 write(writer.write_observables, steps[:n_ok], obs_np["time"][:n_ok],
                       {k: obs_np[k][:n_ok] for k in logged},
-                      nbytes=8 * n_ok * (len(logged) + config.dim + 2))
+                      nbytes=8 * n_ok * (sum(obs_np[k][0].size for k in logged) + 2)
+                      if n_ok else 0)
             if n_ok < taken:
                 bad = int(steps[n_ok])
                 t_bad = float(obs_np["time"][n_ok])

@@ -36,6 +36,11 @@ prints one to start from)::
     [output]
     t_end = 1.5                 # s
 
+    [probes]                    # recorded per step under /observables/probes/…
+    pressure = [[5.0, 0.1]]     # points, m (→ probe_pressure, flag --probe-pressure X Y)
+    velocity = [[2.0, 0.5]]     # (→ probe_velocity)
+    gauges = [1.0, 3.0]         # x of a vertical line (3D: [x, z]) (→ gauge, flag --gauge X)
+
 One schema (``KEYS``: table, key, builder argument, kind, help) serves the file reader,
 the error messages and the ``jaxsph run`` flags (``add_arguments``): a key ``k`` of table
 ``t`` is the builder argument ``t_k`` when that is its name (``[tank] length`` →
@@ -51,6 +56,7 @@ import math
 import tomllib
 from pathlib import Path
 
+from ..core.probes import Probes, with_probes
 from .builders import BODY_KEYS, BUILDERS, FLUID_KEYS, builder_arguments, estimate
 from .case import Case
 from .numerics import Numerics
@@ -94,11 +100,14 @@ class Key:
         table: the TOML table it is written in.
         kind: 'int', 'float', 'str', 'bool', 'path' (a string, resolved against the scene
             file's folder), 'floats' (a list of numbers, e.g. a point), 'number_or_floats'
-            (gravity: a magnitude or a vector) or 'entries' (an array of tables).
+            (gravity: a magnitude or a vector), 'points' (a list of points, each a list
+            of numbers or one number) or 'entries' (an array of tables).
         help: what it is, with units.
         choices: allowed strings (compared case-insensitively), if limited.
         check: 'positive' or 'nonnegative' for numbers.
         aliases: extra flags ``(flag, value, help)`` that set it to ``value`` (``--fixed-wheel``).
+        in_table: its key inside the table when that is not derived from ``name``
+            (``[probes] pressure`` is ``probe_pressure``).
     """
 
     name: str
@@ -108,10 +117,13 @@ class Key:
     choices: tuple = ()
     check: str | None = None
     aliases: tuple = ()
+    in_table: str | None = None
 
     @property
     def key(self) -> str:
         """The key inside its table: the name without the ``<table>_`` prefix."""
+        if self.in_table is not None:
+            return self.in_table
         prefix = self.table + "_"
         return self.name[len(prefix):] if self.name.startswith(prefix) else self.name
 
@@ -185,6 +197,19 @@ KEYS = (
                                                  "(default 9.81) or a vector"),
     *_from_fields(Numerics, "numerics"),
     *_from_fields(Output, "output"),
+    Key("probe_pressure", "probes", "points",
+        "pressure probes, m: points x y [z] (repeat the flag for more); each step records the "
+        "Shepard-interpolated fluid pressure there (Pa, /observables/probes/pressure); a wall "
+        "probe goes dx/2 inside the fluid from the wall face", in_table="pressure"),
+    Key("probe_velocity", "probes", "points",
+        "velocity probes, m: points x y [z] (repeat the flag for more); the Shepard-"
+        "interpolated fluid velocity per step (m/s, /observables/probes/velocity)",
+        in_table="velocity"),
+    Key("gauge", "probes", "points",
+        "water-height gauges, m: x (2D) or x z (3D) of a vertical line from the floor to the "
+        "lid (repeat the flag for more); per step the height above the floor of the highest "
+        "point where the SPH colour field is ≥ 0.5 (m, /observables/probes/gauge)",
+        in_table="gauges"),
 )
 BY_NAME = {k.name: k for k in KEYS}
 #: Table → its keys, in schema order; entry tables ([[fluid]], [[obstacle]]) hold one key.
@@ -193,6 +218,10 @@ for _k in KEYS:
     TABLES.setdefault(_k.table, {})[_k.key] = _k
 ENTRY_KEYS = {"fluid": FLUID_KEYS, "obstacle": BODY_KEYS}
 OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(Output))
+#: The ``[probes]`` keys (``core.probes.Probes``): attached to the built case, any builder.
+PROBE_NAMES = ("probe_pressure", "probe_velocity", "gauge")
+#: What every scene takes besides its builder's arguments.
+RUN_NAMES = OUTPUT_NAMES + PROBE_NAMES
 #: One-line help per table (the argument groups of ``jaxsph run --help``).
 TABLE_HELP = {
     "scene": "what to build",
@@ -202,6 +231,8 @@ TABLE_HELP = {
     "params": "physical parameters (differentiable Params)",
     "numerics": "time step, solver, kernel, neighbour search (jaxsph.scenes.numerics.Numerics)",
     "output": "what the run writes",
+    "probes": "pressure/velocity probes and water-height gauges, recorded per step "
+              "(jaxsph.Probes; none by default)",
 }
 
 
@@ -209,6 +240,7 @@ TABLE_HELP = {
 _KIND_WORDS = {"int": "a whole number", "float": "a number", "str": "a string",
                "bool": "true or false", "path": "a file path (string)",
                "floats": "a list of numbers, e.g. [1.6, 0.6]",
+               "points": "a list of points, e.g. [[1.6, 0.6], [2.0, 0.1]] (gauges: [1.0, 2.5])",
                "number_or_floats": "a number or a list of numbers"}
 
 
@@ -243,6 +275,18 @@ def _convert(kind: str, value, name: str, help: str, where: str, base: Path | No
     elif kind == "bool":
         if not isinstance(value, bool):
             raise bad(f"must be {_KIND_WORDS[kind]}")
+    elif kind == "points":
+        points = value if isinstance(value, (list, tuple)) and value else None
+        if points is not None:
+            points = [[float(v)] if _is_number(v) else v for v in points]
+        if points is None or not all(isinstance(pt, (list, tuple)) and pt
+                                     and all(_is_number(c) for c in pt) for pt in points):
+            raise bad(f"must be {_KIND_WORDS[kind]}")
+        value = [[float(c) for c in pt] for pt in points]
+        numbers = [c for pt in value for c in pt]
+        if any(not math.isfinite(c) for c in numbers):
+            raise bad("must be finite")
+        return value
     elif kind in ("floats", "number_or_floats"):
         if kind == "number_or_floats" and _is_number(value):
             value = float(value)
@@ -323,7 +367,15 @@ class Scene:
 
     def builder_kwargs(self) -> dict:
         """The keyword arguments for ``BUILDERS[self.builder]``."""
-        return {k: v for k, v in self.values.items() if k not in OUTPUT_NAMES}
+        return {k: v for k, v in self.values.items() if k not in RUN_NAMES}
+
+    def probes(self):
+        """The ``[probes]`` of this scene as a ``Probes`` (None without any)."""
+        given = {k: self.values[k] for k in PROBE_NAMES if k in self.values}
+        if not given:
+            return None
+        return Probes(pressure=given.get("probe_pressure", ()),
+                      velocity=given.get("probe_velocity", ()), gauges=given.get("gauge", ()))
 
     def output(self) -> Output:
         """The run's outputs, defaults filled in (``out``: runs/<name>.h5)."""
@@ -341,7 +393,7 @@ class Scene:
         """
         if not overrides:
             return self
-        takes = set(builder_arguments(self.builder)) | set(OUTPUT_NAMES)
+        takes = set(builder_arguments(self.builder)) | set(RUN_NAMES)
         foreign = [n for n in overrides if n not in takes]
         if foreign:
             flags = {n: "/".join([BY_NAME[n].flag] + [a[0] for a in BY_NAME[n].aliases])
@@ -372,9 +424,12 @@ class Scene:
 
         Refused (ValueError "… ~X GiB needed, Y GiB available on this machine: raise --dx or
         pass --force") when ``estimate()`` exceeds the memory available, unless ``force``.
+        The ``[probes]`` are attached to the built case (``core.probes.with_probes``).
         """
         try:
-            return BUILDERS[self.builder](**self.builder_kwargs(), force=bool(force))
+            case = BUILDERS[self.builder](**self.builder_kwargs(), force=bool(force))
+            probes = self.probes()
+            return case if probes is None else with_probes(case, probes)
         except ValueError as e:
             raise ValueError(f"{self.source}: {e}") from e
 
@@ -399,7 +454,7 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
     builder = _convert("str", scene["builder"], "builder", "the scenario builder",
                        f"{source} [scene]", base, tuple(BUILDERS))
     builder = builder.lower()
-    takes = set(builder_arguments(builder)) | set(OUTPUT_NAMES)
+    takes = set(builder_arguments(builder)) | set(RUN_NAMES)
     values = {}
     for table, content in doc.items():
         if table in ENTRY_KEYS:
@@ -471,6 +526,8 @@ def add_arguments(parser) -> None:
                 options["action"] = argparse.BooleanOptionalAction
             elif key.kind in ("floats", "number_or_floats"):
                 options.update(type=float, nargs="+", metavar="X")
+            elif key.kind == "points":  # repeated: one point per flag
+                options.update(type=float, nargs="+", metavar="X", action="append")
             else:
                 options["type"] = {"int": int, "float": float}.get(key.kind, str)
             group.add_argument(key.flag, **options)

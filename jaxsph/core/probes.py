@@ -1,0 +1,308 @@
+"""Probes and gauges: the pointwise readings SPH users validate against experiments.
+
+* Pressure probes: the Shepard-normalised SPH interpolation of the fluid pressure at a
+  point, ``p(x) = Σ_f V_f p_f W(x − x_f) / Σ_f V_f W(x − x_f)`` with ``V_f = m/ρ_f``
+  (0 where no fluid lies within the support H). Fluid only: boundary samples carry no
+  pressure of their own, as in DualSPHysics' or SPHinXsys' probes.
+* Velocity probes: the same interpolation of the fluid velocity.
+* Water-height gauges: a vertical line at fixed horizontal coordinates (x in 2D, (x, z)
+  in 3D: y is up, gravity points along −y in every builder). The colour field
+  ``c(y) = Σ_f V_f W(x − x_f)`` (≈ 1 inside the water, 0 outside) is sampled on the line
+  between the floor and the tank top at a spacing ≤ dx/2; the height is the highest point
+  where c ≥ 0.5, measured from the floor (m). An isolated droplet has c < 0.5 at its centre
+  (cubic spline, 2D: dx²·W(0) = 0.45), so spray does not count.
+
+A wall probe (Buchner's P1 on a tank wall) sits on the fluid side of the wall face: at the
+face the Shepard sum sees only half a kernel of fluid but normalises it, so the reading is
+that of the first fluid layer; ``wall_probe(point, normal, dx)`` puts a probe half a
+particle spacing inside the fluid, where the first layer's centres lie.
+
+All readings are evaluated from the state at the end of a step (the positions,
+velocities, densities and pressures a trajectory frame of that step stores), inside the
+jitted step, and are differentiable: the gauge height interpolates the crossing linearly
+between the two samples that bracket it (``gauge_heights``), so it moves continuously
+with the particles (it jumps only when a new wet region appears above the old surface).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .kernels import safe_norm
+
+#: The vertical axis (y): the builders' gravity points along −y.
+VERTICAL_AXIS = 1
+#: The colour-field level that marks the free surface for the gauges.
+SURFACE_LEVEL = 0.5
+#: Probe points evaluated per block: each block is a (block, N) kernel matrix, so the
+#: memory of a probe evaluation stays ~this × N numbers however many gauge samples there are.
+BLOCK_ELEMENTS = 2**22
+
+
+def _points(name: str, value, dim: int | None, width: str) -> tuple:
+    """``value`` as a tuple of points (tuples of finite floats), else ValueError."""
+    if value is None:
+        return ()
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"{name}={value!r} must be a list of points ({width}), m")
+    out = []
+    for k, pt in enumerate(value):
+        if isinstance(pt, np.ndarray):
+            pt = pt.tolist()
+        if isinstance(pt, (int, float, np.floating, np.integer)) and not isinstance(pt, bool):
+            pt = [pt]
+        try:
+            coords = tuple(float(c) for c in pt)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}[{k}]={pt!r} must be a point ({width}), m") from None
+        if not coords or not all(math.isfinite(c) for c in coords):
+            raise ValueError(f"{name}[{k}]={pt!r} must be {width} finite coordinates, m")
+        if dim is not None and len(coords) != dim:
+            raise ValueError(f"{name}[{k}]={list(coords)} has {len(coords)} coordinates: give "
+                             f"{width}, m")
+        out.append(coords)
+    return tuple(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class Probes:
+    """Where a run records pressure, velocity and water height (static: part of ``Config``).
+
+    Attributes:
+        pressure: points (x, y[, z]) of the pressure probes, m: P points.
+        velocity: points of the velocity probes, m: Q points.
+        gauges: horizontal positions of the water-height gauges, m: x in 2D, (x, z) in 3D
+            (a vertical line each): G gauges.
+        gauge_floor, gauge_top: y of the lowest and highest sample of every gauge line, m;
+            heights are measured from ``gauge_floor``. None: the tank's floor and lid,
+            filled in by ``with_probes`` (a ``Config`` needs them when there are gauges).
+
+    Each reading is one observable per step: ``probe_pressure`` (P,) Pa,
+    ``probe_velocity`` (Q, D) m/s, ``gauge_height`` (G,) m — in H5MD under
+    ``/observables/probes/{pressure,velocity,gauge}``.
+    """
+
+    pressure: tuple = ()
+    velocity: tuple = ()
+    gauges: tuple = ()
+    gauge_floor: float | None = None
+    gauge_top: float | None = None
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        set_("pressure", _points("pressure", self.pressure, None, "x y [z]"))
+        set_("velocity", _points("velocity", self.velocity, None, "x y [z]"))
+        set_("gauges", _points("gauges", self.gauges, None, "x in 2D, x z in 3D"))
+        for name in ("gauge_floor", "gauge_top"):
+            v = getattr(self, name)
+            if v is not None:
+                try:
+                    v = float(v)
+                except (TypeError, ValueError):
+                    v = math.nan
+                if not math.isfinite(v):
+                    raise ValueError(f"{name}={getattr(self, name)!r} must be a finite height, "
+                                     "m (or None: the tank's)")
+                set_(name, v)
+        if (self.gauge_floor is not None and self.gauge_top is not None
+                and not self.gauge_top > self.gauge_floor):
+            raise ValueError(f"gauge_top={self.gauge_top:g} m must lie above gauge_floor="
+                             f"{self.gauge_floor:g} m")
+
+    def __bool__(self) -> bool:
+        return bool(self.pressure or self.velocity or self.gauges)
+
+    @property
+    def counts(self) -> tuple:
+        """(P, Q, G): the numbers of pressure probes, velocity probes and gauges."""
+        return len(self.pressure), len(self.velocity), len(self.gauges)
+
+    def check(self, dim: int) -> "Probes":
+        """This set, checked for ``dim`` dimensions (ValueError naming a bad point)."""
+        _points("pressure", self.pressure, dim, "x y" + (" z" if dim == 3 else ""))
+        _points("velocity", self.velocity, dim, "x y" + (" z" if dim == 3 else ""))
+        _points("gauges", self.gauges, dim - 1, "x" if dim == 2 else "x z")
+        return self
+
+    def gauge_samples(self, dx: float) -> int:
+        """Samples per gauge line: spacing ≤ dx/2 from ``gauge_floor`` to ``gauge_top``."""
+        return int(math.ceil((self.gauge_top - self.gauge_floor) / (0.5 * dx) - 1e-9)) + 1
+
+    def to_dict(self) -> dict:
+        """Plain-Python description (trajectory metadata); ``Probes(**d)`` rebuilds it."""
+        return {"pressure": [list(p) for p in self.pressure],
+                "velocity": [list(p) for p in self.velocity],
+                "gauges": [list(p) for p in self.gauges],
+                "gauge_floor": self.gauge_floor, "gauge_top": self.gauge_top}
+
+
+def as_probes(value, dim: int, *, need_range: bool = True):
+    """``value`` (a ``Probes``, its ``to_dict()``, or None) as a checked ``Probes``, or None
+    when it holds no probe (so a run without probes has the Config it always had).
+
+    ``need_range``: gauges must have their floor and top (a ``Config``'s probes do)."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        unknown = sorted(set(value) - {f.name for f in dataclasses.fields(Probes)})
+        if unknown:
+            raise ValueError(f"probes: unknown keys {unknown}; allowed: pressure, velocity, "
+                             "gauges, gauge_floor, gauge_top")
+        value = Probes(**value)
+    if not isinstance(value, Probes):
+        raise ValueError(f"probes={value!r} must be a jaxsph Probes (or None)")
+    value = value.check(dim)
+    if not value:
+        return None
+    if need_range and value.gauges and (value.gauge_floor is None or value.gauge_top is None):
+        raise ValueError("gauges need the floor and top of their lines: give gauge_floor and "
+                         "gauge_top (m), or attach the probes with jaxsph.with_probes(case, "
+                         "probes), which takes the tank's")
+    return value
+
+
+def wall_probe(point, normal, dx: float) -> list:
+    """A pressure-probe position for a point on a wall face: ``point`` moved dx/2 along the
+    wall's ``normal`` (pointing into the fluid), where the first fluid layer's centres lie.
+
+    Args: ``point`` (D,) on the wall face, m; ``normal`` (D,) any length; ``dx`` the
+    particle spacing, m. Returns the probe point as a list of floats.
+    """
+    p = np.asarray(point, float).reshape(-1)
+    n = np.asarray(normal, float).reshape(-1)
+    norm = float(np.linalg.norm(n))
+    if n.shape != p.shape or not (math.isfinite(norm) and norm > 0):
+        raise ValueError(f"normal={n.tolist()} must be a non-zero vector of {p.size} numbers "
+                         "pointing from the wall into the fluid")
+    return (p + 0.5 * float(dx) * n / norm).tolist()
+
+
+def with_probes(case, probes):
+    """``case`` with ``probes`` recorded every step (a new Case; ``case`` is unchanged).
+
+    Gauge lines left without ``gauge_floor``/``gauge_top`` run from the tank's floor to its
+    lid (``case.geometry`` 'tank_lower'/'tank_upper'). Every probe and gauge must lie inside
+    the tank (a point outside would read 0 for ever: a typo, most likely). ``probes=None``
+    (or an empty set) removes them. The neighbour system and list are shared: probes change
+    no particle.
+    """
+    cfg = case.config
+    dim = cfg.dim
+    probes = as_probes(probes, dim, need_range=False)
+    if probes is not None:
+        lo = np.asarray(case.geometry["tank_lower"], float)
+        hi = np.asarray(case.geometry["tank_upper"], float)
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
+        lateral = [a for a in range(dim) if a != VERTICAL_AXIS]
+        named = (("pressure", probes.pressure, list(range(dim))),
+                 ("velocity", probes.velocity, list(range(dim))),
+                 ("gauges", probes.gauges, lateral))
+        for name, points, axes in named:
+            for k, pt in enumerate(points):
+                if np.any(np.asarray(pt) < lo[axes] - tol) or np.any(np.asarray(pt) > hi[axes] + tol):
+                    raise ValueError(f"probes: {name}[{k}]={list(pt)} lies outside the tank "
+                                     f"{lo[axes].tolist()}–{hi[axes].tolist()} m (axes "
+                                     f"{['xyz'[a] for a in axes]}): move it inside")
+        probes = dataclasses.replace(
+            probes,
+            gauge_floor=float(lo[VERTICAL_AXIS]) if probes.gauge_floor is None else probes.gauge_floor,
+            gauge_top=float(hi[VERTICAL_AXIS]) if probes.gauge_top is None else probes.gauge_top)
+    return dataclasses.replace(case, config=dataclasses.replace(cfg, probes=probes))
+
+
+def probe_points(probes: Probes, dim: int, dx: float, dtype) -> tuple:
+    """Every point the probes evaluate, (M, D), and the gauge heights above the floor of
+    their samples, (S,): pressure probes, velocity probes, then G lines of S samples."""
+    parts = [np.asarray(probes.pressure, float).reshape(-1, dim),
+             np.asarray(probes.velocity, float).reshape(-1, dim)]
+    heights = np.zeros(0)
+    if probes.gauges:
+        s = probes.gauge_samples(dx)
+        heights = np.linspace(0.0, probes.gauge_top - probes.gauge_floor, s)
+        lateral = [a for a in range(dim) if a != VERTICAL_AXIS]
+        lines = np.zeros((len(probes.gauges), s, dim))
+        lines[:, :, lateral] = np.asarray(probes.gauges, float)[:, None, :]
+        lines[:, :, VERTICAL_AXIS] = probes.gauge_floor + heights
+        parts.append(lines.reshape(-1, dim))
+    return jnp.asarray(np.concatenate(parts), dtype), jnp.asarray(heights, dtype)
+
+
+def shepard_sums(points, x, volume, values, kernel, h: float, dim: int):
+    """``(Σ_f V_f W(x_k − x_f), Σ_f V_f W(x_k − x_f) values_f)`` at each point: (M,), (M, K).
+
+    Brute force over all N fluid particles (M·N kernel evaluations), in blocks of about
+    ``BLOCK_ELEMENTS`` / N points, each rematerialised in reverse mode, so memory stays
+    O(block·N) for any M. Args: points (M, D), x (N, D) m; volume (N,) m^D; values (N, K).
+    """
+    m, n = points.shape[0], x.shape[0]
+
+    def block(pts):
+        r = safe_norm(pts[:, None, :] - x[None, :, :])
+        w = kernel.value(r, h, dim) * volume
+        return jnp.sum(w, -1), w @ values
+
+    per_block = max(1, min(m, BLOCK_ELEMENTS // max(n, 1)))
+    if per_block >= m:
+        return block(points)
+    nb = -(-m // per_block)
+    pad = jnp.concatenate([points, jnp.broadcast_to(points[:1], (nb * per_block - m,) +
+                                                    points.shape[1:])])
+    den, num = jax.lax.map(jax.checkpoint(block), pad.reshape(nb, per_block, -1))
+    return den.reshape(-1)[:m], num.reshape(nb * per_block, -1)[:m]
+
+
+def gauge_heights(colour, heights):
+    """The highest point of each line where the colour field reaches ``SURFACE_LEVEL``.
+
+    Args: ``colour`` (G, S) c at the samples, ``heights`` (S,) their heights above the
+    floor, m (increasing). Returns (G,) heights, m: the crossing between the highest wet
+    sample k (c_k ≥ ½) and the one above it, interpolated linearly,
+    h = h_k + (c_k − ½)/(c_k − c_{k+1})·(h_{k+1} − h_k) — continuous and differentiable
+    in c while k stays the same; the line's top if its top sample is wet; 0 if no sample is.
+    """
+    s = colour.shape[1]
+    wet = colour >= SURFACE_LEVEL
+    k = s - 1 - jnp.argmax(wet[:, ::-1], axis=1)  # highest wet sample (any sample if none)
+    above = jnp.minimum(k + 1, s - 1)
+    c_k = jnp.take_along_axis(colour, k[:, None], 1)[:, 0]
+    c_up = jnp.take_along_axis(colour, above[:, None], 1)[:, 0]
+    drop = c_k - c_up
+    inside = (k < s - 1) & (drop > 0)
+    frac = jnp.where(inside, (c_k - SURFACE_LEVEL) / jnp.where(inside, drop, 1.0), 0.0)
+    h = heights[k] + frac * (heights[above] - heights[k])
+    return jnp.where(jnp.any(wet, axis=1), h, 0.0)
+
+
+def probe_readings(probes: Probes, kernel, h: float, dx: float, x, v, rho, p, mass) -> dict:
+    """The probes' readings for the fluid state given, as ``Observables`` fields.
+
+    Args: ``x`` (N, D) positions, m; ``v`` (N, D) velocities, m/s; ``rho`` (N,) densities,
+    kg/m^D; ``p`` (N,) pressures, Pa; ``mass`` the particle mass, kg (per m in 2D);
+    ``kernel``, ``h`` (support, m) and ``dx`` (spacing, m) of the run.
+
+    Returns {'probe_pressure': (P,) Pa, 'probe_velocity': (Q, D) m/s, 'gauge_height': (G,)
+    m}. Cost: (P + Q + G·S)·N kernel evaluations per step, S = 2·(top − floor)/dx + 1
+    (e.g. 4 gauges on a 1 m line at dx = 0.01 with N = 10⁵: 8·10⁷, about a tenth of a
+    step's pair work at that size); memory O(BLOCK_ELEMENTS) per block.
+    """
+    dim = x.shape[1]
+    n_p, n_v, n_g = probes.counts
+    points, heights = probe_points(probes, dim, dx, x.dtype)
+    volume = mass / rho
+    values = jnp.concatenate([p[:, None], v], axis=1)
+    den, num = shepard_sums(points, x, volume, values, kernel, h, dim)
+    # Shepard normalisation; where no fluid lies within H the reading is 0.
+    some = den > 0
+    mean = jnp.where(some[:, None], num / jnp.where(some, den, 1.0)[:, None], 0.0)
+    out = {"probe_pressure": mean[:n_p, 0],
+           "probe_velocity": mean[n_p:n_p + n_v, 1:]}
+    out["gauge_height"] = jnp.zeros((0,), x.dtype)
+    if n_g:
+        out["gauge_height"] = gauge_heights(den[n_p + n_v:].reshape(n_g, -1), heights)
+    return out
