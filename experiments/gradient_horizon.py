@@ -1,6 +1,15 @@
 """How far ahead can the wheel's gradients be trusted? AD vs central differences.
 
-    python experiments/gradient_horizon.py            # ~5 min on 2 cores
+    python experiments/gradient_horizon.py                 # hard clamp, ~5 min on 2 cores
+    python experiments/gradient_horizon.py --clamp both    # hard and smooth in one table
+    python experiments/gradient_horizon.py --default-case --clamp both   # the dx 0.02 check
+
+``--clamp`` picks the state equation's p ≥ 0 rule (``Config.pressure_clamp``: hard, smooth
+of width ``--width``, or both, each a column group of the table).
+``--default-case``: instead, the default 2D waterwheel (dx = 0.02 m, 5000 fluid particles,
+float64); loss = mean ω over the last 10 steps of a run ending 20 steps after the surge
+first turns the wheel; dω/dk by forward-mode AD vs central FD at relative steps 1e-3,
+1e-4, 1e-6, 1e-8 (~4 min per clamp), and the flow change of the smooth clamp on it.
 
 Case: the coarse 2D waterwheel (dx = 0.05 m, 800 fluid particles, ν = 1e-4 m²/s,
 iterative SESPH). The rollout ends 10, 20, 40, 80 or 160 steps after the surge first
@@ -33,10 +42,55 @@ NAMES = ("viscosity", "stiffness", "wheel_inertia")
 STEPS = {"float64": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7), "float32": (1e-2, 3e-3, 1e-3, 3e-4, 1e-4)}
 
 
-def main():
+def with_clamp(case, clamp, width):
+    """``case`` with the state equation's clamp ``clamp`` (and width, for 'smooth')."""
+    if clamp == "hard":
+        return case
+    return dataclasses.replace(case, config=dataclasses.replace(
+        case.config, pressure_clamp=clamp, pressure_clamp_width=width))
+
+
+def default_case(clamps, width):
+    """The issue's check: default 2D waterwheel, dx 0.02, float64, dω/dk at hit + 20."""
+    base = jaxsph.waterwheel(dim=2, dx=0.02, dtype=jnp.float64)
+    _, obs, base.neighbours = jaxsph.rollout(base, n_steps=600, checkpoint=False,
+                                             return_neighbours=True)
+    hit = int(np.argmax(np.asarray(obs.wheel_angular_velocity) != 0))
+    n = hit + 20
+    rels = (1e-3, 1e-4, 1e-6, 1e-8)
+    lines = [f"default 2D waterwheel, dx 0.02, float64, {base.state.fluid.x.shape[0]} fluid, "
+             f"hit at step {hit}, loss = mean ω over steps {n - 10}..{n}",
+             "| clamp | loss ω̄, rad/s | AD dω̄/dk | " + " | ".join(f"FD({r:g})" for r in rels)
+             + " | density error (mean over run) |", "|---" * (4 + len(rels)) + "|"]
+    for clamp in clamps:
+        case = with_clamp(base, clamp, width)
+
+        def loss(k, case=case):
+            _, o = jaxsph.rollout(case, dataclasses.replace(case.params, stiffness=k), n,
+                                  checkpoint=False)
+            return jnp.mean(o.wheel_angular_velocity[-10:]), jnp.mean(o.density_error_mean)
+
+        k0 = case.params.stiffness
+        f = jax.jit(lambda k: loss(k)[0])
+        (val, err), (ad, _) = jax.jit(lambda k: jax.jvp(loss, (k,), (jnp.ones_like(k),)))(k0)
+        fds = [float((f(k0 + r * k0) - f(k0 - r * k0)) / (2 * r * k0)) for r in rels]
+        label = clamp if clamp == "hard" else f"smooth ε={width:g}"
+        lines.append(f"| {label} | {float(val):.4f} | {float(ad):+.3e} | "
+                     + " | ".join(f"{v:+.3e} ({abs(v - float(ad)) / abs(float(ad)):.0%})"
+                                  for v in fds) + f" | {float(err):.2e} |")
+        print(lines[-1], flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    tag = "_".join(clamps)
+    (OUT / f"gradient_horizon_default_{tag}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(clamps=("hard",), width=1e-3):
     rows = []
-    for dtype_name, dtype in (("float64", jnp.float64), ("float32", jnp.float32)):
-        case = jaxsph.waterwheel(dim=2, dx=0.05, viscosity=1e-4, dtype=dtype)
+    for clamp, (dtype_name, dtype) in ((c, d) for c in clamps for d in (("float64", jnp.float64),
+                                                                       ("float32", jnp.float32))):
+        case = with_clamp(jaxsph.waterwheel(dim=2, dx=0.05, viscosity=1e-4, dtype=dtype),
+                          clamp, width)
         _, obs, case.neighbours = jaxsph.rollout(case, n_steps=400, checkpoint=False,
                                                  return_neighbours=True)  # also sizes the list
         hit = int(np.argmax(np.asarray(obs.wheel_angular_velocity) != 0))
@@ -63,39 +117,46 @@ def main():
                 fds = np.array(fds)  # (steps, 2)
                 for k, loss in enumerate(("window", "late")):
                     rel_err = np.abs(fds[:, k] - ad[k]) / max(abs(ad[k]), 1e-300)
-                    rows.append({"dtype": dtype_name, "after_hit": after, "steps": n,
+                    rows.append({"clamp": clamp, "dtype": dtype_name, "after_hit": after, "steps": n,
                                  "loss": loss, "param": name, "ad": float(ad[k]),
                                  "fd": fds[:, k].tolist(), "best_rel_error": float(rel_err.min()),
                                  "fd_spread": float(np.ptp(fds[:, k]) / max(abs(ad[k]), 1e-300))})
                     r = rows[-1]
-                    print(f"{dtype_name} +{after:3d} steps {loss:6} {name:13} AD {r['ad']:+.4e}  "
+                    print(f"{clamp} {dtype_name} +{after:3d} steps {loss:6} {name:13} AD {r['ad']:+.4e}  "
                           f"best |AD−FD|/|AD| {r['best_rel_error']:.1e}", flush=True)
     # float32 FD is dominated by round-off; the float64 AD is the better yardstick for it
     for r in rows:
         if r["dtype"] == "float32":
             ref = next(q["ad"] for q in rows if q["dtype"] == "float64" and q["loss"] == r["loss"]
+                       and q["clamp"] == r["clamp"]
                        and q["param"] == r["param"] and q["after_hit"] == r["after_hit"])
             r["rel_to_float64_ad"] = abs(r["ad"] - ref) / max(abs(ref), 1e-300)
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "gradient_horizon.json").write_text(json.dumps(rows, indent=2))
-    lines = ["| dtype | loss | param | " + " | ".join(f"hit+{a}" for a in AFTER_HIT) + " |",
-             "|---|---|---|" + "---|" * len(AFTER_HIT)]
+    tag = "" if tuple(clamps) == ("hard",) else "_" + "_".join(clamps)
+    (OUT / f"gradient_horizon{tag}.json").write_text(json.dumps(rows, indent=2))
+    lines = ["| clamp | dtype | loss | param | " + " | ".join(f"hit+{a}" for a in AFTER_HIT)
+             + " |", "|---|---|---|---|" + "---|" * len(AFTER_HIT)]
+
+    def pick(key, clamp, dtype_name, loss, name, a):
+        return next(r[key] for r in rows if r["clamp"] == clamp and r["dtype"] == dtype_name
+                    and r["loss"] == loss and r["param"] == name and r["after_hit"] == a)
+
     for dtype_name in STEPS:
         for loss in ("window", "late"):
             for name in NAMES:
-                vals = [next(r["best_rel_error"] for r in rows if r["dtype"] == dtype_name
-                             and r["loss"] == loss and r["param"] == name and r["after_hit"] == a)
-                        for a in AFTER_HIT]
-                lines.append(f"| {dtype_name} | {loss} | {name} | "
-                             + " | ".join(f"{v:.0e}" for v in vals) + " |")
+                for clamp in clamps:
+                    vals = [pick("best_rel_error", clamp, dtype_name, loss, name, a)
+                            for a in AFTER_HIT]
+                    lines.append(f"| {clamp} | {dtype_name} | {loss} | {name} | "
+                                 + " | ".join(f"{v:.0e}" for v in vals) + " |")
     for loss in ("window", "late"):
         for name in NAMES:
-            vals = [next(r["rel_to_float64_ad"] for r in rows if r["dtype"] == "float32"
-                         and r["loss"] == loss and r["param"] == name and r["after_hit"] == a)
-                    for a in AFTER_HIT]
-            lines.append(f"| float32 AD vs float64 AD | {loss} | {name} | "
-                         + " | ".join(f"{v:.0e}" for v in vals) + " |")
-    (OUT / "gradient_horizon.md").write_text("\n".join(lines) + "\n")
+            for clamp in clamps:
+                vals = [pick("rel_to_float64_ad", clamp, "float32", loss, name, a)
+                        for a in AFTER_HIT]
+                lines.append(f"| {clamp} | float32 AD vs float64 AD | {loss} | {name} | "
+                             + " | ".join(f"{v:.0e}" for v in vals) + " |")
+    (OUT / f"gradient_horizon{tag}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
     import matplotlib
@@ -104,13 +165,14 @@ def main():
 
     fig, axes = plt.subplots(1, len(NAMES), figsize=(4 * len(NAMES), 3.5), sharey=True)
     for ax, name in zip(axes, NAMES):
-        for dtype_name, ls in (("float64", "-"), ("float32", "--")):
-            for loss, marker in (("window", "o"), ("late", "x")):
-                err = [next(r["best_rel_error"] for r in rows if r["dtype"] == dtype_name
-                            and r["loss"] == loss and r["param"] == name and r["after_hit"] == a)
-                       for a in AFTER_HIT]
-                ax.semilogy(AFTER_HIT, np.maximum(err, 1e-12), ls, marker=marker,
-                            label=f"{dtype_name}, {loss}")
+        for clamp, color in zip(clamps, ("C0", "C3")):
+            for dtype_name, ls in (("float64", "-"), ("float32", "--")):
+                for loss, marker in (("window", "o"), ("late", "x")):
+                    err = [pick("best_rel_error", clamp, dtype_name, loss, name, a)
+                           for a in AFTER_HIT]
+                    ax.semilogy(AFTER_HIT, np.maximum(err, 1e-12), ls, marker=marker,
+                                color=color, alpha=1.0 if loss == "window" else 0.6,
+                                label=f"{clamp}, {dtype_name}, {loss}")
         ax.axhline(1e-4, color="0.5", lw=0.5)
         ax.set_title(name)
         ax.set_xlabel("steps after the surge hits the wheel")
@@ -118,9 +180,18 @@ def main():
     axes[0].set_ylabel("best |AD − FD| / |AD|")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(OUT / "gradient_horizon.png", dpi=110)
-    print(f"wrote {OUT / 'gradient_horizon.png'}")
+    fig.savefig(OUT / f"gradient_horizon{tag}.png", dpi=110)
+    print(f"wrote {OUT / f'gradient_horizon{tag}.png'}")
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--clamp", choices=("hard", "smooth", "both"), default="hard")
+    ap.add_argument("--width", type=float, default=1e-3, help="smooth clamp width ε")
+    ap.add_argument("--default-case", action="store_true",
+                    help="the dx 0.02 dω/dk check instead of the horizon table")
+    a = ap.parse_args()
+    chosen = ("hard", "smooth") if a.clamp == "both" else (a.clamp,)
+    (default_case if a.default_case else main)(chosen, a.width)

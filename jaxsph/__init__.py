@@ -13,10 +13,11 @@ from .errors import NeighbourOverflowError, SimulationError
 # core: the physics
 from .core.config import Config, check_time_step, max_stable_dt, pressure_gain
 from .core.kernels import CubicSpline, Kernel, WendlandC2, get_kernel
+from .core.probes import Probes, wall_probe, with_probes
 from .core.rigid import RigidBody, WheelState
 from .core.solvers import (BasicSESPH, IterativeSESPH, PressureProblem, PressureResult, Solver,
                            get_solver)
-from .core.state import BoundaryState, FluidState, Observables, Params, State
+from .core.state import BoundaryState, FluidState, Observables, Params, ProbeObservables, State
 # scenes: cases, builders, scene files
 from .scenes.builders import (Case, custom, dambreak, hydrostatic_tank, make_case, rebuild_case,
                               waterwheel)
@@ -30,15 +31,16 @@ from .run.analysis import martin_moyce, surge_front
 from .run.ensemble import ensemble, stack_params, sweep
 from .run.fit import FitResult, fit
 from .run.rollout import rollout
+from .run.sensitivity import Sensitivity, sensitivity
 from .run.simulate import RunResult, resume, simulate
 
 __all__ = [
     "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FitResult", "FluidState",
     "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Numerics", "Observables", "Params",
-    "PressureProblem", "PressureResult", "RigidBody", "RunResult", "SimulationError", "Solver",
+    "PressureProblem", "PressureResult", "ProbeObservables", "Probes", "RigidBody", "RunResult", "Sensitivity", "SimulationError", "Solver",
     "State", "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState", "__version__",
     "check_time_step", "custom", "dambreak", "ensemble", "fit", "get_kernel", "get_solver",
     "hydrostatic_tank", "load_case", "load_scene", "make_case", "martin_moyce", "max_stable_dt",
-    "pressure_gain", "read_trajectory", "rebuild_case", "resume", "rollout", "simulate",
-    "stack_params", "surge_front", "sweep", "waterwheel",
+    "pressure_gain", "read_trajectory", "rebuild_case", "resume", "rollout", "sensitivity", "simulate",
+    "stack_params", "surge_front", "sweep", "wall_probe", "waterwheel", "with_probes",
 ]

@@ -11,7 +11,8 @@ import numpy as np
 
 from .kernels import Kernel, get_kernel
 from .physics import BOUNDARY_PRESSURE
-from .solvers import Solver, get_solver
+from .probes import as_probes
+from .solvers import Solver, check_clamp, get_solver
 
 #: Courant factor on the particle speed: dt ≤ CFL_FACTOR · dx / v_max.
 CFL_FACTOR = 0.4
@@ -67,13 +68,26 @@ class Config:
             The same rule applies to the walls and the wheel.
         wheel_motion: 'free' (the fluid's torque turns the wheel) or 'prescribed' (ω stays
             at its initial value, e.g. 0 for a wheel held fixed; the torque is still reported).
-        neighbour_backend: builder of the fluid neighbour rows: 'kdtree' (scipy's cKDTree
-            on the host, called from jit: fastest on CPUs), 'jax-md' (jax-md's cell list,
-            on the device: for GPUs), or 'auto' (resolved at construction: 'kdtree' when
-            JAX runs on the CPU).
+        neighbour_backend: builder of the fluid neighbour rows: 'numba' (a compiled,
+            multithreaded cell list on the host, called from jit: fastest on CPUs),
+            'jax-cells' (a cell list inside XLA: for GPUs), 'kdtree' (scipy's cKDTree on the
+            host), 'jax-md' (jax-md's cell list), or 'auto' (resolved at construction:
+            'numba' when JAX runs on the CPU, 'kdtree' there without numba, else 'jax-cells').
         time_step: 'fixed' (every step is ``dt``: differentiable, time = step·dt) or
             'adaptive' (forward runs: each step's dt from the current state by
             ``adaptive_dt``, at most ``dt``; ``jax.grad``/``jax.jvp`` through it raise).
+        pressure_clamp: how the state equation keeps p ≥ 0 (``physics.state_equation``):
+            'hard' (max(·, 0), the default: the exact SESPH state equation) or 'smooth'
+            (k·ε·softplus((ρ/ρ0 − 1)/ε): C^∞, so losses of the parameters are smooth
+            enough for finite differences and optimisers at small steps). None: the
+            solver's own (hard unless the solver was built with another). It is carried
+            by the solver (``Solver.with_pressure_clamp``), which applies it.
+        pressure_clamp_width: ε of the smooth clamp, a density-error fraction (default
+            ``physics.DEFAULT_CLAMP_WIDTH`` = 1e-3); ignored by the hard clamp.
+        probes: a ``core.probes.Probes`` (pressure/velocity probes, water-height gauges)
+            read every step into the observables (``ProbeObservables``), or None (default;
+            also what an empty set becomes). ``jaxsph.with_probes(case, probes)`` attaches
+            them to a case, taking the gauges' floor and top from its tank.
     """
 
     dim: int
@@ -89,6 +103,9 @@ class Config:
     wheel_motion: str = "free"
     neighbour_backend: str = "auto"
     time_step: str = "fixed"
+    pressure_clamp: str | None = None
+    pressure_clamp_width: float | None = None
+    probes: object = None
 
     def __post_init__(self):
         if isinstance(self.dim, bool) or self.dim not in (2, 3):
@@ -105,6 +122,17 @@ class Config:
                              "a Solver")
         set_("kernel", get_kernel(self.kernel))
         set_("solver", get_solver(self.solver))
+        # The clamp is applied by the solver (the step hands it the pressure problem): the
+        # Config's value, when given, is copied into it; None takes the solver's.
+        clamp = self.solver.pressure_clamp if self.pressure_clamp is None else self.pressure_clamp
+        width = (self.solver.clamp_width if self.pressure_clamp_width is None
+                 else self.pressure_clamp_width)
+        if isinstance(width, (int, float, np.floating)) and not isinstance(width, bool):
+            width = float(width)
+        check_clamp(clamp, width)
+        set_("pressure_clamp", clamp)
+        set_("pressure_clamp_width", width)
+        set_("solver", self.solver.with_pressure_clamp(clamp, width))
         iterations = getattr(self.solver, "iterations", None)
         if iterations is not None:
             positive_int("iterations", iterations, "pressure iterations per step (e.g. 10)",
@@ -147,6 +175,7 @@ class Config:
         if not isinstance(self.time_step, str) or self.time_step not in TIME_STEPS:
             raise ValueError(f"time_step={self.time_step!r}: choose one of {list(TIME_STEPS)} "
                              "('adaptive' is for forward runs; 'fixed' to differentiate)")
+        set_("probes", as_probes(self.probes, self.dim))  # None when it holds no probe
 
     @property
     def adaptive(self) -> bool:
@@ -175,6 +204,10 @@ class Config:
             "neighbour_backend": self.neighbour_backend,
             # only when not the default: files of fixed-step runs stay as they were
             **({"time_step": self.time_step} if self.adaptive else {}),
+            **({"probes": self.probes.to_dict()} if self.probes is not None else {}),
+            **({"pressure_clamp": self.pressure_clamp,
+                "pressure_clamp_width": self.pressure_clamp_width}
+               if self.pressure_clamp != "hard" else {}),
         }
 
     @classmethod

@@ -7,6 +7,7 @@ Boundary neighbours take the pressure rule of ``BOUNDARY_PRESSURE``; the rigid-b
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from .pairs import Pairs
@@ -88,6 +89,30 @@ def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
     return jnp.einsum("nk,nkd->nd", c, pairs.grad_w)
 
 
-def state_equation(rho, stiffness, rest_density):
-    """p = k(ρ/ρ0 − 1), clamped at p ≥ 0 (no tension at the free surface), Pa."""
-    return stiffness * jnp.maximum(rho / rest_density - 1.0, 0.0)
+#: How the state equation keeps p ≥ 0: "hard" (max(·, 0): exact, with a kink at ρ = ρ0) or
+#: "smooth" (a softplus of width ε in density error: C^∞, for gradients; see ``state_equation``).
+PRESSURE_CLAMPS = ("hard", "smooth")
+#: Default width ε of the smooth clamp, as a density-error fraction (0.1 %): a tenth of the
+#: mean density error the iterative solver allows (< 1 %), so the flow changes little, and
+#: wide enough that a relative parameter step of 1e-4 moves a particle's error by far less
+#: than ε (see experiments/gradient_horizon.py for the measured choice).
+DEFAULT_CLAMP_WIDTH = 1e-3
+
+
+def state_equation(rho, stiffness, rest_density, clamp: str = "hard",
+                   width: float = DEFAULT_CLAMP_WIDTH):
+    """p = k(ρ/ρ0 − 1), kept ≥ 0 (no tension at the free surface), Pa, shape of ``rho``.
+
+    ``clamp="hard"``: p = k·max(e, 0) with e = ρ/ρ0 − 1 — exact, but its derivative jumps
+    at e = 0, so every particle crossing ρ0 puts a kink into a loss of the parameters.
+    ``clamp="smooth"``: p = k·ε·softplus(e/ε) = k·ε·log(1 + exp(e/ε)) with ε = ``width`` (a
+    density-error fraction): infinitely differentiable, ≥ 0, within k·ε·log 2 of the hard
+    clamp everywhere (the largest gap, at e = 0; the gap falls as k·ε·exp(−|e|/ε) away
+    from it), and equal to it as ε → 0.
+    """
+    e = rho / rest_density - 1.0
+    if clamp == "hard":
+        return stiffness * jnp.maximum(e, 0.0)
+    if clamp == "smooth":
+        return (stiffness * width) * jax.nn.softplus(e / width)
+    raise ValueError(f"pressure clamp {clamp!r}: choose one of {list(PRESSURE_CLAMPS)}")

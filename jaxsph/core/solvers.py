@@ -40,6 +40,10 @@ class PressureProblem:
         body: the ``RigidCoupling`` of the step (the empty body without a wheel).
         dt: time step, s (a float, or a traced scalar with an adaptive time step).
         boundary_pressure: 'akinci' or 'mirror' (static; see ``Config``).
+        pressure_clamp, clamp_width: the state equation's p ≥ 0 rule, 'hard' or 'smooth',
+            and the smooth one's width ε (static; see ``physics.state_equation``). The step
+            builds the problem with the defaults; a solver sets its own with
+            ``Solver.bind`` (``Config.pressure_clamp`` reaches the step through the solver).
     """
 
     pairs: Pairs
@@ -51,6 +55,8 @@ class PressureProblem:
     body: RigidCoupling
     dt: jax.Array
     boundary_pressure: str = static_field()
+    pressure_clamp: str = static_field(default="hard")
+    clamp_width: float = static_field(default=physics.DEFAULT_CLAMP_WIDTH)
 
     def predicted_density(self, v, omega):
         """ρ* = ρ + Δt Σ_j m_j (v_i − v_j)·∇W_ij, kg/m^D, (N,), for fluid velocities ``v``
@@ -59,8 +65,9 @@ class PressureProblem:
         return self.rho + self.dt * physics.velocity_divergence_rate(self.pairs, v, div_b)
 
     def pressure(self, rho_star):
-        """p = k(ρ*/ρ0 − 1)⁺, Pa, (N,)."""
-        return physics.state_equation(rho_star, self.stiffness, self.rest_density)
+        """p = k(ρ*/ρ0 − 1)⁺, Pa, (N,) (hard or smooth clamp: ``pressure_clamp``)."""
+        return physics.state_equation(rho_star, self.stiffness, self.rest_density,
+                                      self.pressure_clamp, self.clamp_width)
 
     def pressure_acceleration(self, p):
         """a_p (N, D), m/s², of pressure ``p`` (N,) at this step's density."""
@@ -105,9 +112,39 @@ class PressureResult:
 
 class Solver(abc.ABC):
     """Base class of the pressure solvers: frozen, hashable dataclasses (``Config`` is a
-    jit static argument) with a ``solve`` method and a ``name``."""
+    jit static argument) with a ``solve`` method and a ``name``.
+
+    A solver that declares the dataclass fields ``pressure_clamp`` and ``clamp_width`` (as
+    both built-in ones do) takes ``Config.pressure_clamp``: ``Config`` sets them through
+    ``with_pressure_clamp``, and ``solve`` applies them with ``bind``. One without them
+    keeps the hard clamp (and ``Config`` refuses a smooth one for it).
+    """
 
     name = "solver"
+    pressure_clamp = "hard"
+    clamp_width = physics.DEFAULT_CLAMP_WIDTH
+
+    def bind(self, problem: PressureProblem) -> PressureProblem:
+        """``problem`` with this solver's state-equation clamp (unchanged for the default)."""
+        if (problem.pressure_clamp, problem.clamp_width) == (self.pressure_clamp,
+                                                              self.clamp_width):
+            return problem
+        return dataclasses.replace(problem, pressure_clamp=self.pressure_clamp,
+                                   clamp_width=self.clamp_width)
+
+    def with_pressure_clamp(self, clamp: str, width: float) -> "Solver":
+        """This solver with the state-equation clamp ``clamp`` ('hard' or 'smooth') of
+        width ``width`` (a density-error fraction); ValueError if it cannot take one."""
+        if (clamp, width) == (self.pressure_clamp, self.clamp_width):
+            return self
+        names = {f.name for f in dataclasses.fields(self)} if dataclasses.is_dataclass(self) \
+            else set()
+        if not {"pressure_clamp", "clamp_width"} <= names:
+            raise ValueError(f"solver {self.name!r} ({type(self).__name__}) has no "
+                             "pressure_clamp/clamp_width fields: it always uses the hard clamp; "
+                             "declare them (and call self.bind(problem) in solve) to offer "
+                             f"pressure_clamp={clamp!r}")
+        return dataclasses.replace(self, pressure_clamp=clamp, clamp_width=width)
 
     @abc.abstractmethod
     def solve(self, problem: PressureProblem) -> PressureResult:
@@ -141,6 +178,8 @@ class IterativeSESPH(Solver):
 
     iterations: int = 10
     tolerance: float | None = None
+    pressure_clamp: str = "hard"
+    clamp_width: float = physics.DEFAULT_CLAMP_WIDTH
     name = "sesph"
 
     def __post_init__(self):
@@ -148,11 +187,13 @@ class IterativeSESPH(Solver):
             raise ValueError(f"iterations={self.iterations!r} must be a positive integer")
         if self.tolerance is not None and not self.tolerance > 0:
             raise ValueError(f"tolerance={self.tolerance!r} must be > 0 (a fraction, e.g. 1e-3)")
+        check_clamp(self.pressure_clamp, self.clamp_width)
 
     def to_dict(self):
         return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance}
 
     def solve(self, problem: PressureProblem) -> PressureResult:
+        problem = self.bind(problem)
         v_star, omega_star = problem.v_star, problem.body.omega_star
         rho_star = problem.predicted_density(v_star, omega_star)
 
@@ -185,16 +226,34 @@ class IterativeSESPH(Solver):
 class BasicSESPH(Solver):
     """Basic (non-iterative) SESPH: p = k(ρ/ρ0 − 1)⁺ from the current density, one force pass."""
 
+    pressure_clamp: str = "hard"
+    clamp_width: float = physics.DEFAULT_CLAMP_WIDTH
     name = "basic"
+
+    def __post_init__(self):
+        check_clamp(self.pressure_clamp, self.clamp_width)
 
     def to_dict(self):
         return {"name": self.name}
 
     def solve(self, problem: PressureProblem) -> PressureResult:
+        problem = self.bind(problem)
         # The pressure of the current density, once: the density error reported is ρ's.
         v, omega, p = problem.correct(problem.v_star, problem.body.omega_star, problem.rho)
         return PressureResult(v=v, omega=omega, p=p, rho=problem.rho,
                               iterations=jnp.asarray(1, jnp.int32))
+
+
+def check_clamp(clamp, width) -> None:
+    """ValueError unless ``clamp`` is one of ``physics.PRESSURE_CLAMPS`` and ``width`` a
+    density-error fraction in (0, 1)."""
+    if not isinstance(clamp, str) or clamp not in physics.PRESSURE_CLAMPS:
+        raise ValueError(f"pressure_clamp={clamp!r}: choose one of {list(physics.PRESSURE_CLAMPS)} "
+                         "('hard' = max(p, 0), 'smooth' = a softplus of width pressure_clamp_width)")
+    ok = isinstance(width, (int, float)) and not isinstance(width, bool) and 0 < width < 1
+    if not ok:
+        raise ValueError(f"pressure_clamp_width={width!r} must be a density-error fraction in "
+                         f"(0, 1), e.g. {physics.DEFAULT_CLAMP_WIDTH:g}")
 
 
 SOLVERS = {"sesph": IterativeSESPH, "basic": BasicSESPH}

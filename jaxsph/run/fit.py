@@ -18,9 +18,10 @@ import optax
 from tqdm.auto import tqdm
 
 from ..core.config import positive_float, positive_int
-from ..core.state import Observables, validate_params
+from ..core.state import observables_class, validate_params
 from ..neighbours.system import run_with_regrow
 from .rollout import check_steps, compiled_rollout
+from .sensitivity import horizon_warning
 
 #: ``fit`` warns (once) when the loss grows beyond this factor of its first value.
 LOSS_GROWTH_WARNING = 1e3
@@ -42,6 +43,7 @@ class FitResult:
         regrowths: how often the list had to grow during the fit.
         traces: how often this fit traced (and compiled) its loss: once per new neighbour
             list shape; 0 when an earlier fit of the same setup had compiled it already.
+        sensitivity: the ``Sensitivity`` of ``fit(check_horizon=True)`` (else None).
     """
 
     params: object
@@ -52,6 +54,7 @@ class FitResult:
     neighbours: object = None
     regrowths: int = 0
     traces: int = 0
+    sensitivity: object = None
 
 
 @functools.lru_cache(maxsize=16)
@@ -86,7 +89,8 @@ def _loss_and_grad(config, neighbour_system, n_steps: int, checkpoint, names: tu
 def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), init=None,
         iterations: int = 100, learning_rate: float = 0.2, optimizer=None,
         weights: dict | None = None, checkpoint=True, progress: bool = True,
-        tolerance: float | None = None, neighbours=None) -> FitResult:
+        tolerance: float | None = None, neighbours=None,
+        check_horizon: bool = False) -> FitResult:
     """Recover ``names`` of ``Params`` so the run's observables match ``targets``.
 
     The loss is Σ_name w · mean((obs[-W:] − target)²) / mean(target²) over the last W steps
@@ -95,7 +99,9 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
 
     Args:
         case: the scenario (config, start state, neighbour system).
-        targets: ``Observables`` field name → (W,) target series (the last W steps).
+        targets: ``Observables`` field name → (W,) target series (the last W steps), or
+            (W, P) probe series such as ``probe_pressure`` or ``gauge_height`` of a case
+            built with ``with_probes``.
         n_steps: rollout length (static).
         names: the ``Params`` fields to fit (positive ones: optimised as logarithms).
         init: start ``Params`` (default ``case.params``); other fields stay fixed.
@@ -110,6 +116,13 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
         neighbours: the neighbour list to start from (default ``case.neighbours``).
             When it overflows, it is grown and the iteration redone (the one regrow rule,
             ``neighbours.system.run_with_regrow``); the case's own list is not touched.
+        check_horizon: before fitting, measure how fast the run's derivative w.r.t. each
+            of ``names`` grows (``jaxsph.sensitivity`` at ``init``: one forward-mode pass
+            per name, about as much as two fit iterations plus one compile) and warn
+            (``RuntimeWarning``, with the growth and the horizon) when ``n_steps`` runs
+            past the trustworthy horizon — there the gradient describes the chaos of the
+            impact more than the parameters, and the fit may stall or wander. The
+            ``Sensitivity`` is kept as ``FitResult.sensitivity``.
     """
     n_steps = check_steps(n_steps)
     iterations = positive_int("iterations", iterations, "the number of optimiser steps", 10**7)
@@ -119,7 +132,7 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
     if tolerance is not None and not (isinstance(tolerance, (int, float, np.floating))
                                       and math.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance={tolerance!r} must be a finite loss >= 0 (or None)")
-    fields = {f.name for f in dataclasses.fields(Observables)}
+    fields = {f.name for f in dataclasses.fields(observables_class(case.config))}
     if not isinstance(targets, dict) or not targets:
         raise ValueError("targets must be a non-empty dict: observable name → (W,) series, e.g. "
                          "{'wheel_angular_velocity': omega[-50:]}")
@@ -175,6 +188,13 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
         tuple((k, float(weights[k])) for k in sorted(tgt)))
     traces_before = traces[0]
     state, nbrs = case.state, case.neighbours if neighbours is None else neighbours
+    sens = None
+    if check_horizon:
+        window = max(len(np.asarray(v)) for v in targets.values())
+        sens, text = horizon_warning(case, base, n_steps, window, names, state=state,
+                                     neighbours=nbrs)
+        if text is not None:
+            warnings.warn("fit: " + text, RuntimeWarning, stacklevel=2)
     regrowths = 0
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, int(iterations),
                                                               alpha=0.02))
@@ -222,4 +242,5 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
     return FitResult(params=to_params(best_theta), loss=np.asarray(losses),
                      values={n: np.asarray(v) for n, v in values.items()},
                      best_iteration=int(np.argmin(losses)), wall_time_s=time.perf_counter() - t0,
-                     neighbours=nbrs, regrowths=regrowths, traces=traces[0] - traces_before)
+                     neighbours=nbrs, regrowths=regrowths, traces=traces[0] - traces_before,
+                     sensitivity=sens)

@@ -32,7 +32,8 @@ def checkpoint_mode(checkpoint, n_steps: int):
     return checkpoint
 
 
-def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False):
+def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False,
+                     gradient_horizon: int | None = None):
     """The jitted ``run(state, nbrs, params) -> (state, nbrs, obs)`` of ``n_steps`` steps.
 
     One function per (config, neighbour system, n_steps, checkpoint scheme), cached: every
@@ -47,6 +48,9 @@ def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False):
             (rematerialise each step: reverse mode keeps one state + list per step),
             'nested' (also segments of ~√n steps: memory O(√n) states for one more
             forward pass) or True (by length).
+        gradient_horizon: None, or K: the derivative is cut at every K-th step (see
+            ``rollout``); with 'nested' checkpointing the blocks of K steps are the
+            rematerialised segments.
 
     Returns:
         the jitted function; ``obs`` has a leading (n_steps,) axis on every field. With
@@ -54,12 +58,24 @@ def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False):
         ``run(state, nbrs, params, t_stop)`` lands exactly on ``t_stop`` and does nothing
         in the steps after it (``obs.time_step`` 0; see ``core.step.make_step``).
     """
+    horizon = check_horizon(gradient_horizon, n_steps)
     return _scan_fn(config, neighbour_system, int(n_steps), checkpoint_mode(checkpoint,
-                                                                            int(n_steps)))
+                                                                            int(n_steps)),
+                    horizon)
+
+
+def check_horizon(gradient_horizon, n_steps: int) -> int | None:
+    """``gradient_horizon`` as None (no truncation: also for K ≥ ``n_steps``, where the
+    truncation never acts) or an int K in [1, n_steps); ValueError otherwise."""
+    if gradient_horizon is None:
+        return None
+    k = positive_int("gradient_horizon", gradient_horizon,
+                     "the steps of history a gradient keeps (e.g. 20), or None for all", INT32_MAX)
+    return None if k >= n_steps else k
 
 
 @functools.lru_cache(maxsize=64)
-def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
+def _scan_fn(config, neighbour_system, n_steps: int, checkpoint, horizon=None):
     # With checkpointing each step's physics is recomputed in the backward pass: reverse
     # mode holds one state per step instead of every intermediate of every iteration.
     step = make_step(config, neighbour_system, checkpoint=bool(checkpoint))
@@ -70,6 +86,8 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
             s, nb, obs = step(s, nb, params, t_stop)
             return (s, nb), obs
 
+        if horizon is not None:
+            return _truncated(body, state, nbrs, n_steps, horizon, checkpoint == "nested")
         if checkpoint != "nested":
             (state, nbrs), obs = lax.scan(body, (state, nbrs), None, length=n_steps)
             return state, nbrs, obs
@@ -90,6 +108,34 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint):
     return jax.jit(run)
 
 
+def _truncated(body, state, nbrs, n_steps: int, k: int, remat: bool):
+    """``n_steps`` of ``body`` in blocks of ``k`` steps; each block after the first starts
+    from ``lax.stop_gradient`` of the state (its value unchanged). ``remat``: each block is
+    one ``jax.checkpoint`` segment."""
+    def block(carry, length):
+        return lax.scan(body, carry, None, length=length)
+
+    def later(carry, _):
+        s, nb = carry
+        return block((lax.stop_gradient(s), nb), k)
+
+    if remat:
+        block, later = jax.checkpoint(block, static_argnums=1), jax.checkpoint(later)
+    carry, first = block((state, nbrs), k)
+    parts = [first]
+    blocks, rest = divmod(n_steps - k, k)
+    if blocks:
+        carry, obs = lax.scan(later, carry, None, length=blocks)
+        parts.append(jax.tree_util.tree_map(
+            lambda a: a.reshape((blocks * k,) + a.shape[2:]), obs))
+    if rest:
+        s, nb = carry
+        carry, tail = block((lax.stop_gradient(s), nb), rest)
+        parts.append(tail)
+    obs = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
+    return carry[0], carry[1], obs
+
+
 def check_steps(n_steps) -> int:
     """``n_steps`` as an int in [1, 2³¹ − 1] (the step counter is int32), else ValueError."""
     return positive_int("n_steps", n_steps, "the number of steps (the step counter is int32)",
@@ -101,7 +147,8 @@ def _concrete(x) -> bool:
 
 
 def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=None,
-            checkpoint: bool = True, return_neighbours: bool = False):
+            checkpoint: bool = True, return_neighbours: bool = False,
+            gradient_horizon: int | None = None):
     """Advance ``n_steps`` steps: ``final_state, obs = rollout(case, params, n_steps)``.
 
     Pure in ``params`` and ``state``: jit-able, and differentiable with ``jax.grad``,
@@ -123,6 +170,20 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
             grows as √n; 'step' or 'nested' force one scheme; False stores every
             intermediate (fastest forward, for runs you do not differentiate).
         return_neighbours: also return the list the run started from (grown if needed).
+        gradient_horizon: None (default: exact derivatives), or K ≥ 1: truncated-horizon
+            derivatives for long losses. The run is cut into blocks of K steps (steps
+            1..K, K+1..2K, …) and each block after the first starts from
+            ``lax.stop_gradient`` of the state: values are unchanged bit for bit, and
+            ``jax.grad``/``jax.jvp`` of an observable of step t (1-based) is its exact
+            derivative **with the state at step b(t) = K·⌊(t − 1)/K⌋ held fixed**: it
+            keeps the parameters' effect over the last t − b(t) steps (between 1 and K,
+            K/2 on average over a window) and drops all that came through the state at
+            b(t) and before. So the bias is exactly the dropped part
+            ∂obs_t/∂state_{b(t)} · d state_{b(t)}/dp, and the truncated derivative is
+            bounded by growth over K steps, not over t (for t ≤ K, the whole first
+            block, it is exact; K ≥ n_steps gives the exact derivative everywhere). A
+            derivative w.r.t. the start ``state`` only reaches observables of the first
+            block. Choose K inside the trustworthy horizon (``jaxsph.sensitivity``).
 
     Returns:
         (final ``State``, ``Observables`` with a leading (n_steps,) axis on every field),
@@ -139,7 +200,8 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
     validate_params(params, case.config)  # concrete values only: traced ones are skipped
     state = case.state if state is None else state
     nbrs = case.neighbours if neighbours is None else neighbours
-    fn = compiled_rollout(case.config, case.neighbour_system, n_steps, checkpoint)
+    fn = compiled_rollout(case.config, case.neighbour_system, n_steps, checkpoint,
+                          gradient_horizon)
 
     def run(nb):
         final, final_nbrs, obs = fn(state, nb, params)

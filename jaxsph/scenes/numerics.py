@@ -23,7 +23,8 @@ import numpy as np
 from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, TIME_STEPS,
                            capacity_multiplier, Config, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
                            viscous_dt)
-from ..core.solvers import BasicSESPH, get_solver
+from ..core.physics import DEFAULT_CLAMP_WIDTH, PRESSURE_CLAMPS
+from ..core.solvers import BasicSESPH, check_clamp, get_solver
 
 #: Pressure gain (see ``config.pressure_gain``) used to pick a default stiffness for the
 #: iterative solver from dt: each iteration removes about this fraction of the error.
@@ -86,8 +87,9 @@ class Numerics:
         1.25, "neighbour-list headroom over the initial pair count (≥ 1)", "float",
         check="positive")
     neighbour_backend: str = _setting(
-        "auto", "neighbour search: auto, kdtree (host, fastest on CPUs) or jax-md (device, "
-        "for GPUs)", "str")
+        "auto", "neighbour search: auto (numba on CPUs, jax-cells on GPUs), numba (compiled "
+        "cell list on the host, fastest on CPUs), jax-cells (cell list inside XLA, for "
+        "GPUs), kdtree (scipy on the host) or jax-md", "str")
     v_ref: float | None = _setting(
         None, "the largest flow speed expected, m/s, for the CFL check and the default dt "
         "(default: the scene's estimate, e.g. the dam-break front speed 2√(g·height))",
@@ -99,6 +101,13 @@ class Numerics:
         "runs: each step the largest dt the CFL limit at the current peak speed and the "
         "viscous and sound-speed limits allow, at most dt; recorded per step as the "
         "time_step observable)", "str", choices=("fixed", "adaptive"))
+    pressure_clamp: str = _setting(
+        "hard", "how the state equation keeps p >= 0: hard (max(p, 0), exact; the default) "
+        "or smooth (k·ε·softplus((ρ/ρ0 − 1)/ε), C^∞: smoother losses for gradients and "
+        "finite differences, a slightly different flow)", "str", choices=PRESSURE_CLAMPS)
+    pressure_clamp_width: float = _setting(
+        DEFAULT_CLAMP_WIDTH, "smooth clamp: its width ε as a density-error fraction "
+        "(default 0.001)", "float", check="positive")
     dtype: Any = _setting(
         None, "float dtype of the state: float32 or float64 (default JAX's default float; "
         "float64 needs x64 enabled, which the command line does for you)", "str",
@@ -131,6 +140,9 @@ class Numerics:
         if self.time_step not in TIME_STEPS:
             raise ValueError(f"time_step={self.time_step!r}: choose one of {list(TIME_STEPS)} "
                              "('adaptive' is for forward runs; 'fixed' to differentiate)")
+        if isinstance(self.pressure_clamp, str):  # scene files and flags compare without case
+            object.__setattr__(self, "pressure_clamp", self.pressure_clamp.lower())
+        check_clamp(self.pressure_clamp, self.pressure_clamp_width)
         for name in ("kernel", "solver", "boundary_pressure", "neighbour_backend"):
             value = getattr(self, name)
             if isinstance(value, str) or (name in ("kernel", "solver")
@@ -178,7 +190,9 @@ class Numerics:
                       support_radius=config.support_radius, chunk_length=config.chunk_length,
                       boundary_pressure=config.boundary_pressure, skin=config.skin,
                       capacity_multiplier=config.capacity_multiplier,
-                      neighbour_backend=config.neighbour_backend, time_step=config.time_step)
+                      neighbour_backend=config.neighbour_backend, time_step=config.time_step,
+                      pressure_clamp=config.pressure_clamp,
+                      pressure_clamp_width=config.pressure_clamp_width)
         return cls(**{**values, **overrides})
 
     @property
@@ -222,7 +236,9 @@ class Numerics:
                     solver=solver_obj, chunk_length=self.chunk_length,
                     boundary_pressure=self.boundary_pressure, skin=self.skin,
                     capacity_multiplier=self.capacity_multiplier, wheel_motion=wheel_motion,
-                    neighbour_backend=self.neighbour_backend, time_step=self.time_step)
+                    neighbour_backend=self.neighbour_backend, time_step=self.time_step,
+                    pressure_clamp=self.pressure_clamp,
+                    pressure_clamp_width=self.pressure_clamp_width)
         cfl_dt = CFL_FACTOR * dx / v_ref
         visc_dt = viscous_dt(Config(dt=cfl_dt, **base), viscosity)
         # Both limits of the flow (not of the stiffness still to choose): the stiffness is

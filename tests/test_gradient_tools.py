@@ -1,0 +1,183 @@
+"""Gradient tools for chaotic impacts: the smooth pressure clamp, the forward-mode
+sensitivity diagnostic (and fit's horizon warning), truncated-horizon gradients."""
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.core import physics
+from jaxsph.scenes.numerics import Numerics
+
+K, RHO0 = 1e5, 1000.0
+
+
+def smooth(case, width=1e-3):
+    return dataclasses.replace(case, config=dataclasses.replace(
+        case.config, pressure_clamp="smooth", pressure_clamp_width=width))
+
+
+# --- smooth clamp -------------------------------------------------------------------------
+
+def test_smooth_clamp_is_c1_and_tends_to_the_hard_one():
+    eps = 1e-3
+    rho = RHO0 * (1 + np.linspace(-5 * eps, 5 * eps, 2000))
+    d = lambda clamp, w=eps: np.asarray(jax.vmap(jax.grad(  # noqa: E731
+        lambda r: physics.state_equation(r, K, RHO0, clamp, w)))(jnp.asarray(rho)))
+    step = np.max(np.abs(np.diff(d("smooth"))))
+    jump = np.max(np.abs(np.diff(d("hard"))))
+    # dp/dρ of the smooth clamp changes by ~(k/ρ0)·Δe/(4ε) per grid step; the hard one jumps by k/ρ0
+    assert step < 0.01 * K / RHO0 and jump == pytest.approx(K / RHO0)
+    p = np.asarray(physics.state_equation(jnp.asarray(rho), K, RHO0, "smooth", eps))
+    hard = np.asarray(physics.state_equation(jnp.asarray(rho), K, RHO0))
+    assert np.all(p > 0) and np.max(np.abs(p - hard)) <= K * eps * math.log(2) * (1 + 1e-12)
+    gaps = [np.max(np.abs(np.asarray(physics.state_equation(jnp.asarray(rho), K, RHO0,
+                                                            "smooth", w)) - hard))
+            for w in (1e-3, 1e-5, 1e-7)]
+    assert gaps[2] < 1e-3 * gaps[0] and gaps[2] <= K * 1e-7 * math.log(2)
+
+
+def test_pressure_clamp_setting_reaches_config_solver_and_files():
+    config, _ = Numerics(pressure_clamp="Smooth", pressure_clamp_width=2e-3).resolve(
+        2, 0.1, 6.0, rest_density=1000.0)
+    assert config.pressure_clamp == "smooth" and config.solver.pressure_clamp == "smooth"
+    assert config.solver.clamp_width == 2e-3
+    again = jaxsph.Config.from_dict(config.to_dict())
+    assert again == config and again.solver == config.solver
+    hard = jaxsph.Config(dim=2, dx=0.1, dt=1e-3)
+    assert "pressure_clamp" not in hard.to_dict()  # files of hard-clamp runs stay as they were
+    assert Numerics.from_config(config).pressure_clamp == "smooth"
+    with pytest.raises(ValueError, match="pressure_clamp='soft'.*hard.*smooth"):
+        jaxsph.Config(dim=2, dx=0.1, dt=1e-3, pressure_clamp="soft")
+    with pytest.raises(ValueError, match="pressure_clamp_width=0.0 must be"):
+        Numerics(pressure_clamp="smooth", pressure_clamp_width=0.0)
+
+
+@pytest.fixture(scope="module")
+def tank():
+    return jaxsph.dambreak(dim=2, dx=0.1, viscosity=1e-3, dtype=jnp.float64)
+
+
+def test_smooth_clamp_changes_the_flow_a_little_and_tends_to_hard(tank):
+    _, hard = jaxsph.rollout(tank, n_steps=40, checkpoint=False)
+    _, soft = jaxsph.rollout(smooth(tank), n_steps=40, checkpoint=False)
+    _, tiny = jaxsph.rollout(smooth(tank, 1e-9), n_steps=40, checkpoint=False)
+    ke = [np.asarray(o.kinetic_energy) for o in (hard, soft, tiny)]
+    assert not np.array_equal(ke[0], ke[1])
+    assert np.max(np.abs(ke[1] - ke[0])) < 0.05 * np.max(ke[0])
+    assert np.max(np.abs(ke[2] - ke[0])) < 1e-4 * np.max(ke[0])
+
+
+def test_smooth_clamp_ad_matches_fd_at_relative_step_1e4(tank):
+    case = smooth(tank)
+
+    def loss(k):
+        _, o = jaxsph.rollout(case, dataclasses.replace(case.params, stiffness=k), 40,
+                              checkpoint=False)
+        return jnp.mean(o.kinetic_energy[-10:])
+
+    k0 = case.params.stiffness
+    ad = float(jax.jvp(loss, (k0,), (jnp.ones_like(k0),))[1])
+    h = 1e-4 * k0
+    fd = float((loss(k0 + h) - loss(k0 - h)) / (2 * h))
+    assert ad != 0 and fd == pytest.approx(ad, rel=1e-3)
+
+
+# --- sensitivity ----------------------------------------------------------------------------
+
+def test_sensitivity_matches_finite_differences_of_the_state(tank):
+    n, nu = 6, tank.params.viscosity
+    s = jaxsph.sensitivity(tank, n_steps=n, wrt=("viscosity",), window=2)
+    h = 1e-5 * nu
+    up = jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=nu + h), n,
+                        checkpoint=False)[0]
+    down = jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=nu - h), n,
+                          checkpoint=False)[0]
+    dx = np.asarray((up.fluid.x - down.fluid.x) / (2 * h)) * float(nu)
+    dv = np.asarray((up.fluid.v - down.fluid.v) / (2 * h)) * float(nu)
+    rms = lambda a: math.sqrt(np.mean(np.sum(a * a, -1)))  # noqa: E731
+    assert s.fluid_position["viscosity"][-1] == pytest.approx(rms(dx), rel=1e-4)
+    assert s.fluid_velocity["viscosity"][-1] == pytest.approx(rms(dv), rel=1e-4)
+    assert s.reference_step == 0 and np.all(s.wheel_angle["viscosity"] == 0)
+    assert np.isnan(s.growth_rate["viscosity"][:2]).all()
+    # after step 1 the velocity tangent is still 0 (ν acts on v = 0): from step 2 on it is finite
+    assert np.isfinite(s.growth_rate["viscosity"][3:]).all()
+    with pytest.raises(ValueError, match="wrt 'viscosty' is not a Params field"):
+        jaxsph.sensitivity(tank, n_steps=2, wrt="viscosty")
+
+
+@pytest.fixture(scope="module")
+def wheel():
+    """Coarse 2D waterwheel (200 fluid particles, float64) past the impact."""
+    case = jaxsph.waterwheel(dim=2, dx=0.1, viscosity=1e-3, dtype=jnp.float64)
+    n = 150
+    s = jaxsph.sensitivity(case, n_steps=n, wrt="viscosity", growth_factor=100.0)
+    return case, n, s
+
+
+def test_sensitivity_growth_rate_and_horizon_past_the_impact(wheel):
+    case, n, s = wheel
+    norm, ref = s.norm["viscosity"], s.reference_step
+    assert 20 < ref < n - 40  # the surge turns the wheel inside the run
+    assert np.any(s.wheel_angular_velocity["viscosity"][ref:] > 0)
+    h = s.horizon["viscosity"]
+    assert h is not None and 0 < h < n - ref
+    assert norm[ref + h] >= 100 * norm[ref] > 0 and np.all(norm[ref:ref + h] < 100 * norm[ref])
+    rate = s.growth_rate["viscosity"][ref:ref + h]
+    # ~e-fold per few steps after the impact: the mean rate explains the growth it measured
+    assert np.nanmean(rate) > 0 and s.trusted_steps == ref + 1 + h
+    assert np.nanmean(rate) * h * case.config.dt == pytest.approx(
+        math.log(norm[ref + h] / norm[ref]), rel=0.5)
+
+
+def test_fit_warns_past_the_trustworthy_horizon(wheel):
+    case, n, s = wheel
+    omega = s.wheel_omega[-10:]
+    with pytest.warns(RuntimeWarning, match=r"past the trustworthy horizon.*viscosity grows"):
+        r = jaxsph.fit(case, {"wheel_angular_velocity": omega}, n, names=("viscosity",),
+                       iterations=1, progress=False, check_horizon=True)
+    assert r.sensitivity is not None and r.sensitivity.horizon["viscosity"] is not None
+    from jaxsph.run.sensitivity import horizon_warning
+    inside = s.reference_step + 6  # ends inside the horizon: no warning text
+    assert horizon_warning(case, case.params, inside, 5, ("viscosity",))[1] is None
+
+
+# --- truncated horizon ----------------------------------------------------------------------
+
+def test_gradient_horizon_reverse_mode_matches_forward_mode(tank):
+    nu, n, k = tank.params.viscosity, 12, 5
+
+    def ke(v):
+        _, o = jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=v), n,
+                              gradient_horizon=k)
+        return jnp.sum(o.kinetic_energy)
+
+    fwd = jax.jvp(ke, (nu,), (jnp.ones_like(nu),))[1]
+    assert float(jax.grad(ke)(nu)) == pytest.approx(float(fwd), rel=1e-9)
+
+
+def test_gradient_horizon_is_exact_for_long_horizons_and_bounded_past_the_impact(wheel):
+    case, n, s = wheel
+    nu = case.params.viscosity
+
+    def omega(v, horizon):
+        _, o = jaxsph.rollout(case, dataclasses.replace(case.params, viscosity=v), n,
+                              checkpoint=False, gradient_horizon=horizon)
+        return o.wheel_angular_velocity
+
+    tangent = lambda horizon: jax.jvp(lambda v: omega(v, horizon), (nu,),  # noqa: E731
+                                      (jnp.ones_like(nu),))
+    full_value, full = tangent(None)
+    _, same = tangent(n)
+    np.testing.assert_array_equal(same, full)  # K ≥ n_steps: the exact derivative
+    k = 10
+    value, cut = tangent(k)
+    np.testing.assert_array_equal(value, full_value)  # values unchanged bit for bit
+    np.testing.assert_array_equal(cut[:k], full[:k])  # the first block is exact
+    late = slice(s.reference_step + 40, None)
+    assert np.max(np.abs(full[late])) > 1e3 * np.max(np.abs(cut[late])) > 0
+    with pytest.raises(ValueError, match="gradient_horizon=0 must be a whole number"):
+        jaxsph.rollout(case, n_steps=3, gradient_horizon=0)
