@@ -5,7 +5,6 @@ import re
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.spatial import cKDTree
 
 import pytest
 
@@ -16,38 +15,14 @@ from jaxsph.neighbours.system import (BACKENDS as REGISTRY, NEIGHBOUR_BACKENDS, 
                                       Overflow, backend_class, make_neighbour_system,
                                       resolve_backend, restart_record, run_with_regrow)
 
+# Every pair of brute force, per backend, is in test_backends.py (with a turning wheel).
 BACKENDS = pytest.mark.parametrize("backend", list(REGISTRY))
+# The driver's side of the regrow rule is the same for every backend: the two defaults.
+DEFAULT_BACKENDS = pytest.mark.parametrize("backend", ["numba", "jax-cells"])
 
 
 def small_dambreak(**kw):
     return jaxsph.dambreak(dim=2, dx=0.05, **kw)
-
-
-def listed_pairs(case, nbrs, state):
-    n, m = case.n_fluid, case.n_boundary
-    merged = np.asarray(nbrs.merged)
-    return {(i, int(j)) for i in range(n) for j in merged[i] if j < n + m}
-
-
-def brute_force_pairs(case, state, radius):
-    x = np.concatenate([np.asarray(state.fluid.x), np.asarray(state.boundary.x)])
-    tree = cKDTree(x)
-    out = set()
-    for i, nb in enumerate(tree.query_ball_point(x[: case.n_fluid], radius)):
-        out.update((i, j) for j in nb if j != i)
-    return out
-
-
-@BACKENDS
-def test_no_pair_lost_after_motion(backend):
-    case = small_dambreak(neighbour_backend=backend)
-    assert case.config.neighbour_backend == backend
-    state, obs = jaxsph.rollout(case, n_steps=120)
-    assert bool(np.any(np.asarray(obs.neighbour_rebuilt)))
-    nbrs = case.neighbour_system.update(case.neighbours, state.fluid.x, state.boundary.x)
-    listed = listed_pairs(case, nbrs, state)
-    needed = brute_force_pairs(case, state, case.config.support_radius)
-    assert needed <= listed, f"{len(needed - listed)} interacting pairs missing"
 
 
 def too_small(case):
@@ -78,7 +53,7 @@ def test_overflow_is_recovered_and_changes_nothing(tmp_path, backend):
     np.testing.assert_allclose(result.state.fluid.v, reference.state.fluid.v, rtol=0, atol=1e-10)
 
 
-@BACKENDS
+@DEFAULT_BACKENDS
 def test_rollout_recovers_from_overflow_eagerly(backend):
     case = small_dambreak(neighbour_backend=backend)
     ref_state, _ = jaxsph.rollout(case, n_steps=30)
@@ -102,7 +77,7 @@ def test_list_is_rebuilt_only_when_particles_moved_past_half_the_skin():
     assert not rebuilt[:3].any()
 
 
-@BACKENDS
+@DEFAULT_BACKENDS
 def test_regrow_rule_reports_growths_and_leaves_its_input_alone(backend):
     """``run_with_regrow``: grows only on overflow, counts the growths, returns the list it
     succeeded with; the flags a run reports decide which parts grow."""
