@@ -153,6 +153,10 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
                                         checkpoint=False, return_neighbours=True)
     else:  # --warmup 0: time from the start state
         state, nbrs = case.state, case.neighbours
+    # the timed chunk itself may need more room than the warm-up did (a compressed flow,
+    # or skin 0, whose rows have no slack): grow as a run would, from the chunk's start
+    nbrs = jaxsph.rollout(case, params, n_steps=steps, state=state, neighbours=nbrs,
+                          checkpoint=False, return_neighbours=True)[2]
     if nbrs.capacities != case.neighbours.capacities:
         compiled = fn.lower(state, nbrs, params).compile()  # the list grew
     walls = []
