@@ -9,10 +9,13 @@ that call rebuilds the flagged members and hands back the old rows of the others
 Unbatched it is the plain ``lax.cond`` (no host call when nothing moved).
 
 Backends give it ``build(xl, xb, walls_out, merged_out) -> counts``: one member's rebuild
-on the host, writing its rows into the given arrays (numpy, in place).
+on the host, writing its rows into the given arrays (numpy, in place). ``HostRowsSystem``
+is the protocol's side of every host backend ('kdtree', 'numba'): allocate, update and
+restore around that one ``_host_build``.
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 import jax
@@ -20,6 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 from jax.custom_batching import custom_vmap
+
+from .system import Capacities, NeighbourSystem, Neighbours, Overflow
 
 #: ``build(xl (N + M_w, D), xb (M, D), walls_out (N, K_b) int32, merged_out (N, K) int32)
 #: -> (3,) int counts`` (largest listed, wall and merged row counts): one member's rebuild.
@@ -128,3 +133,79 @@ def rebuild_if(build: Build, stats: dict, flag, xl, xb, walls, merged):
         return out, (True, True, True)
 
     return rebuilt(flag, xl, xb, walls, merged)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class HostRowsSystem(NeighbourSystem):
+    """A backend whose rebuild runs on the host (see ``NeighbourSystem``): subclasses give
+    ``_host_build`` (one rebuild, ``Build``), this class the rest of the protocol.
+
+    The listed particles' own rows are not built, only counted (the merged rows hold
+    their pairs). Every rebuild goes through ``rebuild_if``: no host call when nothing
+    moved, one per step for a whole ensemble under ``vmap``.
+
+    Attributes:
+        cache: what a backend keeps of the walls between rebuilds (they never move).
+        stats: host-call counters: "calls" (host calls from jit) and "members" (member
+            rebuilds; an ensemble step makes one call that rebuilds only some members).
+    """
+
+    cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+    stats: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    def _host_build(self, xl, xb, walls_out, merged_out) -> np.ndarray:
+        """One rebuild in search-box coordinates (``Build``): listed (N + M_w, D) and wall
+        (M, D) positions, rows written into ``walls_out`` (N, K_b) and ``merged_out``
+        (N, K); returns the (3,) largest counts of listed, wall and merged neighbours (a
+        count above its capacity is an overflow)."""
+        raise NotImplementedError
+
+    def _build(self, xl, xb, caps: Capacities, overflow: Overflow | None = None) -> Neighbours:
+        """``Neighbours`` from one host rebuild at listed ``xl`` and walls ``xb`` (search-box
+        coordinates), outside jit; ``overflow`` is OR-ed into the flags found."""
+        walls = np.empty((self.n_fluid, caps.walls), np.int32)
+        merged = np.empty((self.n_fluid, caps.merged), np.int32)
+        counts = self._host_build(np.asarray(xl), np.asarray(xb), walls, merged)
+        found = Overflow(listed=jnp.asarray(bool(counts[0] > caps.listed)),
+                         cell_list=jnp.asarray(False),
+                         walls=jnp.asarray(bool(counts[1] > caps.walls)),
+                         merged=jnp.asarray(bool(counts[2] > caps.merged)),
+                         support=jnp.asarray(False))
+        return Neighbours(reference_position=jnp.asarray(xl), walls=jnp.asarray(walls),
+                          merged=jnp.asarray(merged),
+                          overflow=found if overflow is None else overflow | found,
+                          capacities=caps)
+
+    def allocate(self, x_fluid, x_boundary, *, x_moving=None, minimum: Capacities | None = None,
+                 multiplier: float = 1.5) -> Neighbours:
+        minimum = Capacities.zero() if minimum is None else minimum
+        xb = self.shift(jnp.asarray(x_boundary, jnp.asarray(x_fluid).dtype))
+        xl = self.listed_positions(x_fluid, x_moving)
+        # exact counts first (rows of length 1, discarded), then headroom
+        counts = self._host_build(np.asarray(xl), np.asarray(xb),
+                                  np.empty((self.n_fluid, 1), np.int32),
+                                  np.empty((self.n_fluid, 1), np.int32))
+        kf, kb, k = self.row_capacities(counts, minimum, multiplier)
+        nbrs = self._build(xl, xb, Capacities(listed=kf, cell_list=-1, walls=kb, merged=k,
+                                              support=1))
+        return self.with_support_capacity(nbrs, x_fluid, x_moving, x_boundary, multiplier,
+                                          minimum.support)
+
+    def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
+        xl = self.listed_positions(x_fluid, x_moving)
+        moved = jnp.sum((xl - nbrs.reference_position) ** 2, -1)
+        flag = jnp.any(moved > (0.5 * self.skin) ** 2)
+        caps = nbrs.capacities
+        walls, merged, counts = rebuild_if(self._host_build, self.stats, flag, xl,
+                                           self.shift(x_boundary), nbrs.walls, nbrs.merged)
+        found = dataclasses.replace(nbrs.overflow, listed=counts[0] > caps.listed,
+                                    walls=counts[1] > caps.walls,
+                                    merged=counts[2] > caps.merged)
+        return dataclasses.replace(nbrs, reference_position=jnp.where(flag, xl,
+                                                                      nbrs.reference_position),
+                                   walls=walls, merged=merged, overflow=nbrs.overflow | found)
+
+    def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
+        ref, caps, flags = self._read_record(reference, capacity, error)
+        return self._build(ref, self.shift(jnp.asarray(x_boundary, ref.dtype)), caps,
+                           overflow=flags)

@@ -335,18 +335,13 @@ class JaxCellSystem(NeighbourSystem):
         counts = [int(c) for c in np.asarray(counts)]
         slots = min(max(int(math.ceil(exact * multiplier)) + 2, minimum.cell_list, 1),
                     max(self.n_listed, 1))
-        # The listed rows take the system's multiplier, as the other backends' do.
-        kf = min(max(int(counts[1] * self.capacity_multiplier), minimum.listed, 1),
-                 max(self.n_listed - 1, 1))
-        most_walls = max(min(self.n_boundary, len(self.grid.strips) * self.wall_slots), 1)
-        kb = min(max(int(math.ceil(counts[2] * multiplier)) + 2, minimum.walls, 1), most_walls)
-        k = min(max(int(math.ceil(counts[3] * multiplier)) + 2, minimum.merged, 1), kf + kb)
+        kf, kb, k = self.row_capacities(
+            counts[1:4], minimum, multiplier,
+            most_walls=min(self.n_boundary, len(self.grid.strips) * self.wall_slots))
         nbrs = self._build(xl, xb, Capacities(listed=kf, cell_list=slots, walls=kb, merged=k,
                                               support=1))
-        k_h = self.support_capacity(nbrs.merged, k, x_fluid, x_moving, x_boundary, multiplier,
-                                    minimum.support)
-        return dataclasses.replace(nbrs, capacities=dataclasses.replace(nbrs.capacities,
-                                                                        support=k_h))
+        return self.with_support_capacity(nbrs, x_fluid, x_moving, x_boundary, multiplier,
+                                          minimum.support)
 
     def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
         xl = lax.stop_gradient(self.listed_positions(x_fluid, x_moving))

@@ -10,31 +10,24 @@ own rows are not built, only counted (the merged rows hold their pairs).
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import ClassVar
 
-import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .host_rebuild import rebuild_if
+from .host_rebuild import HostRowsSystem
 from .rows import pack
-from .system import Capacities, NeighbourSystem, Neighbours, Overflow
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class KDTreeSystem(NeighbourSystem):
+class KDTreeSystem(HostRowsSystem):
     """cKDTree neighbour search on the host (see the module doc and ``NeighbourSystem``).
 
     Attributes:
         cache: the walls' tree, built once per run (the walls never move).
-        stats: host-call counters: "calls" (host calls from jit) and "members" (member
-            rebuilds; an ensemble step makes one call that rebuilds only some members).
     """
 
     name: ClassVar[str] = "kdtree"
-    cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
-    stats: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     def _host_rows(self, xl, xb, kf: int, kb: int, k: int):
         """Host rebuild of every part, in search-box coordinates.
@@ -69,39 +62,6 @@ class KDTreeSystem(NeighbourSystem):
                           np.concatenate([j[fluid_rows], bj + n_l]), n, k, self.n_total)
         return rows, merged, np.array([cf, cb, cm], np.int32)
 
-    def _build(self, xl, xb, caps: Capacities, overflow: Overflow | None = None) -> Neighbours:
-        """``Neighbours`` from one host rebuild at listed ``xl`` and walls ``xb`` (search-box
-        coordinates), outside jit; ``overflow`` is OR-ed into the flags found."""
-        rows, merged, counts = self._host_rows(xl, xb, caps.listed, caps.walls, caps.merged)
-        found = Overflow(listed=jnp.asarray(bool(counts[0] > caps.listed)),
-                         cell_list=jnp.asarray(False),
-                         walls=jnp.asarray(bool(counts[1] > caps.walls)),
-                         merged=jnp.asarray(bool(counts[2] > caps.merged)),
-                         support=jnp.asarray(False))
-        return Neighbours(reference_position=jnp.asarray(xl), walls=jnp.asarray(rows),
-                          merged=jnp.asarray(merged),
-                          overflow=found if overflow is None else overflow | found,
-                          capacities=caps)
-
-    def allocate(self, x_fluid, x_boundary, *, x_moving=None, minimum: Capacities | None = None,
-                 multiplier: float = 1.5) -> Neighbours:
-        minimum = Capacities.zero() if minimum is None else minimum
-        xb = self.shift(jnp.asarray(x_boundary, jnp.asarray(x_fluid).dtype))
-        xl = self.listed_positions(x_fluid, x_moving)
-        *_, counts = self._host_rows(xl, xb, 1, 1, 1)  # exact counts first, then headroom
-        # The listed rows take the system's multiplier, as jax-md's do.
-        kf = min(max(int(counts[0] * self.capacity_multiplier), minimum.listed, 1),
-                 max(self.n_listed - 1, 1))
-        kb = min(max(int(math.ceil(counts[1] * multiplier)) + 2, minimum.walls, 1),
-                 max(self.n_boundary, 1))
-        k = min(max(int(math.ceil(counts[2] * multiplier)) + 2, minimum.merged, 1), kf + kb)
-        nbrs = self._build(xl, xb, Capacities(listed=kf, cell_list=-1, walls=kb, merged=k,
-                                              support=1))
-        k_h = self.support_capacity(nbrs.merged, k, x_fluid, x_moving, x_boundary, multiplier,
-                                    minimum.support)
-        return dataclasses.replace(nbrs, capacities=dataclasses.replace(nbrs.capacities,
-                                                                        support=k_h))
-
     def _host_build(self, xl, xb, walls_out, merged_out) -> np.ndarray:
         """One member's rebuild for ``host_rebuild.rebuild_if``: rows into ``walls_out``
         (N, K_b) and ``merged_out`` (N, K), the (3,) largest counts returned."""
@@ -109,24 +69,3 @@ class KDTreeSystem(NeighbourSystem):
                                                merged_out.shape[1])
         walls_out[...], merged_out[...] = rows, merged
         return counts
-
-    def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
-        # No host call when nothing moved; under vmap (ensembles) one call per step
-        # rebuilds only the members that moved (``host_rebuild``).
-        xl = self.listed_positions(x_fluid, x_moving)
-        moved = jnp.sum((xl - nbrs.reference_position) ** 2, -1)
-        flag = jnp.any(moved > (0.5 * self.skin) ** 2)
-        caps = nbrs.capacities
-        walls, merged, counts = rebuild_if(self._host_build, self.stats, flag, xl,
-                                           self.shift(x_boundary), nbrs.walls, nbrs.merged)
-        found = dataclasses.replace(nbrs.overflow, listed=counts[0] > caps.listed,
-                                    walls=counts[1] > caps.walls,
-                                    merged=counts[2] > caps.merged)
-        return dataclasses.replace(nbrs, reference_position=jnp.where(flag, xl,
-                                                                      nbrs.reference_position),
-                                   walls=walls, merged=merged, overflow=nbrs.overflow | found)
-
-    def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
-        ref, caps, flags = self._read_record(reference, capacity, error)
-        return self._build(ref, self.shift(jnp.asarray(x_boundary, ref.dtype)), caps,
-                           overflow=flags)

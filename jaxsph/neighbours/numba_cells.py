@@ -29,12 +29,10 @@ import dataclasses
 import math
 from typing import ClassVar
 
-import jax.numpy as jnp
 import numba
 import numpy as np
 
-from .host_rebuild import rebuild_if
-from .system import Capacities, NeighbourSystem, Neighbours, Overflow
+from .host_rebuild import HostRowsSystem
 
 #: A grid never gets more cells than this many per particle (plus a floor): a search box
 #: much larger than the particles' extent coarsens the cells instead of allocating millions.
@@ -239,7 +237,7 @@ def _fill_rows(xs, order, start, occupied, cells, span, reach, ws, w_order, w_st
 
 # ------------------------------------------------------------------ the backend
 @dataclasses.dataclass(frozen=True, eq=False)
-class NumbaCellSystem(NeighbourSystem):
+class NumbaCellSystem(HostRowsSystem):
     """Compiled cell-list neighbour search on the host (see the module doc and
     ``NeighbourSystem``).
 
@@ -248,15 +246,11 @@ class NumbaCellSystem(NeighbourSystem):
         cells: (3,) int64 cells per axis (1 along z in 2D).
         span: cells scanned on each side of a particle's cell (cell_size · span ≥ H + skin).
         cache: the walls sorted by cell, built once per run (the walls never move).
-        stats: host-call counters: "calls" (host calls from jit) and "members" (member
-            rebuilds; an ensemble step makes one call that rebuilds only some members).
     """
 
     cell_size: float = 0.0
     cells: np.ndarray = None
     span: int = 1
-    cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
-    stats: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     name: ClassVar[str] = "numba"
 
@@ -307,65 +301,3 @@ class NumbaCellSystem(NeighbourSystem):
         # Only fluid rows have wall and merged counts.
         return np.array([top[0], counts[:self.n_fluid, 1].max(initial=0),
                          counts[:self.n_fluid, 2].max(initial=0)], np.int32)
-
-    def _build(self, xl, xb, caps: Capacities, overflow: Overflow | None = None) -> Neighbours:
-        """``Neighbours`` from one host rebuild at listed ``xl`` and walls ``xb`` (search-box
-        coordinates), outside jit; ``overflow`` is OR-ed into the flags found."""
-        walls = np.empty((self.n_fluid, caps.walls), np.int32)
-        merged = np.empty((self.n_fluid, caps.merged), np.int32)
-        counts = self._host_build(np.asarray(xl), np.asarray(xb), walls, merged)
-        found = Overflow(listed=jnp.asarray(bool(counts[0] > caps.listed)),
-                         cell_list=jnp.asarray(False),
-                         walls=jnp.asarray(bool(counts[1] > caps.walls)),
-                         merged=jnp.asarray(bool(counts[2] > caps.merged)),
-                         support=jnp.asarray(False))
-        return Neighbours(reference_position=jnp.asarray(xl), walls=jnp.asarray(walls),
-                          merged=jnp.asarray(merged),
-                          overflow=found if overflow is None else overflow | found,
-                          capacities=caps)
-
-    def _counts(self, xl, xb) -> np.ndarray:
-        """(3,) exact largest counts at these positions (rows of length 1, discarded)."""
-        return self._host_build(np.asarray(xl), np.asarray(xb),
-                                np.empty((self.n_fluid, 1), np.int32),
-                                np.empty((self.n_fluid, 1), np.int32))
-
-    # -------------------------------------------------------------- the protocol
-    def allocate(self, x_fluid, x_boundary, *, x_moving=None, minimum: Capacities | None = None,
-                 multiplier: float = 1.5) -> Neighbours:
-        minimum = Capacities.zero() if minimum is None else minimum
-        xb = self.shift(jnp.asarray(x_boundary, jnp.asarray(x_fluid).dtype))
-        xl = self.listed_positions(x_fluid, x_moving)
-        counts = self._counts(xl, xb)  # exact counts first, then headroom
-        # The same capacity rule as the kdtree backend (listed rows take the system's own
-        # multiplier, as jax-md's do).
-        kf = min(max(int(counts[0] * self.capacity_multiplier), minimum.listed, 1),
-                 max(self.n_listed - 1, 1))
-        kb = min(max(int(math.ceil(counts[1] * multiplier)) + 2, minimum.walls, 1),
-                 max(self.n_boundary, 1))
-        k = min(max(int(math.ceil(counts[2] * multiplier)) + 2, minimum.merged, 1), kf + kb)
-        nbrs = self._build(xl, xb, Capacities(listed=kf, cell_list=-1, walls=kb, merged=k,
-                                              support=1))
-        k_h = self.support_capacity(nbrs.merged, k, x_fluid, x_moving, x_boundary, multiplier,
-                                    minimum.support)
-        return dataclasses.replace(nbrs, capacities=dataclasses.replace(nbrs.capacities,
-                                                                        support=k_h))
-
-    def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
-        xl = self.listed_positions(x_fluid, x_moving)
-        moved = jnp.sum((xl - nbrs.reference_position) ** 2, -1)
-        flag = jnp.any(moved > (0.5 * self.skin) ** 2)
-        caps = nbrs.capacities
-        walls, merged, counts = rebuild_if(self._host_build, self.stats, flag, xl,
-                                           self.shift(x_boundary), nbrs.walls, nbrs.merged)
-        found = dataclasses.replace(nbrs.overflow, listed=counts[0] > caps.listed,
-                                    walls=counts[1] > caps.walls,
-                                    merged=counts[2] > caps.merged)
-        return dataclasses.replace(nbrs, reference_position=jnp.where(flag, xl,
-                                                                      nbrs.reference_position),
-                                   walls=walls, merged=merged, overflow=nbrs.overflow | found)
-
-    def restore(self, reference, capacity, error, x_boundary) -> Neighbours:
-        ref, caps, flags = self._read_record(reference, capacity, error)
-        return self._build(ref, self.shift(jnp.asarray(x_boundary, ref.dtype)), caps,
-                           overflow=flags)

@@ -337,6 +337,38 @@ class NeighbourSystem(abc.ABC):
                   minimum, 1)
         return min(k_h, k)
 
+    def with_support_capacity(self, nbrs: Neighbours, x_fluid, x_moving, x_boundary,
+                              multiplier: float, minimum: int) -> Neighbours:
+        """A freshly built ``nbrs`` with its K_H set by ``support_capacity`` (allocate's
+        last step in every backend)."""
+        k_h = self.support_capacity(nbrs.merged, nbrs.capacities.merged, x_fluid, x_moving,
+                                    x_boundary, multiplier, minimum)
+        return dataclasses.replace(nbrs, capacities=dataclasses.replace(nbrs.capacities,
+                                                                        support=k_h))
+
+    def row_capacities(self, counts, minimum: Capacities, multiplier: float,
+                       most_walls: int | None = None) -> tuple:
+        """(K_f, K_b, K) for new rows from the exact largest counts now.
+
+        The one headroom rule of every backend: the listed rows take the system's
+        ``capacity_multiplier`` (as jax-md's own rows do), the wall and merged rows
+        ``multiplier`` × count + 2; each at least its ``minimum``, at most what can exist
+        (K_f ≤ N + M_w − 1, K_b ≤ ``most_walls`` (default M), K ≤ K_f + K_b).
+
+        Args:
+            counts: (listed, walls, merged) largest neighbour counts of any particle.
+            minimum: ``Capacities`` the result must reach (e.g. a grown list's).
+            multiplier: headroom of the wall and merged rows.
+            most_walls: the largest possible wall count (default M).
+        """
+        c_listed, c_walls, c_merged = (int(c) for c in counts)
+        kf = min(max(int(c_listed * self.capacity_multiplier), minimum.listed, 1),
+                 max(self.n_listed - 1, 1))
+        most_walls = max(self.n_boundary if most_walls is None else most_walls, 1)
+        kb = min(max(int(math.ceil(c_walls * multiplier)) + 2, minimum.walls, 1), most_walls)
+        k = min(max(int(math.ceil(c_merged * multiplier)) + 2, minimum.merged, 1), kf + kb)
+        return kf, kb, k
+
     def grow(self, nbrs: Neighbours, x_fluid, x_boundary, overflow: Overflow | None = None,
              factor: float = 1.5, x_moving=None) -> Neighbours:
         """A larger list than ``nbrs`` for re-running from these (start) positions, m.
@@ -490,7 +522,7 @@ def resolve_backend(name: str) -> str:
 
 def _numba_available() -> bool:
     try:
-        import numba  # noqa: F401
+        import numba  # noqa: F401 (only whether it imports)
     except ImportError:  # an install without it (numba has no wheel for this platform)
         return False
     return True
