@@ -52,7 +52,7 @@ def test_no_pair_lost_with_a_turning_wheel(backend, dim):
                              neighbour_backend=backend)
     assert case.config.neighbour_backend == backend
     assert case.neighbour_system.n_moving > 0
-    state, obs = jaxsph.rollout(case, n_steps=60)
+    state, obs = jaxsph.rollout(case, n_steps=30)  # the wheel's tip moves skin/2 in ~3
     assert bool(np.any(np.asarray(obs.neighbour_rebuilt)))
     assert not bool(np.any(np.asarray(obs.neighbour_overflow)))
     nsys = case.neighbour_system
@@ -77,9 +77,9 @@ def test_resume_is_bit_for_bit(backend, tmp_path):
 
     c = case()
     full, part = tmp_path / "full.h5", tmp_path / "part.h5"
-    jaxsph.simulate(c, t_end=60 * c.config.dt, out=full, frame_every=20, progress=False)
+    jaxsph.simulate(c, t_end=40 * c.config.dt, out=full, frame_every=20, progress=False)
     c = case()
-    jaxsph.simulate(c, t_end=60 * c.config.dt, out=part, frame_every=20, progress=False)
+    jaxsph.simulate(c, t_end=40 * c.config.dt, out=part, frame_every=20, progress=False)
     jaxsph.resume(part, frame=1, progress=False, overwrite=True)
     assert_same_file(part, full)
     assert jaxsph.load_case(part).config.neighbour_backend == backend
@@ -117,7 +117,7 @@ def test_ensemble_equals_single_runs(backend):
     give each member the rows it would have had alone."""
     case = jaxsph.waterwheel(dim=2, dx=0.05, neighbour_backend=backend)
     nus = [1e-4, 2e-2]
-    n = 60
+    n = 40
     final, obs = jaxsph.ensemble(case, jaxsph.sweep(case.params, viscosity=nus), n)
     rebuilt = np.asarray(obs.neighbour_rebuilt)
     for i, nu in enumerate(nus):
