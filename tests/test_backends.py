@@ -5,7 +5,13 @@ that registry, so a new backend is covered the moment it is registered: the same
 brute force (fluid, moving wheel samples and walls, 2D and 3D), bit-for-bit resume, AD
 against central finite differences (float64), and an ensemble equal to its single runs.
 Overflow recovery per backend is in ``test_neighbours.py`` (parametrised the same way).
+
+'jax-md' (no longer a default anywhere) compiles slowly: the default suite runs its resume
+test only; ``JAXSPH_ALL_BACKENDS=1 pytest tests/test_backends.py`` runs every test on it
+too (all pass; about 75 s more on one core).
 """
+import os
+
 import dataclasses
 
 import jax.numpy as jnp
@@ -19,7 +25,12 @@ from jaxsph.neighbours.system import BACKENDS as REGISTRY
 
 from test_restart import assert_same_file
 
-EVERY_BACKEND = pytest.mark.parametrize("backend", list(REGISTRY))
+#: The backends whose compiles are too slow for every default-suite test (see the doc).
+HEAVY = () if os.environ.get("JAXSPH_ALL_BACKENDS") else ("jax-md",)
+EVERY_BACKEND = pytest.mark.parametrize("backend", [
+    b if b not in HEAVY else pytest.param(b, marks=pytest.mark.skip(
+        reason=f"{b}: heavy compile; JAXSPH_ALL_BACKENDS=1 runs it")) for b in REGISTRY])
+ALL_BACKENDS = pytest.mark.parametrize("backend", list(REGISTRY))
 
 
 def pairs_of(case, nbrs):
@@ -69,7 +80,7 @@ def test_no_pair_lost_with_a_turning_wheel(backend, dim):
     assert any(case.n_fluid <= j < case.n_fluid + nsys.n_moving for _, j in listed)
 
 
-@EVERY_BACKEND
+@ALL_BACKENDS
 def test_resume_is_bit_for_bit(backend, tmp_path):
     def case():
         return jaxsph.waterwheel(dim=2, dx=0.05, chunk_length=10, wheel_omega=4.0,
