@@ -23,6 +23,7 @@ import jaxsph
 from jaxsph.core.rigid import moving_positions
 from jaxsph.neighbours.system import BACKENDS as REGISTRY
 
+from test_gradients import central_difference
 from test_restart import assert_same_file
 
 #: The backends whose compiles are too slow for every default-suite test (see the doc).
@@ -94,14 +95,6 @@ def test_resume_is_bit_for_bit(backend, tmp_path):
     jaxsph.resume(part, frame=1, progress=False, overwrite=True)
     assert_same_file(part, full)
     assert jaxsph.load_case(part).config.neighbour_backend == backend
-
-
-def central_difference(f, params, name, rel=1e-5):
-    p0 = getattr(params, name)
-    h = rel * float(p0)
-    up = f(dataclasses.replace(params, **{name: p0 + h}))
-    down = f(dataclasses.replace(params, **{name: p0 - h}))
-    return float((up - down) / (2 * h))
 
 
 @EVERY_BACKEND

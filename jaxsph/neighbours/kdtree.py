@@ -2,10 +2,10 @@
 
 One host call (a ``pure_callback`` from jit, through ``host_rebuild.rebuild_if``: none
 when nothing moved, one per step for a whole ensemble under ``vmap``) builds the wall rows
-and the merged rows at once. On a CPU that takes a tenth of the time of jax-md's cell-list rebuild plus the jitted
-wall-row compaction, whose dense candidate rows and scatters dominate a 3D step; on an
-accelerator the host round trip makes 'jax-md' the better choice. The listed particles'
-own rows are not built, only counted (the merged rows hold their pairs).
+and the merged rows at once. The CPU default when numba is missing ('numba' rebuilds about
+10× faster); on an accelerator the host round trip makes 'jax-cells' the better choice.
+The listed particles' own rows are not built, only counted (the merged rows hold their
+pairs).
 """
 from __future__ import annotations
 
