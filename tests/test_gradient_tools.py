@@ -40,6 +40,14 @@ def test_smooth_clamp_is_c1_and_tends_to_the_hard_one():
     assert gaps[2] < 1e-3 * gaps[0] and gaps[2] <= K * 1e-7 * math.log(2)
 
 
+def test_no_clamp_is_the_linear_state_equation_with_tension():
+    rho = jnp.asarray(RHO0 * np.array([0.99, 1.0, 1.02]))
+    p = np.asarray(physics.state_equation(rho, K, RHO0, "none"))
+    np.testing.assert_allclose(p, K * np.array([-0.01, 0.0, 0.02]), rtol=1e-6, atol=1e-9 * K)
+    with pytest.raises(ValueError, match="'none'"):
+        physics.state_equation(rho, K, RHO0, "negative")
+
+
 def test_pressure_clamp_setting_reaches_config_solver_and_files():
     config, _ = Numerics(pressure_clamp="Smooth", pressure_clamp_width=2e-3).resolve(
         2, 0.1, 6.0, rest_density=1000.0)

@@ -90,8 +90,11 @@ def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
 
 
 #: How the state equation keeps p ≥ 0: "hard" (max(·, 0): exact, with a kink at ρ = ρ0) or
-#: "smooth" (a softplus of width ε in density error: C^∞, for gradients; see ``state_equation``).
-PRESSURE_CLAMPS = ("hard", "smooth")
+#: "smooth" (a softplus of width ε in density error: C^∞, for gradients; see ``state_equation``);
+#: "none" lets p go negative (tension): for flows without a free surface (periodic or closed
+#: boxes: Taylor–Green, Poiseuille, the lid-driven cavity), where the clamp would let
+#: particles separate into voids wherever the flow expands.
+PRESSURE_CLAMPS = ("hard", "smooth", "none")
 #: Default width ε of the smooth clamp, as a density-error fraction (0.1 %): a tenth of the
 #: mean density error the iterative solver allows (< 1 %), so the flow changes little, and
 #: wide enough that a relative parameter step of 1e-4 moves a particle's error by far less
@@ -109,10 +112,13 @@ def state_equation(rho, stiffness, rest_density, clamp: str = "hard",
     density-error fraction): infinitely differentiable, ≥ 0, within k·ε·log 2 of the hard
     clamp everywhere (the largest gap, at e = 0; the gap falls as k·ε·exp(−|e|/ε) away
     from it), and equal to it as ε → 0.
+    ``clamp="none"``: p = k·e, negative where ρ < ρ0 (no free surface may be present).
     """
     e = rho / rest_density - 1.0
     if clamp == "hard":
         return stiffness * jnp.maximum(e, 0.0)
     if clamp == "smooth":
         return (stiffness * width) * jax.nn.softplus(e / width)
+    if clamp == "none":
+        return stiffness * e
     raise ValueError(f"pressure clamp {clamp!r}: choose one of {list(PRESSURE_CLAMPS)}")

@@ -40,7 +40,7 @@ class PressureProblem:
         body: the ``RigidCoupling`` of the step (the empty body without a wheel).
         dt: time step, s (a float, or a traced scalar with an adaptive time step).
         boundary_pressure: 'akinci' or 'mirror' (static; see ``Config``).
-        pressure_clamp, clamp_width: the state equation's p ≥ 0 rule, 'hard' or 'smooth',
+        pressure_clamp, clamp_width: the state equation's p ≥ 0 rule, 'hard', 'smooth' or 'none',
             and the smooth one's width ε (static; see ``physics.state_equation``). The step
             builds the problem with the defaults; a solver sets its own with
             ``Solver.bind`` (``Config.pressure_clamp`` reaches the step through the solver).
@@ -133,7 +133,7 @@ class Solver(abc.ABC):
                                    clamp_width=self.clamp_width)
 
     def with_pressure_clamp(self, clamp: str, width: float) -> "Solver":
-        """This solver with the state-equation clamp ``clamp`` ('hard' or 'smooth') of
+        """This solver with the state-equation clamp ``clamp`` ('hard', 'smooth' or 'none') of
         width ``width`` (a density-error fraction); ValueError if it cannot take one."""
         if (clamp, width) == (self.pressure_clamp, self.clamp_width):
             return self
@@ -249,7 +249,8 @@ def check_clamp(clamp, width) -> None:
     density-error fraction in (0, 1)."""
     if not isinstance(clamp, str) or clamp not in physics.PRESSURE_CLAMPS:
         raise ValueError(f"pressure_clamp={clamp!r}: choose one of {list(physics.PRESSURE_CLAMPS)} "
-                         "('hard' = max(p, 0), 'smooth' = a softplus of width pressure_clamp_width)")
+                         "('hard' = max(p, 0), 'smooth' = a softplus of width pressure_clamp_width, "
+                         "'none' = no clamp, for flows without a free surface)")
     ok = isinstance(width, (int, float)) and not isinstance(width, bool) and 0 < width < 1
     if not ok:
         raise ValueError(f"pressure_clamp_width={width!r} must be a density-error fraction in "

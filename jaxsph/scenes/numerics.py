@@ -104,7 +104,8 @@ class Numerics:
     pressure_clamp: str = _setting(
         "hard", "how the state equation keeps p >= 0: hard (max(p, 0), exact; the default) "
         "or smooth (k·ε·softplus((ρ/ρ0 − 1)/ε), C^∞: smoother losses for gradients and "
-        "finite differences, a slightly different flow)", "str", choices=PRESSURE_CLAMPS)
+        "finite differences, a slightly different flow) or none (p = k(ρ/ρ0 − 1) may be "
+        "negative: periodic and closed flows without a free surface)", "str", choices=PRESSURE_CLAMPS)
     pressure_clamp_width: float = _setting(
         DEFAULT_CLAMP_WIDTH, "smooth clamp: its width ε as a density-error fraction "
         "(default 0.001)", "float", check="positive")
