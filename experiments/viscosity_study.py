@@ -1,23 +1,35 @@
-"""How viscosity changes the flow: dam break with and without the wheel, ν = 0, small, large.
+"""How viscosity changes the flow: dam break with and without the wheel at the course
+project's values ν = 0, 0.002, 0.02 m²/s, with seeds to tell a viscosity effect from chaos.
 
-    python experiments/viscosity_study.py            # ~3 min on 2 cores
+    python experiments/viscosity_study.py            # ~6 min on 2 cores (quiet machine)
+    python experiments/viscosity_study.py --seeds 2 --t-end 0.8   # a quick look
 
-Reproduces the original project's comparison at dx = 0.04 m (1 250 fluid particles,
-float64): for ν ∈ {0, 1e-3, 1e-1} m²/s both scenarios run to 1.5 s. Figures in
+At dx = 0.04 m (1 250 fluid particles, float64) both scenarios run to 1.5 s for each ν and
+each seed: seed 0 is the builder's lattice, seed s > 0 moves every fluid particle by a
+uniform random offset of at most ``JITTER``·dx per axis (1e-6 dx: far below anything
+physical, about float32 round-off of a position). A free-surface impact is chaotic, so
+such a change grows to a visible spread; a difference between viscosities means
+something only where it is larger than that spread. Figures and numbers in
 experiments/out/viscosity_study/:
 
-* ``snapshots_dambreak.png``, ``snapshots_waterwheel.png`` — rows ν, columns equal times;
-* ``omega.png`` — wheel ω(t) per viscosity;
+* ``snapshots_dambreak.png``, ``snapshots_waterwheel.png`` — rows ν, columns equal times
+  (seed 0);
+* ``omega.png`` — wheel ω(t) per viscosity, the seeds' mean and their min–max band;
+* ``stability.png`` — the ν = 0 question: particle-velocity noise (the RMS of each
+  particle's velocity minus the local linear fit of its neighbours' velocities) and the
+  peak density error against time, per ν;
 * ``domega_dnu.png`` — the mean ω over the first 40 steps after the surge reaches the
   wheel, along a denser ν sweep (one vmapped call), with dω/dν from forward-mode AD at
-  every sweep point next to the finite slope between neighbouring points.
+  every sweep point next to the finite slope between neighbouring points;
+* ``summary.json`` — per (scenario, ν): mean ± std over seeds of the surge arrival, the
+  front at fixed times, peak and late-mean ω, peak density error, the noise at the end.
 
 ``runs`` and ``study_figure`` (snapshots and ω(t) in one picture) are also what
-``experiments/gallery.py`` draws its viscosity figure with, at the course project's values
-ν = 0, 0.002, 0.02 m²/s.
+``experiments/gallery.py`` draws its viscosity figure with.
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 from pathlib import Path
@@ -25,36 +37,107 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.spatial import cKDTree
 
 import jaxsph
 from jaxsph.viz.plotting import draw_frame, pyplot
 
 OUT = Path("experiments/out/viscosity_study")
 DX = 0.04
-VISCOSITIES = (0.0, 1e-3, 1e-1)
+VISCOSITIES = (0.0, 0.002, 0.02)
 TIMES = (0.3, 0.6, 1.0, 1.5)
-SWEEP = (0.0, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
+SWEEP = (0.0, 1e-4, 3e-4, 1e-3, 2e-3, 3e-3, 1e-2, 2e-2, 3e-2, 1e-1)
+JITTER = 1e-6
+#: the wheel's late-mean window, s, and the dam break's front times, s
+LATE = (0.8, 1.5)
+FRONT_TIMES = (0.2, 0.3, 0.4)
+
+
+def jittered(case, seed: int):
+    """``case`` with its fluid moved by ≤ JITTER·dx per axis (seed 0: unchanged)."""
+    if seed == 0:
+        return case
+    x = np.asarray(case.state.fluid.x)
+    rng = np.random.default_rng(seed)
+    x = x + rng.uniform(-JITTER, JITTER, x.shape) * case.config.dx
+    fluid = dataclasses.replace(case.state.fluid, x=jnp.asarray(x, case.state.fluid.x.dtype))
+    return dataclasses.replace(case, state=dataclasses.replace(case.state, fluid=fluid))
 
 
 def runs(viscosities=VISCOSITIES, scenarios=("dambreak", "waterwheel"), dx=DX, t_end=TIMES[-1],
-         out=OUT):
-    """2D runs of each scenario at each viscosity ν (m²/s), a frame per chunk, written to
-    ``out/{scenario}_nu{ν}.h5``; returns {(scenario, ν): Trajectory}."""
+         out=OUT, seeds=(0,), frame_every=None):
+    """2D runs of each scenario at each viscosity ν (m²/s) and seed, written to
+    ``out/{scenario}_nu{ν}[_seed{s}].h5`` (a frame per chunk unless ``frame_every``);
+    returns {(scenario, ν): Trajectory} for seed 0 only when ``seeds == (0,)``, else
+    {(scenario, ν, seed): Trajectory}."""
     trajs = {}
     Path(out).mkdir(parents=True, exist_ok=True)
     for scenario in scenarios:
         for nu in viscosities:
-            case = getattr(jaxsph, scenario)(dim=2, dx=dx, viscosity=nu)
-            path = Path(out) / f"{scenario}_nu{nu:g}.h5"
-            res = jaxsph.simulate(case, t_end=t_end, out=path, frame_every=case.config.chunk_length,
-                                  progress=False, overwrite=True)
-            s = res.summary
-            print(f"{scenario:10} ν={nu:<6g} {s['steps']} steps, {s['wall_time_s']:.1f} s, density "
-                  f"error mean {s['density_error_mean']:.3%}"
-                  + (f", peak ω {s['wheel_omega_peak_rad_s']:.3g} rad/s" if scenario == "waterwheel" else ""),
-                  flush=True)
-            trajs[scenario, nu] = jaxsph.read_trajectory(path)
+            base = getattr(jaxsph, scenario)(dim=2, dx=dx, viscosity=nu)
+            for seed in seeds:
+                case = jittered(base, seed)
+                tag = "" if seed == 0 else f"_seed{seed}"
+                path = Path(out) / f"{scenario}_nu{nu:g}{tag}.h5"
+                res = jaxsph.simulate(case, t_end=t_end, out=path,
+                                      frame_every=frame_every or case.config.chunk_length,
+                                      progress=False, overwrite=True)
+                s = res.summary
+                print(f"{scenario:10} ν={nu:<6g} seed {seed}: {s['steps']} steps, "
+                      f"{s['wall_time_s']:.1f} s, density error mean {s['density_error_mean']:.3%}"
+                      + (f", peak ω {s['wheel_omega_peak_rad_s']:.3g} rad/s"
+                         if scenario == "waterwheel" else ""), flush=True)
+                key = (scenario, nu) if tuple(seeds) == (0,) else (scenario, nu, seed)
+                trajs[key] = jaxsph.read_trajectory(path)
     return trajs
+
+
+def velocity_noise(x, v, h):
+    """RMS over particles of |v_i − v̂_i|, m/s, where v̂_i is the value at x_i of the
+    linear least-squares fit of the velocities of the particles within ``h`` of i (itself
+    included): the particle-scale disorder that viscosity damps and that grows in an
+    inviscid SPH flow. A linear fit rather than a plain mean, so that a smooth shear or a
+    one-sided neighbourhood at the free surface does not count as noise."""
+    tree = cKDTree(x)
+    dim = x.shape[1]
+    res = []
+    for i, row in enumerate(tree.query_ball_point(x, h)):
+        if len(row) < dim + 2:
+            continue  # too few neighbours for a fit (a stray splash particle)
+        a = np.hstack([np.ones((len(row), 1)), x[row] - x[i]])
+        coef, *_ = np.linalg.lstsq(a, v[row], rcond=None)
+        res.append(v[i] - coef[0])
+    return float(np.sqrt(np.mean(np.sum(np.square(res), -1))))
+
+
+def measures(traj, scenario):
+    """The study's numbers of one run (see the module docstring)."""
+    t = traj.times
+    dx = traj.config["dx"]
+    h = 2 * dx
+    last = traj.frame(-1)
+    out = {"velocity_noise_end": velocity_noise(last["position"], last["velocity"], h),
+           "density_error_peak": float(np.max(traj.observable("density_error_max")[2]))}
+    if scenario == "waterwheel":
+        _, tw, w = traj.observable("wheel/angular_velocity")
+        moving = np.flatnonzero(w != 0)
+        late = (tw >= LATE[0]) & (tw <= LATE[1])
+        out.update(first_turn=float(tw[moving[0]]) if moving.size else float("nan"),
+                   omega_peak=float(np.max(w)), omega_late_mean=float(np.mean(w[late])))
+    else:
+        for tf in FRONT_TIMES:
+            i = int(np.argmin(np.abs(t - tf)))
+            out[f"front_{tf:g}s"] = float(np.max(traj.frame(i)["position"][:, 0]) + 0.5 * dx)
+    return out
+
+
+def noise_series(traj, every=1):
+    """(times, velocity noise) over the frames of ``traj``."""
+    frames = range(0, traj.n_frames, every)
+    h = 2 * traj.config["dx"]
+    noise = [velocity_noise(f["position"], f["velocity"], h)
+             for f in (traj.frame(i) for i in frames)]
+    return np.array([traj.times[i] for i in frames]), np.array(noise)
 
 
 def _snapshot_grid(axes, trajs, scenario, viscosities, times):
@@ -81,25 +164,81 @@ def _omega_axes(ax, trajs, viscosities):
     ax.legend(fontsize=8)
 
 
-def snapshot_figures(trajs):
+def snapshot_figures(trajs, viscosities=VISCOSITIES, out=OUT):
+    """Seed-0 snapshots of both scenarios, ``trajs[(scenario, ν)]``."""
     plt = pyplot()
     for scenario in ("dambreak", "waterwheel"):
-        fig, axes = plt.subplots(len(VISCOSITIES), len(TIMES),
-                                 figsize=(3.6 * len(TIMES), 1.9 * len(VISCOSITIES)), squeeze=False)
-        _snapshot_grid(axes, trajs, scenario, VISCOSITIES, TIMES)
+        fig, axes = plt.subplots(len(viscosities), len(TIMES),
+                                 figsize=(3.6 * len(TIMES), 1.9 * len(viscosities)), squeeze=False)
+        _snapshot_grid(axes, trajs, scenario, viscosities, TIMES)
         fig.tight_layout()
-        fig.savefig(OUT / f"snapshots_{scenario}.png", dpi=100)
+        fig.savefig(Path(out) / f"snapshots_{scenario}.png", dpi=100)
         plt.close(fig)
 
 
-def omega_figure(trajs):
+def omega_figure(seeded, viscosities, seeds, out=OUT):
+    """ω(t) per ν: the mean over seeds and the seeds' min–max band."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    _omega_axes(ax, trajs, VISCOSITIES)
-    ax.set_title(f"waterwheel, dx = {DX} m: wheel angular velocity per viscosity")
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for nu in viscosities:
+        series = [seeded["waterwheel", nu, s].observable("wheel/angular_velocity") for s in seeds]
+        n = min(len(w) for _, _, w in series)
+        t = series[0][1][:n]
+        w = np.stack([w[:n] for _, _, w in series])
+        line, = ax.plot(t, w.mean(0), lw=1.2, label=f"ν = {nu:g} m²/s")
+        ax.fill_between(t, w.min(0), w.max(0), color=line.get_color(), alpha=0.25, lw=0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("ω [rad/s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"waterwheel, dx = {DX} m: ω(t), mean of {len(seeds)} seeds and their band",
+                 fontsize=9)
     fig.tight_layout()
-    fig.savefig(OUT / "omega.png", dpi=110)
+    fig.savefig(Path(out) / "omega.png", dpi=110)
     plt.close(fig)
+
+
+def stability_figure(seeded, viscosities, out=OUT):
+    """Velocity noise and peak density error against t per ν (seed 0, both scenarios)."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for scenario, style in (("dambreak", "-"), ("waterwheel", "--")):
+        for k, nu in enumerate(viscosities):
+            traj = seeded[scenario, nu, 0]
+            t, noise = noise_series(traj)
+            axes[0].plot(t, noise, style, color=f"C{k}", label=f"{scenario}, ν = {nu:g}")
+            _, td, err = traj.observable("density_error_max")
+            axes[1].plot(td, 100 * err, style, color=f"C{k}", lw=0.8)
+    axes[0].set_ylabel("velocity noise RMS|v − v̂| [m/s]")
+    axes[1].set_ylabel("peak density error [%]")
+    for ax in axes:
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(Path(out) / "stability.png", dpi=110)
+    plt.close(fig)
+
+
+def seed_table(seeded, viscosities, seeds):
+    """{scenario: {ν: {measure: (mean, std, min, max)}}} over the seeds."""
+    table = {}
+    for scenario in ("dambreak", "waterwheel"):
+        for nu in viscosities:
+            rows = [measures(seeded[scenario, nu, s], scenario) for s in seeds]
+            table.setdefault(scenario, {})[f"{nu:g}"] = {
+                k: [float(np.mean(a)), float(np.std(a)), float(np.min(a)), float(np.max(a))]
+                for k in rows[0] for a in [np.array([r[k] for r in rows])]}
+    return table
+
+
+def print_table(table):
+    for scenario, by_nu in table.items():
+        print(f"\n{scenario}: mean ± std over seeds (min … max)")
+        for nu, row in by_nu.items():
+            cells = [f"{k} {m:.4g} ± {sd:.2g} ({lo:.4g} … {hi:.4g})"
+                     for k, (m, sd, lo, hi) in row.items()]
+            print(f"  ν = {nu:<6}" + "; ".join(cells))
 
 
 def study_figure(trajs, viscosities, times, out, dpi=80):
@@ -174,16 +313,25 @@ def derivative_sweep():
 
 
 def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=4, help="runs per (scenario, ν)")
+    parser.add_argument("--t-end", type=float, default=TIMES[-1], help="s")
+    parser.add_argument("--no-sweep", action="store_true", help="skip the dω/dν sweep")
+    args = parser.parse_args()
     jax.config.update("jax_enable_x64", True)  # process-wide: scripts only, never the library
     OUT.mkdir(parents=True, exist_ok=True)
-    trajs = runs()
-    snapshot_figures(trajs)
-    omega_figure(trajs)
-    sweep = derivative_sweep()
-    summary = {"dx": DX, "viscosities": VISCOSITIES, "sweep": sweep}
-    for nu in VISCOSITIES:
-        s = trajs["waterwheel", nu].summary
-        summary[f"waterwheel_nu{nu:g}"] = {k: s[k] for k in s if k.startswith("wheel_")}
+    seeds = tuple(range(args.seeds))
+    seeded = runs(seeds=seeds, t_end=args.t_end)
+    first = {(sc, nu): seeded[sc, nu, 0] for sc, nu, s in seeded if s == 0}
+    snapshot_figures(first)
+    omega_figure(seeded, VISCOSITIES, seeds)
+    stability_figure(seeded, VISCOSITIES)
+    table = seed_table(seeded, VISCOSITIES, seeds)
+    print_table(table)
+    summary = {"dx": DX, "viscosities": VISCOSITIES, "seeds": len(seeds), "jitter_dx": JITTER,
+               "t_end": args.t_end, "late_window_s": LATE, "table": table}
+    if not args.no_sweep:
+        summary["sweep"] = derivative_sweep()
     (OUT / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     print(f"wrote {OUT}/")
 
