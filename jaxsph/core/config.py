@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kernels import Kernel, get_kernel
-from .physics import BOUNDARY_PRESSURE
+from .periodic import check_periodic
+from .physics import BOUNDARY_PRESSURE, WALL_VISCOSITY
 from .probes import as_probes
 from .solvers import Solver, check_clamp, get_solver
 
@@ -88,6 +89,23 @@ class Config:
             read every step into the observables (``ProbeObservables``), or None (default;
             also what an empty set becomes). ``jaxsph.with_probes(case, probes)`` attaches
             them to a case, taking the gauges' floor and top from its tank.
+        periodic: a tuple of ``dim`` bools, True for each periodic axis (default all
+            False). Along such an axis the search box is the period (``make_case``'s
+            [tank_lower, tank_upper)): positions are wrapped into it after each step and
+            every pair displacement is the minimum image (``core.periodic``).
+        shifting: particle-shifting coefficient A ≥ 0 (default 0: off): after each
+            position update every fluid particle moves by δx = −A·H²·∇C (C the SPH colour
+            field; tangential only at a free surface) and its velocity is corrected to the
+            new place (``core.shifting``; Lind et al. 2012). Keeps the particles
+            near-isotropic in flows with stagnation points (Taylor–Green); per step, so
+            its effect per second grows as dt shrinks. Up to ``MAX_SHIFTING``.
+        wall_viscosity: the velocity a wall or wheel sample shows the viscous term:
+            'adami' (default: the no-slip ghost velocity 2v_b − ṽ_b of Adami, Hu & Adams
+            2012, ṽ_b the Shepard mean of the fluid around the sample, so the wall drags
+            the fluid as a no-slip wall at its face) or 'sample' (the sample's own
+            velocity: the earlier rule, a wall that drags too little — plane Poiseuille
+            reads 0.4–0.6 ν at H = 2dx; ``physics.adami_wall_velocity``). Pressure and
+            divergence use the sample's own velocity either way.
     """
 
     dim: int
@@ -106,6 +124,9 @@ class Config:
     pressure_clamp: str | None = None
     pressure_clamp_width: float | None = None
     probes: object = None
+    periodic: tuple | None = None
+    shifting: float = 0.0
+    wall_viscosity: str = "adami"
 
     def __post_init__(self):
         if isinstance(self.dim, bool) or self.dim not in (2, 3):
@@ -176,6 +197,11 @@ class Config:
             raise ValueError(f"time_step={self.time_step!r}: choose one of {list(TIME_STEPS)} "
                              "('adaptive' is for forward runs; 'fixed' to differentiate)")
         set_("probes", as_probes(self.probes, self.dim))  # None when it holds no probe
+        set_("periodic", check_periodic(self.periodic, self.dim))
+        set_("shifting", shifting_coefficient(self.shifting))
+        if not isinstance(self.wall_viscosity, str) or self.wall_viscosity not in WALL_VISCOSITY:
+            raise ValueError(f"wall_viscosity={self.wall_viscosity!r}: choose one of "
+                             f"{list(WALL_VISCOSITY)}")
 
     @property
     def adaptive(self) -> bool:
@@ -208,6 +234,10 @@ class Config:
             **({"pressure_clamp": self.pressure_clamp,
                 "pressure_clamp_width": self.pressure_clamp_width}
                if self.pressure_clamp != "hard" else {}),
+            **({"periodic": list(self.periodic)} if any(self.periodic) else {}),
+            **({"shifting": self.shifting} if self.shifting else {}),
+            **({"wall_viscosity": self.wall_viscosity}
+               if self.wall_viscosity != "adami" else {}),
         }
 
     @classmethod
@@ -215,6 +245,27 @@ class Config:
         d = dict(d)
         d["solver"] = get_solver(d["solver"])
         return cls(**d)
+
+
+#: Upper bound of ``Config.shifting``: on its own the shift δx = −A·H²·∇C relaxes a lattice
+#: perturbation of mode k by a factor |1 − A·λ_k| per step, with λ up to 16 (cubic) and
+#: 10.7 (Wendland) on the square lattice at the default supports: past A ≈ 0.12–0.19 the
+#: shortest modes grow. With iterative SESPH, which relaxes the density too, less is
+#: stable (see ``scenes.vortex.DEFAULT_SHIFTING``).
+MAX_SHIFTING = 0.2
+
+
+def shifting_coefficient(value) -> float:
+    """The particle-shifting coefficient as a float; ValueError unless 0 ≤ value ≤ MAX_SHIFTING."""
+    try:
+        a = float(value)
+    except (TypeError, ValueError):
+        a = math.nan
+    if isinstance(value, bool) or not 0.0 <= a <= MAX_SHIFTING:
+        raise ValueError(f"shifting={value!r} must be a number from 0 (off, the default) to "
+                         f"{MAX_SHIFTING:g}: the coefficient A of the shift −A·H²·∇C per step "
+                         "(e.g. 0.03 for a Taylor–Green vortex)")
+    return a
 
 
 def capacity_multiplier(value) -> float:

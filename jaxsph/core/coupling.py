@@ -27,6 +27,7 @@ import jax.numpy as jnp
 
 from . import physics, rigid
 from .pairs import Pairs
+from .periodic import minimum_image
 from .pytree import pytree_dataclass, static_field
 
 
@@ -37,17 +38,19 @@ def sample_kinematics(body: rigid.RigidBody, wheel: rigid.WheelState):
     return x_w, v_w
 
 
-def wheel_moments(pairs: Pairs, x_f, axle, n_fluid: int, n_moving: int):
+def wheel_moments(pairs: Pairs, x_f, axle, n_fluid: int, n_moving: int, period=None):
     """Per fluid particle, the wheel samples' Σ_b Ψ_b ∇W_ib and its moment about the axle.
 
     Wheel samples are the neighbours n_fluid ≤ j < n_fluid + n_moving. Returns
     ``(on_wheel (N, K) mask, arm (N, K, D) = x_b − c, g_w (N, D), t_w (N,))`` with
     g_w = Σ_b Ψ_b∇W_ib, kg/m^(D+1), and t_w = Σ_b ((x_b − c) × Ψ_b∇W_ib)_z, kg/m^D.
     A wheel turning at ω about z adds ω·t_w to Σ_b Ψ_b v_b·∇W_ib (since
-    (ω ẑ × r)·G = ω (r × G)_z).
+    (ω ẑ × r)·G = ω (r × G)_z). With a ``period`` (``core.periodic``) x_f − x_ij is the
+    sample's image next to the fluid particle: the arm is taken as the minimum image (the
+    wheel's swept circle lies inside the period, so |x_b − c| < L/2).
     """
     on_wheel = (pairs.j >= n_fluid) & (pairs.j < n_fluid + n_moving)
-    arm = x_f[:, None, :] - pairs.x_ij - axle
+    arm = minimum_image(x_f[:, None, :] - pairs.x_ij - axle, period)
     mg_w = jnp.where(on_wheel[..., None], pairs.m_grad_w, 0.0)
     return on_wheel, arm, jnp.sum(mg_w, axis=1), jnp.sum(rigid.cross_z(arm, mg_w), axis=1)
 
@@ -124,21 +127,25 @@ class RigidCoupling:
 
 
 def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x_f, mass,
-           params, dt, boundary_pressure: str, wheel_motion: str) -> RigidCoupling:
+           params, dt, boundary_pressure: str, wheel_motion: str,
+           period=None) -> RigidCoupling:
     """The ``RigidCoupling`` of one step.
 
     Args:
         body, wheel: the body's samples and its (θ, ω).
         pairs: this step's pair table, with the body's samples at list indices
             N … N + M_w − 1 (order [fluid | body samples | walls | dummy]).
-        visc: (N, K) viscous pair factors c_ij (``physics.viscosity_coefficients``): the
-            sample b feels −m c_ib ∇W_ib (the reaction of the fluid's viscous acceleration).
+        visc: (N, K) viscous pair factors c_ij (``physics.viscosity_coefficients``, with
+            the samples' no-slip ghost velocities when ``Config.wall_viscosity='adami'``):
+            the sample b feels −m c_ib ∇W_ib (the reaction of the fluid's viscous
+            acceleration, whatever velocity b showed it: momentum balances either way).
         x_f: (N, D) fluid positions, m.
         mass: fluid particle mass, kg (kg/m in 2D).
         params: ``Params`` (wheel_inertia, wheel_friction, wheel_load).
         dt: time step, s (a float or a traced scalar).
         boundary_pressure: 'akinci' or 'mirror' (see ``Config``).
         wheel_motion: 'free' or 'prescribed' (ω held).
+        period: the static period (``core.periodic``), None without periodic axes.
     """
     n_fluid, n_samples = x_f.shape[0], body.n_samples
     own = 1.0 + physics.BOUNDARY_PRESSURE[boundary_pressure]
@@ -150,7 +157,7 @@ def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x
                              omega_star=omega_n, inertia_friction=params.wheel_inertia,
                              mass=mass, force_visc=jnp.zeros((x_f.shape[1],), x_f.dtype),
                              torque_visc=zero, dt=dt, own=own, free=False, n_samples=0)
-    on_wheel, arm, g_w, t_w = wheel_moments(pairs, x_f, body.axle, n_fluid, n_samples)
+    on_wheel, arm, g_w, t_w = wheel_moments(pairs, x_f, body.axle, n_fluid, n_samples, period)
     f_visc = -mass * jnp.where(on_wheel[..., None], visc[..., None] * pairs.grad_w, 0.0)
     force_visc = jnp.sum(f_visc, axis=(0, 1))
     torque_visc = jnp.sum(rigid.cross_z(arm, f_visc))

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 
 from .kernels import safe_norm
+from .periodic import minimum_image
 from .pytree import pytree_dataclass
 
 
@@ -46,7 +47,7 @@ class Pairs:
 
 
 def build_pairs(nbrs, x_fluid, x_boundary, weight_all, kernel, h, dim,
-                rows=None) -> Pairs:
+                rows=None, period=None) -> Pairs:
     """Evaluate kernel values and gradients for every listed (fluid, neighbour) pair.
 
     Args:
@@ -56,6 +57,8 @@ def build_pairs(nbrs, x_fluid, x_boundary, weight_all, kernel, h, dim,
         weight_all: (N + M + 1,) per-particle 'mass' (see ``physics.sender_weights``).
         rows: (N, K) neighbour rows to use (default ``nbrs.merged``), e.g. from
             ``NeighbourSystem.within_support``.
+        period: the static period (``core.periodic``; ``NeighbourSystem.period``): x_ij is
+            then the minimum image along the periodic axes. None: no periodic axis.
     """
     n_fluid = x_fluid.shape[0]
     n_total = n_fluid + x_boundary.shape[0]
@@ -63,7 +66,7 @@ def build_pairs(nbrs, x_fluid, x_boundary, weight_all, kernel, h, dim,
     valid = j < n_total
     fluid_j = j < n_fluid
     x_all = jnp.concatenate([x_fluid, x_boundary, jnp.zeros((1, dim), x_fluid.dtype)])
-    x_ij = x_fluid[:, None, :] - x_all[j]
+    x_ij = minimum_image(x_fluid[:, None, :] - x_all[j], period)
     r = safe_norm(x_ij)
     w = jnp.where(valid, kernel.value(r, h, dim), 0.0)
     grad_w = jnp.where(valid[..., None], kernel.gradient(x_ij, h, dim, r=r), 0.0)

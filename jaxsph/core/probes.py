@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kernels import safe_norm
+from .periodic import minimum_image
 
 #: The vertical axis (y): the builders' gravity points along −y.
 VERTICAL_AXIS = 1
@@ -233,17 +234,18 @@ def probe_points(probes: Probes, dim: int, dx: float, dtype) -> tuple:
     return jnp.asarray(np.concatenate(parts), dtype), jnp.asarray(heights, dtype)
 
 
-def shepard_sums(points, x, volume, values, kernel, h: float, dim: int):
+def shepard_sums(points, x, volume, values, kernel, h: float, dim: int, period=None):
     """``(Σ_f V_f W(x_k − x_f), Σ_f V_f W(x_k − x_f) values_f)`` at each point: (M,), (M, K).
 
     Brute force over all N fluid particles (M·N kernel evaluations), in blocks of about
     ``BLOCK_ELEMENTS`` / N points, each rematerialised in reverse mode, so memory stays
-    O(block·N) for any M. Args: points (M, D), x (N, D) m; volume (N,) m^D; values (N, K).
+    O(block·N) for any M. Args: points (M, D), x (N, D) m; volume (N,) m^D; values (N, K);
+    ``period`` (``core.periodic``): point − particle is the minimum image along periodic axes.
     """
     m, n = points.shape[0], x.shape[0]
 
     def block(pts):
-        r = safe_norm(pts[:, None, :] - x[None, :, :])
+        r = safe_norm(minimum_image(pts[:, None, :] - x[None, :, :], period))
         w = kernel.value(r, h, dim) * volume
         return jnp.sum(w, -1), w @ values
 
@@ -279,12 +281,14 @@ def gauge_heights(colour, heights):
     return jnp.where(jnp.any(wet, axis=1), h, 0.0)
 
 
-def probe_readings(probes: Probes, kernel, h: float, dx: float, x, v, rho, p, mass) -> dict:
+def probe_readings(probes: Probes, kernel, h: float, dx: float, x, v, rho, p, mass,
+                   period=None) -> dict:
     """The probes' readings for the fluid state given, as ``Observables`` fields.
 
     Args: ``x`` (N, D) positions, m; ``v`` (N, D) velocities, m/s; ``rho`` (N,) densities,
     kg/m^D; ``p`` (N,) pressures, Pa; ``mass`` the particle mass, kg (per m in 2D);
-    ``kernel``, ``h`` (support, m) and ``dx`` (spacing, m) of the run.
+    ``kernel``, ``h`` (support, m) and ``dx`` (spacing, m) of the run; ``period`` the
+    static period of periodic axes (``core.periodic``; None: none).
 
     Returns {'probe_pressure': (P,) Pa, 'probe_velocity': (Q, D) m/s, 'gauge_height': (G,)
     m}. Cost: (P + Q + G·S)·N kernel evaluations per step, S = 2·(top − floor)/dx + 1
@@ -296,7 +300,7 @@ def probe_readings(probes: Probes, kernel, h: float, dx: float, x, v, rho, p, ma
     points, heights = probe_points(probes, dim, dx, x.dtype)
     volume = mass / rho
     values = jnp.concatenate([p[:, None], v], axis=1)
-    den, num = shepard_sums(points, x, volume, values, kernel, h, dim)
+    den, num = shepard_sums(points, x, volume, values, kernel, h, dim, period)
     # Shepard normalisation; where no fluid lies within H the reading is 0.
     some = den > 0
     mean = jnp.where(some[:, None], num / jnp.where(some, den, 1.0)[:, None], 0.0)

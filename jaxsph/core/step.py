@@ -10,11 +10,13 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
-from . import coupling, physics, probes as probes_, rigid
+from . import coupling, physics, probes as probes_, rigid, shifting
 from .config import Config, adaptive_dt
 from .pairs import build_pairs
+from .periodic import wrap_positions
 from .solvers import PressureProblem, PressureResult
 from .state import Observables, Params, State, observables_class
 
@@ -52,6 +54,13 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         w0 = float(kernel.value(0.0, h, dim))
     box_lo = neighbours.origin
     box_hi = neighbours.origin + neighbours.box
+    # Periodic axes: pairs take the minimum image, positions are wrapped into the period
+    # after each step, and a particle cannot leave the domain along them.
+    period = getattr(neighbours, "period", None)
+    if period is not None:
+        open_axis = np.asarray(period) == 0
+        box_lo = np.where(open_axis, box_lo, -np.inf)
+        box_hi = np.where(open_axis, box_hi, np.inf)
     probes = config.probes
     obs_class = observables_class(config)
 
@@ -105,15 +114,21 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         weight_all = physics.sender_weights(n_fluid, mass,
                                             jnp.concatenate([body.volume, walls.volume]), rho0)
         pairs = build_pairs(new_nbrs, fluid.x, jnp.concatenate([x_w, walls.x]), weight_all,
-                            kernel, h, dim, rows=rows)
+                            kernel, h, dim, rows=rows, period=period)
         dummy = jnp.zeros((1, dim), fluid.v.dtype)
         v_all = jnp.concatenate([fluid.v, v_w, walls.v, dummy])
 
         rho = physics.density(pairs, mass, w0)
-        visc = physics.viscosity_coefficients(pairs, fluid.v, v_all, rho, params.viscosity, h, dim)
+        # The viscous term sees walls and wheel through their no-slip ghost velocity (or,
+        # wall_viscosity='sample', their own); the coupling reuses these same c_ij.
+        v_visc = (physics.adami_wall_velocity(pairs, fluid.v, v_all, n_fluid)
+                  if config.wall_viscosity == "adami" else v_all)
+        visc = physics.viscosity_coefficients(pairs, fluid.v, v_visc, rho, params.viscosity, h,
+                                              dim, kernel=kernel)
         a_ext = jnp.einsum("nk,nkd->nd", visc, pairs.grad_w) + params.gravity
         rigid_body = coupling.couple(body, wheel, pairs, visc, fluid.x, mass, params, dt,
-                                     config.boundary_pressure, config.wheel_motion)
+                                     config.boundary_pressure, config.wheel_motion,
+                                     period=period)
         # The wheel's sample velocities enter the divergence through ω·t_w (the body
         # updates ω inside the pressure loop), the walls' through their own velocity.
         v_walls = jnp.concatenate([fluid.v, jnp.zeros_like(v_w), walls.v, dummy])
@@ -123,7 +138,12 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
             rest_density=rho0, body=rigid_body, dt=dt, boundary_pressure=config.boundary_pressure)
         result = solver.solve(problem)
 
-        x_new = fluid.x + dt * result.v
+        x_moved, v_new = fluid.x + dt * result.v, result.v
+        if config.shifting:  # static: a run without shifting has exactly the ops it had
+            x_moved, v_new = shifting.shift(pairs, x_moved, v_new, v_all, config.shifting, h,
+                                            mass, w0, rho0)
+            result = dataclasses.replace(result, v=v_new)
+        x_new = wrap_positions(x_moved, neighbours.origin, period)
         new_wheel = rigid_body.advance(wheel, result.omega)
         obs = _observables(result, rigid_body, rho, x_new, state.time, new_wheel, mass, rho0,
                            new_nbrs, rebuilt, box_lo, box_hi)
@@ -134,7 +154,7 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         if probes is not None:
             # What the frame of this step stores: x_new, v_new, and the ρ and p that acted.
             readings = probes_.probe_readings(probes, kernel, h, config.dx, x_new, result.v,
-                                              rho, result.p, mass)
+                                              rho, result.p, mass, period=period)
         return new_state, obs, readings
 
     if checkpoint:

@@ -251,16 +251,19 @@ def _write_xyz(traj, frames, out_dir):
     lo, edges = _domain(traj)
     lattice = " ".join(repr(float(v)) for v in np.diag(edges).ravel())
     origin = " ".join(repr(float(v)) for v in lo)
+    periodic = list(traj.config.get("periodic") or ()) + [False] * 3
+    pbc = " ".join("T" if p else "F" for p in periodic[:3])
     written = []
     for step, time, data in frames:
         path = out_dir / f"frame_{step:08d}.xyz"
         with open(path, "w") as fh:
             fh.write(f"{sum(len(d['position']) for d in data.values())}\n")
-            # Lattice/Origin give OVITO a fixed cell (the search box) rather than a per-frame
-            # bounding box; pbc F: the walls are real, nothing wraps.
+            # Lattice/Origin give OVITO a fixed cell (the search box, which along a periodic
+            # axis is the period) rather than a per-frame bounding box; pbc T only on the
+            # run's periodic axes (walls are real, nothing wraps through them).
             fh.write("Properties=species:S:1:pos:R:3:velo:R:3:density:R:1:pressure:R:1 "
                      f'Time={time!r} Step={step} dx={float(traj.config["dx"])!r} '
-                     f'Lattice="{lattice}" Origin="{origin}" pbc="F F F"\n')
+                     f'Lattice="{lattice}" Origin="{origin}" pbc="{pbc}"\n')
             for name, d in data.items():
                 cols = np.column_stack([d["position"], d["velocity"], d["density"],
                                         d["pressure"]])

@@ -7,6 +7,7 @@ Layout (see DESIGN.md)::
     /particles/fluid/{density,pressure}/{step,time,value[T,N]}
     /particles/fluid/box                  dimension, boundary=["none",…]; edges
     /particles/boundary/position          [M,D] static walls (plain dataset)
+    /particles/boundary/velocity          [M,D] wall samples' prescribed velocity (only if any ≠ 0)
     /particles/boundary/box
     /particles/wheel/position/{step,time,value[T,M_w,D]}   wheel samples (world frame)
     /particles/wheel/{body_samples[M_w,D], volume[M_w], axle[D]}   rigid-body description
@@ -158,6 +159,9 @@ class TrajectoryWriter:
         self._box(boundary, case)
         boundary.create_dataset("position", data=np.asarray(case.state.boundary.x))
         boundary.create_dataset("volume", data=np.asarray(case.state.boundary.volume))
+        v_walls = np.asarray(case.state.boundary.v)
+        if np.any(v_walls):  # moving-wall samples (a cavity's lid, a Couette wall): resume needs them
+            boundary.create_dataset("velocity", data=v_walls)
 
         body = case.state.wheel_body
         if has_body(case.state):
@@ -283,7 +287,12 @@ class TrajectoryWriter:
     def _box(group, case):
         box = group.create_group("box")
         box.attrs["dimension"] = np.int32(case.config.dim)
-        box.attrs["boundary"] = np.array(["none"] * case.config.dim, dtype="S4")
+        periodic = tuple(getattr(case.config, "periodic", ())) or (False,) * case.config.dim
+        if any(periodic):  # H5MD: 'periodic' along those axes (the edges are the period)
+            box.attrs["boundary"] = np.array(["periodic" if p else "none" for p in periodic],
+                                             dtype="S8")
+        else:
+            box.attrs["boundary"] = np.array(["none"] * case.config.dim, dtype="S4")
         lo = np.asarray(case.geometry["search_box_origin"])
         box.create_dataset("edges", data=np.asarray(case.geometry["search_box"]))
         box.attrs["jaxsph_origin"] = lo

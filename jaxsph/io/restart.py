@@ -42,6 +42,8 @@ def load_case(path, frame: int = -1) -> Case:
         dtype = f["particles/fluid/position/value"].dtype
         xb = f["particles/boundary/position"][()]
         vol = f["particles/boundary/volume"][()]
+        g_b = f["particles/boundary"]
+        vb = g_b["velocity"][()] if "velocity" in g_b else np.zeros(xb.shape, dtype)
         body = RigidBody.empty(dim, dtype)
         if traj.has_wheel:
             w = f["particles/wheel"]
@@ -56,7 +58,7 @@ def load_case(path, frame: int = -1) -> Case:
     state = State(
         fluid=FluidState(x=jnp.asarray(fr["position"]), v=jnp.asarray(fr["velocity"]),
                          rho=jnp.asarray(fr["density"]), p=jnp.asarray(fr["pressure"])),
-        boundary=BoundaryState(x=jnp.asarray(xb), v=jnp.zeros(xb.shape, dtype),
+        boundary=BoundaryState(x=jnp.asarray(xb), v=jnp.asarray(vb, dtype),
                                volume=jnp.asarray(vol)),
         time=jnp.asarray(fr["time"], dtype), step=jnp.asarray(fr["step"], jnp.int32),
         wheel=wheel, wheel_body=body,
@@ -66,7 +68,8 @@ def load_case(path, frame: int = -1) -> Case:
     nsys = make_neighbour_system(np.asarray(fr["position"], float), np.asarray(xb, float),
                                  config.support_radius, config.skin, config.capacity_multiplier,
                                  x_moving=moving, origin=g["search_box_origin"],
-                                 box=g["search_box"], backend=config.neighbour_backend)
+                                 box=g["search_box"], backend=config.neighbour_backend,
+                                 periodic=config.periodic)
     nbrs = nsys.restore(record["neighbour_reference"], record["neighbour_capacity"],
                         record["neighbour_error"], xb)
     return Case(state=state, params=params, config=config, geometry=g, neighbour_system=nsys,

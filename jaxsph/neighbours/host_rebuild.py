@@ -193,7 +193,7 @@ class HostRowsSystem(NeighbourSystem):
 
     def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
         xl = self.listed_positions(x_fluid, x_moving)
-        moved = jnp.sum((xl - nbrs.reference_position) ** 2, -1)
+        moved = self.moved2(xl, nbrs.reference_position)
         flag = jnp.any(moved > (0.5 * self.skin) ** 2)
         caps = nbrs.capacities
         walls, merged, counts = rebuild_if(self._host_build, self.stats, flag, xl,

@@ -18,6 +18,13 @@ A rebuild, all jitted:
    compiled program rather than constants folded into it); their strips are scanned the
    same way, with an exact static slot count, into the wall rows and the merged rows.
 
+Periodic axes (``CellGrid.lengths``): the grid tiles the period, positions are folded into
+it, and the stencil's cells wrap around it: along a periodic y or z a strip's row is taken
+modulo the cells; along a periodic x each strip is one cell (its neighbours are not
+contiguous in the sorted order). An axis of fewer than three cells has each of its cells
+once in the stencil, so no candidate is met twice, and the distance test takes the
+minimum image: every pair across the period is found once.
+
 Row order is the scan order (strips in a fixed order, each strip's particles by cell, then
 by index): not ascending, but the same positions give the same rows bit for bit, so
 ``restore`` rebuilds exactly the rows a run held. A pair is listed when the squared
@@ -42,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from ..core.periodic import minimum_image, wrap_device, wrap_host
 from ..core.pytree import pytree_dataclass
 from .system import Capacities, NeighbourSystem, Neighbours, Overflow
 
@@ -80,7 +88,12 @@ class CellGrid:
         strides: (D,) int, flat-id strides of the padded grid (x fastest).
         n_cells: cells of the padded grid.
         strips: (3^(D-1),) int flat-id offsets of the strips around a cell: the strip at
-            offset o of cell f is cells f − 1 + o … f + 1 + o.
+            offset o of cell f is cells f − 1 + o … f + 1 + o (no periodic axis).
+        lengths: (D,) the period of each periodic axis, 0 on open axes, m; () when no axis
+            is periodic.
+        wrapped_strips: with a periodic axis, the strips as (S, D) per-axis cell offsets
+            (``strip_bounds``): on an open x the offset −1 starts a run of three cells,
+            on a periodic x each strip is one cell; () otherwise.
     """
 
     cells: tuple
@@ -88,9 +101,36 @@ class CellGrid:
     strides: tuple
     n_cells: int
     strips: tuple
+    lengths: tuple = ()
+    wrapped_strips: tuple = ()
+
+    @property
+    def period(self) -> tuple | None:
+        """The static period (``core.periodic``), None without a periodic axis."""
+        return self.lengths if self.lengths else None
+
+    def coords_of(self, x):
+        """(P, D) int32 padded cell coordinates (1 … cells) of positions (P, D), search-box
+        coordinates, m (clipped as ``cell_of``)."""
+        xp = np if isinstance(x, np.ndarray) else jnp
+        size = xp.asarray(self.cell_size, x.dtype)
+        c = xp.clip(xp.floor(x / size), 0, xp.asarray(self.cells, x.dtype) - 1)
+        return xp.where(c == c, c, 0).astype(xp.int32) + 1
+
+    def strip_bounds(self, coords, offsets):
+        """(first, end) flat ids of the strip with per-axis ``offsets`` (D,) around cells
+        at padded ``coords`` (P, D) (numpy or jax): the strip's points are the sorted
+        order's entries start[first] … start[end] − 1 (periodic grids only)."""
+        xp = np if isinstance(coords, np.ndarray) else jnp
+        periodic = np.asarray(self.lengths) > 0
+        n = xp.asarray(self.cells, xp.int32)
+        c = coords + offsets
+        c = xp.where(periodic, xp.mod(c - 1, n) + 1, c)  # open axes: padding cells empty
+        first = xp.sum(c * xp.asarray(self.strides, xp.int32), axis=-1).astype(xp.int32)
+        return first, first + (1 if periodic[0] else 3)
 
     @classmethod
-    def build(cls, box, reach: float, n_particles: int) -> "CellGrid":
+    def build(cls, box, reach: float, n_particles: int, periodic=None) -> "CellGrid":
         box = np.asarray(box, float)
         edge = reach * (1 + _EDGE_MARGIN) + _BOX_MARGIN * float(np.max(box))
         cells = np.maximum(np.floor(box / edge).astype(np.int64), 1)
@@ -101,10 +141,28 @@ class CellGrid:
         strides = np.cumprod(np.concatenate([[1], dims[:-1]]))
         strips = sorted(int(np.dot(o, strides[1:]))
                         for o in itertools.product((-1, 0, 1), repeat=len(box) - 1))
+        lengths, wrapped = (), ()
+        if periodic is not None and any(periodic):
+            lengths = tuple(float(b) if p else 0.0 for p, b in zip(periodic, box))
+
+            def offsets(a):
+                if a == 0 and not periodic[0]:
+                    return (-1,)  # the run x − 1 … x + 1
+                if periodic[a] and cells[a] < 3:
+                    return tuple(range(int(cells[a])))  # every cell of the axis, once
+                return (-1, 0, 1)
+
+            wrapped = tuple(tuple(int(v) for v in o[::-1]) for o in itertools.product(
+                *[offsets(a) for a in reversed(range(len(box)))]))
         return cls(cells=tuple(int(c) for c in cells),
                    cell_size=tuple(float(s) for s in box / cells),
                    strides=tuple(int(s) for s in strides), n_cells=int(np.prod(dims)),
-                   strips=tuple(strips))
+                   strips=tuple(strips), lengths=lengths, wrapped_strips=wrapped)
+
+    @property
+    def n_strips(self) -> int:
+        """Strips around a cell."""
+        return len(self.wrapped_strips) if self.lengths else len(self.strips)
 
     def cell_of(self, x):
         """(P,) int32 flat ids of positions (P, D) in search-box coordinates, m (numpy or
@@ -159,11 +217,18 @@ def _sort(plan: SearchPlan, xl):
 
 def _max_strip(plan: SearchPlan, xl):
     """Scalar int32: the most listed particles in any strip around a fluid particle."""
+    grid = plan.grid
+    xl = wrap_device(xl, grid.period)
     _, start, cell = _sort(plan, xl)
     if not plan.n_fluid:
         return jnp.int32(0)
+    if grid.period is not None:
+        coords = grid.coords_of(xl[:plan.n_fluid])
+        bounds = [grid.strip_bounds(coords, jnp.asarray(o, jnp.int32))
+                  for o in grid.wrapped_strips]
+        return jnp.max(jnp.stack([start[end] - start[first] for first, end in bounds]))
     return jnp.max(jnp.stack([start[cell + o + 2] - start[cell + o - 1]
-                              for o in plan.grid.strips]))
+                              for o in grid.strips]))
 
 
 def _search(plan: SearchPlan, caps: Capacities, xl, xb, walls: WallCells):
@@ -177,6 +242,8 @@ def _search(plan: SearchPlan, caps: Capacities, xl, xb, walls: WallCells):
         overflow).
     """
     xl, xb = lax.stop_gradient(xl), lax.stop_gradient(xb)
+    period = plan.grid.period
+    xl, xb = wrap_device(xl, period), wrap_device(xb, period)
     n, n_l, m, n_total = plan.n_fluid, plan.n_listed, plan.n_boundary, plan.n_total
     slots, kb, k = max(caps.cell_list, 1), caps.walls, caps.merged
     r2 = jnp.asarray(plan.reach**2, xl.dtype)
@@ -185,18 +252,27 @@ def _search(plan: SearchPlan, caps: Capacities, xl, xb, walls: WallCells):
     order, start, cell = _sort(plan, xl)
     xf_t = xl[:n].T
     me = jnp.arange(n, dtype=jnp.int32)
+    if period is not None:
+        coords = plan.grid.coords_of(xl[:n])
+        offsets = jnp.asarray(plan.grid.wrapped_strips, jnp.int32)
 
     def strip(s, starts, n_slots, x_sorted, index_sorted, pad):
         """(strip sizes (N,), candidate indices (N, S), kept mask (N, S)) of strip ``s``;
         ``x_sorted`` (D, P + 1) is coordinate-major with the far pad at ``pad``."""
         lane = jnp.arange(n_slots, dtype=jnp.int32)
-        lo = starts[cell + strips[s] - 1]
-        size = starts[cell + strips[s] + 2] - lo
+        if period is None:
+            lo = starts[cell + strips[s] - 1]
+            size = starts[cell + strips[s] + 2] - lo
+        else:
+            first, end = plan.grid.strip_bounds(coords, offsets[s])
+            lo = starts[first]
+            size = starts[end] - lo
         valid = lane < size[:, None]
         slot = jnp.where(valid, lo[:, None] + lane, pad)
         # One 1-D gather per coordinate: XLA's CPU backend runs these several times
         # faster than a gather of (D,) rows; a GPU does not mind.
-        d2 = sum((xf_t[a][:, None] - x_sorted[a][slot]) ** 2 for a in range(len(x_sorted)))
+        d2 = sum(_axis_gap(xf_t[a][:, None] - x_sorted[a][slot], period, a) ** 2
+                 for a in range(len(x_sorted)))
         return size, index_sorted[slot], valid & (d2 <= r2)
 
     def append(rows, filled, j, keep):
@@ -216,7 +292,7 @@ def _search(plan: SearchPlan, caps: Capacities, xl, xb, walls: WallCells):
         return merged, count, jnp.maximum(most, jnp.max(size, initial=0))
 
     merged, count, most = lax.fori_loop(
-        0, len(plan.grid.strips), listed_strip,
+        0, plan.grid.n_strips, listed_strip,
         (jnp.full((n, k), n_total, jnp.int32), jnp.zeros(n, jnp.int32), jnp.int32(0)))
     n_listed_nbrs = count
     wall_rows, wall_count = jnp.full((n, kb), m, jnp.int32), jnp.zeros(n, jnp.int32)
@@ -232,13 +308,21 @@ def _search(plan: SearchPlan, caps: Capacities, xl, xb, walls: WallCells):
             return merged, count, wall_rows, wall_count
 
         merged, count, wall_rows, wall_count = lax.fori_loop(
-            0, len(plan.grid.strips), wall_strip, (merged, count, wall_rows, wall_count))
+            0, plan.grid.n_strips, wall_strip, (merged, count, wall_rows, wall_count))
 
     def top(c):
         return jnp.max(c, initial=0)
 
     counts = jnp.stack([most, top(n_listed_nbrs), top(wall_count), top(count)])
     return wall_rows, merged, counts.astype(jnp.int32)
+
+
+def _axis_gap(d, period, axis: int):
+    """Coordinate differences ``d`` along ``axis``, the minimum image if it is periodic."""
+    if period is None or not period[axis] > 0:
+        return d
+    length = jnp.asarray(period[axis], d.dtype)
+    return d - length * jnp.round(d / length)
 
 
 #: Jitted for use outside jit (allocate, restore); compiled once per plan and capacities.
@@ -286,13 +370,22 @@ class JaxCellSystem(NeighbourSystem):
     def create(cls, x_boundary_shifted, **settings) -> "JaxCellSystem":
         xb = np.asarray(x_boundary_shifted, float).reshape(-1, len(settings["box"]))
         grid = CellGrid.build(settings["box"], settings["reach"],
-                              settings["n_fluid"] + settings["n_moving"] + len(xb))
+                              settings["n_fluid"] + settings["n_moving"] + len(xb),
+                              periodic=settings["periodic"])
+        xb = wrap_host(xb, grid.period)  # as ``_search`` folds them
         cell = grid.cell_of(xb)
         order = np.argsort(cell, kind="stable").astype(np.int32)
         start = np.searchsorted(cell[order], np.arange(grid.n_cells + 1)).astype(np.int32)
         inner = grid.interior()
-        slots = max((int(np.max(start[inner + o + 2] - start[inner + o - 1], initial=0))
-                     for o in grid.strips), default=0)
+        if grid.period is None:
+            slots = max((int(np.max(start[inner + o + 2] - start[inner + o - 1], initial=0))
+                         for o in grid.strips), default=0)
+        else:
+            coords = np.stack(np.meshgrid(*[np.arange(1, c + 1) for c in grid.cells],
+                                          indexing="ij"), -1).reshape(-1, len(grid.cells))
+            spans = [grid.strip_bounds(coords, np.asarray(o)) for o in grid.wrapped_strips]
+            slots = max((int(np.max(start[end] - start[first], initial=0))
+                         for first, end in spans), default=0)
         return cls(grid=grid, wall_order=order, wall_start=start, wall_slots=slots, **settings)
 
     # ------------------------------------------------------------------ the search
@@ -337,7 +430,7 @@ class JaxCellSystem(NeighbourSystem):
                     max(self.n_listed, 1))
         kf, kb, k = self.row_capacities(
             counts[1:4], minimum, multiplier,
-            most_walls=min(self.n_boundary, len(self.grid.strips) * self.wall_slots))
+            most_walls=min(self.n_boundary, self.grid.n_strips * self.wall_slots))
         nbrs = self._build(xl, xb, Capacities(listed=kf, cell_list=slots, walls=kb, merged=k,
                                               support=1))
         return self.with_support_capacity(nbrs, x_fluid, x_moving, x_boundary, multiplier,
@@ -345,7 +438,7 @@ class JaxCellSystem(NeighbourSystem):
 
     def update(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None) -> Neighbours:
         xl = lax.stop_gradient(self.listed_positions(x_fluid, x_moving))
-        moved = jnp.sum((xl - nbrs.reference_position) ** 2, -1)
+        moved = self.moved2(xl, nbrs.reference_position)
         caps = nbrs.capacities
         walls = nbrs.listed
         if not isinstance(walls, WallCells):

@@ -9,6 +9,10 @@ particles and a static cell table for the walls.
   once outside jit gives each fluid particle its cell's candidate samples; at a rebuild it
   keeps those within H + skin.
 * The two are merged into one row per fluid particle (``rows.merge``).
+* Periodic axes: jax-md's list runs on ``space.periodic(box)`` (every axis periodic to
+  jax-md; the open axes' search box has 2·(H + skin) of empty margin on each side of the
+  particles, so no image across an open axis comes within reach), the positions folded
+  into the period; the wall table's candidates and distances take the images too.
 
 jax-md reports its own overflows in a ``PartitionError`` code; each update copies them
 into jaxsph's ``Overflow`` flags, which are what the drivers read.
@@ -26,6 +30,7 @@ from jax_md import partition, space
 from jax_md.partition import PartitionError
 from jax_md.partition import PartitionErrorCode as PEC
 
+from ..core.periodic import wrap_device
 from .rows import WallTable, merge
 from .system import Capacities, NeighbourSystem, Neighbours, Overflow
 
@@ -57,14 +62,24 @@ class JaxMDSystem(NeighbourSystem):
 
     @classmethod
     def create(cls, x_boundary_shifted, **settings) -> "JaxMDSystem":
-        disp, _ = space.free()
+        periodic = any(settings["periodic"])
+        disp, _ = (space.periodic(jnp.asarray(settings["box"])) if periodic else space.free())
         fns = partition.neighbor_list(disp, jnp.asarray(settings["box"]),
                                       r_cutoff=settings["cutoff"],
                                       dr_threshold=settings["skin"],
                                       capacity_multiplier=settings["capacity_multiplier"],
                                       format=partition.Dense)
-        table = WallTable.build(x_boundary_shifted, settings["box"], settings["reach"])
+        period = (tuple(float(b) if p else 0.0 for p, b in zip(settings["periodic"],
+                                                               settings["box"]))
+                  if periodic else None)
+        table = WallTable.build(x_boundary_shifted, settings["box"], settings["reach"],
+                                period=period)
         return cls(fns=fns, wall_table=table, **settings)
+
+    def shift(self, x):
+        """World → search-box coordinates, folded into the period along periodic axes
+        (jax-md's periodic cell list wants [0, box))."""
+        return wrap_device(super().shift(x), self.period)
 
     def _merge(self, listed_idx, wall_rows, capacity: int):
         return merge(listed_idx, wall_rows, self.n_fluid, self.n_moving, self.n_boundary,

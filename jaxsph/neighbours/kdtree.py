@@ -5,7 +5,8 @@ when nothing moved, one per step for a whole ensemble under ``vmap``) builds the
 and the merged rows at once. The CPU default when numba is missing ('numba' rebuilds about
 10× faster); on an accelerator the host round trip makes 'jax-cells' the better choice.
 The listed particles' own rows are not built, only counted (the merged rows hold their
-pairs).
+pairs). Periodic axes: both trees get cKDTree's ``boxsize`` (the period there, 0 = open
+elsewhere), the positions folded into the period first, so the pairs across it are found.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..core.periodic import wrap_host
 from .host_rebuild import HostRowsSystem
 from .rows import pack
 
@@ -43,7 +45,11 @@ class KDTreeSystem(HostRowsSystem):
         """
         xl = np.asarray(xl, np.float64)
         n_l, n, m = len(xl), self.n_fluid, self.n_boundary
-        pairs = cKDTree(xl).query_pairs(self.reach, output_type="ndarray")
+        period = self.period
+        box = None
+        if period is not None:  # open axes: boxsize 0
+            xl, xb, box = wrap_host(xl, period), wrap_host(np.asarray(xb), period), period
+        pairs = cKDTree(xl, boxsize=box).query_pairs(self.reach, output_type="ndarray")
         i = np.concatenate([pairs[:, 0], pairs[:, 1]])
         j = np.concatenate([pairs[:, 1], pairs[:, 0]])
         cf = int(np.bincount(i, minlength=n_l).max(initial=0))
@@ -52,9 +58,9 @@ class KDTreeSystem(HostRowsSystem):
             key = ("walls", hash(np.asarray(xb).tobytes()))
             if key not in self.cache:  # the walls never move: one tree per run
                 self.cache.clear()
-                self.cache[key] = cKDTree(np.asarray(xb, np.float64))
-            sd = cKDTree(xl[:n]).sparse_distance_matrix(self.cache[key], self.reach,
-                                                        output_type="ndarray")
+                self.cache[key] = cKDTree(np.asarray(xb, np.float64), boxsize=box)
+            sd = cKDTree(xl[:n], boxsize=box).sparse_distance_matrix(
+                self.cache[key], self.reach, output_type="ndarray")
             bi, bj = sd["i"].astype(np.int64), sd["j"].astype(np.int64)
         rows, cb = pack(bi, bj, n, kb, m)
         fluid_rows = i < n  # rows of moving samples are not needed

@@ -18,6 +18,11 @@ one call per step for a whole ensemble under ``vmap``). On the host:
    the sphere) and branching appends were 1.5–2.5× slower;
 3. the walls never move: their cell-sorted copy is built once per run and cached.
 
+Periodic axes: the grid tiles the period exactly (cells of edge L/n along that axis), the
+positions are folded into it, and a stencil cell past either end is read from the other end
+with its candidates shifted by ±L, so the plain distance test finds the images (a period of
+at least 2·reach leaves at most one image of a particle within reach).
+
 No pairs are sorted or packed. Row order is the scan order (cells in a fixed order, each
 cell's particles by index): not ascending, but the same input gives the same rows bit for
 bit, so ``restore`` reproduces a run's rows exactly. A pair is listed when its distance,
@@ -32,6 +37,7 @@ from typing import ClassVar
 import numba
 import numpy as np
 
+from ..core.periodic import wrap_host
 from .host_rebuild import HostRowsSystem
 
 #: A grid never gets more cells than this many per particle (plus a floor): a search box
@@ -58,9 +64,30 @@ def _clip_cell(f, n):
     return 0
 
 
+@numba.njit(inline="always")
+def _wrap_cell(o, n, length):
+    """(cell, coordinate shift, m) of stencil cell ``o`` on an axis of ``n`` cells: on a
+    periodic axis (``length`` = the period > 0) the cell folded into the grid and the shift
+    that carries its points to the image next to the stencil's centre; else (o, 0)."""
+    if length > 0:
+        k = o // n  # floor division: -1 for a cell left of the grid
+        return o - k * n, k * length
+    return o, 0.0
+
+
+@numba.njit(inline="always")
+def _stencil_range(c, span, n, length):
+    """(first, last) stencil cells around cell ``c`` on one axis: clipped to the grid on
+    an open axis, unclipped (``_wrap_cell`` folds them) on a periodic one."""
+    if length > 0:
+        return c - span, c + span
+    return max(c - span, 0), min(c + span, n - 1)
+
+
 @numba.njit(cache=True)
 def _sort_by_cell(x, cell_size, cells):
-    """Counting sort of points (P, D≤3) into the cells of a grid (x fastest), serial.
+    """Counting sort of points (P, D≤3) into the cells of a grid (x fastest), serial;
+    ``cell_size`` (3,): the cell edge along each axis, m.
 
     Returns (positions (P, 3) float64 in cell order (z = 0 in 2D), order (P,) int32: the
     original index of each sorted point, start (n_cells + 1,) int32: cell c holds sorted
@@ -73,7 +100,7 @@ def _sort_by_cell(x, cell_size, cells):
         c = 0
         stride = 1
         for a in range(d):
-            c += _clip_cell(math.floor(x[i, a] / cell_size), cells[a]) * stride
+            c += _clip_cell(math.floor(x[i, a] / cell_size[a]), cells[a]) * stride
             stride *= cells[a]
         cid[i] = c
     start = np.zeros(n_cells + 1, np.int32)
@@ -94,35 +121,62 @@ def _sort_by_cell(x, cell_size, cells):
 
 
 @numba.njit(inline="always")
-def _gather(xs, order, start, cells, span, cx, cy, cz, gx, gy, gz, gi):
+def _gather(xs, order, start, cells, span, lengths, cx, cy, cz, gx, gy, gz, gi):
     """Copy the points of the cells within ``span`` cells of cell (cx, cy, cz) into the
-    scratch arrays gx, gy, gz (positions) and gi (original indices); returns how many.
-    The (y, z) columns are scanned in a fixed order, each as one contiguous run of x cells."""
+    scratch arrays gx, gy, gz (positions, shifted to their image next to the cell on
+    periodic axes: ``lengths`` (3,) the periods, 0 on open axes) and gi (original indices);
+    returns how many. The (y, z) columns are scanned in a fixed order, each as one
+    contiguous run of x cells (cell by cell where x is periodic)."""
     nx, ny, nz = cells[0], cells[1], cells[2]
-    x0, x1 = max(cx - span, 0), min(cx + span, nx - 1)
+    x0, x1 = _stencil_range(cx, span, nx, lengths[0])
+    y0, y1 = _stencil_range(cy, span, ny, lengths[1])
+    z0, z1 = _stencil_range(cz, span, nz, lengths[2])
     n = 0
-    for z in range(max(cz - span, 0), min(cz + span, nz - 1) + 1):
-        for y in range(max(cy - span, 0), min(cy + span, ny - 1) + 1):
+    for oz in range(z0, z1 + 1):
+        z, sz = _wrap_cell(oz, nz, lengths[2])
+        for oy in range(y0, y1 + 1):
+            y, sy = _wrap_cell(oy, ny, lengths[1])
             row = nx * (y + ny * z)
-            for q in range(start[row + x0], start[row + x1 + 1]):
-                gx[n] = xs[q, 0]
-                gy[n] = xs[q, 1]
-                gz[n] = xs[q, 2]
-                gi[n] = order[q]
-                n += 1
+            if lengths[0] > 0:
+                for ox in range(x0, x1 + 1):
+                    x, sx = _wrap_cell(ox, nx, lengths[0])
+                    for q in range(start[row + x], start[row + x + 1]):
+                        gx[n] = xs[q, 0] + sx
+                        gy[n] = xs[q, 1] + sy
+                        gz[n] = xs[q, 2] + sz
+                        gi[n] = order[q]
+                        n += 1
+            else:
+                # + 0.0 on open axes: the coordinate unchanged, bit for bit
+                for q in range(start[row + x0], start[row + x1 + 1]):
+                    gx[n] = xs[q, 0]
+                    gy[n] = xs[q, 1] + sy
+                    gz[n] = xs[q, 2] + sz
+                    gi[n] = order[q]
+                    n += 1
     return n
 
 
 @numba.njit(inline="always")
-def _stencil_size(start, cells, span, cx, cy, cz):
-    """How many points the cells within ``span`` cells of cell (cx, cy, cz) hold."""
+def _stencil_size(start, cells, span, lengths, cx, cy, cz):
+    """How many points the cells within ``span`` cells of cell (cx, cy, cz) hold (as
+    ``_gather`` visits them: a cell met twice on a short periodic axis counts twice)."""
     nx, ny, nz = cells[0], cells[1], cells[2]
-    x0, x1 = max(cx - span, 0), min(cx + span, nx - 1)
+    x0, x1 = _stencil_range(cx, span, nx, lengths[0])
+    y0, y1 = _stencil_range(cy, span, ny, lengths[1])
+    z0, z1 = _stencil_range(cz, span, nz, lengths[2])
     n = 0
-    for z in range(max(cz - span, 0), min(cz + span, nz - 1) + 1):
-        for y in range(max(cy - span, 0), min(cy + span, ny - 1) + 1):
+    for oz in range(z0, z1 + 1):
+        z, _ = _wrap_cell(oz, nz, lengths[2])
+        for oy in range(y0, y1 + 1):
+            y, _ = _wrap_cell(oy, ny, lengths[1])
             row = nx * (y + ny * z)
-            n += start[row + x1 + 1] - start[row + x0]
+            if lengths[0] > 0:
+                for ox in range(x0, x1 + 1):
+                    x, _ = _wrap_cell(ox, nx, lengths[0])
+                    n += start[row + x + 1] - start[row + x]
+            else:
+                n += start[row + x1 + 1] - start[row + x0]
     return n
 
 
@@ -177,7 +231,7 @@ def _cell_rows(xs, order, start, c, gx, gy, gz, gi, n_c, bx, by, bz, bi, n_b, hi
 
 
 @numba.njit(parallel=True, cache=True)
-def _fill_rows(xs, order, start, occupied, cells, span, reach, ws, w_order, w_start,
+def _fill_rows(xs, order, start, occupied, cells, span, lengths, reach, ws, w_order, w_start,
                n_fluid, n_listed, n_total, walls_out, merged_out, counts):
     """Write every fluid particle's wall row and merged row, count every listed row.
 
@@ -191,7 +245,8 @@ def _fill_rows(xs, order, start, occupied, cells, span, reach, ws, w_order, w_st
         xs, order, start: the listed particles sorted by cell (``_sort_by_cell``).
         occupied: (C,) int64 flat ids of the cells holding listed particles.
         cells: (3,) cells per axis; span: cells to scan on each side (cell edge ≥
-            reach / span); reach: H + skin, m.
+            reach / span); lengths: (3,) the period of each periodic axis, 0 on open
+            axes, m; reach: H + skin, m.
         ws, w_order, w_start: the walls sorted by cell on the same grid.
         n_fluid, n_listed, n_total: N, N + M_w, N + M_w + M (the merged padding).
         walls_out: (N, K_b) int32, filled with wall indices, padding M.
@@ -214,8 +269,8 @@ def _fill_rows(xs, order, start, occupied, cells, span, reach, ws, w_order, w_st
         for w in range(first, last):
             c = occupied[w]
             cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
-            most_c = max(most_c, _stencil_size(start, cells, span, cx, cy, cz))
-            most_b = max(most_b, _stencil_size(w_start, cells, span, cx, cy, cz))
+            most_c = max(most_c, _stencil_size(start, cells, span, lengths, cx, cy, cz))
+            most_b = max(most_b, _stencil_size(w_start, cells, span, lengths, cx, cy, cz))
         gx, gy, gz = np.empty(most_c), np.empty(most_c), np.empty(most_c)
         gi = np.empty(most_c, np.int32)
         bx, by, bz = np.empty(most_b), np.empty(most_b), np.empty(most_b)
@@ -228,8 +283,9 @@ def _fill_rows(xs, order, start, occupied, cells, span, reach, ws, w_order, w_st
         for w in range(first, last):
             c = occupied[w]
             cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
-            n_c = _gather(xs, order, start, cells, span, cx, cy, cz, gx, gy, gz, gi)
-            n_b = _gather(ws, w_order, w_start, cells, span, cx, cy, cz, bx, by, bz, bi)
+            n_c = _gather(xs, order, start, cells, span, lengths, cx, cy, cz, gx, gy, gz, gi)
+            n_b = _gather(ws, w_order, w_start, cells, span, lengths, cx, cy, cz, bx, by, bz,
+                          bi)
             _cell_rows(xs, order, start, c, gx, gy, gz, gi, n_c, bx, by, bz, bi, n_b, hit,
                        row_m, row_w, r2, n_fluid, n_listed, n_total, walls_out, merged_out,
                        counts)
@@ -242,15 +298,18 @@ class NumbaCellSystem(HostRowsSystem):
     ``NeighbourSystem``).
 
     Attributes:
-        cell_size: edge of the cubic cells, m (≥ (H + skin)/``_SUBDIVISION``).
+        cell_size: (3,) float64 cell edges, m (≥ (H + skin)/``_SUBDIVISION``): one cubic
+            edge on open axes, the period / its cells on periodic ones (the grid tiles it).
         cells: (3,) int64 cells per axis (1 along z in 2D).
-        span: cells scanned on each side of a particle's cell (cell_size · span ≥ H + skin).
+        span: cells scanned on each side of a particle's cell (each edge · span ≥ H + skin).
+        lengths: (3,) float64 period of each periodic axis, 0 on open axes, m.
         cache: the walls sorted by cell, built once per run (the walls never move).
     """
 
-    cell_size: float = 0.0
+    cell_size: np.ndarray = None
     cells: np.ndarray = None
     span: int = 1
+    lengths: np.ndarray = None
 
     name: ClassVar[str] = "numba"
 
@@ -267,12 +326,18 @@ class NumbaCellSystem(HostRowsSystem):
         while np.prod(np.maximum(np.floor(box / edge), 1)) > most:
             edge *= 1.25
         cells = np.maximum(np.floor(box / edge).astype(np.int64), 1)
-        cell_size = float(np.max(box / cells))  # ≥ edge
+        periodic = np.asarray(settings["periodic"], bool)
+        # One cubic edge on open axes (≥ edge); a periodic axis's grid tiles its period.
+        sizes = np.where(periodic, box / cells, float(np.max(box / cells)))
+        lengths = np.where(periodic, box, 0.0)
+        smallest = float(np.min(sizes))
         cells = np.concatenate([cells, np.ones(3 - len(box), np.int64)])
-        span = int(math.ceil(reach / cell_size))
-        if span > 1 and (span - 1) * cell_size >= reach:  # ceil rounded up
+        sizes = np.concatenate([sizes, np.ones(3 - len(box))]).astype(np.float64)
+        lengths = np.concatenate([lengths, np.zeros(3 - len(box))]).astype(np.float64)
+        span = int(math.ceil(reach / smallest))
+        if span > 1 and (span - 1) * smallest >= reach:  # ceil rounded up
             span -= 1
-        return cls(cell_size=cell_size, cells=cells, span=span, **settings)
+        return cls(cell_size=sizes, cells=cells, span=span, lengths=lengths, **settings)
 
     # -------------------------------------------------------------- host side
     def _walls(self, xb: np.ndarray):
@@ -290,12 +355,14 @@ class NumbaCellSystem(HostRowsSystem):
         ``walls_out`` (N, K_b) and ``merged_out`` (N, K); returns the (3,) largest counts of
         listed, wall and merged neighbours (above a capacity: overflow)."""
         xl, xb = np.asarray(xl), np.asarray(xb)
+        if self.period is not None:  # the periodic axes folded into [0, L)
+            xl, xb = wrap_host(xl, self.period), wrap_host(xb, self.period)
         ws, w_order, w_start = self._walls(xb)
         xs, order, start = _sort_by_cell(np.ascontiguousarray(xl), self.cell_size, self.cells)
         occupied = np.flatnonzero(np.diff(start))
         counts = np.empty((len(xl), 3), np.int32)
-        _fill_rows(xs, order, start, occupied, self.cells, self.span, self.reach, ws,
-                   w_order, w_start,
+        _fill_rows(xs, order, start, occupied, self.cells, self.span, self.lengths, self.reach,
+                   ws, w_order, w_start,
                    self.n_fluid, self.n_listed, self.n_total, walls_out, merged_out, counts)
         top = counts.max(0, initial=0)
         # Only fluid rows have wall and merged counts.

@@ -14,6 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..core.periodic import minimum_image, wrap_device, wrap_host
+
 
 def pack(i, j, n_rows: int, capacity: int, fill: int):
     """Host: pairs (i, j) → rows (n_rows, capacity) int32, neighbours ascending.
@@ -74,6 +76,8 @@ class WallTable:
         table: (n_cells, C) int32 candidate samples per cell, ascending, padded with M.
         n_boundary: M, the number of wall samples.
         reach: H + skin, m: candidates are kept within this distance.
+        period: the static period (``core.periodic``; None: no periodic axis): candidates
+            and distances then take the images across it.
     """
 
     cell_size: float
@@ -81,20 +85,25 @@ class WallTable:
     table: np.ndarray
     n_boundary: int
     reach: float
+    period: tuple | None = None
 
     @classmethod
-    def build(cls, x_boundary_shifted, box, reach: float) -> "WallTable":
-        """Table for walls (M, D) given in search-box coordinates (box from 0 to ``box``, m)."""
+    def build(cls, x_boundary_shifted, box, reach: float, period=None) -> "WallTable":
+        """Table for walls (M, D) given in search-box coordinates (box from 0 to ``box``, m),
+        periodic along the axes of ``period`` (``core.periodic``)."""
         cells = np.maximum(np.floor(box / reach).astype(int), 1)
         cell_size = float(np.max(box / cells))  # ≥ reach
         ids = np.arange(int(np.prod(cells)))
         grid = np.stack(np.unravel_index(ids, cells, order="F"), -1)  # x fastest, as cell_of
         centres = (grid + 0.5) * cell_size
         xb = np.asarray(x_boundary_shifted, float)
+        boxsize = None
+        if period is not None:  # images: a periodic tree, points folded into the period
+            xb, centres, boxsize = wrap_host(xb, period), wrap_host(centres, period), period
         if len(xb):
             # Every sample within reach of any point of the cell.
             half_diag = 0.5 * cell_size * math.sqrt(len(cells))
-            lists = cKDTree(xb).query_ball_point(centres, reach + half_diag)
+            lists = cKDTree(xb, boxsize=boxsize).query_ball_point(centres, reach + half_diag)
             width = max(max((len(l) for l in lists), default=0), 1)
             table = np.full((len(lists), width), len(xb), np.int32)
             for k, l in enumerate(lists):
@@ -102,7 +111,7 @@ class WallTable:
         else:
             table = np.zeros((len(centres), 1), np.int32)
         return cls(cell_size=cell_size, cells=cells, table=table, n_boundary=len(xb),
-                   reach=reach)
+                   reach=reach, period=period)
 
     @property
     def width(self) -> int:
@@ -111,7 +120,7 @@ class WallTable:
 
     def cell_of(self, x_shifted):
         """(N,) flat cell ids of positions (N, D) in search-box coordinates (clipped)."""
-        c = jnp.floor(x_shifted / self.cell_size).astype(jnp.int32)
+        c = jnp.floor(wrap_device(x_shifted, self.period) / self.cell_size).astype(jnp.int32)
         c = jnp.clip(c, 0, jnp.asarray(self.cells - 1))
         strides = np.cumprod(np.concatenate([[1], self.cells[:-1]])).astype(np.int32)
         return jnp.sum(c * jnp.asarray(strides), axis=-1)
@@ -131,8 +140,10 @@ class WallTable:
         xb = jnp.concatenate([x_boundary_shifted,
                               jnp.full((1, x_boundary_shifted.shape[1]), 1e30,
                                        x_boundary_shifted.dtype)])
-        d2 = jnp.sum((x_fluid_shifted[:, None, :] - xb[cand]) ** 2, -1)
-        return compact(cand, d2 < self.reach**2, capacity, self.n_boundary)
+        d2 = jnp.sum(minimum_image(x_fluid_shifted[:, None, :] - xb[cand], self.period) ** 2, -1)
+        # (the padding's far dummy is excluded by index too: its image may come near)
+        return compact(cand, (d2 < self.reach**2) & (cand < self.n_boundary), capacity,
+                       self.n_boundary)
 
 
 def merge(listed_idx, wall_rows, n_fluid: int, n_moving: int, n_boundary: int, capacity: int):

@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.periodic import check_period, check_periodic, minimum_image, period_of
 from ..core.pytree import pytree_dataclass, static_field
 from ..core.rigid import moving_positions
 from ..errors import NeighbourOverflowError
@@ -205,6 +206,9 @@ class NeighbourSystem(abc.ABC):
             more than skin/2.
         reach: H + skin, m.
         capacity_multiplier: headroom of freshly allocated rows over the current counts.
+        periodic: (D,) bools, True along the periodic axes: there the box is the period
+            [origin, origin + box), the search finds the pairs across it (images) and every
+            displacement it measures is the minimum image (``core.periodic``).
     """
 
     origin: np.ndarray
@@ -216,6 +220,7 @@ class NeighbourSystem(abc.ABC):
     skin: float
     reach: float
     capacity_multiplier: float
+    periodic: tuple
 
     #: The registry name of the backend.
     name: ClassVar[str] = ""
@@ -258,6 +263,18 @@ class NeighbourSystem(abc.ABC):
         return self.n_fluid + self.n_moving
 
     @property
+    def period(self) -> tuple | None:
+        """The static period (``core.periodic``): L_a = box_a along the periodic axes, 0
+        elsewhere; None without a periodic axis."""
+        return period_of(self.periodic, self.box)
+
+    def moved2(self, xl, reference):
+        """(P,) squared displacements of the listed particles since ``reference`` (the
+        minimum image along periodic axes: a particle wrapped across the period has not
+        moved by L), m²."""
+        return jnp.sum(minimum_image(xl - reference, self.period) ** 2, -1)
+
+    @property
     def n_total(self) -> int:
         """N + M_w + M: also the padding index of the merged rows."""
         return self.n_fluid + self.n_moving + self.n_boundary
@@ -292,7 +309,7 @@ class NeighbourSystem(abc.ABC):
         return jnp.concatenate(parts)
 
     def _support_mask(self, rows, x_fluid, x_all):
-        d2 = jnp.sum((x_fluid[:, None, :] - x_all[rows]) ** 2, -1)
+        d2 = jnp.sum(minimum_image(x_fluid[:, None, :] - x_all[rows], self.period) ** 2, -1)
         return (rows < self.n_total) & (d2 < self.cutoff**2)
 
     def within_support(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None):
@@ -487,6 +504,13 @@ def run_with_regrow(run_fn: Callable, system: NeighbourSystem, nbrs: Neighbours,
             return Regrown(outputs, nbrs, attempt)
         if attempt == max_reallocations:
             break
+        if isinstance(state.fluid.x, jax.core.Tracer):
+            raise NeighbourOverflowError(
+                f"the neighbour list overflowed {where or 'in a run'} under a JAX transform "
+                "(jax.grad, jvp, jit, vmap), where it cannot be grown: size it first by running "
+                "the same rollout once outside the transform, e.g. `_, _, nbrs = "
+                "jaxsph.rollout(case, params, n, return_neighbours=True)`, and pass "
+                "neighbours=nbrs (or case.neighbours = nbrs)")
         nbrs = system.grow(nbrs, state.fluid.x, state.boundary.x, overflow=flags,
                            x_moving=moving_positions(state))
     raise NeighbourOverflowError(
@@ -538,7 +562,8 @@ def backend_class(name: str) -> type:
 def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
                           capacity_multiplier: float, margin: float | None = None,
                           x_moving=None, origin=None, box=None,
-                          backend: str = "auto") -> NeighbourSystem:
+                          backend: str = "auto", periodic=None,
+                          period_bounds=None) -> NeighbourSystem:
     """Create the neighbour machinery for fluid (N, D), static wall (M, D) and moving
     boundary (M_w, D) positions.
 
@@ -554,6 +579,11 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         origin, box: (D,) lower corner and edges of the search box, m, to re-create a
             stored run's box exactly (default: from the particles and ``margin``).
         backend: one of ``NEIGHBOUR_BACKENDS`` ('auto': see ``resolve_backend``).
+        periodic: (D,) bools, the periodic axes (default none).
+        period_bounds: (lower (D,), upper (D,)), m: along each periodic axis the period
+            [lower, upper) is the search box (needed with ``periodic`` unless ``origin``
+            and ``box`` are given); the other entries are ignored. Each period must be at
+            least 2·(H + skin).
     """
     x_fluid = np.asarray(x_fluid, float)
     x_boundary = np.asarray(x_boundary, float).reshape(-1, x_fluid.shape[1])
@@ -569,8 +599,18 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
         box = x_all.max(0) + margin - lo
     else:
         lo, box = np.asarray(origin, float), np.asarray(box, float)
+    periodic = check_periodic(periodic, x_fluid.shape[1])
+    if any(periodic):
+        if origin is None:
+            if period_bounds is None:
+                raise ValueError("periodic axes need their period: give period_bounds=(lower, "
+                                 "upper) (m), or origin and box")
+            p_lo, p_hi = (np.asarray(b, float).reshape(-1) for b in period_bounds)
+            mask = np.asarray(periodic)
+            lo, box = np.where(mask, p_lo, lo), np.where(mask, p_hi - p_lo, box)
+        check_period(box, periodic, reach)
     cls = backend_class(backend)
     return cls.create(x_boundary - lo, origin=lo, box=box, n_fluid=len(x_fluid),
                       n_moving=len(x_moving), n_boundary=len(x_boundary), cutoff=float(cutoff),
                       skin=float(skin), reach=float(reach),
-                      capacity_multiplier=float(capacity_multiplier))
+                      capacity_multiplier=float(capacity_multiplier), periodic=periodic)

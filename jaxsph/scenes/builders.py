@@ -10,8 +10,14 @@ one of these builders and gives its arguments.
 * ``waterwheel``: the dam break driving a wheel on a fixed axle (paddle wheel or a mesh).
 * ``hydrostatic_tank``: water at rest.
 * ``custom``: your own tank, fluid (boxes, meshes), static bodies and optional wheel.
+* ``lid_driven_cavity`` (module ``cavity``): a closed box full of fluid driven by its sliding
+  lid (the one builder without ``obstacles``).
+* ``taylor_green`` (module ``vortex``): the 2D Taylor–Green vortex in a periodic box (no
+  walls, no ``obstacles`` either).
+* ``poiseuille``, ``couette`` (module ``channels``): start-up flows in a channel periodic
+  along x between two walls (no ``obstacles``).
 
-All of them accept ``obstacles``: static bodies (boxes or closed meshes) put into the tank;
+The others accept ``obstacles``: static bodies (boxes or closed meshes) put into the tank;
 fluid within dx/2 of a body is removed.
 """
 from __future__ import annotations
@@ -938,8 +944,14 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
                      geometry, bodies, wheel=wheel, wheel_motion=wheel_motion)
 
 
+# Builders in their own modules use the helpers above, so they are imported here, after them.
+from .cavity import lid_driven_cavity  # noqa: E402
+from .vortex import taylor_green  # noqa: E402
+from .channels import couette, poiseuille  # noqa: E402
+
 BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwheel": waterwheel,
-            "custom": custom}
+            "custom": custom, "lid_driven_cavity": lid_driven_cavity,
+            "taylor_green": taylor_green, "poiseuille": poiseuille, "couette": couette}
 
 
 def builder_arguments(name: str) -> dict:

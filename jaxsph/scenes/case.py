@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import Config, check_representable, check_time_step, finite_float
+from ..core.periodic import check_period, check_periodic
 from .geometry import akinci_volumes, min_distance, rigid_body
 from .numerics import float_dtype
 from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
@@ -51,7 +52,8 @@ class Case:
 def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower, tank_upper,
               v_ref: float, scenario: dict | None = None, check_dt: bool = True,
               extra_geometry: dict | None = None, dtype=None, wheel_samples=None, axle=None,
-              wheel_angle: float = 0.0, wheel_omega: float = 0.0) -> Case:
+              wheel_angle: float = 0.0, wheel_omega: float = 0.0, boundary_v=None,
+              periodic=None) -> Case:
     """Validate a particle set and assemble a Case.
 
     Args:
@@ -69,16 +71,34 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
             stay inside the tank and it must not overlap the fluid at the start.
         wheel_angle, wheel_omega: initial θ (rad) and ω (rad/s) of the wheel; with
             ``config.wheel_motion='prescribed'`` ω stays at ``wheel_omega``.
+        boundary_v: optional (M, D) prescribed velocity of each boundary sample, m/s
+            (default 0: no-slip walls at rest). The samples stay where they are but carry
+            this velocity into the viscous term and the divergence (a moving wall, e.g. a
+            cavity's lid or a Couette plate); it must be tangential to the wall, which the
+            samples' fixed positions cannot check.
+        periodic: a tuple of D bools, the periodic axes (default ``config.periodic``; the
+            case's config carries it). Along a periodic axis [tank_lower, tank_upper) is the
+            period L: fluid and boundary samples lie inside it (none across it: no walls
+            are needed along that axis), L ≥ 2·(H + skin), and the run wraps positions into
+            it and finds the pairs across it (``core.periodic``).
     """
     if not isinstance(config, Config):
         raise TypeError(f"config must be a jaxsph Config, got {type(config).__name__}")
     if not isinstance(params, Params):
         raise TypeError(f"params must be a jaxsph Params, got {type(params).__name__}")
-    config = dataclasses.replace(config,
-                                 neighbour_backend=resolve_backend(config.neighbour_backend))
+    config = dataclasses.replace(
+        config, neighbour_backend=resolve_backend(config.neighbour_backend),
+        periodic=config.periodic if periodic is None else check_periodic(periodic, config.dim))
     dim, dx = config.dim, config.dx
     fluid_x = _points("fluid positions", fluid_x, dim, allow_empty=False)
     boundary_x = _points("boundary positions", boundary_x, dim)
+    if boundary_v is None:
+        boundary_v = np.zeros_like(boundary_x)
+    boundary_v = _points("boundary velocities (boundary_v, m/s)", boundary_v, dim)
+    if boundary_v.shape != boundary_x.shape:
+        raise ValueError(f"boundary_v has shape {boundary_v.shape} but there are "
+                         f"{boundary_x.shape[0]} boundary samples: give one velocity "
+                         f"({dim} numbers, m/s) per sample, shape {boundary_x.shape}")
     dtype = jnp.result_type(float) if dtype is None else float_dtype(dtype)
     dtype = jnp.zeros((), dtype).dtype  # what JAX gives: float32 unless x64 is enabled
     validate_params(params, config)
@@ -101,6 +121,11 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
         raise ValueError(f"tank_upper={hi.tolist()} must exceed tank_lower={lo.tolist()} on every "
                          "axis (m)")
     tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
+    wrap = np.asarray(config.periodic)
+    if wrap.any():
+        check_period(hi - lo, config.periodic, config.support_radius + config.skin,
+                     what="the period (tank_upper − tank_lower)")
+        boundary_x = _inside_period("boundary samples", boundary_x, lo, hi, wrap, tol)
     outside = np.any((fluid_x < lo - tol) | (fluid_x > hi + tol), axis=1)
     if outside.any():
         k = int(np.argmax(outside))
@@ -108,8 +133,13 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
             f"{int(outside.sum())} fluid particles lie outside the tank {lo.tolist()}–{hi.tolist()} m "
             f"(first: {fluid_x[k].tolist()}): shrink the fluid or enlarge the tank"
         )
-    near = np.any((fluid_x < lo + 0.5 * dx - tol) | (fluid_x > hi - 0.5 * dx + tol), axis=1)
-    gap = min_distance(fluid_x, boundary_x)
+    if wrap.any():
+        fluid_x = _inside_period("fluid positions", fluid_x, lo, hi, wrap, tol)
+    # No tank face along a periodic axis; the walls' images across the period count.
+    near = np.any(((fluid_x < lo + 0.5 * dx - tol) | (fluid_x > hi - 0.5 * dx + tol)) & ~wrap,
+                  axis=1)
+    walls_around = _images(boundary_x, hi - lo, wrap)
+    gap = min_distance(fluid_x, walls_around)
     if near.any() or gap < 0.5 * dx - 1e-9:
         where = fluid_x[int(np.argmax(near))].tolist() if near.any() else None
         raise ValueError(
@@ -128,19 +158,24 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     if wheel_x is not None:
         # The wheel's tip speed enters the CFL speed, free or prescribed.
         v_ref = max(v_ref, abs(wheel_omega) * wheel_info["swept_radius"])
+    if len(boundary_v):
+        # A moving wall's speed enters the CFL speed: the fluid next to it takes it.
+        v_ref = max(v_ref, float(np.max(np.linalg.norm(boundary_v, axis=1))))
     if check_dt:
         check_time_step(config, float(params.stiffness), float(params.rest_density), v_ref,
                         viscosity=float(params.viscosity))
 
     h = config.support_radius
-    volume = akinci_volumes(boundary_x, config.kernel, h, dim)
+    # Ψ_b sums over the samples' images across the period too (an end sample has neighbours
+    # at the other end): the first M entries are the samples' own.
+    volume = akinci_volumes(walls_around, config.kernel, h, dim)[:len(boundary_x)]
     rho0 = float(params.rest_density)
     fluid = FluidState(
         x=jnp.asarray(fluid_x, dtype), v=jnp.zeros(fluid_x.shape, dtype),
         rho=jnp.full(fluid_x.shape[0], rho0, dtype), p=jnp.zeros(fluid_x.shape[0], dtype),
     )
     boundary = BoundaryState(
-        x=jnp.asarray(boundary_x, dtype), v=jnp.zeros(boundary_x.shape, dtype),
+        x=jnp.asarray(boundary_x, dtype), v=jnp.asarray(boundary_v, dtype),
         volume=jnp.asarray(volume, dtype),
     )
     # Without a wheel, the empty body: the same State structure, and it never moves.
@@ -157,19 +192,57 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     # re-created from its trajectory file gets the identical table (``load_case``).
     nsys = make_neighbour_system(fluid_x, np.asarray(boundary.x, float), h, config.skin,
                                  config.capacity_multiplier, x_moving=wheel_x,
-                                 backend=config.neighbour_backend)
+                                 backend=config.neighbour_backend, periodic=config.periodic,
+                                 period_bounds=(lo, hi))
     nbrs = nsys.allocate(fluid.x, boundary.x, multiplier=config.capacity_multiplier,
                          x_moving=moving_positions(state))
     geometry = {
         "tank_lower": lo.tolist(), "tank_upper": hi.tolist(), "v_ref": float(v_ref),
         "n_fluid": int(fluid_x.shape[0]), "n_boundary": int(boundary_x.shape[0]),
         "search_box_origin": nsys.origin.tolist(), "search_box": nsys.box.tolist(),
+        **({"periodic": list(config.periodic)} if wrap.any() else {}),
         **(extra_geometry or {}),
     }
     if wheel_x is not None:
         geometry["wheel"] = {**geometry.get("wheel", {}), **wheel_info}
     return Case(state=state, params=params, config=config, geometry=geometry,
                 neighbour_system=nsys, neighbours=nbrs, scenario=scenario or {})
+
+
+def _inside_period(what, x, lo, hi, periodic, tol) -> np.ndarray:
+    """Points (N, D) with each periodic axis's coordinate in [lo, hi) (one within ``tol``
+    of hi taken as its image at lo), else ValueError: nothing may cross the period."""
+    x = np.array(x, float, copy=True)
+    names = "xyz"
+    for a in np.flatnonzero(periodic):
+        col = x[:, a]
+        bad = (col < lo[a] - tol) | (col > hi[a] + tol)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(
+                f"{int(bad.sum())} {what} lie outside the period {lo[a]:g}–{hi[a]:g} m along "
+                f"the periodic axis {names[a]} (first: {x[k].tolist()}): along a periodic axis "
+                "everything lies inside [tank_lower, tank_upper) and no wall crosses it; "
+                "drop those samples (no walls are needed there) or make the axis open")
+        col[col >= hi[a] - tol] -= hi[a] - lo[a]
+        x[:, a] = np.maximum(col, lo[a])
+    return x
+
+
+def _images(x, length, periodic) -> np.ndarray:
+    """Points (M, D) followed by their images shifted by ±L along the periodic axes (every
+    combination): x itself without a periodic axis."""
+    axes = np.flatnonzero(periodic)
+    if not len(axes) or not len(x):
+        return x
+    shifts = np.stack(np.meshgrid(*[(0.0, -1.0, 1.0)] * len(axes), indexing="ij"),
+                      -1).reshape(-1, len(axes))
+    out = []
+    for sh in shifts:  # (0, …, 0) first: the points themselves
+        y = x.copy()
+        y[:, axes] += sh * np.asarray(length)[axes]
+        out.append(y)
+    return np.concatenate(out)
 
 
 def _points(what, x, dim, allow_empty=True) -> np.ndarray:

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, TIME_STEPS,
-                           capacity_multiplier, Config, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
+                           capacity_multiplier, Config, shifting_coefficient, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
                            viscous_dt)
 from ..core.physics import DEFAULT_CLAMP_WIDTH, PRESSURE_CLAMPS
 from ..core.solvers import BasicSESPH, check_clamp, get_solver
@@ -109,6 +109,20 @@ class Numerics:
     pressure_clamp_width: float = _setting(
         DEFAULT_CLAMP_WIDTH, "smooth clamp: its width ε as a density-error fraction "
         "(default 0.001)", "float", check="positive")
+    shifting: float = _setting(
+        0.0, "particle shifting coefficient A (0: off, the default): each step moves every "
+        "fluid particle by −A·H²·∇C (C the SPH colour; tangential at a free surface) to keep "
+        "the particles isotropic — Lind et al. 2012; e.g. 0.03 for a Taylor–Green vortex, "
+        "at most 0.2", "float", check="nonnegative")
+    wall_viscosity: str = _setting(
+        "adami", "velocity a wall sample shows the viscous term: adami (no-slip ghost "
+        "velocity 2v_b − ṽ_b, Adami et al. 2012; the default) or sample (its own velocity: "
+        "the earlier, too weak wall drag)", "str", choices=("adami", "sample"))
+    adjoint: str | None = _setting(
+        None, "how reverse mode goes through the pressure loop: autodiff (JAX's own, the "
+        "solvers' default) or custom (gather transposes of the fluid pair sums, a few per cent "
+        "faster, first derivatives only); the values are the same", "str",
+        choices=("custom", "autodiff"))
     dtype: Any = _setting(
         None, "float dtype of the state: float32 or float64 (default JAX's default float; "
         "float64 needs x64 enabled, which the command line does for you)", "str",
@@ -136,6 +150,7 @@ class Numerics:
             if not (math.isfinite(skin) and skin >= 0):
                 raise ValueError(f"skin={self.skin!r} must be a distance >= 0 (m), default dx/2")
         capacity_multiplier(self.capacity_multiplier)
+        shifting_coefficient(self.shifting)
         if isinstance(self.time_step, str):  # scene files and flags compare without case
             object.__setattr__(self, "time_step", self.time_step.lower())
         if self.time_step not in TIME_STEPS:
@@ -144,6 +159,11 @@ class Numerics:
         if isinstance(self.pressure_clamp, str):  # scene files and flags compare without case
             object.__setattr__(self, "pressure_clamp", self.pressure_clamp.lower())
         check_clamp(self.pressure_clamp, self.pressure_clamp_width)
+        if isinstance(self.wall_viscosity, str):  # scene files and flags compare without case
+            object.__setattr__(self, "wall_viscosity", self.wall_viscosity.lower())
+        if self.wall_viscosity not in ("adami", "sample"):
+            raise ValueError(f"wall_viscosity={self.wall_viscosity!r}: choose 'adami' or "
+                             "'sample'")
         for name in ("kernel", "solver", "boundary_pressure", "neighbour_backend"):
             value = getattr(self, name)
             if isinstance(value, str) or (name in ("kernel", "solver")
@@ -193,7 +213,8 @@ class Numerics:
                       capacity_multiplier=config.capacity_multiplier,
                       neighbour_backend=config.neighbour_backend, time_step=config.time_step,
                       pressure_clamp=config.pressure_clamp,
-                      pressure_clamp_width=config.pressure_clamp_width)
+                      pressure_clamp_width=config.pressure_clamp_width,
+                      shifting=config.shifting, wall_viscosity=config.wall_viscosity)
         return cls(**{**values, **overrides})
 
     @property
@@ -230,16 +251,24 @@ class Numerics:
             solver = solver.lower()
             options = {} if solver == "basic" else {"iterations": self.iterations,
                                                     "tolerance": self.tolerance}
+            if self.adjoint is not None:
+                options["adjoint"] = self.adjoint
             solver_obj = get_solver(solver, **options)
         else:
             solver_obj = get_solver(solver)
+            if self.adjoint is not None and self.adjoint != solver_obj.adjoint:
+                if "adjoint" not in {f.name for f in dataclasses.fields(solver_obj)}:
+                    raise ValueError(f"adjoint={self.adjoint!r}: solver {solver_obj.name!r} has "
+                                     "no adjoint field; leave adjoint unset")
+                solver_obj = dataclasses.replace(solver_obj, adjoint=self.adjoint)
         base = dict(dim=dim, dx=dx, support_radius=self.support_radius, kernel=self.kernel,
                     solver=solver_obj, chunk_length=self.chunk_length,
                     boundary_pressure=self.boundary_pressure, skin=self.skin,
                     capacity_multiplier=self.capacity_multiplier, wheel_motion=wheel_motion,
                     neighbour_backend=self.neighbour_backend, time_step=self.time_step,
                     pressure_clamp=self.pressure_clamp,
-                    pressure_clamp_width=self.pressure_clamp_width)
+                    pressure_clamp_width=self.pressure_clamp_width, shifting=self.shifting,
+                    wall_viscosity=self.wall_viscosity)
         cfl_dt = CFL_FACTOR * dx / v_ref
         visc_dt = viscous_dt(Config(dt=cfl_dt, **base), viscosity)
         # Both limits of the flow (not of the stiffness still to choose): the stiffness is

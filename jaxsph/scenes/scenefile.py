@@ -63,8 +63,10 @@ from .numerics import Numerics
 
 #: Where the built-in scene files live (package data).
 SCENE_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
-#: The built-in scenes, in the order ``jaxsph scene`` lists them.
-BUILTIN = ("dambreak", "waterwheel", "hydrostatic_tank", "custom")
+#: The built-in scenes, in the order ``jaxsph scene`` lists them (the last two: validation
+#: benchmarks, experiments/buchner_wall_pressure.py and experiments/spheric_test2.py).
+BUILTIN = ("dambreak", "waterwheel", "hydrostatic_tank", "custom", "buchner_dambreak",
+           "spheric_test2", "lid_driven_cavity")
 
 
 def _setting(default, help: str, kind: str, *, check: str | None = None):
@@ -145,7 +147,8 @@ KEYS = (
     Key("dx", "scene", "float", "particle spacing, m (dam break / waterwheel default: column "
                                 "width/50 in 2D, /12 in 3D)", check=P),
     Key("width", "column", "float", "water column width a, m (hydrostatic tank: the water's "
-                                    "and the tank's width)", check=P),
+                                    "and the tank's width; Poiseuille/Couette: the distance "
+                                    "between the walls, default 1e-3)", check=P),
     Key("height", "column", "float", "water column height, m (Martin & Moyce: 2a)", check=P),
     Key("fill", "column", "float", "hydrostatic tank: water height, m", check=P),
     Key("tank_length", "tank", "float", "inner tank length along x, m (dam break default "
@@ -153,9 +156,32 @@ KEYS = (
     Key("tank_height", "tank", "float", "inner tank height along y, m (dam break default "
                                         "1.25·column height)", check=P),
     Key("depth", "tank", "float", "3D only: tank (and column) depth along z, m (dam break "
-                                  "default: the column width)", check=P),
+                                  "default: the column width; channels: the period along z)",
+        check=P),
     Key("layers", "tank", "int", "boundary sample layers per wall and body (default 3)",
         check=P),
+    Key("size", "cavity", "float", "lid-driven cavity: side length L of the square (cube), m "
+                                   "(default 1)", check=P),
+    Key("lid_velocity", "cavity", "float", "lid-driven cavity: the lid's speed along x, m/s "
+                                           "(default 1; Re = |U_lid|·L/ν)"),
+    Key("vortex_size", "vortex", "float", "Taylor–Green vortex: side length L of the periodic "
+                                          "square, m (default 1)", check=P),
+    Key("vortex_velocity", "vortex", "float", "Taylor–Green vortex: peak speed U, m/s (default "
+                                              "1; Re = |U|·L/ν)"),
+    Key("lattice", "vortex", "str", "Taylor–Green vortex: start lattice, square or hexagonal "
+                                    "(default square); Poiseuille/Couette: the same choice "
+                                    "(default hexagonal in 2D)", ("square", "hexagonal")),
+    Key("jitter", "vortex", "float", "Taylor–Green vortex: random start offset per axis, a "
+                                     "fraction of dx (default 0.1; 0 keeps the lattice)",
+        check=NN),
+    Key("seed", "vortex", "int", "Taylor–Green vortex: seed of the start offsets (default 0)"),
+    Key("length", "channel", "float", "Poiseuille/Couette channel: the period along x, m "
+                                      "(default max(width/4, 4·(H + skin)))",
+        check=P),
+    Key("body_force", "channel", "float", "Poiseuille: driving force along x, m/s² (default "
+                                          "2e-4; u_max = F·width²/(8ν))"),
+    Key("wall_velocity", "channel", "float", "Couette: the upper wall's speed along x, m/s "
+                                             "(default 2.5e-5)"),
     Key("fluid", "fluid", "entries", "custom: fluid boxes (lower, upper) or closed meshes to "
                                      "fill (mesh, scale, translate, clearance)"),
     Key("obstacles", "obstacle", "entries", "static bodies: boxes (lower, upper) or closed "
@@ -191,10 +217,12 @@ KEYS = (
                   "hold the wheel at --wheel-omega (default 0) and report its torque"),)),
     Key("wheel_omega", "wheel", "float", "initial (or held) ω, rad/s (default 0)"),
     Key("wheel_angle", "wheel", "float", "initial angle θ, rad (default 0)"),
-    Key("viscosity", "params", "float", "kinematic viscosity, m²/s (default 1e-6)", check=NN),
+    Key("viscosity", "params", "float", "kinematic viscosity, m²/s (default 1e-6; lid-driven "
+                                        "cavity and Taylor–Green 0.01)", check=NN),
     Key("rest_density", "params", "float", "rest density ρ0, kg/m^dim (default 1000)", check=P),
     Key("gravity", "params", "number_or_floats", "gravity, m/s²: a magnitude along −y "
-                                                 "(default 9.81) or a vector"),
+                                                 "(default 9.81; lid-driven cavity 0) or a "
+                                                 "vector"),
     *_from_fields(Numerics, "numerics"),
     *_from_fields(Output, "output"),
     Key("probe_pressure", "probes", "points",
@@ -227,6 +255,10 @@ TABLE_HELP = {
     "scene": "what to build",
     "column": "the water column (dam break, waterwheel) or the resting water (hydrostatic tank)",
     "tank": "the closed tank: x ∈ [0, length], y ∈ [0, height], z ∈ [0, depth]",
+    "cavity": "the lid-driven cavity [0, size]^dim, its lid (y = size) sliding along x",
+    "vortex": "the Taylor–Green vortex in the periodic box [0, L)², L = size",
+    "channel": "plane Poiseuille / Couette start-up: walls at y = 0 and y = width, periodic "
+               "along x over [0, length)",
     "wheel": "the wheel on a fixed axle (waterwheel, custom): paddle wheel or a mesh",
     "params": "physical parameters (differentiable Params)",
     "numerics": "time step, solver, kernel, neighbour search (jaxsph.scenes.numerics.Numerics)",
