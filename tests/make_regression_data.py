@@ -1,8 +1,11 @@
 """Write tests/data/regression_*.npz: short float64 trajectories that tests/test_regression.py
 checks every later version of the code against (to 1e-12).
 
-Produced once, at commit 7b3fa0a (before the subpackage restructuring); rerun only when a
-change of results is intended and explained in the commit message.
+Produced at commit 7b3fa0a (before the subpackage restructuring); regenerated when the
+viscous term was calibrated (ν/κ, ``physics.viscous_calibration``) and walls and wheel took
+the Adami no-slip ghost velocity (``Config.wall_viscosity='adami'``), which changes every
+default flow. Rerun only when a change of results is intended and explained in the commit
+message.
 
     python tests/make_regression_data.py
 """
@@ -37,7 +40,9 @@ def record(case, n_steps=N_STEPS):
 def main():
     OUT.mkdir(exist_ok=True)
     for name, (builder, kwargs) in CASES.items():
-        case = getattr(jaxsph, builder)(**kwargs)
+        # The data are made with the kdtree backend, which test_regression.py compares with
+        # at round-off (other backends sum each row in another order).
+        case = getattr(jaxsph, builder)(**kwargs, neighbour_backend="kdtree")
         data = record(case)
         np.savez_compressed(OUT / f"regression_{name}.npz", **data)
         print(name, case.n_fluid, "fluid;", "max |omega|",

@@ -38,7 +38,10 @@ def test_grad_matches_finite_differences(case, solver):
     loss = loss_fn(c)
     grads = jax.grad(loss)(c.params)
     for name in ("viscosity", "stiffness"):
-        fd = central_difference(loss, c.params, name)
+        # rel=1e-6: the hard clamp's kink (a particle crossing ρ0) lies within ±1e-5·k of
+        # the default trajectory with the basic solver (FD at 1e-5: 0.5 % off, at 1e-6 and
+        # 1e-7: equal to AD to 1e-9).
+        fd = central_difference(loss, c.params, name, rel=1e-6)
         ad = float(getattr(grads, name))
         assert np.isfinite(ad) and ad != 0.0
         assert abs(ad - fd) <= 1e-4 * abs(fd), (name, ad, fd)

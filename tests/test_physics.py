@@ -35,8 +35,10 @@ def test_rest_lattice_density(dim, kernel):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_viscosity_laplacian_of_quadratic_profile(dim):
-    # u_x = y² ⇒ ν∇²u = (2ν, 0, …). The operator converges slowly in H/dx on a lattice
-    # (cubic, 2D: 0.65·2ν at H = 2dx, 0.91 at 3dx, 0.93 at 4dx), so check at H = 4dx.
+    # u_x = y² ⇒ ν∇²u = (2ν, 0, …). The raw operator (no calibration: kernel=None) on a
+    # square lattice sheared along its rows converges slowly in H/dx (cubic, 2D: 0.65·2ν at
+    # H = 2dx, 0.91 at 3dx, 0.93 at 4dx; the no-lattice limit is κ = 0.951), so check at
+    # H = 4dx. The lattice's direction dependence: test_viscosity_lattice_anisotropy.
     kernel = CubicSpline()
     x, pairs, m, interior, h = lattice_pairs(dim, kernel, n=14 if dim == 2 else 11, h_factor=4.0)
     v = np.zeros_like(x)
@@ -48,6 +50,34 @@ def test_viscosity_laplacian_of_quadratic_profile(dim):
     a = np.asarray(a)[interior]
     np.testing.assert_allclose(a[:, 0], 2 * nu, rtol=0.1)
     assert np.max(np.abs(a[:, 1:])) < 0.05 * 2 * nu
+
+
+@pytest.mark.parametrize("kernel, aligned, diagonal",
+                         [(CubicSpline(), 0.683, 1.380), (WendlandC2(), 0.906, 1.110)],
+                         ids=["cubic", "wendland"])
+def test_viscosity_lattice_anisotropy(kernel, aligned, diagonal):
+    # The calibrated operator (ν/κ) at the default support on a 2D square lattice: a shear
+    # along the lattice rows reads only 0.68 ν (cubic), one along the diagonal 1.38 ν; the
+    # lattice's response is A + B·cos 4θ in the shear direction θ, and the mean of the two
+    # (A, the direction average) is ν to 3 % — the calibration is right for flows that are
+    # not aligned with a square lattice (hexagonal lattices are isotropic:
+    # tests/test_viscous_flows.py).
+    x, pairs, m, interior, h = lattice_pairs(2, kernel, n=14)
+    readings = []
+    for direction in ("aligned", "diagonal"):
+        v = np.zeros_like(x)
+        if direction == "aligned":
+            v[:, 0] = x[:, 1] ** 2  # ν∇²u = 2ν along x
+        else:
+            s = (x[:, 1] - x[:, 0]) / np.sqrt(2)  # u = s²·(1, 1)/√2: |ν∇²u| = 2ν
+            v[:, 0] = v[:, 1] = s**2 / np.sqrt(2)
+        v = jnp.asarray(v)
+        v_all = jnp.concatenate([v, jnp.zeros((1, 2))])
+        a = physics.viscosity_acceleration(pairs, v, v_all, jnp.full(len(x), RHO0), 1.0, h, 2,
+                                           kernel=kernel)
+        readings.append(float(np.mean(np.linalg.norm(np.asarray(a)[interior], axis=1))) / 2)
+    assert readings == pytest.approx([aligned, diagonal], abs=0.01)
+    assert np.mean(readings) == pytest.approx(1.0, abs=0.035)
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -9,9 +9,12 @@ tutorial of Koschier et al. (2019); Wendland (1995) C2.
 """
 from __future__ import annotations
 
+import functools
 import math
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def safe_norm(x, axis=-1):
@@ -119,3 +122,37 @@ def get_kernel(kernel) -> Kernel:
     raise ValueError(
         f"unknown kernel {kernel!r}: choose one of {sorted(KERNELS)} or pass a Kernel instance"
     )
+
+
+#: Gauss–Legendre nodes per piece of the radial quadrature in ``viscous_response`` (the
+#: kernels are polynomials in q on [0, ½] and [½, 1]; 64 nodes make the rational
+#: integrand's quadrature exact to round-off).
+RESPONSE_NODES = 64
+
+
+@functools.lru_cache(maxsize=None)
+def viscous_response(kernel: Kernel, dim: int, regulariser: float) -> float:
+    """κ: the continuum response of the SPH-tutorial viscous Laplacian to ν∇²v.
+
+    The operator ``a_i = 2(d+2)ν Σ_j V_j (v_ij·x_ij)/(r² + ηH²) ∇W_ij`` (η = ``regulariser``)
+    with the sum replaced by its integral over a uniform medium (V_j → dV) and a field
+    whose second derivatives are constant gives κ·ν∇²v, with
+
+        κ = −(S_d/d) ∫₀¹ W'(q) q^(d+2)/(q² + η) dq      (H = 1, S_2 = 2π, S_3 = 4π),
+
+    independent of H (η scales with H², so does r²) and of the particle spacing: κ = 1
+    for η = 0 (integrate by parts: the kernel's normalisation), and the ηH² term alone
+    makes it < 1 (cubic 0.951 in 2D, 0.963 in 3D; Wendland C2 0.942, 0.958). A particle
+    lattice deviates from it by a direction-dependent amount (a square lattice sheared
+    along its rows reads 0.68 with the cubic spline at H = 2dx, a hexagonal one is
+    isotropic and reads κ to ~1 %), which averages out in a disordered flow.
+
+    Computed once per (kernel, dim, η) by Gauss–Legendre quadrature; a float.
+    """
+    nodes, weights = np.polynomial.legendre.leggauss(RESPONSE_NODES)
+    q = np.concatenate([0.25 * (nodes + 1.0), 0.5 + 0.25 * (nodes + 1.0)])
+    wq = 0.25 * np.concatenate([weights, weights])
+    with jax.ensure_compile_time_eval():  # a constant, even when first asked under jit
+        dw = np.asarray(kernel.derivative(jnp.asarray(q), 1.0, dim), dtype=float)
+    shell = 2.0 * math.pi if dim == 2 else 4.0 * math.pi
+    return float(-shell / dim * np.sum(wq * dw * q ** (dim + 2) / (q * q + regulariser)))

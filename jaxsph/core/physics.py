@@ -10,6 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .kernels import viscous_response
 from .pairs import Pairs
 
 #: Extra own-pressure weight of a boundary neighbour, by boundary pressure rule:
@@ -66,26 +67,74 @@ def pressure_acceleration(pairs: Pairs, p_f, rho_f, boundary_pressure: str = "mi
     return -own - jnp.einsum("nk,nkd->nd", pad(pr_f)[pairs.jf], pairs.m_grad_w_fluid)
 
 
-def viscosity_coefficients(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
+#: η of the viscous Laplacian's denominator r² + ηH²: keeps it finite as r → 0 (SPH tutorial).
+VISCOSITY_REGULARISER = 0.01
+#: Which velocity a wall or wheel sample shows the viscous term: "adami" (the no-slip ghost
+#: velocity 2v_b − ṽ_b of Adami, Hu & Adams 2012, ``adami_wall_velocity``: the default) or
+#: "sample" (the sample's own velocity v_b, the earlier rule: a weaker wall, see there).
+WALL_VISCOSITY = ("adami", "sample")
+
+
+def viscous_calibration(kernel, dim) -> float:
+    """κ of ``kernels.viscous_response`` for this operator's regulariser: the operator with
+    viscosity ν gives κ·ν∇²v in a uniform medium, so ν/κ is what it is handed."""
+    return viscous_response(kernel, int(dim), VISCOSITY_REGULARISER)
+
+
+def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int):
+    """``v_all`` (N+M+1, D) with each boundary sample's row replaced by 2v_b − ṽ_b, m/s.
+
+    ṽ_b = Σ_f v_f W_bf / Σ_f W_bf is the Shepard-weighted velocity of the fluid within H of
+    the sample (Adami, Hu & Adams 2012, eq. 23-24): a ghost velocity that extrapolates the
+    fluid's profile through the wall so that it passes v_b *at the wall*, not at the
+    samples' mean depth. With the sample's own velocity instead, the layers of samples
+    behave as fluid at rest spread over the wall's thickness: a plane Poiseuille flow at
+    H = 2dx then reads an effective ν of 0.4–0.6 of the set one. Samples with no fluid
+    neighbour keep v_b. One scatter over this step's pairs (the rows list, for every fluid
+    particle, the samples within H of it — the fluid within H of each sample).
+    Used by the viscous term only; the divergence keeps the samples' own velocity.
+    """
+    n_all, dim = v_all.shape
+    w = jnp.where(pairs.fluid_j, 0.0, pairs.w)  # boundary neighbours (padding has w = 0)
+    seg = pairs.j.reshape(-1)
+    num = jax.ops.segment_sum((w[..., None] * v_f[:, None, :]).reshape(-1, dim), seg, n_all)
+    den = jax.ops.segment_sum(w.reshape(-1), seg, n_all)
+    seen = den > 0
+    v_tilde = jnp.where(seen[:, None], num / jnp.where(seen, den, 1.0)[:, None], v_all)
+    is_fluid = (jnp.arange(n_all) < n_fluid)[:, None]
+    return jnp.where(is_fluid, v_all, 2.0 * v_all - v_tilde)
+
+
+def viscosity_coefficients(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=None):
     """Per-pair factor c_ij of the viscous acceleration a_i = Σ_j c_ij ∇W_ij, 1/s·m^D, (N, K).
 
-    c_ij = 2(d+2)ν V_j (v_ij·x_ij)/(r² + 0.01H²) (SPH tutorial, Koschier et al. 2019) with
+    c_ij = 2(d+2)(ν/κ) V_j (v_ij·x_ij)/(r² + 0.01H²) (SPH tutorial, Koschier et al. 2019) with
     V_j = 2 m_j/(ρ_i + ρ_j) for fluid neighbours — the symmetric mean density makes the
     pair forces m_i c_ij ∇W_ij equal and opposite, so viscosity conserves linear and angular
     momentum exactly — and V_b = Ψ_b/ρ_i for boundary samples (mirrored density), with the
-    sample's own velocity (no-slip walls, moving wheel).
+    velocity ``v_all`` gives them (their own, or ``adami_wall_velocity``'s ghost velocity).
+
+    κ (``viscous_calibration(kernel, dim)``, 0.94–0.96) is the operator's response to
+    ν∇²v in a uniform medium: dividing by it makes the effective viscosity the ν the user
+    set (measured: plane Poiseuille and Taylor–Green within a few % for both kernels,
+    experiments/viscous_flows.py). ``kernel=None`` leaves the raw operator (κ = 1), which
+    gives κ·ν∇²v. The response on a lattice depends on the flow's direction (square
+    lattice sheared along its rows: 0.65–0.68 with the cubic spline at H = 2dx, not
+    corrected here; hexagonal lattices and disordered flows: κ).
     """
+    if kernel is not None:
+        viscosity = viscosity / viscous_calibration(kernel, dim)
     rho_i = rho_f[:, None]
     volume = jnp.where(pairs.fluid_j, 2.0 * pairs.m_j / (rho_i + pad(rho_f, 1.0)[pairs.jf]),
                        pairs.m_j / rho_i)
     v_ij = v_f[:, None, :] - v_all[pairs.j]
-    vx = jnp.sum(v_ij * pairs.x_ij, -1) / (pairs.r**2 + 0.01 * h * h)
+    vx = jnp.sum(v_ij * pairs.x_ij, -1) / (pairs.r**2 + VISCOSITY_REGULARISER * h * h)
     return viscosity * 2.0 * (dim + 2) * volume * vx
 
 
-def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim):
+def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=None):
     """ν∇²v ≈ Σ_j c_ij ∇W_ij (see ``viscosity_coefficients``), m/s², (N, D)."""
-    c = viscosity_coefficients(pairs, v_f, v_all, rho_f, viscosity, h, dim)
+    c = viscosity_coefficients(pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=kernel)
     return jnp.einsum("nk,nkd->nd", c, pairs.grad_w)
 
 
