@@ -1,0 +1,180 @@
+"""Wall pressure of the 2D dam break against Buchner's (2002) sensor P1.
+
+The Colagrossi & Landrini (2003) dam break: a column H = 0.6 m high and 2H wide at the back
+of a tank 5.366H × 3H; P1 sits on the downstream wall at y = 0.2H. The built-in scene
+``buchner_dambreak`` (jaxsph/data/scenes/buchner_dambreak.toml) is run at each dx, with
+three pressure probes at P1's height, all placed from the built tank's wall face x = L:
+
+* ``wall`` — ``jaxsph.wall_probe``: dx/2 inside the fluid, where the first layer's
+  centres lie (the P1 reading compared below);
+* ``face`` — on the wall face itself (the Shepard sum sees half a kernel of fluid);
+* ``bulk`` — one support radius H_k = 2·dx inside, beyond the first layers.
+
+    python experiments/buchner_wall_pressure.py                    # dx = 0.02, 0.01 m
+    python experiments/buchner_wall_pressure.py --dx 0.005 --boundary-pressure akinci
+
+Scaling: T = t√(g/H), P = p/(ρ0 g H). SPH pressure noise is removed with a centred moving
+average over ΔT = ``--window`` (default 0.1, i.e. 25 ms; the noise is step-to-step, ~30
+steps per window at dx = 0.01). Printed per dx: particles, steps, wall time, the impact
+time (the first T at which the filtered P1 reaches ``--threshold`` = 0.1, the experiment's
+own crossing interpolated the same way) and the mean |ΔP| over 2 ≤ T ≤ 7 at the
+experiment's samples. Writes ``experiments/figures/buchner_p1.png`` and
+``experiments/out/buchner_p1.csv``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+import jaxsph
+from jaxsph.scenes import scenefile
+
+H = 0.6
+G = 9.81
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / \
+    "buchner_2002_dambreak_wall_pressure_P1.csv"
+PLACEMENTS = ("wall", "face", "bulk")
+
+
+def load_reference(path=DATA) -> np.ndarray:
+    """Buchner's P1 as (K, 2) rows (T, P), sorted by T."""
+    rows = [ln.split(",") for ln in Path(path).read_text().splitlines()
+            if ln and not ln.startswith("#") and not ln.startswith("sensor")]
+    ref = np.array([[float(r[1]), float(r[2])] for r in rows if r[0] == "P1"])
+    return ref[np.argsort(ref[:, 0])]
+
+
+def moving_average(T, P, window: float) -> np.ndarray:
+    """Centred moving average of P(T) over ΔT = window (uniform steps; shrinks at the ends)."""
+    k = max(1, int(round(window / float(np.median(np.diff(T))))))
+    kernel = np.ones(k) / k
+    num = np.convolve(P, kernel, mode="same")
+    den = np.convolve(np.ones_like(P), kernel, mode="same")
+    return num / den
+
+
+def first_crossing(T, P, level: float, after: float = 1.0) -> float:
+    """First T (> ``after``) where P reaches ``level``, interpolated linearly; nan if never."""
+    idx = np.flatnonzero((P >= level) & (T > after))
+    if idx.size == 0:
+        return math.nan
+    k = idx[0]
+    if k == 0:
+        return float(T[0])
+    return float(T[k - 1] + (level - P[k - 1]) / (P[k] - P[k - 1]) * (T[k] - T[k - 1]))
+
+
+def probe_points(case) -> dict:
+    """The three P1 probes for this case's built tank: placement → (x, y), m."""
+    dx = case.config.dx
+    face = [float(case.geometry["tank_upper"][0]), 0.2 * H]
+    return {"wall": jaxsph.wall_probe(face, [-1.0, 0.0], dx), "face": face,
+            "bulk": [face[0] - case.config.support_radius, face[1]]}
+
+
+def run(dx: float, boundary_pressure: str, viscosity: float | None, t_end_T: float,
+        iterations: int | None = None):
+    """One run of the built-in scene: (case, T (S,), {placement: P (S,)}, wall seconds,
+    the run's summary)."""
+    overrides = {"dx": dx, "boundary_pressure": boundary_pressure}
+    if viscosity is not None:
+        overrides["viscosity"] = viscosity
+    if iterations is not None:
+        overrides["iterations"] = iterations
+    scene = scenefile.load_scene("buchner_dambreak").with_overrides(overrides)
+    case = scene.build()
+    points = probe_points(case)
+    case = jaxsph.with_probes(case, jaxsph.Probes(pressure=[points[k] for k in PLACEMENTS]))
+    scale = math.sqrt(G / H)
+    t0 = time.perf_counter()
+    result = jaxsph.simulate(case, t_end=t_end_T / scale, out=None, progress=False)
+    wall = time.perf_counter() - t0
+    T = np.asarray(result.observables["time"]) * scale
+    p = np.asarray(result.observables["probe_pressure"]) / (float(case.params.rest_density) * G * H)
+    return case, T, {k: p[:, i] for i, k in enumerate(PLACEMENTS)}, wall, result.summary
+
+
+def compare(T, P, ref, window, threshold):
+    """(impact T, mean |ΔP| over 2 ≤ T ≤ 7, filtered P) of one probe series."""
+    smooth = moving_average(T, P, window)
+    t_impact = first_crossing(T, smooth, threshold)
+    sel = (ref[:, 0] >= 2.0) & (ref[:, 0] <= 7.0)
+    dp = float(np.mean(np.abs(np.interp(ref[sel, 0], T, smooth) - ref[sel, 1])))
+    return t_impact, dp, smooth
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dx", type=float, nargs="+", default=[0.02, 0.01],
+                    help="particle spacings, m (0.02, 0.01, 0.005 keep the tank at 3.22 m)")
+    ap.add_argument("--boundary-pressure", default="mirror", choices=("mirror", "akinci"))
+    ap.add_argument("--viscosity", type=float, default=None,
+                    help="m²/s (default: the scene's, 1e-6)")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="SESPH pressure iterations (default: the scene's, 10)")
+    ap.add_argument("--window", type=float, default=0.1, help="moving-average window, ΔT")
+    ap.add_argument("--threshold", type=float, default=0.1, help="impact: P reaches this")
+    ap.add_argument("--t-end", type=float, default=7.5, help="T = t√(g/H)")
+    ap.add_argument("--figure", default="experiments/figures/buchner_p1.png")
+    ap.add_argument("--csv", default="experiments/out/buchner_p1.csv")
+    args = ap.parse_args()
+    ref = load_reference()
+    ref_impact = first_crossing(ref[:, 0], ref[:, 1], args.threshold)
+    ref_sel = ref[(ref[:, 0] >= 2.0) & (ref[:, 0] <= 7.0)]
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    ax.plot(ref[:, 0], ref[:, 1], "k.", ms=3, label="Buchner 2002, P1 (experiment)")
+    rows = []
+    print(f"experiment: impact T = {ref_impact:.3f} (P ≥ {args.threshold}), "
+          f"{len(ref_sel)} samples in 2 ≤ T ≤ 7")
+    print(f"boundary pressure {args.boundary_pressure}; filter: centred moving average, "
+          f"ΔT = {args.window}")
+    print(f"{'dx':>7} {'fluid':>6} {'bound':>6} {'steps':>6} {'wall s':>7} {'probe':>5} "
+          f"{'T_imp':>6} {'ΔT_imp':>7} {'mean|ΔP|':>9}")
+    for dx in args.dx:
+        case, T, series, wall, summary = run(dx, args.boundary_pressure, args.viscosity,
+                                             args.t_end, args.iterations)
+        for name in PLACEMENTS:
+            t_imp, dp, smooth = compare(T, series[name], ref, args.window, args.threshold)
+            print(f"{dx:7.4f} {case.n_fluid:6d} {case.n_boundary:6d} {len(T):6d} {wall:7.1f} "
+                  f"{name:>5} {t_imp:6.3f} {(t_imp - ref_impact) / ref_impact:+7.1%} {dp:9.3f}")
+            rows += [(dx, args.boundary_pressure, name, t, p, s)
+                     for t, p, s in zip(T, series[name], smooth)]
+            if name == "wall":
+                line, = ax.plot(T, smooth, lw=1.2,
+                                label=f"jaxsph dx = {dx:g} m ({case.n_fluid} particles): "
+                                      f"mean |ΔP| {dp:.3f}")
+                ax.plot(T, series[name], lw=0.3, alpha=0.35, color=line.get_color())
+    ax.axvspan(2.0, 7.0, color="0.9", zorder=0)
+    ax.set_xlim(0, args.t_end)
+    ax.set_ylim(-0.2, 1.6)
+    ax.set_xlabel("T = t √(g/H)")
+    ax.set_ylabel("P = p / (ρ g H)")
+    ax.set_title(f"dam break, P1 at y = 0.2H on the downstream wall ({args.boundary_pressure} "
+                 f"boundary pressure;\nthin: raw probe, thick: moving average ΔT = {args.window})",
+                 fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.figure, dpi=130)
+    Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
+    with open(args.csv, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["dx_m", "boundary_pressure", "probe", "T", "P_raw", "P_filtered"])
+        w.writerows(rows)
+    print(f"wrote {args.figure}, {args.csv}")
+
+
+if __name__ == "__main__":
+    main()
