@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from . import physics
+from . import adjoint as adjoint_, physics
 from .coupling import RigidCoupling
 from .pairs import Pairs
 from .pytree import pytree_dataclass, static_field
@@ -44,6 +44,9 @@ class PressureProblem:
             and the smooth one's width ε (static; see ``physics.state_equation``). The step
             builds the problem with the defaults; a solver sets its own with
             ``Solver.bind`` (``Config.pressure_clamp`` reaches the step through the solver).
+        adjoint: 'custom' or 'autodiff' (static): how reverse mode transposes the
+            fluid–fluid pair sums of ``predicted_density`` and ``pressure_acceleration``
+            (``core.adjoint``); values are the same either way. Set by ``Solver.bind``.
     """
 
     pairs: Pairs
@@ -57,12 +60,15 @@ class PressureProblem:
     boundary_pressure: str = static_field()
     pressure_clamp: str = static_field(default="hard")
     clamp_width: float = static_field(default=physics.DEFAULT_CLAMP_WIDTH)
+    adjoint: str = static_field(default="autodiff")
 
     def predicted_density(self, v, omega):
         """ρ* = ρ + Δt Σ_j m_j (v_i − v_j)·∇W_ij, kg/m^D, (N,), for fluid velocities ``v``
         (N, D), m/s, and body angular velocity ``omega``, rad/s."""
         div_b = self.body.divergence(self.div_walls, omega)
-        return self.rho + self.dt * physics.velocity_divergence_rate(self.pairs, v, div_b)
+        rate = (adjoint_.velocity_divergence_rate if self.adjoint == "custom"
+                else physics.velocity_divergence_rate)
+        return self.rho + self.dt * rate(self.pairs, v, div_b)
 
     def pressure(self, rho_star):
         """p = k(ρ*/ρ0 − 1)⁺, Pa, (N,) (hard or smooth clamp: ``pressure_clamp``)."""
@@ -71,7 +77,9 @@ class PressureProblem:
 
     def pressure_acceleration(self, p):
         """a_p (N, D), m/s², of pressure ``p`` (N,) at this step's density."""
-        return physics.pressure_acceleration(self.pairs, p, self.rho, self.boundary_pressure)
+        accel = (adjoint_.pressure_acceleration if self.adjoint == "custom"
+                 else physics.pressure_acceleration)
+        return accel(self.pairs, p, self.rho, self.boundary_pressure)
 
     def apply_pressure(self, v, omega, p):
         """Fluid velocity v + Δt a_p(p) and body ω after pressure ``p`` acted for Δt."""
@@ -118,19 +126,26 @@ class Solver(abc.ABC):
     both built-in ones do) takes ``Config.pressure_clamp``: ``Config`` sets them through
     ``with_pressure_clamp``, and ``solve`` applies them with ``bind``. One without them
     keeps the hard clamp (and ``Config`` refuses a smooth one for it).
+
+    Likewise a solver with an ``adjoint`` field ('autodiff', the built-in solvers' default,
+    or 'custom') hands it to the problem in ``bind``: it picks how reverse mode goes
+    through the pressure loop (``core.adjoint``), never the values. One without it gets
+    JAX's own transposes.
     """
 
     name = "solver"
     pressure_clamp = "hard"
     clamp_width = physics.DEFAULT_CLAMP_WIDTH
+    adjoint = "autodiff"
 
     def bind(self, problem: PressureProblem) -> PressureProblem:
-        """``problem`` with this solver's state-equation clamp (unchanged for the default)."""
-        if (problem.pressure_clamp, problem.clamp_width) == (self.pressure_clamp,
-                                                              self.clamp_width):
+        """``problem`` with this solver's state-equation clamp and adjoint (unchanged when
+        they are the problem's already)."""
+        if (problem.pressure_clamp, problem.clamp_width, problem.adjoint) == (
+                self.pressure_clamp, self.clamp_width, self.adjoint):
             return problem
         return dataclasses.replace(problem, pressure_clamp=self.pressure_clamp,
-                                   clamp_width=self.clamp_width)
+                                   clamp_width=self.clamp_width, adjoint=self.adjoint)
 
     def with_pressure_clamp(self, clamp: str, width: float) -> "Solver":
         """This solver with the state-equation clamp ``clamp`` ('hard', 'smooth' or 'none') of
@@ -174,12 +189,20 @@ class IterativeSESPH(Solver):
         tolerance: if set, stop early once the mean density error (ρ*/ρ0 − 1)⁺ is at most
             this fraction, with ``iterations`` as the cap. This uses ``lax.while_loop`` and
             is **forward-only**: ``jax.grad`` raises; ``jax.jvp`` works.
+        adjoint: 'autodiff' (default) or 'custom': reverse mode through the loop's
+            fluid–fluid pair sums by gathers (``core.adjoint``: the divergence and the
+            pressure gradient are each other's negative transposes on symmetric rows) or
+            by JAX's scatter-add transposes. Same values and first derivatives (to
+            round-off); 'custom' saves ~5 % of a reverse-mode step (measured,
+            experiments/adjoint_speed.py) but gives wrong second derivatives (Hessians),
+            so it is opt-in.
     """
 
     iterations: int = 10
     tolerance: float | None = None
     pressure_clamp: str = "hard"
     clamp_width: float = physics.DEFAULT_CLAMP_WIDTH
+    adjoint: str = "autodiff"
     name = "sesph"
 
     def __post_init__(self):
@@ -188,9 +211,11 @@ class IterativeSESPH(Solver):
         if self.tolerance is not None and not self.tolerance > 0:
             raise ValueError(f"tolerance={self.tolerance!r} must be > 0 (a fraction, e.g. 1e-3)")
         check_clamp(self.pressure_clamp, self.clamp_width)
+        adjoint_.check_adjoint(self.adjoint)
 
     def to_dict(self):
-        return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance}
+        return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance,
+                **_adjoint_entry(self)}
 
     def solve(self, problem: PressureProblem) -> PressureResult:
         problem = self.bind(problem)
@@ -224,17 +249,21 @@ class IterativeSESPH(Solver):
 
 @dataclasses.dataclass(frozen=True)
 class BasicSESPH(Solver):
-    """Basic (non-iterative) SESPH: p = k(ρ/ρ0 − 1)⁺ from the current density, one force pass."""
+    """Basic (non-iterative) SESPH: p = k(ρ/ρ0 − 1)⁺ from the current density, one force pass.
+
+    ``adjoint``: as ``IterativeSESPH.adjoint`` (here one pressure gradient per step)."""
 
     pressure_clamp: str = "hard"
     clamp_width: float = physics.DEFAULT_CLAMP_WIDTH
+    adjoint: str = "autodiff"
     name = "basic"
 
     def __post_init__(self):
         check_clamp(self.pressure_clamp, self.clamp_width)
+        adjoint_.check_adjoint(self.adjoint)
 
     def to_dict(self):
-        return {"name": self.name}
+        return {"name": self.name, **_adjoint_entry(self)}
 
     def solve(self, problem: PressureProblem) -> PressureResult:
         problem = self.bind(problem)
@@ -242,6 +271,11 @@ class BasicSESPH(Solver):
         v, omega, p = problem.correct(problem.v_star, problem.body.omega_star, problem.rho)
         return PressureResult(v=v, omega=omega, p=p, rho=problem.rho,
                               iterations=jnp.asarray(1, jnp.int32))
+
+
+def _adjoint_entry(solver) -> dict:
+    """{'adjoint': …} for ``to_dict`` when not the default (files of default runs unchanged)."""
+    return {} if solver.adjoint == "autodiff" else {"adjoint": solver.adjoint}
 
 
 def check_clamp(clamp, width) -> None:
