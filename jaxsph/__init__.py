@@ -21,13 +21,18 @@ from .core.state import BoundaryState, FluidState, Observables, Params, ProbeObs
 # scenes: cases, builders, scene files
 from .scenes.builders import (Case, custom, dambreak, hydrostatic_tank, make_case, rebuild_case,
                               waterwheel)
+from .scenes.cavity import lid_driven_cavity
+from .scenes.channels import couette, poiseuille
 from .scenes.numerics import Numerics
+from .scenes.vortex import taylor_green
 from .scenes.scenefile import load_scene
+from .scenes.wheel_design import check_wheel_design, wheel_design, wheel_design_value_and_grad
 # io: trajectories and restart
 from .io.h5md import Trajectory, TrajectoryWriter, read_trajectory
 from .io.restart import load_case
 # run: rollouts, ensembles, the driver, fits
 from .run.analysis import martin_moyce, surge_front
+from .run.design import design_neighbours
 from .run.ensemble import ensemble, stack_params, sweep
 from .run.fit import FitResult, fit
 from .run.rollout import rollout
@@ -35,12 +40,16 @@ from .run.sensitivity import Sensitivity, sensitivity
 from .run.simulate import RunResult, resume, simulate
 
 __all__ = [
-    "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FitResult", "FluidState",
-    "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Numerics", "Observables", "Params",
-    "PressureProblem", "PressureResult", "ProbeObservables", "Probes", "RigidBody", "RunResult", "Sensitivity", "SimulationError", "Solver",
-    "State", "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState", "__version__",
-    "check_time_step", "custom", "dambreak", "ensemble", "fit", "get_kernel", "get_solver",
-    "hydrostatic_tank", "load_case", "load_scene", "make_case", "martin_moyce", "max_stable_dt",
-    "pressure_gain", "read_trajectory", "rebuild_case", "resume", "rollout", "sensitivity", "simulate",
-    "stack_params", "surge_front", "sweep", "wall_probe", "waterwheel", "with_probes",
+    "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "FitResult",
+    "FluidState", "IterativeSESPH", "Kernel", "NeighbourOverflowError", "Numerics",
+    "Observables", "Params", "PressureProblem", "PressureResult", "ProbeObservables",
+    "Probes", "RigidBody", "RunResult", "Sensitivity", "SimulationError", "Solver", "State",
+    "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState", "__version__",
+    "check_time_step", "check_wheel_design", "couette", "custom", "dambreak",
+    "design_neighbours", "ensemble", "fit", "get_kernel", "get_solver", "hydrostatic_tank",
+    "lid_driven_cavity", "load_case", "load_scene", "make_case", "martin_moyce",
+    "max_stable_dt", "poiseuille", "pressure_gain", "read_trajectory", "rebuild_case",
+    "resume", "rollout", "sensitivity", "simulate", "stack_params", "surge_front", "sweep",
+    "taylor_green", "wall_probe", "waterwheel", "wheel_design",
+    "wheel_design_value_and_grad", "with_probes",
 ]

@@ -1,6 +1,8 @@
 """Pure, differentiable rollouts: ``lax.scan`` over a checkpointed step."""
 from __future__ import annotations
 
+import dataclasses
+
 import functools
 import math
 
@@ -108,16 +110,23 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint, horizon=None):
     return jax.jit(run)
 
 
+def _cut(state):
+    """``state`` with the gradient through its history stopped (values unchanged); the
+    wheel's body (samples, volumes, axle, inertia: its geometry, constant over a run) keeps
+    its derivative, so design gradients (``wheel_design``) flow into every block."""
+    return dataclasses.replace(lax.stop_gradient(state), wheel_body=state.wheel_body)
+
+
 def _truncated(body, state, nbrs, n_steps: int, k: int, remat: bool):
     """``n_steps`` of ``body`` in blocks of ``k`` steps; each block after the first starts
-    from ``lax.stop_gradient`` of the state (its value unchanged). ``remat``: each block is
-    one ``jax.checkpoint`` segment."""
+    from ``_cut`` of the state (its value unchanged, the gradient through the dynamic state
+    stopped). ``remat``: each block is one ``jax.checkpoint`` segment."""
     def block(carry, length):
         return lax.scan(body, carry, None, length=length)
 
     def later(carry, _):
         s, nb = carry
-        return block((lax.stop_gradient(s), nb), k)
+        return block((_cut(s), nb), k)
 
     if remat:
         block, later = jax.checkpoint(block, static_argnums=1), jax.checkpoint(later)
@@ -130,7 +139,7 @@ def _truncated(body, state, nbrs, n_steps: int, k: int, remat: bool):
             lambda a: a.reshape((blocks * k,) + a.shape[2:]), obs))
     if rest:
         s, nb = carry
-        carry, tail = block((lax.stop_gradient(s), nb), rest)
+        carry, tail = block((_cut(s), nb), rest)
         parts.append(tail)
     obs = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
     return carry[0], carry[1], obs
@@ -183,7 +192,10 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
             bounded by growth over K steps, not over t (for t ≤ K, the whole first
             block, it is exact; K ≥ n_steps gives the exact derivative everywhere). A
             derivative w.r.t. the start ``state`` only reaches observables of the first
-            block. Choose K inside the trustworthy horizon (``jaxsph.sensitivity``).
+            block — except through the wheel's body (its geometry: samples, volumes,
+            axle, inertia), which is constant over a run and is not cut, so design
+            gradients (``jaxsph.wheel_design``) keep their direct effect in every block.
+            Choose K inside the trustworthy horizon (``jaxsph.sensitivity``).
 
     Returns:
         (final ``State``, ``Observables`` with a leading (n_steps,) axis on every field),

@@ -103,6 +103,19 @@ def _ring(radius, dx, phase=0.0):
     return radius * np.stack([np.cos(a), np.sin(a)], -1)
 
 
+def hub_samples(dx: float, hub_radius: float) -> np.ndarray:
+    """The hub of a paddle wheel in its plane: concentric rings of samples at spacing dx, the
+    outer ring dx/2 inside the surface (radius ``hub_radius``, m); (M_h, 2), m."""
+    rings = []
+    r = hub_radius - 0.5 * dx
+    while hub_radius >= dx and r > 0.25 * dx:
+        rings.append(_ring(r, dx))
+        r -= dx
+    if hub_radius < dx or r > -0.25 * dx:  # a hub thinner than dx is one centre sample
+        rings.append(np.zeros((1, 2)))
+    return np.concatenate(rings)
+
+
 def paddle_wheel_samples(dim: int, dx: float, paddles: int, hub_radius: float,
                          paddle_length: float, paddle_thickness: float,
                          width: float | None = None, phase: float = 0.0) -> np.ndarray:
@@ -115,13 +128,7 @@ def paddle_wheel_samples(dim: int, dx: float, paddles: int, hub_radius: float,
     Paddle k points at angle phase + 2πk/paddles. In 3D the 2D cross-section is repeated
     at spacing dx over z ∈ [−width/2, width/2] (faces dx/2 beyond the outer samples).
     """
-    rings = []
-    r = hub_radius - 0.5 * dx
-    while hub_radius >= dx and r > 0.25 * dx:
-        rings.append(_ring(r, dx))
-        r -= dx
-    if hub_radius < dx or r > -0.25 * dx:  # a hub thinner than dx is one centre sample
-        rings.append(np.zeros((1, 2)))
+    rings = [hub_samples(dx, hub_radius)]
     n_r = max(1, int(round(paddle_length / dx)))
     n_t = max(1, int(round(paddle_thickness / dx)))
     radial = hub_radius + (np.arange(n_r) + 0.5) * paddle_length / n_r
@@ -142,14 +149,20 @@ def paddle_wheel_samples(dim: int, dx: float, paddles: int, hub_radius: float,
 
 def paddle_wheel_inertia(dim: int, density: float, paddles: int, hub_radius: float,
                          paddle_length: float, paddle_thickness: float,
-                         width: float | None = None) -> float:
+                         width: float | None = None, pitch=0.0) -> float:
     """Moment of inertia about the axle of a solid hub disk plus flat paddles, from a density.
 
-    I = ρ_w·w·[π r_h⁴/2 + N·L·t·(L²/12 + t²/12 + (r_h + L/2)²)]: a disk plus N thin
-    rectangles by the parallel-axis theorem. ``density`` is in kg/m^dim (like the fluid's
-    rest density); in 2D w = 1 (per unit depth, kg·m²/m), in 3D w = ``width`` (kg·m²).
+    I = ρ_w·w·[π r_h⁴/2 + N·L·t·(L²/12 + t²/12 + d²)]: a disk plus N thin rectangles by the
+    parallel-axis theorem, d² = (r_h + L/2)² − r_h·L·(1 − cos β) the squared distance of a
+    paddle's centroid from the axle when it is tilted by ``pitch`` β (rad) about its root
+    (``wheel_design``). ``density`` is in kg/m^dim (like the fluid's rest density); in 2D
+    w = 1 (per unit depth, kg·m²/m), in 3D w = ``width`` (kg·m²). Every argument but dim,
+    paddles and width may be a traced JAX value (the inertia then follows the design).
     """
     d = hub_radius + 0.5 * paddle_length
+    # A plain number stays on the host (the builders' value unchanged to the bit).
+    cos = math.cos(pitch) if isinstance(pitch, (int, float)) else jnp.cos(pitch)
     area_moment = (0.5 * math.pi * hub_radius**4 + paddles * paddle_length * paddle_thickness
-                   * (paddle_length**2 / 12 + paddle_thickness**2 / 12 + d * d))
+                   * (paddle_length**2 / 12 + paddle_thickness**2 / 12
+                      + d * d - hub_radius * paddle_length * (1.0 - cos)))
     return density * area_moment * (1.0 if dim == 2 else float(width))
