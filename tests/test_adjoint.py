@@ -66,9 +66,16 @@ def test_rows_symmetric_and_weights_antisymmetric(problems):
 
 # The clamp is elementwise and differentiated by JAX either way; it is varied because it
 # sets which particles' pressures (and so which pair sums) carry a derivative.
+# Two cases by default (each solver, each clamp family, with and without the wheel between
+# them); the other four with `pytest -m heavy`.
+_HEAVY = pytest.mark.heavy
+
+
 @pytest.mark.parametrize("name, clamp, which", [
-    ("sesph", "hard", "wheel"), ("sesph", "smooth", "wheel"), ("sesph", "none", "wheel"),
-    ("sesph", "hard", "no wheel"), ("basic", "hard", "wheel"), ("basic", "smooth", "no wheel")])
+    ("sesph", "hard", "wheel"), pytest.param("sesph", "smooth", "wheel", marks=_HEAVY),
+    pytest.param("sesph", "none", "wheel", marks=_HEAVY),
+    pytest.param("sesph", "hard", "no wheel", marks=_HEAVY),
+    pytest.param("basic", "hard", "wheel", marks=_HEAVY), ("basic", "smooth", "no wheel")])
 def test_custom_adjoint_equals_autodiff(problems, name, clamp, which):
     problem = problems[which]
     n = problem.rho.shape[0]
@@ -116,6 +123,7 @@ def test_custom_maps_match_physics(problems):
             physics.pressure_acceleration(pairs, problem.rho, problem.rho, rule))
 
 
+@pytest.mark.heavy
 def test_rollout_gradient_custom_equals_autodiff():
     """Reverse mode of a short waterwheel rollout w.r.t. all Params: custom = autodiff."""
     case = jaxsph.waterwheel(dim=2, dx=0.1)

@@ -16,7 +16,9 @@ from jaxsph.neighbours.system import (BACKENDS as REGISTRY, NEIGHBOUR_BACKENDS, 
                                       resolve_backend, restart_record, run_with_regrow)
 
 # Every pair of brute force, per backend, is in test_backends.py (with a turning wheel).
-BACKENDS = pytest.mark.parametrize("backend", list(REGISTRY))
+# jax-md (a default nowhere) compiles slowly: its overflow recovery is a heavy test
+BACKENDS = pytest.mark.parametrize("backend", [
+    pytest.param(b, marks=pytest.mark.heavy) if b == "jax-md" else b for b in REGISTRY])
 # The driver's side of the regrow rule is the same for every backend: the two defaults.
 DEFAULT_BACKENDS = pytest.mark.parametrize("backend", ["numba", "jax-cells"])
 

@@ -259,7 +259,7 @@ def test_prescribed_wheel_stays_put_and_reports_torque(coarse):
     np.testing.assert_allclose(obs.wheel_angle, 2.0 * spin.config.dt * np.arange(1, 21))
 
 
-@pytest.mark.parametrize("solver", ["sesph", "basic"])
+@pytest.mark.parametrize("solver", ["sesph", pytest.param("basic", marks=pytest.mark.heavy)])
 def test_wheel_gradients_match_finite_differences(solver):
     """d(mean ω over the first 10 steps of the impact)/d(viscosity, stiffness, inertia):
     reverse mode, forward mode (jvp, jacfwd) and central differences agree (float64).
