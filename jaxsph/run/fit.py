@@ -1,7 +1,12 @@
-"""Fit physical parameters to target observables by gradient descent (optax).
+"""Fit physical parameters to target observables, or to a reference trajectory by multiple
+shooting (``run.shooting``).
 
 Parameters are optimised in log space (``θ = log p``), so they stay positive and one
-learning rate suits values of any magnitude (ν ~ 1e-3 m²/s next to k ~ 1e5 Pa).
+learning rate suits values of any magnitude (ν ~ 1e-3 m²/s next to k ~ 1e5 Pa). Two
+optimisers: Adam (optax, reverse-mode gradients) and Gauss–Newton with Levenberg–Marquardt
+damping (forward-mode Jacobian of the residuals: one tangent per fitted parameter, so for
+2–3 parameters it costs about as much as one reverse pass and converges in ~10 iterations
+where Adam takes ~100).
 """
 from __future__ import annotations
 
@@ -21,10 +26,17 @@ from ..core.config import positive_float, positive_int
 from ..core.state import observables_class, validate_params
 from ..neighbours.system import run_with_regrow
 from .rollout import check_steps, compiled_rollout
+from . import shooting
 from .sensitivity import horizon_warning
 
 #: ``fit`` warns (once) when the loss grows beyond this factor of its first value.
 LOSS_GROWTH_WARNING = 1e3
+#: Optimisers of ``fit(method=...)``.
+METHODS = ("adam", "gauss-newton")
+#: Gauss–Newton stops once no fitted log-parameter moves more than this in a step.
+GN_STEP_TOLERANCE = 1e-6
+#: Gauss–Newton's largest step in log space (a factor e ≈ 2.7 per iteration at most).
+GN_MAX_STEP = 1.0
 
 
 @dataclasses.dataclass
@@ -43,7 +55,14 @@ class FitResult:
         regrowths: how often the list had to grow during the fit.
         traces: how often this fit traced (and compiled) its loss: once per new neighbour
             list shape; 0 when an earlier fit of the same setup had compiled it already.
-        sensitivity: the ``Sensitivity`` of ``fit(check_horizon=True)`` (else None).
+        sensitivity: the ``Sensitivity`` of ``fit(check_horizon=True)`` (else None); of a
+            reference fit, the one its default segment length was measured with.
+        method: the optimiser used ('adam' or 'gauss-newton').
+        evaluations: loss evaluations (Gauss–Newton: trial steps, rejected ones included;
+            Adam: one per iteration).
+        segments: the ``shooting.Segments`` of a reference fit (else None): start frames,
+            segment length, the reference values; ``shooting.segment_predictions(case,
+            result.params, result.segments)`` gives what the fitted params predict.
     """
 
     params: object
@@ -55,6 +74,9 @@ class FitResult:
     regrowths: int = 0
     traces: int = 0
     sensitivity: object = None
+    method: str = "adam"
+    evaluations: int = 0
+    segments: object = None
 
 
 @functools.lru_cache(maxsize=16)
@@ -86,30 +108,97 @@ def _loss_and_grad(config, neighbour_system, n_steps: int, checkpoint, names: tu
     return jax.jit(jax.value_and_grad(loss_fn, has_aux=True)), traces
 
 
-def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), init=None,
-        iterations: int = 100, learning_rate: float = 0.2, optimizer=None,
+def _check_names(case, names, init):
+    """(names as a tuple, the start Params) after checking both (ValueError naming the value)."""
+    if isinstance(names, str):
+        names = (names,)
+    names = tuple(names)
+    if not names:
+        raise ValueError("names is empty: give the Params fields to fit, e.g. ('viscosity',)")
+    if len(set(names)) != len(names):
+        raise ValueError(f"names={names} lists a field twice: give each once")
+    base = case.params if init is None else init
+    validate_params(base, case.config)
+    param_fields = {f.name for f in dataclasses.fields(base)}
+    scalars = sorted(n for n in param_fields if np.ndim(getattr(base, n)) == 0)
+    for n in names:
+        if n not in param_fields:
+            raise ValueError(f"{n!r} is not a Params field: choose from {sorted(param_fields)}")
+        if np.ndim(getattr(base, n)) != 0:
+            raise ValueError(f"{n!r} is a vector (shape {np.shape(getattr(base, n))}): fit scalar "
+                             f"fields, one of {scalars}")
+        if not float(getattr(base, n)) > 0:
+            raise ValueError(f"{n}={float(getattr(base, n))!r} must start > 0 (fitted as a log): "
+                             f"start it at a positive guess (init=dataclasses.replace(params, "
+                             f"{n}=...))")
+    return names, base
+
+
+def fit(case, targets: dict | None = None, n_steps: int | None = None, *, reference=None,
+        quantities=None, segment_steps: int | None = None, start_frames=None,
+        method: str | None = None, names=("viscosity", "stiffness"), init=None,
+        iterations: int | None = None, learning_rate: float = 0.2, optimizer=None,
         weights: dict | None = None, checkpoint=True, progress: bool = True,
         tolerance: float | None = None, neighbours=None,
         check_horizon: bool = False) -> FitResult:
-    """Recover ``names`` of ``Params`` so the run's observables match ``targets``.
+    """Recover ``names`` of ``Params`` so the run matches ``targets`` — or, with
+    ``reference=``, a reference trajectory by multiple shooting.
 
-    The loss is Σ_name w · mean((obs[-W:] − target)²) / mean(target²) over the last W steps
+    **Targets** (``fit(case, targets, n_steps)``): the loss is Σ_name w · mean((obs[-W:] − target)²) / mean(target²) over the last W steps
     of a ``rollout`` of ``n_steps`` (W = the target's length), e.g. the wheel's ω(t) over an
     interval: ``targets={"wheel_angular_velocity": omega_star[-50:]}``.
 
+    **Reference** (``fit(case, reference="ref.h5")``; see ``run.shooting``): the
+    reference (an H5MD file written by ``simulate``, with frames every F steps, or its
+    ``Trajectory``) is cut into segments of ``segment_steps`` steps; each starts from the
+    reference's stored state at its start frame (fluid x, v; wheel θ, ω) and is scored on
+    the reference's following steps and frames: Σ_q w_q · mean((pred − ref)²)/s_q² over
+    ``quantities`` (observables every step, particle ``position``/``velocity`` at the
+    frames; s_q² = mean(ref²), for positions the mean squared displacement since the
+    segment's start). All segments run as one vmapped batch. Every gradient then spans
+    one segment only — inside the trustworthy horizon — while the fit still sees the
+    whole event.
+
     Args:
-        case: the scenario (config, start state, neighbour system).
+        case: the scenario (config, start state, neighbour system); with ``reference``,
+            one built like the reference (same scenario, particles, walls, wheel, dt).
         targets: ``Observables`` field name → (W,) target series (the last W steps), or
             (W, P) probe series such as ``probe_pressure`` or ``gauge_height`` of a case
             built with ``with_probes``.
         n_steps: rollout length (static).
         names: the ``Params`` fields to fit (positive ones: optimised as logarithms).
         init: start ``Params`` (default ``case.params``); other fields stay fixed.
-        iterations, learning_rate: Adam steps and initial rate (in log space: 0.2 ≈ 20 %
-            per step), decayed to 2 % of it over the iterations by a cosine schedule (a
-            constant rate keeps circling the minimum of these rough losses).
-        optimizer: an optax ``GradientTransformation`` instead.
-        weights: name → weight of that target (default 1).
+        reference: an H5MD trajectory path or ``Trajectory`` to fit by multiple shooting
+            (then leave ``targets`` and ``n_steps`` out).
+        quantities: reference fits: what segments are scored on, name → weight (or a
+            list of names, weight 1): observables the file stores (``wheel_angular_velocity``,
+            ``wheel_torque``, ``kinetic_energy``, probe readings …) and ``position``,
+            ``velocity`` (every fluid particle at the frames). Default
+            ``shooting.DEFAULT_QUANTITIES`` (ω and velocities; without a wheel the
+            velocities; the impact's spiky torque makes the loss rough).
+        segment_steps: reference fits: steps per segment, a multiple of the frame interval.
+            Default: the steps after the surge hits the wheel until the state's derivative
+            has grown 10× (``shooting.DEFAULT_SEGMENT_GROWTH``), measured with
+            ``jaxsph.sensitivity`` at ``init`` from the frame before the wheel first turns,
+            rounded down to whole frames, at most ``shooting.MAX_DEFAULT_SEGMENT_STEPS``
+            (see ``shooting.default_segment_steps``): one forward-mode pass per name. Not
+            the 1e3× horizon where gradients stop matching finite differences: Gauss–Newton
+            needs the residuals nearly linear in log p over its steps, and on the dx 0.04
+            waterwheel segments of that horizon (70 steps) stalled where 10 steps fit.
+        start_frames: reference fits: the frames segments start from (default every
+            segment_steps/F-th frame from frame 0: consecutive segments over the whole
+            reference).
+        method: 'adam' (the default for targets) or 'gauss-newton' (Levenberg–Marquardt on
+            the residuals with a forward-mode Jacobian, steps at most a factor e; the
+            default for references, and only there).
+        iterations, learning_rate: optimiser steps (default 100 for Adam, 30 for
+            Gauss–Newton, which stops earlier once no log-parameter moves by more than
+            1e-6 or no damped step lowers the loss). Adam's initial rate (in log space:
+            0.2 ≈ 20 % per step) is decayed to 2 % of it over the iterations by a cosine
+            schedule (a constant rate keeps circling the minimum of these rough losses).
+        optimizer: an optax ``GradientTransformation`` instead of Adam.
+        weights: targets: name → weight of that target (default 1); for a reference give
+            the weights in ``quantities``.
         checkpoint: as in ``rollout``.
         progress: show a tqdm progress bar.
         tolerance: stop once the loss is below this.
@@ -122,8 +211,44 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
             (``RuntimeWarning``, with the growth and the horizon) when ``n_steps`` runs
             past the trustworthy horizon — there the gradient describes the chaos of the
             impact more than the parameters, and the fit may stall or wander. The
-            ``Sensitivity`` is kept as ``FitResult.sensitivity``.
+            ``Sensitivity`` is kept as ``FitResult.sensitivity``. Reference fits: measure
+            the horizon even when ``segment_steps`` is given, and warn if the segments are
+            longer.
     """
+    if method is not None and method not in METHODS:
+        raise ValueError(f"method={method!r}: choose one of {list(METHODS)}")
+    if reference is not None:
+        if targets is not None or n_steps is not None:
+            raise ValueError("give either targets and n_steps (fit to target series) or "
+                             "reference=... (multiple shooting from a trajectory), not both")
+        if weights is not None:
+            raise ValueError("weights are for targets: with a reference give the weights in "
+                             "quantities, e.g. quantities={'wheel_angular_velocity': 1.0, "
+                             "'velocity': 0.5}")
+        if neighbours is not None:
+            raise ValueError("neighbours is for target fits: each shooting segment gets its "
+                             "own list from its start frame")
+        if checkpoint is not True:
+            raise ValueError("checkpoint is for target fits: segments are short, Adam "
+                             "checkpoints each step and Gauss–Newton runs forward mode")
+        return _fit_reference(case, reference, quantities=quantities,
+                              segment_steps=segment_steps, start_frames=start_frames,
+                              method=method or "gauss-newton", names=names, init=init,
+                              iterations=iterations, learning_rate=learning_rate,
+                              optimizer=optimizer, progress=progress, tolerance=tolerance,
+                              check_horizon=check_horizon)
+    for arg, value in (("quantities", quantities), ("segment_steps", segment_steps),
+                       ("start_frames", start_frames)):
+        if value is not None:
+            raise ValueError(f"{arg} is for reference fits: pass reference=... (an H5MD "
+                             "trajectory), or leave it out")
+    if targets is None or n_steps is None:
+        raise ValueError("fit needs targets and n_steps (fit(case, {'wheel_angular_velocity': "
+                         "omega[-50:]}, n_steps)) or reference=... (an H5MD trajectory)")
+    if method == "gauss-newton":
+        raise ValueError("method='gauss-newton' is offered for reference fits "
+                         "(fit(case, reference=...)); fit targets with method='adam'")
+    iterations = 100 if iterations is None else iterations
     n_steps = check_steps(n_steps)
     iterations = positive_int("iterations", iterations, "the number of optimiser steps", 10**7)
     if optimizer is None:
@@ -147,23 +272,7 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
             raise ValueError(f"target {k!r} must be a series of 1..n_steps={n_steps} values")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"target {k!r} holds non-finite values: give a finite series")
-    if isinstance(names, str):
-        names = (names,)
-    names = tuple(names)
-    if not names:
-        raise ValueError("names is empty: give the Params fields to fit, e.g. ('viscosity',)")
-    base = case.params if init is None else init
-    validate_params(base, case.config)
-    param_fields = {f.name for f in dataclasses.fields(base)}
-    scalars = sorted(n for n in param_fields if np.ndim(getattr(base, n)) == 0)
-    for n in names:
-        if n not in param_fields:
-            raise ValueError(f"{n!r} is not a Params field: choose from {sorted(param_fields)}")
-        if np.ndim(getattr(base, n)) != 0:
-            raise ValueError(f"{n!r} is a vector (shape {np.shape(getattr(base, n))}): fit scalar "
-                             f"fields, one of {scalars}")
-        if not float(getattr(base, n)) > 0:
-            raise ValueError(f"{n}={float(getattr(base, n))!r} must start > 0 (fitted as a log)")
+    names, base = _check_names(case, names, init)
     for k, v in targets.items():
         if not np.any(np.asarray(v, float) != 0):
             raise ValueError(
@@ -244,3 +353,175 @@ def fit(case, targets: dict, n_steps: int, *, names=("viscosity", "stiffness"), 
                      best_iteration=int(np.argmin(losses)), wall_time_s=time.perf_counter() - t0,
                      neighbours=nbrs, regrowths=regrowths, traces=traces[0] - traces_before,
                      sensitivity=sens)
+
+
+def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, method, names,
+                   init, iterations, learning_rate, optimizer, progress, tolerance,
+                   check_horizon) -> FitResult:
+    """``fit(case, reference=...)``: multiple shooting (see ``fit`` and ``run.shooting``)."""
+    if iterations is None:
+        iterations = 100 if method == "adam" else 30
+    iterations = positive_int("iterations", iterations, "the number of optimiser steps", 10**7)
+    if method == "gauss-newton" and optimizer is not None:
+        raise ValueError("optimizer is an optax transformation for method='adam'; "
+                         "Gauss–Newton has none: leave it out, or pass method='adam'")
+    if method == "adam" and optimizer is None:
+        learning_rate = positive_float("learning_rate", learning_rate,
+                                       "the Adam step in log space, e.g. 0.2")
+    _check_tolerance(tolerance)
+    names, base = _check_names(case, names, init)
+    traj = shooting.read_reference(case, reference)
+    sens = None
+    t0 = time.perf_counter()
+    if segment_steps is None or check_horizon:
+        k, sens = shooting.default_segment_steps(case, traj, base, names)
+        if segment_steps is None:
+            segment_steps = k
+        else:
+            shooting.warn_horizon(int(segment_steps), sens, stacklevel=4)
+    segments = shooting.make_segments(case, traj, segment_steps, quantities=quantities,
+                                      start_frames=start_frames)
+    spec = tuple((q, w) for q, w in segments.quantities.items())
+    fn, traces = shooting.loss_functions(case.config, case.neighbour_system, segments.steps,
+                                         segments.frame_interval, spec, names, method)
+    traces_before = traces[0]
+    dtype = jnp.result_type(base.stiffness)
+    theta = {n: jnp.asarray(jnp.log(getattr(base, n)), dtype) for n in names}
+    nsys = case.neighbour_system
+    regrowths = [0]
+
+    def evaluate(th):
+        nonlocal segments
+        before = segments.neighbours
+        out, segments = shooting.evaluate(fn, segments, nsys, th, base)
+        regrowths[0] += segments.neighbours is not before
+        return out
+
+    loop = _gauss_newton if method == "gauss-newton" else _adam
+    best_theta, losses, values, evaluations = loop(
+        evaluate, theta, names, iterations, tolerance, progress,
+        learning_rate=learning_rate, optimizer=optimizer)
+    params = dataclasses.replace(base, **{n: jnp.exp(best_theta[n]) for n in names})
+    return FitResult(params=params, loss=np.asarray(losses),
+                     values={n: np.asarray(v) for n, v in values.items()},
+                     best_iteration=int(np.argmin(losses)),
+                     wall_time_s=time.perf_counter() - t0, neighbours=None,
+                     regrowths=regrowths[0], traces=traces[0] - traces_before,
+                     sensitivity=sens, method=method, evaluations=evaluations,
+                     segments=segments)
+
+
+def _check_tolerance(tolerance):
+    if tolerance is not None and not (isinstance(tolerance, (int, float, np.floating))
+                                      and math.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"tolerance={tolerance!r} must be a finite loss >= 0 (or None)")
+
+
+def _finite(loss, theta, names):
+    if not np.isfinite(loss):
+        raise FloatingPointError(
+            f"the loss became {loss} at {({n: float(jnp.exp(theta[n])) for n in names})}: "
+            "lower the learning rate or start closer")
+
+
+def _gauss_newton(evaluate, theta, names, iterations, tolerance, progress, **_):
+    """Levenberg's damped Gauss–Newton in log space on ``evaluate(theta) -> (r, J)``.
+
+    Step δ solves (JᵀJ + λ·I) δ = −Jᵀr, λ raised until no log-parameter moves more than
+    ``GN_MAX_STEP``; a step that does not lower Σ r² is rejected and λ raised 4×, an
+    accepted one lowers λ 3×. The damping is isotropic in log space (a relative change is
+    a relative change, whatever the parameter) rather than Marquardt's diag(JᵀJ): a
+    parameter the loss hardly sees (a weak friction over short segments) has a tiny
+    diagonal, and Marquardt's large-λ step would move it by the whole trust region while
+    the well-determined ones stand still. Returns (best θ, losses, values, evaluations): loss and
+    values before each accepted step, as Adam's loop records them.
+    """
+    (r, jac), evaluations = evaluate(theta), 1
+    loss = float(jnp.sum(r * r))
+    _finite(loss, theta, names)
+    lam = None
+    losses, values = [], {n: [] for n in names}
+    bar = tqdm(range(int(iterations)), desc="fit (Gauss-Newton)", disable=not progress)
+    for _ in bar:
+        losses.append(loss)
+        for n in names:
+            values[n].append(float(jnp.exp(theta[n])))
+        bar.set_postfix(loss=f"{loss:.3e}", **{n: f"{values[n][-1]:.4g}" for n in names})
+        if tolerance is not None and loss <= tolerance:
+            break
+        J = np.stack([np.asarray(jac[n], float) for n in names], axis=1)  # (R, P)
+        rv = np.asarray(r, float)
+        a, g = J.T @ J, J.T @ rv
+        top = max(float(np.max(np.diag(a))), 1e-300)
+        lam = 1e-3 * top if lam is None else max(lam, 1e-12 * top)
+        accepted = False
+        for _try in range(12):
+            delta = _damped_step(a, g, lam)
+            # a trust region of GN_MAX_STEP: raise the damping until the step fits (scaling
+            # the step instead would let one badly determined parameter freeze the others)
+            while float(np.max(np.abs(delta))) > GN_MAX_STEP:
+                lam *= 4.0
+                delta = _damped_step(a, g, lam)
+            trial = {n: theta[n] + jnp.asarray(d, theta[n].dtype) for n, d in zip(names, delta)}
+            (r_t, jac_t), evaluations = evaluate(trial), evaluations + 1
+            loss_t = float(jnp.sum(r_t * r_t))
+            if np.isfinite(loss_t) and loss_t < loss:
+                theta, r, jac, loss, accepted = trial, r_t, jac_t, loss_t, True
+                lam /= 3.0
+                break
+            lam *= 4.0
+        if not accepted or float(np.max(np.abs(delta))) < GN_STEP_TOLERANCE:
+            if accepted:  # record where the last step landed
+                losses.append(loss)
+                for n in names:
+                    values[n].append(float(jnp.exp(theta[n])))
+            break
+    else:
+        losses.append(loss)
+        for n in names:
+            values[n].append(float(jnp.exp(theta[n])))
+    bar.close()
+    best = int(np.argmin(losses))
+    best_theta = {n: jnp.log(jnp.asarray(values[n][best], theta[n].dtype)) for n in names}
+    return best_theta, losses, values, evaluations
+
+
+def _damped_step(a, g, lam):
+    """The damped Gauss–Newton step −(A + λ·I)⁻¹ g (least squares if singular)."""
+    m = a + lam * np.eye(len(g))
+    try:
+        return np.linalg.solve(m, -g)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(m, -g, rcond=None)[0]
+
+
+def _adam(evaluate, theta, names, iterations, tolerance, progress, *, learning_rate, optimizer):
+    """Adam (or ``optimizer``) on ``evaluate(theta) -> (loss, grad)``; as ``fit``'s loop."""
+    opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, int(iterations),
+                                                              alpha=0.02))
+    opt_state = opt.init(theta)
+    losses, values = [], {n: [] for n in names}
+    best, best_theta, warned = np.inf, theta, False
+    bar = tqdm(range(int(iterations)), desc="fit", disable=not progress)
+    for _ in bar:
+        loss, grad = evaluate(theta)
+        loss = float(loss)
+        _finite(loss, theta, names)
+        if losses and loss > LOSS_GROWTH_WARNING * losses[0] and not warned:
+            warned = True
+            warnings.warn(
+                f"fit: the loss grew from {losses[0]:.3g} to {loss:.3g} (iteration "
+                f"{len(losses)}): the fit is diverging; lower learning_rate or start closer "
+                "(the best iterate is returned)", RuntimeWarning, stacklevel=4)
+        losses.append(loss)
+        for n in names:
+            values[n].append(float(jnp.exp(theta[n])))
+        if loss < best:
+            best, best_theta = loss, theta
+        bar.set_postfix(loss=f"{loss:.3e}", **{n: f"{values[n][-1]:.4g}" for n in names})
+        if tolerance is not None and loss <= tolerance:
+            break
+        updates, opt_state = opt.update(grad, opt_state, theta)
+        theta = optax.apply_updates(theta, updates)
+    bar.close()
+    return best_theta, losses, values, len(losses)
