@@ -32,12 +32,12 @@ from pathlib import Path
 import numpy as np
 
 import jaxsph
+from jaxsph.run.analysis import reference_data
 from jaxsph.scenes import scenefile
 
 H = 0.6
 G = 9.81
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / \
-    "buchner_2002_dambreak_wall_pressure_P1.csv"
+DATA = reference_data("buchner_2002_dambreak_wall_pressure_P1.csv")
 PLACEMENTS = ("wall", "face", "bulk")
 
 

@@ -37,10 +37,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsph.core.probes import shepard_sums
+from jaxsph.run.analysis import reference_data
 from jaxsph.run.rollout import rollout
 from jaxsph.scenes.cavity import lid_driven_cavity
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = reference_data()  # the package's copies of ../shared/data's tables
 GHIA_U = "ghia_1982_cavity_u_vertical_centreline.csv"
 GHIA_V = "ghia_1982_cavity_v_horizontal_centreline.csv"
 

@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 import jaxsph
+from jaxsph.run.analysis import reference_data
 from jaxsph.scenes import scenefile
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / \
-    "kleefsman_2005_spheric_test2_water_heights.csv"
+DATA = reference_data("kleefsman_2005_spheric_test2_water_heights.csv")
 GAUGE_X = {"H1": 0.496, "H2": 0.992, "H3": 1.488, "H4": 2.638}
 #: Gauges whose arrival time is compared (H4 stands in the reservoir: no arrival).
 ARRIVING = ("H1", "H2", "H3")

@@ -37,11 +37,12 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from jaxsph.run.analysis import reference_data  # noqa: E402
 from jaxsph.run.rollout import rollout  # noqa: E402
 from jaxsph.scenes.channels import (couette, couette_profile, poiseuille,  # noqa: E402
                                     poiseuille_profile)
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = reference_data()  # the package's copies of ../shared/data's tables
 FILES = {"poiseuille": "morris_1997_poiseuille_startup.csv",
          "couette": "morris_1997_couette_startup.csv"}
 TAUS = (0.0225, 0.045, 0.1125, 0.225)

@@ -53,6 +53,7 @@ def test_shifting_setting_is_checked_and_recorded():
     assert "shifting" not in jaxsph.Config(dim=2, dx=0.1, dt=1e-3).to_dict()
 
 
+@pytest.mark.heavy  # ~20 s of compile: `pytest -m heavy`
 def test_gradient_through_shifting_matches_central_differences():
     case = taylor_green(dx=1.0 / 10, shifting=0.05, dtype="float64")
 

@@ -90,3 +90,40 @@ def test_coarse_buchner_impact_on_p1(coarse_buchner):
     assert abs(arrived / 2.48 - 1) < 0.15, arrived
     late = smooth[(T > 2.7) & (T < 3.0)].mean()
     assert 0.25 < late < 1.2, late
+
+
+def test_coarse_spheric_test2_surge_reaches_the_gauges_in_order():
+    """The SPHERIC scene at dx = 0.1 m (720 particles) to 0.5 s: the reservoir gauge H4
+    falls, the surge reaches H3 and then H2 (measured: 0.215 and 0.367 s; this coarse run
+    within a loose 0.1 / 0.15 s, the dx = 0.0322 m run within 0.05 s) and not yet H1 behind
+    the box (measured 0.92 s)."""
+    case = scenefile.load_scene("spheric_test2").with_overrides({"dx": 0.1}).build()
+    result = jaxsph.simulate(case, t_end=0.5, out=None, progress=False)
+    t = np.asarray(result.observables["time"])
+    h = np.asarray(result.observables["gauge_height"])  # (steps, 4): H1 … H4, m
+
+    def arrival(k):
+        wet = np.flatnonzero(h[:, k] >= 0.02)
+        return t[wet[0]] if wet.size else np.inf
+
+    assert h[0, 3] > 0.5 and h[-1, 3] < 0.5  # the column at H4 is draining
+    assert abs(arrival(2) - 0.215) < 0.1, arrival(2)
+    assert abs(arrival(1) - 0.367) < 0.15, arrival(1)
+    assert arrival(2) < arrival(1) and np.all(h[:, 0] < 0.02)
+
+
+def test_reference_tables_ship_with_the_package():
+    """The experiments and tests read the package's copies (a clone need not have
+    ../shared); where the project's shared folder is present they must equal it."""
+    from pathlib import Path
+
+    from jaxsph.run.analysis import REFERENCE_TABLES, reference_data
+
+    shared = Path(__file__).resolve().parents[2] / "shared" / "data"
+    for name in REFERENCE_TABLES:
+        text = reference_data(name).read_text()
+        assert text.lstrip().startswith("#"), name  # the source header travels with it
+        if (shared / name).exists():
+            assert text == (shared / name).read_text(), name
+    with pytest.raises(ValueError, match="no reference table"):
+        reference_data("ghia.csv")

@@ -2,8 +2,28 @@
 from __future__ import annotations
 
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
+
+#: The validation tables shipped with the package (copies of the project's reference data:
+#: source, scaling and caveats in each file's ``#`` header).
+REFERENCE_TABLES = (
+    "martin_moyce_1952_surge_front.csv", "buchner_2002_dambreak_wall_pressure_P1.csv",
+    "kleefsman_2005_spheric_test2_water_heights.csv",
+    "ghia_1982_cavity_u_vertical_centreline.csv", "ghia_1982_cavity_v_horizontal_centreline.csv",
+    "morris_1997_poiseuille_startup.csv", "morris_1997_couette_startup.csv")
+
+
+def reference_data(name: str = "") -> Path:
+    """Path of the shipped reference table ``name`` (one of ``REFERENCE_TABLES``), or of
+    their folder for ``name=""``; ValueError for an unknown name."""
+    folder = Path(str(resources.files("jaxsph").joinpath("data")))
+    if not name:
+        return folder
+    if name not in REFERENCE_TABLES:
+        raise ValueError(f"no reference table {name!r}: choose one of {list(REFERENCE_TABLES)}")
+    return folder / name
 
 
 def surge_front(x_fluid, dx: float, wall: float = 0.0) -> float:

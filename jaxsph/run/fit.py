@@ -304,55 +304,32 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
                                      neighbours=nbrs)
         if text is not None:
             warnings.warn("fit: " + text, RuntimeWarning, stacklevel=2)
-    regrowths = 0
-    opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, int(iterations),
-                                                              alpha=0.02))
     # Strongly typed from the start: a weak-typed θ (from Python-float params) would turn
     # strong after the first update and trace the loss a second time.
     theta = {n: jnp.asarray(jnp.log(getattr(base, n)), jnp.result_type(getattr(base, n)))
              for n in names}
-    opt_state = opt.init(theta)
-    losses, values = [], {n: [] for n in names}
-    best, best_theta = np.inf, theta
-    warned = False
+    grown = {"list": nbrs, "times": 0}
     t0 = time.perf_counter()
-    bar = tqdm(range(int(iterations)), desc="fit", disable=not progress)
 
-    def attempt(nb):
-        (loss, overflow), grad = value_and_grad(theta, base, tgt, state, nb)
-        return (loss, grad), overflow
+    def evaluate(th):
+        def attempt(nb):
+            (loss, overflow), grad = value_and_grad(th, base, tgt, state, nb)
+            return (loss, grad), overflow
 
-    for _ in bar:
         # Too small a list for these parameters: grow it and redo this iteration.
-        (loss, grad), nbrs, grown = run_with_regrow(attempt, case.neighbour_system, nbrs, state)
-        regrowths += grown
-        loss = float(loss)
-        if not np.isfinite(loss):
-            raise FloatingPointError(
-                f"the loss became {loss} at {({n: float(jnp.exp(theta[n])) for n in names})}: "
-                "lower the learning rate or start closer")
-        if losses and loss > LOSS_GROWTH_WARNING * losses[0] and not warned:
-            warned = True
-            warnings.warn(
-                f"fit: the loss grew from {losses[0]:.3g} to {loss:.3g} (iteration "
-                f"{len(losses)}): the fit is diverging; lower learning_rate or start closer "
-                "(the best iterate is returned)", RuntimeWarning, stacklevel=2)
-        losses.append(loss)
-        for n in names:
-            values[n].append(float(jnp.exp(theta[n])))
-        if loss < best:
-            best, best_theta = loss, theta
-        bar.set_postfix(loss=f"{loss:.3e}", **{n: f"{values[n][-1]:.4g}" for n in names})
-        if tolerance is not None and loss <= tolerance:
-            break
-        updates, opt_state = opt.update(grad, opt_state, theta)
-        theta = optax.apply_updates(theta, updates)
-    bar.close()
+        (loss, grad), grown["list"], k = run_with_regrow(attempt, case.neighbour_system,
+                                                         grown["list"], state)
+        grown["times"] += k
+        return loss, grad
+
+    best_theta, losses, values, _ = _adam(evaluate, theta, names, iterations, tolerance,
+                                          progress, learning_rate=learning_rate,
+                                          optimizer=optimizer, stacklevel=3)
     return FitResult(params=to_params(best_theta), loss=np.asarray(losses),
                      values={n: np.asarray(v) for n, v in values.items()},
                      best_iteration=int(np.argmin(losses)), wall_time_s=time.perf_counter() - t0,
-                     neighbours=nbrs, regrowths=regrowths, traces=traces[0] - traces_before,
-                     sensitivity=sens)
+                     neighbours=grown["list"], regrowths=grown["times"],
+                     traces=traces[0] - traces_before, sensitivity=sens)
 
 
 def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, method, names,
@@ -495,8 +472,12 @@ def _damped_step(a, g, lam):
         return np.linalg.lstsq(m, -g, rcond=None)[0]
 
 
-def _adam(evaluate, theta, names, iterations, tolerance, progress, *, learning_rate, optimizer):
-    """Adam (or ``optimizer``) on ``evaluate(theta) -> (loss, grad)``; as ``fit``'s loop."""
+def _adam(evaluate, theta, names, iterations, tolerance, progress, *, learning_rate, optimizer,
+          stacklevel=4):
+    """Adam (or ``optimizer``, default with a cosine-decayed ``learning_rate``) on log
+    parameters ``theta`` with ``evaluate(theta) -> (loss, grad)``, warning once if the loss
+    grows past ``LOSS_GROWTH_WARNING``× its start (``stacklevel`` points the warning at the
+    user's call). Returns (best θ, losses, values per name, iterations)."""
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, int(iterations),
                                                               alpha=0.02))
     opt_state = opt.init(theta)
@@ -512,7 +493,7 @@ def _adam(evaluate, theta, names, iterations, tolerance, progress, *, learning_r
             warnings.warn(
                 f"fit: the loss grew from {losses[0]:.3g} to {loss:.3g} (iteration "
                 f"{len(losses)}): the fit is diverging; lower learning_rate or start closer "
-                "(the best iterate is returned)", RuntimeWarning, stacklevel=4)
+                "(the best iterate is returned)", RuntimeWarning, stacklevel=stacklevel)
         losses.append(loss)
         for n in names:
             values[n].append(float(jnp.exp(theta[n])))
