@@ -77,7 +77,7 @@ def assert_frames_match(path, reference, at_least=1):
     return traj
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.heavy)])
 def test_sigkill_at_a_random_moment(seed, reference, tmp_path):
     out = tmp_path / "k.h5"
     proc = start(out)

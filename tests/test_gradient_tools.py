@@ -155,6 +155,7 @@ def test_fit_warns_past_the_trustworthy_horizon(wheel):
 
 # --- truncated horizon ----------------------------------------------------------------------
 
+@pytest.mark.heavy  # the forward-mode twin of the reverse-mode horizon tests above
 def test_gradient_horizon_reverse_mode_matches_forward_mode(tank):
     nu, n, k = tank.params.viscosity, 12, 5
 
