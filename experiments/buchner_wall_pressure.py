@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import jaxsph
-from jaxsph.run.analysis import reference_data
+from jaxsph.run.analysis import first_crossing, reference_data
 from jaxsph.scenes import scenefile
 
 H = 0.6
@@ -56,17 +56,6 @@ def moving_average(T, P, window: float) -> np.ndarray:
     num = np.convolve(P, kernel, mode="same")
     den = np.convolve(np.ones_like(P), kernel, mode="same")
     return num / den
-
-
-def first_crossing(T, P, level: float, after: float = 1.0) -> float:
-    """First T (> ``after``) where P reaches ``level``, interpolated linearly; nan if never."""
-    idx = np.flatnonzero((P >= level) & (T > after))
-    if idx.size == 0:
-        return math.nan
-    k = idx[0]
-    if k == 0:
-        return float(T[0])
-    return float(T[k - 1] + (level - P[k - 1]) / (P[k] - P[k - 1]) * (T[k] - T[k - 1]))
 
 
 def probe_points(case) -> dict:
@@ -102,7 +91,7 @@ def run(dx: float, boundary_pressure: str, viscosity: float | None, t_end_T: flo
 def compare(T, P, ref, window, threshold):
     """(impact T, mean |ΔP| over 2 ≤ T ≤ 7, filtered P) of one probe series."""
     smooth = moving_average(T, P, window)
-    t_impact = first_crossing(T, smooth, threshold)
+    t_impact = first_crossing(T, smooth, threshold, after=1.0)  # P1 is dry before T = 1
     sel = (ref[:, 0] >= 2.0) & (ref[:, 0] <= 7.0)
     dp = float(np.mean(np.abs(np.interp(ref[sel, 0], T, smooth) - ref[sel, 1])))
     return t_impact, dp, smooth
@@ -125,7 +114,7 @@ def main():
     ap.add_argument("--csv", default="experiments/out/buchner_p1.csv")
     args = ap.parse_args()
     ref = load_reference()
-    ref_impact = first_crossing(ref[:, 0], ref[:, 1], args.threshold)
+    ref_impact = first_crossing(ref[:, 0], ref[:, 1], args.threshold, after=1.0)
     ref_sel = ref[(ref[:, 0] >= 2.0) & (ref[:, 0] <= 7.0)]
 
     import matplotlib

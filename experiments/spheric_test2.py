@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import time
 from pathlib import Path
 
 import numpy as np
 
 import jaxsph
-from jaxsph.run.analysis import reference_data
+from jaxsph.run.analysis import first_crossing, reference_data
 from jaxsph.scenes import scenefile
 
 DATA = reference_data("kleefsman_2005_spheric_test2_water_heights.csv")
@@ -44,17 +43,6 @@ def load_reference(path=DATA) -> tuple:
     table = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
     col = {n.split("_")[0]: table[:, k] for k, n in enumerate(names)}
     return col.pop("t"), col
-
-
-def first_crossing(t, h, level: float) -> float:
-    """First t where h reaches ``level`` (linear interpolation); nan if never."""
-    idx = np.flatnonzero(h >= level)
-    if idx.size == 0:
-        return math.nan
-    k = idx[0]
-    if k == 0:
-        return float(t[0])
-    return float(t[k - 1] + (level - h[k - 1]) / (h[k] - h[k - 1]) * (t[k] - t[k - 1]))
 
 
 def running_median(t, h, window: float) -> np.ndarray:

@@ -37,6 +37,20 @@ def surge_front(x_fluid, dx: float, wall: float = 0.0) -> float:
     return float(np.max(np.asarray(x_fluid)[:, 0]) + 0.5 * dx - wall)
 
 
+def first_crossing(t, y, level: float, after: float = -np.inf) -> float:
+    """First time in ``t`` (> ``after``) where the series ``y`` reaches ``level``,
+    interpolated linearly between samples; nan if it never does (e.g. a wave's arrival at a
+    gauge or a probe)."""
+    t, y = np.asarray(t), np.asarray(y)
+    idx = np.flatnonzero((y >= level) & (t > after))
+    if idx.size == 0:
+        return float("nan")
+    k = idx[0]
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (level - y[k - 1]) / (y[k] - y[k - 1]) * (t[k] - t[k - 1]))
+
+
 def martin_moyce() -> np.ndarray:
     """Martin & Moyce (1952) surge front, (16, 2) array of (T = t√(2g/a), Z = z/a)."""
     text = resources.files("jaxsph").joinpath("data/martin_moyce_1952_surge_front.csv").read_text()

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.config import finite_float
 from ..core.kernels import safe_norm
 from ..core.rigid import RigidBody, rotate
 from .case import Case
@@ -160,13 +161,7 @@ def _value(name, value):
             return float(value)
         except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
             return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    if not math.isfinite(v):
-        raise ValueError(f"{name}={value!r} must be a finite number")
-    return v
+    return finite_float(name, value, "a design value in SI units (rad or m)")
 
 
 def _inputs(base, pitch, paddle_length, axle_height):
