@@ -117,6 +117,9 @@ class _Output:
 
     def __init__(self, out, overwrite: bool, continue_from=None):
         self.target = check_output_path(out)
+        # The lock opens the file itself, before the writer exists: make its folder first
+        # (``runs/`` on a fresh clone; check_output_path said it can be made).
+        self.target.parent.mkdir(parents=True, exist_ok=True)
         self.locks = []
         try:
             self._claim(overwrite, continue_from)
