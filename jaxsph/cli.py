@@ -178,6 +178,24 @@ def _same_value(given, stored, name) -> bool:
     return a.shape == b.shape and bool(np.allclose(a, b, rtol=2e-6, atol=0.0))
 
 
+def _check_resumed_scene(scenario, traj, path) -> None:
+    """Accept the scene a user re-types with --resume added when it is the one ``path``
+    was run from: a built-in scene of the stored name, or the same scene file (its values
+    are checked like flags, by the caller, only when given as flags); else a ValueError."""
+    stored_file = traj.extra.get("scene_file")
+    stored = traj.scenario.get("name", "custom")
+    given = Path(scenario)
+    if stored_file:
+        if given.is_file() and given.resolve() == Path(stored_file).resolve():
+            return
+    elif scenario == stored and not given.is_file():
+        return
+    ran = f"the scene file {stored_file}" if stored_file else f"the built-in scene {stored!r}"
+    raise ValueError(f"{path} was run from {ran}, not {scenario}: resume it with "
+                     f"jaxsph run --resume {path} (the scene is read from the file), or "
+                     "run the other scene with a new --out")
+
+
 def _resume(args, parser_defaults) -> int:
     from .io.h5md import read_trajectory
     from .run.simulate import resume
@@ -201,7 +219,7 @@ def _resume(args, parser_defaults) -> int:
                          f"with the settings stored in {args.resume} (flags equal to the stored "
                          "values are accepted)")
     if args.scenario is not None:
-        raise ValueError("give a scenario or --resume FILE, not both")
+        _check_resumed_scene(args.scenario, traj or read_trajectory(args.resume), args.resume)
     result = resume(args.resume, frame=args.frame, t_end=args.t_end, out=args.out,
                     progress=not args.quiet, overwrite=args.overwrite)
     s = result.summary
@@ -511,6 +529,14 @@ def main(argv=None) -> int:
         if args.command == "run":
             return _run(args, vars(parser.parse_args(["run"])))  # the run flags' defaults
         return COMMANDS[args.command](args)
+    except BrokenPipeError:
+        # the reader went away (``jaxsph info run.h5 | head -1``): nothing to say to it; stop
+        # quietly as a SIGPIPE'd tool does, and keep Python's own flush at exit quiet too
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except ImportError as e:  # an optional extra (pysplashsurf, ovito, …) is missing
         print(f"jaxsph: error: {e}", file=sys.stderr)
         return 2

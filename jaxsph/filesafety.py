@@ -124,10 +124,17 @@ def open_h5(path):
     a message naming the file if it is truncated or damaged; HDF5 errors raised while
     reading inside the ``with`` block become such an ``OSError`` too."""
     path = Path(path)
+    if path.is_dir():  # HDF5's own message is several lines of C error fields
+        raise IsADirectoryError(f"{path} is a folder, not a trajectory file: give the .h5 "
+                                "file a run wrote (e.g. runs/dambreak.h5)")
     try:
         f = h5py.File(path, "r", libver="latest", locking=False)
     except OSError as e:
         text = str(e)
+        if "file signature not found" in text:
+            raise OSError(f"{path} is not an HDF5 file (no HDF5 signature in its "
+                          f"{os.path.getsize(path)} bytes): give the .h5 file a run wrote"
+                          ) from None
         if "truncated file" in text:
             sb = superblock(path) or {}
             raise OSError(truncated_message(path, os.path.getsize(path),
@@ -318,6 +325,13 @@ def repair(path) -> Path:
     if not path.exists():
         raise FileNotFoundError(f"{path} does not exist")
     if not is_flagged(path):
+        # 'nothing to repair' only for a readable, complete HDF5 file: a folder, another
+        # kind of file or a cut-short copy is an error that says what the file is
+        with open_h5(path):
+            pass
+        sb = superblock(path) or {}
+        if sb.get("eof") and os.path.getsize(path) < sb["eof"]:
+            raise OSError(truncated_message(path, os.path.getsize(path), sb["eof"]))
         return path
     tmp = partial_path(path).with_name(partial_path(path).stem + ".repair" + path.suffix)
     with WriteLock(path):
