@@ -132,8 +132,8 @@ def open_h5(path):
     except OSError as e:
         text = str(e)
         if "file signature not found" in text:
-            raise OSError(f"{path} is not an HDF5 file (no HDF5 signature in its "
-                          f"{os.path.getsize(path)} bytes): give the .h5 file a run wrote"
+            raise OSError(f"cannot read {path}: not an HDF5 file (no HDF5 signature in its "
+                          f"{os.path.getsize(path)} bytes); give the .h5 file a run wrote"
                           ) from None
         if "truncated file" in text:
             sb = superblock(path) or {}
