@@ -130,7 +130,7 @@ def _parser():
     bl.add_argument("--out", required=True, help="the script to write (.py)")
     bl.add_argument("--kind", default="auto", help="auto (default), mesh or particles")
     bl.add_argument("--render-dir", default=None, help="where the PNGs go (default: next to "
-                                                       "the script, renders/)")
+                                                       "the script, render/)")
     bl.add_argument("--samples", type=int, default=32, help="Cycles samples per pixel")
     bl.add_argument("--resolution", type=int, nargs=2, default=(960, 540), metavar=("W", "H"))
     bl.add_argument("--particle-radius", type=float, help="m (particles: default from spacing)")

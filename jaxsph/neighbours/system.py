@@ -4,8 +4,9 @@ Particle order everywhere: [fluid (N) | moving samples (M_w) | static walls (M)]
 *listed* particles are fluid + moving samples: they move, so a backend searches them
 again at every rebuild. The walls never move: backends may precompute them.
 
-A backend is a ``NeighbourSystem`` subclass in a module of its own (``kdtree``, ``jaxmd``)
-and one line in ``BACKENDS``. It implements three methods, with these contracts:
+A backend is a ``NeighbourSystem`` subclass in a module of its own (``numba_cells``,
+``jax_cells``, ``kdtree``, ``jaxmd``) and one line in ``BACKENDS``. It implements three
+methods, with these contracts:
 
 * ``allocate(x_fluid, x_boundary, x_moving=…, minimum=…)`` — outside jit: a ``Neighbours``
   sized for these positions with headroom, at least ``minimum`` (``Capacities``).
@@ -522,10 +523,10 @@ def run_with_regrow(run_fn: Callable, system: NeighbourSystem, nbrs: Neighbours,
 #: Backend name → (module in this package, class). A new backend is one module with a
 #: ``NeighbourSystem`` subclass and one line here.
 BACKENDS = {
-    "kdtree": ("kdtree", "KDTreeSystem"),   # scipy cKDTree on the host: fastest on CPUs
-    "jax-md": ("jaxmd", "JaxMDSystem"),     # jax-md cell list, all on the device: GPUs
-    "numba": ("numba_cells", "NumbaCellSystem"),  # compiled multithreaded cell list: CPUs
-    "jax-cells": ("jax_cells", "JaxCellSystem"),  # sort-based cell list inside XLA: GPUs
+    "kdtree": ("kdtree", "KDTreeSystem"),   # scipy cKDTree on the host (auto without numba)
+    "jax-md": ("jaxmd", "JaxMDSystem"),     # jax-md's dense cell list, all on the device
+    "numba": ("numba_cells", "NumbaCellSystem"),  # compiled multithreaded cell list: auto on CPUs
+    "jax-cells": ("jax_cells", "JaxCellSystem"),  # sort-based cell list in XLA: auto elsewhere
 }
 #: Valid values of ``Config.neighbour_backend``.
 NEIGHBOUR_BACKENDS = ("auto", *BACKENDS)
