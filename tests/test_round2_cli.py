@@ -97,3 +97,12 @@ def test_info_into_a_closed_pipe_is_quiet(run_h5):
     proc.stdout.close()  # the reader is gone before anything is written
     assert proc.wait(timeout=120) == 141
     assert proc.stderr.read() == b""
+
+
+def test_a_folder_named_like_a_scene_file_is_named(tmp_path, monkeypatch, capsys):
+    """M8: ``mkdir adir.toml; jaxsph run adir.toml`` said 'adir.toml does not exist'."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "adir.toml").mkdir()
+    assert main(["run", "adir.toml"]) == 2
+    err = one_error_line(capsys)
+    assert "adir.toml is a folder" in err and "does not exist" not in err

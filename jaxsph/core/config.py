@@ -447,33 +447,70 @@ def check_time_step(config: Config, stiffness: float, rest_density: float, v_max
 
 #: Headroom kept below the dtype's largest finite number by ``check_representable``.
 REPRESENTABLE_MARGIN = 1e6
+#: What to do about a value too large for float32 (the default float of JAX).
+FLOAT64_HINT = 'use dtype float64 (--dtype float64; [numerics] dtype = "float64")'
+
+
+X64_OFF = ("dtype float64 was asked for but JAX runs with x64 off: enable it first, "
+           "jax.config.update('jax_enable_x64', True)")
+
+
+def range_hint(dtype, requested=None) -> str:
+    """What to do about a value beyond ``dtype``'s range: dtype float64, enabling x64 when
+    float64 was asked for (``requested``) but JAX gave float32, or smaller units."""
+    if np.finfo(np.dtype(dtype)).bits >= 64:
+        return "use smaller units or values"
+    if requested is not None and np.dtype(requested) == np.float64:
+        return X64_OFF + ", or use smaller units or values"
+    return FLOAT64_HINT + ", or smaller units or values"
+
+
+def check_in_range(name: str, value, dtype, unit: str = "", requested=None) -> None:
+    """ValueError if the finite number ``value`` is beyond the range of ``dtype``: it would
+    be stored as ±inf (float32 holds magnitudes up to 3.4e38). Names the value, the dtype's
+    range and what to do (``requested``: the dtype asked for, when JAX gave another)."""
+    info = np.finfo(np.dtype(dtype))
+    v = float(value)
+    if math.isfinite(v) and abs(v) > float(info.max):
+        raise ValueError(f"{name}={v:g}{' ' + unit if unit else ''} is beyond the range of "
+                         f"{np.dtype(dtype).name}, this case's dtype (magnitudes up to "
+                         f"{float(info.max):.3g}): {range_hint(dtype, requested)}")
 
 
 def check_representable(config: Config | None, dim: int, dtype, *, stiffness: float,
                         rest_density: float, viscosity: float = 0.0, gravity: float = 0.0,
-                        speed: float = 0.0) -> None:
+                        speed: float = 0.0, stiffness_from: str | None = None,
+                        requested=None) -> None:
     """Raise ValueError if a product the step forms would overflow (or a mass underflow)
     in ``dtype``: ρ0² (p/ρ²), the pressure k·(ρ/ρ0 − 1) summed over the iterations, the
     kernel's value and gradient (1/H^dim, 1/H^(dim+1)), the particle mass ρ0·dx^dim and the
     pressure and viscous accelerations. Each is compared with finfo(dtype).max /
     REPRESENTABLE_MARGIN (and the mass with 1e6·finfo.tiny), naming the parameter to change.
+
+    ``stiffness_from``: when the stiffness was not given but derived (``Numerics.resolve``),
+    the words naming it and the inputs it came from, used in place of 'stiffness=…' (the
+    user did not give one); ``requested``: the dtype asked for, when JAX gave another.
     """
     info = np.finfo(np.dtype(dtype))
     big, tiny = float(info.max) / REPRESENTABLE_MARGIN, float(info.tiny) * REPRESENTABLE_MARGIN
     name = np.dtype(dtype).name
-    hint = " (or run in float64)" if info.bits < 64 else ""
+    hint = ""
+    if info.bits < 64:
+        hint = (f", or {FLOAT64_HINT}" if requested is None
+                or np.dtype(requested) != np.float64 else f" ({X64_OFF})")
 
     def need(value, what, change):
         if not (math.isfinite(value) and value <= big):
             raise ValueError(f"{change} is not representable in {name}: {what} = {value:.3g} "
-                             f"exceeds {big:.3g} ({name}'s largest number / "
-                             f"{REPRESENTABLE_MARGIN:g}): use smaller units or values{hint}")
+                             f"exceeds {big:.3g} ({name}'s largest number {float(info.max):.3g}"
+                             f" / {REPRESENTABLE_MARGIN:g}): use smaller units or values{hint}")
 
+    k_name = stiffness_from or f"stiffness={float(stiffness):g}"
     rho = float(rest_density)
     need(4.0 * rho * rho, "(2·ρ0)² in p/ρ²", f"rest_density={rho:g}")
     iterations = getattr(getattr(config, "solver", None), "iterations", 10)
     need(10.0 * float(stiffness) * iterations, "the pressure 10·k summed over the iterations",
-         f"stiffness={float(stiffness):g}")
+         k_name)
     need(float(viscosity), "ν", f"viscosity={float(viscosity):g}")
     need(float(gravity), "|g|", f"gravity={float(gravity):g}")
     if config is None:
@@ -492,6 +529,6 @@ def check_representable(config: Config | None, dim: int, dtype, *, stiffness: fl
                          f"×{REPRESENTABLE_MARGIN:g}: use larger units{hint}")
     need(mass * dw * 100.0, "m·|∇W| summed over the neighbours", f"dx={dx:g} m")
     need(100.0 * mass * 10.0 * float(stiffness) * iterations / rho**2 * dw,
-         "the pressure acceleration ~ Σ m·p/ρ²·|∇W|", f"stiffness={float(stiffness):g}")
+         "the pressure acceleration ~ Σ m·p/ρ²·|∇W|", k_name)
     need(100.0 * float(viscosity) * 2 * (dim + 2) * max(float(speed), 1.0) / dx * dw * dx**dim,
          "the viscous acceleration", f"viscosity={float(viscosity):g}")

@@ -59,6 +59,11 @@ class Params:
             vec = np.zeros(dim)
             vec[1] = -float(g)
             values["gravity"] = vec
+        from .config import check_in_range
+
+        for name, v in values.items():  # before the cast: beyond float32 it would be inf
+            for x in np.ravel(v):
+                check_in_range(name, x, dtype)
         p = cls(**{name: jnp.asarray(v, dtype) for name, v in values.items()})
         validate_params(p, dim)
         return p

@@ -354,7 +354,8 @@ def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
                         else wheel_mesh_scale, "translate": wheel_mesh_translate},
                        BODY_KEYS, "wheel_mesh", 0, dim)
         bounds = np.asarray(_placed_mesh(entry).bounds, float)
-        if axle is None:  # the centre of the mesh's bounding box (z too: the body's middle)
+        from_mesh = axle is None
+        if from_mesh:  # the centre of the mesh's bounding box (z too: the body's middle)
             axle = bounds.mean(axis=0)[:dim]
         axle = _axle(axle, dim)
         corners = np.abs(bounds[:, :2] - np.asarray(axle[:2]))
@@ -378,7 +379,8 @@ def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
                     "wheel_mesh_translate": entry.get("translate"), "axle": axle}
         extent = (bounds[1, :dim] - bounds[0, :dim]) / dx + 1
         return {"count": _box_cells(extent), "radius": radius, "axle": axle,
-                "geometry": geometry, "scenario": scenario, "build": build, "default_axle": False}
+                "geometry": geometry, "scenario": scenario, "build": build, "default_axle": False,
+                "mesh": entry, "mesh_bounds": bounds, "axle_from_mesh": from_mesh}
 
     given = [n for n, v in zip(MESH_ARGS, (wheel_mesh_scale, wheel_mesh_translate)) if v is not None]
     if given:
@@ -471,7 +473,10 @@ def _check_wheel_fits(wheel, tank_hi, dx):
     """The wheel's swept circle must lie inside the tank: checked before sampling, naming
     the paddles when the axle was placed by default (``make_case`` checks it exactly)."""
     c, hi = np.asarray(wheel["axle"][:2]), np.asarray(tank_hi[:2], float)
-    if not wheel["default_axle"] and (np.any(c <= 0) or np.any(c >= hi)):
+    axle_outside = bool(np.any(c <= 0) or np.any(c >= hi))
+    if wheel.get("mesh") is not None:
+        _check_mesh_wheel_placed(wheel, axle_outside, hi)
+    if not wheel["default_axle"] and axle_outside:
         raise ValueError(f"axle {wheel['axle']} lies outside the tank [0, {list(tank_hi)}] m: "
                          "move it inside")
     room = float(min(np.min(c), np.min(hi - c)))
@@ -486,10 +491,42 @@ def _check_wheel_fits(wheel, tank_hi, dx):
                 f"on the dx grid) with its default axle {[round(a, 6) for a in wheel['axle']]}: "
                 "enlarge tank_length/tank_height, shorten the paddles or the hub, or give "
                 "the axle")
+        if wheel.get("mesh") is not None:
+            about = ("its axle {} (the centre of its bounding box)" if wheel["axle_from_mesh"]
+                     else "the axle {}").format(wheel["axle"])
+            raise ValueError(
+                f"the wheel mesh {wheel['mesh']['mesh']} sweeps a circle of radius "
+                f"{radius:.4g} m about {about}, but the nearest wall face is {room:.4g} m "
+                "away: move the mesh away from the walls (wheel_mesh_translate), scale it "
+                "down (wheel_mesh_scale)"
+                + (", or give an axle" if wheel["axle_from_mesh"] else ", or move the axle"))
         raise ValueError(
             f"the wheel sweeps a circle of radius {radius:.4g} m about the axle {wheel['axle']}, "
             f"but the nearest wall face is {room:.4g} m away: shorten the paddles (or the body), "
             "or move the axle")
+
+
+def _check_mesh_wheel_placed(wheel, axle_outside: bool, hi) -> None:
+    """A mesh wheel placed outside the tank is named as the mesh (where it is, how it was
+    placed), not only by the axle derived from it."""
+    b = np.asarray(wheel["mesh_bounds"], float)[:, :2]
+    apart = bool(np.any(b[1] <= 0) or np.any(b[0] >= hi))  # no overlap with the tank
+    if not (apart or (axle_outside and wheel["axle_from_mesh"])):
+        return  # the axle check or the swept-circle check says what is wrong
+    entry = wheel["mesh"]
+    placed = "".join([f", scaled by {entry['scale']:g}" if entry.get("scale", 1.0) != 1.0
+                      else "", f", translated by {entry['translate']}"
+                      if entry.get("translate") is not None else ""])
+    where = (f"x {b[0, 0]:.4g}…{b[1, 0]:.4g}, y {b[0, 1]:.4g}…{b[1, 1]:.4g} m")
+    text = (f"the wheel mesh {entry['mesh']}{placed} spans {where}, which "
+            f"{'lies' if apart else 'reaches'} outside the tank (x 0…{hi[0]:.4g}, "
+            f"y 0…{hi[1]:.4g} m)")
+    if wheel["axle_from_mesh"] and axle_outside:
+        text += (f", and so does the axle {wheel['axle']} derived from it (the centre of its "
+                 "bounding box)")
+    raise ValueError(text + ": place the mesh inside the tank with wheel_mesh_translate "
+                            "([wheel] mesh_translate in a scene file; 3 numbers, m) or "
+                            "wheel_mesh_scale, or move it in the mesh file")
 
 
 def _check_wheel_clear_of_bodies(samples, axle, solid_bodies, dx):
@@ -640,7 +677,8 @@ def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, phys
                          "speed expected, for the CFL check and the default dt")
     config, k = numerics.resolve(dim, dx, v_ref, rest_density=physical["rest_density"],
                                  wheel_motion=wheel_motion,
-                                 viscosity=float(physical["viscosity"]))
+                                 viscosity=float(physical["viscosity"]),
+                                 gravity=_gravity(physical["gravity"], dim))
     dtype = numerics.state_dtype
     params = Params.create(dim, stiffness=k, dtype=dtype, **physical)
     lower = [0.0] * dim

@@ -135,6 +135,7 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
         )
     if wrap.any():
         fluid_x = _inside_period("fluid positions", fluid_x, lo, hi, wrap, tol)
+    _check_distinct(fluid_x, dx, dtype, lo, hi)
     # No tank face along a periodic axis; the walls' images across the period count.
     near = np.any(((fluid_x < lo + 0.5 * dx - tol) | (fluid_x > hi - 0.5 * dx + tol)) & ~wrap,
                   axis=1)
@@ -207,6 +208,39 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
         geometry["wheel"] = {**geometry.get("wheel", {}), **wheel_info}
     return Case(state=state, params=params, config=config, geometry=geometry,
                 neighbour_system=nsys, neighbours=nbrs, scenario=scenario or {})
+
+
+#: Fluid particles closer than this many dx are one particle counted twice (``make_case``):
+#: far below any spacing a lattice or a jitter gives (the builders keep ≥ 0.2·dx), far above
+#: the float64 round-off of a computed copy (~1e-16 of the coordinates).
+COINCIDENT_FRACTION = 1e-9
+
+
+def _check_distinct(x, dx, dtype, lo, hi) -> None:
+    """ValueError if two fluid particles (N, D) coincide: closer than
+    COINCIDENT_FRACTION·dx, or than the state dtype resolves there (4 ulp of the largest
+    coordinate: in float32 two such positions are stored as one). A pair at one place has
+    no force between them (∇W(0) = 0), so they move together for ever. KD-tree pairs
+    within that distance: O(N log N)."""
+    if len(x) < 2:
+        return
+    from scipy.spatial import cKDTree
+
+    scale = float(max(np.max(np.abs(x)), np.max(np.abs(lo)), np.max(np.abs(hi))))
+    tol = max(COINCIDENT_FRACTION * dx, 4.0 * float(np.finfo(np.dtype(dtype)).eps) * scale)
+    pairs = cKDTree(x).query_pairs(tol, output_type="ndarray")
+    if not len(pairs):
+        return
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    shown = ", ".join(f"#{i} and #{j}" for i, j in pairs[:5]) + (", …" if len(pairs) > 5 else "")
+    n = len(pairs)
+    raise ValueError(
+        f"{n} pair{'s' if n > 1 else ''} of fluid particles coincide{'' if n > 1 else 's'} "
+        f"(closer than {tol:.3g} m = {tol / dx:.3g}·dx; {shown}, the first at "
+        f"{x[pairs[0, 0]].tolist()} m): two particles at one place feel no force from each "
+        "other and move together for ever; drop the duplicates (np.unique(fluid_x, axis=0)), "
+        "or add particles to a set with jaxsph.scenes.geometry.remove_overlap(new, existing, "
+        "dx/2) as custom() does")
 
 
 def _inside_period(what, x, lo, hi, periodic, tol) -> np.ndarray:

@@ -21,8 +21,9 @@ import math
 import numpy as np
 
 from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, TIME_STEPS,
-                           capacity_multiplier, Config, shifting_coefficient, max_stable_dt, positive_float, positive_int, stiffness_for_gain,
-                           viscous_dt)
+                           capacity_multiplier, check_in_range, check_representable, Config,
+                           shifting_coefficient, max_stable_dt, positive_float, positive_int,
+                           range_hint, stiffness_for_gain, viscous_dt)
 from ..core.physics import DEFAULT_CLAMP_WIDTH, PRESSURE_CLAMPS
 from ..core.solvers import BasicSESPH, check_clamp, get_solver
 
@@ -232,8 +233,18 @@ class Numerics:
         """The expected peak flow speed, m/s: ``v_ref`` if given, else the scene's ``estimate``."""
         return float(estimate) if self.v_ref is None else float(self.v_ref)
 
+    @property
+    def effective_dtype(self):
+        """The float dtype the state will have: ``dtype`` as JAX gives it (float32 unless
+        x64 is enabled, whatever was asked for), JAX's default float without one."""
+        import jax
+
+        return np.dtype(jax.dtypes.canonicalize_dtype(
+            jnp.result_type(float) if self.state_dtype is None else self.state_dtype))
+
     def resolve(self, dim: int, dx: float, v_ref: float, rest_density: float,
-                wheel_motion: str = "free", viscosity: float = 0.0) -> tuple[Config, float]:
+                wheel_motion: str = "free", viscosity: float = 0.0,
+                gravity: float = 0.0) -> tuple[Config, float]:
         """A consistent ``(Config, stiffness)`` for spacing ``dx`` (m) and expected speed
         ``v_ref`` (m/s): whatever was left as None is filled in.
 
@@ -244,8 +255,24 @@ class Numerics:
         the sound-speed limit of that stiffness and the viscous limit of ``viscosity``
         (m²/s; ``config.max_stable_dt``). The iterative solver's stiffness is matched to
         the smaller of the CFL and viscous dt.
+
+        Every value must fit the state's dtype (``effective_dtype``; ``gravity`` is |g|,
+        m/s²): a given one beyond its range (float32: 3.4e38) is named with the range, and
+        a derived stiffness that would not fit is named by the inputs it came from
+        (``config.check_representable``), before any of them is cast.
         """
         v_ref = positive_float("v_ref", v_ref, "the largest flow speed expected, m/s")
+        dtype = self.effective_dtype
+        requested = self.state_dtype
+        given = [("rest_density", rest_density, "kg/m^dim"), ("viscosity", viscosity, "m²/s"),
+                 ("gravity", gravity, "m/s²"), ("v_ref", v_ref, "m/s")]
+        if self.stiffness is not None:
+            given.append(("stiffness", self.stiffness, "Pa"))
+        for name, value, unit in given:
+            check_in_range(name, value, dtype, unit, requested)
+        check_representable(None, dim, dtype, stiffness=self.stiffness or 0.0,
+                            rest_density=rest_density, viscosity=viscosity, gravity=gravity,
+                            requested=requested)
         solver = self.solver
         if isinstance(solver, str):
             solver = solver.lower()
@@ -284,10 +311,36 @@ class Numerics:
                 probe = Config(dt=flow_dt if self.time_step == "adaptive" else dt or flow_dt,
                                **base)
                 stiffness = stiffness_for_gain(probe, rest_density, DEFAULT_GAIN)
+        derived = None
+        if self.stiffness is None:
+            derived = self._stiffness_source(float(stiffness), solver_obj, rest_density,
+                                             v_ref, viscosity, cfl_dt, visc_dt)
+            if not float(stiffness) <= float(np.finfo(dtype).max):  # inf or beyond the range
+                raise ValueError(
+                    f"{derived}, is beyond the range of {dtype.name}, this case's dtype "
+                    f"(magnitudes up to {float(np.finfo(dtype).max):.3g}): give stiffness "
+                    f"(Pa), or change the inputs named, or {range_hint(dtype, requested)}")
         if dt is None:
             probe = Config(dt=flow_dt, **base)
             dt = max_stable_dt(probe, float(stiffness), rest_density, v_ref, viscosity)
-        return Config(dt=dt, **base), float(stiffness)
+        config = Config(dt=dt, **base)
+        check_representable(config, dim, dtype, stiffness=float(stiffness),
+                            rest_density=rest_density, viscosity=viscosity, gravity=gravity,
+                            stiffness_from=derived, requested=requested)
+        return config, float(stiffness)
+
+    def _stiffness_source(self, k, solver, rest_density, v_ref, viscosity, cfl_dt,
+                          visc_dt) -> str:
+        """Words naming a derived stiffness and the inputs it came from (for messages)."""
+        head = f"the stiffness k = {k:.3g} Pa, derived from rest_density={rest_density:g}"
+        if isinstance(solver, BasicSESPH):
+            return head + f" and v_ref={v_ref:g} m/s (k = ρ0·(10·v_ref)²)"
+        if self.time_step != "adaptive" and self.dt is not None:
+            return head + f" and dt={self.dt:g} s (k ∝ ρ0·(dx/dt)²)"
+        if visc_dt < cfl_dt:
+            return head + (f" and the viscous dt of viscosity={viscosity:g} m²/s "
+                           "(k ∝ ρ0·(dx/dt)²)")
+        return head + f" and the CFL dt of v_ref={v_ref:g} m/s (k ∝ ρ0·v_ref²)"
 
 
 def float_dtype(dtype):

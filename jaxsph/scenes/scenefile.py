@@ -52,7 +52,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
+import json
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -276,6 +279,56 @@ _KIND_WORDS = {"int": "a whole number", "float": "a number", "str": "a string",
                "number_or_floats": "a number or a list of numbers"}
 
 
+class UnknownSceneKey(KeyError, ValueError):
+    """A scene key (an override's name, a file's key) that the schema does not hold.
+
+    A KeyError (the lookup failed) and a ValueError (bad input: the command line prints it
+    as one line); ``str()`` is the message itself, without the quotes KeyError adds.
+    """
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+def _close_matches(name: str, table: str | None = None) -> list:
+    """Schema spellings close to ``name``, as 'width' ([column] width) or 'tank_length':
+    a ``<table>_<key>`` (or dashed, upper-case …) spelling of a key is that key alone
+    (``column_width`` → ``width``); else names and table keys that look alike (difflib),
+    at most two. ``table``: only that table's bare keys are candidates."""
+    spellings = {}
+    for k in KEYS:
+        spellings.setdefault(k.name, k)
+        spellings.setdefault(f"{k.table}_{k.key}", k)
+        if table is None or k.table == table:
+            spellings.setdefault(k.key, k)
+    lowered = str(name).lower().replace("-", "_").replace(" ", "_")
+    if lowered in spellings and lowered != name:
+        return [spellings[lowered]]  # the same key, spelt another way: that one only
+    out = [spellings[m] for m in difflib.get_close_matches(lowered, list(spellings), n=6,
+                                                           cutoff=0.7)]
+    seen, keys = set(), []
+    for k in out:
+        if k.name not in seen:
+            seen.add(k.name)
+            keys.append(k)
+    return keys[:2]
+
+
+def _did_you_mean(name: str, *, as_name: bool, table: str | None = None) -> str:
+    """" (did you mean 'width' ([column] width in a file)?)" for an unknown name
+    (``as_name``: a builder argument), " (did you mean 'width'?)" for a key of ``table``,
+    or ''."""
+    keys = _close_matches(name, table)
+    if not keys:
+        return ""
+    if as_name:  # a builder argument name, and where it goes in a file
+        words = [f"'{k.name}' ([{k.table}] {k.key} in a file)" for k in keys]
+    else:
+        words = [f"'{k.key}' in [{k.table}]" if k.table != table else f"'{k.key}'"
+                 for k in keys]
+    return f" (did you mean {' or '.join(words)}?)"
+
+
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
@@ -357,7 +410,9 @@ def _entries(table: str, items, source: str, base: Path, dim_hint=None) -> list:
         entry = {}
         for k, v in item.items():
             if k not in keys:
-                raise ValueError(f"{where}: unknown key '{k}'; allowed: {', '.join(keys)}")
+                raise UnknownSceneKey(f"{where}: unknown key {k!r}"
+                                      f"{_did_you_mean_entry(k, keys)}; allowed: "
+                                      f"{', '.join(keys)}")
             kind, help = keys[k]
             entry[k] = _convert(kind, v, k, help, where, base,
                                 check="positive" if k == "scale" else None)
@@ -365,6 +420,11 @@ def _entries(table: str, items, source: str, base: Path, dim_hint=None) -> list:
                 _check_path(entry[k], where, k)
         out.append(entry)
     return out
+
+
+def _did_you_mean_entry(key: str, keys) -> str:
+    close = difflib.get_close_matches(str(key).lower(), list(keys), n=1, cutoff=0.7)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _accepting(name: str) -> list:
@@ -421,11 +481,22 @@ class Scene:
         """This scene with ``overrides`` (schema name → value, e.g. from ``jaxsph run``
         flags) on top, checked like file values; paths relative to the working directory.
 
-        Raises ValueError naming the flags that do not apply to this scene's builder.
+        Raises ValueError naming the flags that do not apply to this scene's builder, and
+        ``UnknownSceneKey`` (a KeyError and a ValueError) for a name that is no scene key,
+        with its close matches and the allowed keys.
         """
         if not overrides:
             return self
         takes = set(builder_arguments(self.builder)) | set(RUN_NAMES)
+        unknown = [n for n in overrides if n not in BY_NAME]
+        if unknown:
+            allowed = [k.name for k in KEYS if k.name in takes and k.kind != "entries"
+                       and k.name != "builder"]
+            raise UnknownSceneKey(
+                "; ".join(f"{_key_shown(n)} is not a scene key"
+                          f"{_did_you_mean(n, as_name=True)}" for n in map(str, unknown))
+                + f"; allowed keys of a {self.builder} scene: "
+                + ", ".join(allowed))
         foreign = [n for n in overrides if n not in takes]
         if foreign:
             flags = {n: "/".join([BY_NAME[n].flag] + [a[0] for a in BY_NAME[n].aliases])
@@ -436,6 +507,9 @@ class Scene:
         values = dict(self.values)
         for n, v in overrides.items():
             key = BY_NAME[n]
+            if key.kind == "entries":  # [[fluid]] / [[obstacle]]: a list of tables
+                values[n] = _entries(key.table, v, key.name, Path.cwd())
+                continue
             values[n] = _convert(key.kind, v, n, key.help, key.flag, Path.cwd(), key.choices,
                                  key.check)
             if key.kind == "path" and n != "out" and n != "movie":
@@ -470,14 +544,37 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
     """A ``Scene`` from TOML text. ``base``: the folder relative paths are taken from
     (default: the working directory); ``source`` names it in error messages."""
     base = Path.cwd() if base is None else Path(base)
+    # A byte-order mark (Windows editors write one) is no TOML: the text starts after it.
+    text = text.removeprefix("\ufeff")
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{source}: not valid TOML: {e}") from e
+        # tomllib names the place, not the text: show the line (e.g. a key given twice).
+        at = re.search(r"at line (\d+)", str(e))
+        lines = text.splitlines()
+        line = lines[int(at.group(1)) - 1].strip() if at and 0 < int(at.group(1)) <= len(
+            lines) else ""
+        raise ValueError(f"{source}: not valid TOML: {e}"
+                         + (f": {line if len(line) <= 200 else line[:197] + '…'}" if line
+                            else "")) from e
     allowed_tables = [f"[{t}]" if t not in ENTRY_KEYS else f"[[{t}]]" for t in TABLES]
-    for table in doc:
+    for table, content in doc.items():
+        is_table = isinstance(content, dict) or (
+            isinstance(content, list) and content and all(isinstance(c, dict) for c in content))
+        if not is_table:
+            # ``key = value`` above the first [table] header: TOML puts it in no table.
+            raise ValueError(f"{source}: {_key_shown(table)} = {_shown(content)} is a key "
+                             "outside any table (above the first [table] header): "
+                             f"{_home(table)}")
+        if isinstance(content, list) and table in TABLES and table not in ENTRY_KEYS:
+            raise ValueError(f"{source}: [[{table}]] is an array of tables, but [{table}] is "
+                             f"one table: write its header once as [{table}]")
         if table not in TABLES:
-            raise ValueError(f"{source}: unknown table [{table}]; allowed: "
+            close = difflib.get_close_matches(str(table).lower(), list(TABLES), n=1,
+                                              cutoff=0.6)
+            hint = (f" (did you mean {allowed_tables[list(TABLES).index(close[0])]}?)"
+                    if close else "")
+            raise ValueError(f"{source}: unknown table [{_key_shown(table)}]{hint}; allowed: "
                              f"{', '.join(allowed_tables)}")
     scene = doc.get("scene", {})
     if not isinstance(scene, dict) or "builder" not in scene:
@@ -503,10 +600,11 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
             key = TABLES[table].get(k)
             if key is None:
                 elsewhere = [f"[{t}]" for t, ks in TABLES.items() if k in ks and t != table]
-                raise ValueError(f"{where}: unknown key '{k}'"
-                                 + (f" (it belongs in {' or '.join(elsewhere)})" if elsewhere
-                                    else "")
-                                 + f"; allowed keys in [{table}]: {', '.join(TABLES[table])}")
+                raise UnknownSceneKey(
+                    f"{where}: unknown key {k!r}"
+                    + (f" (it belongs in {' or '.join(elsewhere)})" if elsewhere
+                       else _did_you_mean(k, as_name=False, table=table))
+                    + f"; allowed keys in [{table}]: {', '.join(TABLES[table])}")
             if key.name == "builder":
                 continue
             if key.name not in takes:
@@ -519,6 +617,61 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
     return Scene(builder=builder, values=values, name=name, source=source)
 
 
+def _key_shown(key) -> str:
+    """A key (or table name) as TOML writes it: bare (``dx``) when it can be, else a quoted
+    string with escapes (``"wid th"``, ``"a\\nb"``): always on one line."""
+    key = str(key)
+    if key and all(c.isascii() and (c.isalnum() or c in "_-") for c in key):
+        return key
+    return json.dumps(key, ensure_ascii=False)
+
+
+def _shown(value) -> str:
+    """A value as a message shows it, in TOML's words (``true``, ``"a"``): short, one line."""
+    try:
+        text = json.dumps(value, ensure_ascii=False, default=str)
+    except (TypeError, ValueError):
+        text = repr(value)
+    text = text.replace("\n", " ")
+    return text if len(text) <= 40 else text[:37] + "…"
+
+
+def _home(name: str) -> str:
+    """Where key ``name`` (found above the first table) goes: 'move it into [wheel] …'."""
+    name = str(name)
+    if name in ENTRY_KEYS:
+        return (f"{name} entries are tables, one [[{name}]] header each with its keys "
+                f"({', '.join(ENTRY_KEYS[name])}) below it")
+    homes = [f"[{t}]" for t, ks in TABLES.items() if name in ks and t not in ENTRY_KEYS]
+    entries = [f"a [[{t}]] entry" for t, keys in ENTRY_KEYS.items() if name in keys]
+    if homes or entries:
+        return f"move it into {' or '.join(homes + entries)}, below that header"
+    key = BY_NAME.get(name)
+    if key is not None and key.kind != "entries":
+        return f"write it as {key.key} = … in [{key.table}]"
+    close = _close_matches(name)
+    if close:
+        return ("no scene key has that name (did you mean "
+                + " or ".join(f"{k.key} in [{k.table}]" for k in close)
+                + "?); keys go below their table's header, e.g. [scene] builder = …")
+    return ("no scene key has that name; keys go below their table's header, e.g. "
+            "[scene] builder = … (jaxsph scene NAME prints a complete file)")
+
+
+def _read_text(path: Path) -> str:
+    """A scene file's text: UTF-8 (with or without a byte-order mark), or UTF-16 with one."""
+    data = path.read_bytes()
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        encoding = "utf-16"
+    else:
+        encoding = "utf-8-sig"
+    try:
+        return data.decode(encoding)
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start}): save the "
+                         "scene file as UTF-8") from None
+
+
 def load_scene(name_or_path) -> Scene:
     """A built-in scene by name (``BUILTIN``) or a scene file (.toml)."""
     text = str(name_or_path)
@@ -527,11 +680,15 @@ def load_scene(name_or_path) -> Scene:
         return parse_scene(path.read_text(), f"built-in scene {text!r}", base=path.parent,
                            name=text)
     path = Path(name_or_path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path} is a folder, not a scene file: give a .toml file "
+                                "(jaxsph scene NAME > my.toml writes one to start from)")
     if not path.is_file():
         raise ValueError(f"unknown scenario {text!r}: choose one of {', '.join(BUILTIN)} or "
                          "give a scene file (.toml)"
                          + (f"; {path} does not exist" if path.suffix else ""))
-    scene = parse_scene(path.read_text(), str(path), base=path.resolve().parent, name=path.stem)
+    scene = parse_scene(_read_text(path), str(path), base=path.resolve().parent,
+                        name=path.stem)
     return dataclasses.replace(scene, file=str(path.resolve()))
 
 

@@ -76,6 +76,21 @@ def _hexagonal(size: float, dx: float):
     return x, math.sqrt(size * size / (nx * ny))
 
 
+def _seed(seed) -> int:
+    """``seed`` as an int >= 0 (whole-number floats too), else ValueError naming it."""
+    ok = isinstance(seed, (int, np.integer, float, np.floating)) and not isinstance(seed, bool)
+    if ok:
+        try:
+            ok = math.isfinite(float(seed)) and float(seed).is_integer() and int(seed) >= 0
+        except (OverflowError, ValueError):
+            ok = False
+    if not ok:
+        raise ValueError(f"seed={seed!r} must be a whole number >= 0: the seed of the start "
+                         "offsets' random numbers (default 0; any other whole number draws "
+                         "another jittered lattice)")
+    return int(seed)
+
+
 def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 1.0,
                  vortex_velocity: float = 1.0, lattice: str = "square",
                  jitter: float = DEFAULT_JITTER, seed: int = 0,
@@ -135,8 +150,9 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
     if not 0.0 <= jitter <= 0.4:
         raise ValueError(f"jitter={jitter!r} must lie in [0, 0.4] (a fraction of dx): larger "
                          "offsets let particles start closer than dx/5")
+    seed = _seed(seed)
     if jitter:
-        rng = np.random.default_rng(int(seed))
+        rng = np.random.default_rng(seed)
         x = np.mod(x + rng.uniform(-jitter, jitter, x.shape) * dx, size)
     rest_density, _ = _physics(dim, viscosity, rest_density, 0.0)
     upper = [size, size]

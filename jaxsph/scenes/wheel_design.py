@@ -192,7 +192,13 @@ def check_wheel_design(case: Case, pitch=None, paddle_length=None, axle_height=N
     n = base["n_length"]
     if length is not None:
         spacing = length / (n * dx)
-        if not length > 0 or not MIN_SPACING <= spacing <= MAX_SPACING:
+        if not length > 0:
+            raise ValueError(
+                f"paddle_length={length:g} m must be a positive length (m, from the hub "
+                f"surface to the tip; this case's paddles are {base['paddle_length']:.4g} m): "
+                f"give one in [{MIN_SPACING * n * dx:.4g}, {MAX_SPACING * n * dx:.4g}] m, the "
+                f"range this case's {n} samples per paddle cover")
+        if not MIN_SPACING <= spacing <= MAX_SPACING:
             raise ValueError(
                 f"paddle_length={length:g} m spaces this case's {n} samples per paddle "
                 f"{spacing:.3g}·dx apart (dx={dx:g} m); {MIN_SPACING:g}–{MAX_SPACING:g}·dx keeps "
