@@ -20,6 +20,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..core.state import validate_batch
 from ..neighbours.system import run_with_regrow
+from .checks import check_neighbours, check_params, check_state
 from .rollout import check_steps, checkpoint_mode, compiled_rollout
 
 
@@ -83,9 +84,11 @@ def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpo
 
     Args:
         case: the scenario (all members share geometry, config and start state).
-        params: batched ``Params`` (e.g. from ``sweep`` or ``stack_params``), axis B.
+        params: batched ``Params`` (e.g. from ``sweep`` or ``stack_params``), axis B, of
+            the case's float dtype (another is refused, naming both: see ``rollout``).
         n_steps: steps per member (static).
-        state: start state (default ``case.state``), shared by all members.
+        state: start state (default ``case.state``; one of this case), shared by all
+            members.
         neighbours: the neighbour list to start from (default ``case.neighbours``), e.g.
             one an earlier call grew (``return_neighbours=True``).
         checkpoint: as in ``rollout`` (False for forward sweeps; True to differentiate).
@@ -100,6 +103,9 @@ def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpo
         only, as for ``rollout``); ``case.neighbours`` is left as it was.
     """
     n_steps = check_steps(n_steps)
+    # a batched Params of the case's dtype, a state and list of this case: a message now,
+    # not a scan error (types, shapes and dtypes only: tracers pass the same way)
+    params = check_params(case, params, batched=True)
     leaves = jax.tree_util.tree_leaves(params)
     sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
     if len(sizes) != 1 or None in sizes:
@@ -107,7 +113,8 @@ def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpo
                          "(use jaxsph.sweep or jaxsph.stack_params)")
     b = sizes.pop()
     validate_batch(params, case.config)  # every member; traced values are skipped
-    state = case.state if state is None else state
+    state = check_state(case, state)
+    neighbours = check_neighbours(case, neighbours)
     devices = list(jax.devices() if devices is None else devices)
     if len(devices) > 1 and b % len(devices) == 0:
         mesh = Mesh(np.array(devices), ("batch",))
@@ -126,7 +133,5 @@ def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpo
         # (B,) flags: the shared list must hold the pairs of every member.
         return (final, obs), final_nbrs.overflow
 
-    (final, obs), used, _ = run_with_regrow(run, case.neighbour_system,
-                                            case.neighbours if neighbours is None else neighbours,
-                                            state)
+    (final, obs), used, _ = run_with_regrow(run, case.neighbour_system, neighbours, state)
     return (final, obs, used) if return_neighbours else (final, obs)

@@ -14,6 +14,7 @@ from ..core.config import INT32_MAX, positive_int
 from ..core.state import validate_params
 from ..core.step import make_step
 from ..neighbours.system import MAX_REALLOCATIONS, run_with_regrow
+from .checks import check_neighbours, run_inputs
 
 __all__ = ["CHECKPOINT_MODES", "MAX_REALLOCATIONS", "NESTED_MIN_STEPS", "checkpoint_mode",
            "compiled_rollout", "rollout"]
@@ -168,9 +169,12 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
 
     Args:
         case: a ``Case`` from a scenario builder (gives config, neighbour system, state).
-        params: ``Params`` pytree (default ``case.params``).
+        params: ``Params`` pytree (default ``case.params``), of the case's float dtype
+            (Python floats take it); or a dict of Params fields, e.g. ``{"viscosity":
+            1e-3}``: ``case.params`` with those replaced.
         n_steps: number of steps (static).
-        state: start state (default ``case.state``).
+        state: start state (default ``case.state``): one of this case (its particle counts
+            and dtype).
         neighbours: the neighbour list to start from (default ``case.neighbours``), e.g.
             one a previous call grew (``return_neighbours=True``), so that this call need
             not grow it again.
@@ -201,6 +205,12 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
         (final ``State``, ``Observables`` with a leading (n_steps,) axis on every field),
         and the start list used if ``return_neighbours``.
 
+    Inputs that do not fit the case are refused before anything runs (also under
+    ``jit``/``grad``/``vmap``: only types, shapes and dtypes are read): a params or state of
+    another float dtype (``checks.DtypeMismatchError``, a TypeError and a ValueError, naming
+    both dtypes), a state or list of other particle counts (ValueError naming them), params
+    of another type (TypeError).
+
     If the neighbour list overflows while values are concrete (plain eager call), the list
     is grown and the rollout re-run from ``state`` (``neighbours.system.run_with_regrow``),
     so results never miss pairs; ``case.neighbours`` is left as it was. Under
@@ -208,10 +218,10 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
     afterwards, or size the list first with an eager call and pass it as ``neighbours``.
     """
     n_steps = check_steps(n_steps)
-    params = case.params if params is None else params
+    # types, particle counts and dtypes (also of tracers): a message, not a scan error
+    params, state = run_inputs(case, params, state)
     validate_params(params, case.config)  # concrete values only: traced ones are skipped
-    state = case.state if state is None else state
-    nbrs = case.neighbours if neighbours is None else neighbours
+    nbrs = check_neighbours(case, neighbours)
     fn = compiled_rollout(case.config, case.neighbour_system, n_steps, checkpoint,
                           gradient_horizon)
 

@@ -296,6 +296,8 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             completes; if it fails, ``out`` is untouched. Without it an existing ``out``
             raises ``FileExistsError`` before anything is done.
     """
+    from .checks import run_inputs
+    params, state = run_inputs(case, params, state)  # types, particle counts, dtypes
     t_end = positive_float("t_end", t_end, "the simulated end time in seconds")
     params = case.params if params is None else params
     validate_params(params, case.config.dim)
