@@ -72,7 +72,7 @@ def part_2d(size, out: Path, work: Path) -> None:
     cli("run", "waterwheel", "--dim", 2, "--dx", size["dx2"], "--t-end", size["t2"], "--out", h5,
         *size["every2"], "--no-plot", "--quiet", "--overwrite")
     cli("render", h5, "--out", out / FILES["gif"], "--fps", 12, "--dpi", size["gif_dpi"],
-        "--quiet")
+        "--quiet", "--overwrite")
     cli("plot", h5, "--out", work / "plots")
     shutil.copyfile(work / "plots" / "waterwheel_2d_wheel.png", out / FILES["wheel"])
 

@@ -115,6 +115,8 @@ def _parser():
     re.add_argument("--frames", default=None, help=frames_help)
     re.add_argument("--dpi", type=int, default=90,
                     help="pixels per inch of the 7-inch-wide movie (default 90)")
+    re.add_argument("--overwrite", action="store_true",
+                    help="replace an existing --out movie (without it, it is refused)")
     re.add_argument("--quiet", action="store_true", help="no progress bar")
 
     pl = sub.add_parser("plot", help="PNG pictures: snapshots, diagnostics (density error, "
@@ -220,30 +222,64 @@ def _resume(args, parser_defaults) -> int:
                          "values are accepted)")
     if args.scenario is not None:
         _check_resumed_scene(args.scenario, traj or read_trajectory(args.resume), args.resume)
+    out = args.out or args.resume
+    # Resumed in place, the run's own pictures are the file's and follow it; pictures next
+    # to a new --out are new files, refused if they exist unless --overwrite.
+    keep = args.overwrite or args.out is None
+    pictures = None
+    if args.plot is not False:
+        stored = traj or read_trajectory(args.resume)
+        pictures = _picture_paths(out, stored.scenario.get("name"), stored.has_wheel,
+                                  args.movie)
+        _check_pictures(pictures, keep)
     result = resume(args.resume, frame=args.frame, t_end=args.t_end, out=args.out,
                     progress=not args.quiet, overwrite=args.overwrite)
     s = result.summary
-    out = args.out or args.resume
     print(f"resumed {args.resume} from step {s['resumed_from_step']}: {s['steps_this_run']} more "
           f"steps to t = {s['simulated_time_s']:.4g} s in {s['wall_time_s']:.1f} s wall")
     print(f"trajectory: {out}")
-    if args.plot is not False:
-        _pictures(out, s["scenario"], args.movie, args.quiet)
+    if pictures is not None:
+        _pictures(out, pictures, args.quiet)
     return 0
 
 
-def _pictures(path, scenario, movie, quiet) -> None:
+def _picture_paths(out, scenario, has_wheel, movie) -> dict:
+    """The pictures ``jaxsph run`` writes next to trajectory ``out``: kind → path."""
+    stem = Path(out).with_suffix("")
+    paths = {"picture": Path(f"{stem}.png")}
+    if scenario == "dambreak":
+        paths["surge front"] = Path(f"{stem}_front.png")
+    elif has_wheel:
+        paths["wheel"] = Path(f"{stem}_wheel.png")
+    paths["movie"] = Path(movie or f"{stem}.gif")
+    return paths
+
+
+def _check_pictures(paths: dict, overwrite: bool) -> None:
+    """FileExistsError naming the run's pictures that exist (non-empty), unless ``overwrite``:
+    checked before the run, so a refusal costs nothing."""
+    there = [p for p in paths.values() if p.is_file() and p.stat().st_size > 0]
+    if there and not overwrite:
+        folders = {p.parent for p in there}
+        names = ", ".join(p.name if len(folders) == 1 else str(p) for p in there)
+        where = f" in {folders.pop()}" if len(folders) == 1 else ""
+        raise FileExistsError(f"{names}{where} exist{'s' if len(there) == 1 else ''} "
+                              "(pictures of an earlier run): pass --overwrite to replace "
+                              "them, --no-plot, or choose another --out")
+
+
+def _pictures(path, paths: dict, quiet) -> None:
+    """Draw the run's pictures ``paths`` (``_picture_paths``, already checked)."""
     from .viz.plotting import animate, snapshots, surge_front_plot, wheel_plot
     from .io.h5md import read_trajectory
 
     traj = read_trajectory(path)
-    stem = Path(path).with_suffix("")
-    print(f"picture: {snapshots(traj, f'{stem}.png')}")
-    if scenario == "dambreak":
-        print(f"surge front: {surge_front_plot(traj, f'{stem}_front.png')}")
-    elif traj.has_wheel:
-        print(f"wheel: {wheel_plot(traj, f'{stem}_wheel.png')}")
-    print(f"movie: {animate(traj, movie or f'{stem}.gif', progress=not quiet)}")
+    draw = {"picture": snapshots, "surge front": surge_front_plot, "wheel": wheel_plot}
+    for kind, where in paths.items():
+        if kind == "movie":
+            print(f"movie: {animate(traj, where, progress=not quiet, overwrite=True)}")
+        else:
+            print(f"{kind}: {draw[kind](traj, where)}")
 
 
 def _run(args, parser_defaults) -> int:
@@ -282,6 +318,13 @@ def _run(args, parser_defaults) -> int:
           + ("; building …" if fits else ""), flush=True)
     case = scene.build(force=args.force)
     c = case.config
+    pictures = None
+    if output.plot:  # which pictures depends on the case (a wheel); checked before the run
+        from .core.rigid import has_body
+
+        pictures = _picture_paths(output.out, case.scenario.get("name"), has_body(case.state),
+                                  output.movie)
+        _check_pictures(pictures, args.overwrite)
     n_steps = round(output.t_end / c.dt)
     if n_steps > MAX_STEPS and not args.force:  # a run of days is a mistake until said otherwise
         named = ", ".join(scenefile.BY_NAME[k].flag for k in given
@@ -315,8 +358,8 @@ def _run(args, parser_defaults) -> int:
               f"{s['wheel_omega_peak_time_s']:.3f} s, final ω {s['wheel_omega_final_rad_s']:.3g} "
               f"rad/s, turned {s['wheel_angle_final_rad']:.3g} rad")
     print(f"trajectory: {output.out}")
-    if output.plot:
-        _pictures(output.out, case.scenario.get("name"), output.movie, args.quiet)
+    if pictures is not None:
+        _pictures(output.out, pictures, args.quiet)
     return 0
 
 
@@ -461,11 +504,11 @@ def _render(args) -> int:
     from .io.h5md import read_trajectory
 
     fps = int(args.fps) if float(args.fps).is_integer() else args.fps  # "fps=0", not 0.0
-    check_movie(args.out, fps)  # before reading and drawing anything
+    check_movie(args.out, fps, overwrite=args.overwrite)  # before reading and drawing
     traj = read_trajectory(args.file)
     frames = None if args.frames is None else _frames(args.frames, args.file)
     out = animate(traj, args.out, color_by=args.color_by, fps=fps, frames=frames,
-                  dpi=args.dpi, progress=not args.quiet)
+                  dpi=args.dpi, progress=not args.quiet, overwrite=args.overwrite)
     print(f"movie: {out}")
     return 0
 

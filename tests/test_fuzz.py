@@ -9,7 +9,10 @@ Properties
     flag or value given — never a traceback, a hang or a silent NaN. The builders
     (``jaxsph.dambreak``, ``hydrostatic_tank``, ``waterwheel``, ``custom``) with 1–3
     keyword arguments drawn likewise: a ``Case`` with a finite state, or ValueError /
-    TypeError with a one-line message naming an argument given.
+    TypeError with a one-line message naming an argument given. ``jaxsph run FILE.toml``
+    on scene files with a byte-order mark, keys above the first table, misspelt or odd key
+    names (spaces, dots, unicode, empty, a newline …): it loads (building is stubbed out:
+    no run per example) or exits 2 with one line naming a bad key; a BOM alone loads.
 
     Expensive cases are excluded by construction, not by luck: positive values of the keys
     that set the particle count or the number of steps (``dx``, lengths, ``paddles``,
@@ -33,6 +36,7 @@ import contextlib
 import faulthandler
 import io
 import itertools
+import json
 import math
 import os
 import re
@@ -289,6 +293,122 @@ def test_run_flags_run_or_name_the_bad_value(workdir, scene, flags):
     assert names_one_of(message, given_), f"the message names none of {given_}: {message}"
 
 
+# --------------------------------------------------------------------------- scene files
+#: A cheap valid scene file: the mutations below make it odd (a BOM) or bad (stray keys).
+SCENE_BASE = [("scene", [("builder", '"dambreak"'), ("dx", "0.2")]),
+              ("column", [("width", "1.0"), ("height", "1.0")]),
+              ("params", [("viscosity", "1e-6")]),
+              ("output", [("t_end", "0.01"), ("plot", "false")])]
+#: Key names nobody means: spaces, dots, unicode, empty, a newline, leading digits, case.
+ODD_KEYS = ["wid th", "", " ", "a.b", "wídth", "a\nb", "1dx", "DX", "-", "ключ", "tab\tkey",
+            "x" * 60, "dx ", "'q'"]
+
+
+def _toml_key(key: str) -> str:
+    bare = key and all(c.isascii() and (c.isalnum() or c in "_-") for c in key)
+    return key if bare else json.dumps(key)  # a TOML basic string is a JSON string
+
+
+def _misspell(key: str, how: int) -> str:
+    if how == 0 and len(key) > 1:  # a letter dropped
+        return key[:-1]
+    if how == 1 and len(key) > 2:  # two letters swapped
+        return key[0] + key[2] + key[1] + key[3:]
+    if how == 2:  # a letter doubled
+        return key + key[-1]
+    return key.upper() if how == 3 else "x" + key
+
+
+SCHEMA_KEYS = sorted({k.key for k in scenefile.KEYS} | {k.name for k in scenefile.KEYS})
+TABLE_NAMES = [t for t, _ in SCENE_BASE]
+
+
+@st.composite
+def scene_mutation(draw):
+    """(kind, table or None, key, value text): one thing wrong (or odd) with the file."""
+    kind = draw(st.sampled_from(["bom", "above", "misspelt", "odd", "odd_above", "entry"]))
+    value = draw(st.sampled_from(["1.0", '"wheel.stl"', "true", "[1.0, 2.0]", "-3"]))
+    if kind == "bom":
+        return kind, None, "", ""
+    if kind == "above":  # a real key (or a schema name) above the first header
+        return kind, None, draw(st.sampled_from(SCHEMA_KEYS)), value
+    if kind == "odd_above":
+        return kind, None, draw(st.sampled_from(ODD_KEYS)), value
+    if kind == "entry":  # an [[obstacle]] entry with a stray key
+        key = draw(st.sampled_from(ODD_KEYS + ["lowr", "uper", "Mesh", "scal"]))
+        return kind, "obstacle", key, value
+    table = draw(st.sampled_from(TABLE_NAMES))
+    if kind == "odd":
+        return kind, table, draw(st.sampled_from(ODD_KEYS)), value
+    real = draw(st.sampled_from(sorted(scenefile.TABLES[table])))
+    return kind, table, _misspell(real, draw(st.integers(0, 4))), value
+
+
+def scene_text(mutations) -> bytes:
+    """The base scene with ``mutations`` applied, as the bytes of a file."""
+    above = [f"{_toml_key(k)} = {v}" for kind, _, k, v in mutations if kind.endswith("above")]
+    lines = list(above)
+    for table, items in SCENE_BASE:
+        lines.append(f"[{table}]")
+        taken = {k for k, _ in items}
+        lines += [f"{k} = {v}" for k, v in items]
+        lines += [f"{_toml_key(k)} = {v}" for kind, t, k, v in mutations
+                  if t == table and kind in ("misspelt", "odd") and k not in taken]
+    for kind, _, k, v in mutations:
+        if kind == "entry":
+            lines += ["[[obstacle]]", "lower = [0.5, 0.0]", "upper = [0.7, 0.3]",
+                      f"{_toml_key(k)} = {v}"]
+    data = ("\n".join(lines) + "\n").encode()
+    return (b"\xef\xbb\xbf" + data) if any(m[0] == "bom" for m in mutations) else data
+
+
+def names_the_key(message: str, key: str) -> bool:
+    """``key`` in ``message``: quoted (repr or TOML) for any key, or bare as a word."""
+    if repr(key) in message or _toml_key(key) in message and _toml_key(key) != key:
+        return True
+    return bool(key.strip()) and re.search(rf"(?<![\w-]){re.escape(key)}(?![\w-])",
+                                           message) is not None
+
+
+class _Built(Exception):
+    """Raised in place of building the scene: the CLI loaded and checked it."""
+
+
+@fuzz_settings(default=25)
+@given(mutations=st.lists(scene_mutation(), min_size=1, max_size=3,
+                          unique_by=lambda m: (m[0] == "bom", m[2])))
+# The issues' repros, always tried (first):
+@example(mutations=[("bom", None, "", "")])
+@example(mutations=[("above", None, "mesh", '"wheel.stl"')])
+@example(mutations=[("misspelt", "column", "widht", "1.0")])
+@example(mutations=[("odd", "params", "a\nb", "1.0"), ("bom", None, "", "")])
+def test_scene_files_load_or_name_the_bad_key(workdir, mutations):
+    """``jaxsph run FILE.toml`` on a scene file with a BOM, keys above the first table,
+    misspelt or odd keys: it loads (the run would start: building is stubbed out) or it
+    exits 2 with one line naming a bad key. A BOM alone always loads."""
+    path = workdir / f"s{next(_COUNTER)}.toml"
+    path.write_bytes(scene_text(mutations))
+    argv = ["run", str(path), "--no-plot", "--quiet", "--out", str(path.with_suffix(".h5"))]
+
+    def build(self, force=False):
+        raise _Built(self)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scenefile.Scene, "build", build)
+        try:
+            rc, _, err = cli(argv)
+        except _Built as built:
+            scene = built.args[0]
+            assert scene.builder == "dambreak" and scene.values["dx"] == 0.2
+            return
+    message = one_line(err)
+    bad = [k for kind, _, k, _ in mutations if kind != "bom"]
+    assert bad, f"a BOM alone must load: {message}"
+    assert rc == 2, f"exit {rc}: {message}"
+    assert any(names_the_key(message, k) for k in bad), \
+        f"the message names none of {bad!r}: {message}"
+
+
 # --------------------------------------------------------------------------- builders
 BASE = {
     "dambreak": {"dx": 0.1},
@@ -373,3 +493,64 @@ def test_builders_build_finite_cases_or_name_the_argument(build):
     c = case.config
     assert math.isfinite(c.dt) and c.dt > 0, f"dt={c.dt}"
     assert case.n_fluid > 0
+
+
+# --------------------------------------------------------------------------- dtype mixes
+#: Params, state: "float32"/"float64" (every float leaf cast), "mixed" (params: viscosity
+#: of the other dtype), "weak" (params: Python floats), None (state: the case's own).
+DTYPE_MIX = st.tuples(st.sampled_from(["float32", "float64"]),
+                      st.sampled_from(["float32", "float64", "mixed", "weak"]),
+                      st.sampled_from([None, "float32", "float64"]),
+                      st.sampled_from(["rollout", "ensemble", "simulate"]))
+_DTYPE_CASES = {}
+
+
+def _cast_floats(tree, dtype):
+    return jax.tree_util.tree_map(
+        lambda a: a.astype(dtype) if jax.numpy.issubdtype(a.dtype, jax.numpy.floating) else a,
+        tree)
+
+
+@fuzz_settings(default=12)
+@given(mix=DTYPE_MIX)
+@example(mix=("float32", "float64", None, "rollout"))  # the issue's rollout(c32, c64.params, 2)
+@example(mix=("float32", "weak", None, "rollout"))
+@example(mix=("float64", "float64", "float32", "simulate"))
+def test_dtype_mixes_run_or_name_both_dtypes(mix):
+    """A case, params and state of float32/float64 mixed, through rollout, ensemble and
+    simulate: a run of the case's dtype, or a one-line ValueError/TypeError naming both."""
+    import dataclasses
+
+    case_dtype, params_dtype, state_dtype, driver = mix
+    if case_dtype not in _DTYPE_CASES:
+        _DTYPE_CASES[case_dtype] = jaxsph.dambreak(dim=2, dx=0.2, dtype=case_dtype)
+    case = _DTYPE_CASES[case_dtype]
+    other = "float64" if case_dtype == "float32" else "float32"
+    if params_dtype == "weak":
+        params = dataclasses.replace(case.params, **{
+            f.name: float(getattr(case.params, f.name)) for f in dataclasses.fields(case.params)
+            if f.name != "gravity"})
+    elif params_dtype == "mixed":
+        params = dataclasses.replace(case.params, viscosity=case.params.viscosity.astype(other))
+    else:
+        params = _cast_floats(case.params, params_dtype)
+    state = None if state_dtype is None else _cast_floats(case.state, state_dtype)
+    with time_box(EXAMPLE_S):
+        try:
+            if driver == "rollout":
+                final, obs = jaxsph.rollout(case, params, 1, state=state, checkpoint=False)
+                ke = np.asarray(obs.kinetic_energy)
+            elif driver == "ensemble":
+                final, obs = jaxsph.ensemble(case, jaxsph.stack_params([params, params]), 1,
+                                             state=state)
+                ke = np.asarray(obs.kinetic_energy)
+            else:
+                res = jaxsph.simulate(case, t_end=case.config.dt, params=params, state=state,
+                                      progress=False)
+                final, ke = res.state, res.observables["kinetic_energy"]
+        except (ValueError, TypeError) as e:
+            message = one_line(str(e))
+            assert "float32" in message and "float64" in message, f"{mix}: {message}"
+            return
+    assert np.isfinite(ke).all() and ke.size, f"{mix}: kinetic energy {ke}"
+    assert final.fluid.x.dtype == case.state.fluid.x.dtype, f"{mix}: {final.fluid.x.dtype}"

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import io
 import math
+import os
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -72,17 +74,41 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
     ax.set_title(title)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    whole = traj.boundary_position
-    ax.set_xlim(whole[:, 0].min() - dx, whole[:, 0].max() + dx)
-    ax.set_ylim(whole[:, 1].min() - dx, whole[:, 1].max() + dx)
+    lo, hi = extent(traj)
+    ax.set_xlim(lo[0] - dx, hi[0] + dx)
+    ax.set_ylim(lo[1] - dx, hi[1] + dx)
     return sc
+
+
+def extent(traj) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) corners, m, (D,) each, of what a picture of ``traj`` shows: the walls'
+    samples; without walls (a periodic box: Taylor–Green) the domain the file records
+    (``geometry`` 'search_box_origin' + 'search_box', or 'tank_lower'/'tank_upper'), else
+    the fluid of the first frame."""
+    b = np.asarray(traj.boundary_position)
+    if b.size:
+        return b.min(axis=0), b.max(axis=0)
+    g, dim = traj.geometry, traj.dim
+    for lo_key, hi_key, is_size in (("search_box_origin", "search_box", True),
+                                    ("tank_lower", "tank_upper", False)):
+        try:
+            lo, hi = (np.asarray(g[lo_key], float), np.asarray(g[hi_key], float))
+        except (KeyError, TypeError, ValueError):
+            continue
+        hi = lo + hi if is_size else hi
+        if lo.shape == hi.shape == (dim,) and np.all(np.isfinite(lo + hi)) and np.all(hi > lo):
+            return lo, hi
+    x = np.asarray(traj.frame(0)["position"]) if traj.n_frames else np.zeros((0, dim))
+    if not x.size:
+        return np.zeros(dim), np.ones(dim)
+    return x.min(axis=0), x.max(axis=0)
 
 
 def slab(traj) -> tuple[float, float]:
     """(z_lo, z_hi), m: the mid-depth slab a 3D frame is drawn from — a fifth of the tank's
     depth, at least 4 particle spacings (so a thin tank still shows whole particles)."""
-    z = traj.boundary_position[:, 2]
-    mid, depth = 0.5 * (z.min() + z.max()), z.max() - z.min()
+    lo, hi = extent(traj)
+    mid, depth = 0.5 * (lo[2] + hi[2]), hi[2] - lo[2]
     half = max(0.1 * depth, 2.0 * traj.config["dx"])
     return float(mid - half), float(mid + half)
 
@@ -157,6 +183,8 @@ def wheel_plot(traj, out):
         raise ValueError(f"{traj.path} has no wheel: wheel plots need a waterwheel trajectory")
     plt = _plt()
     _, t, omega = traj.observable("wheel/angular_velocity")
+    if not t.size:
+        return _no_observables(traj, out, "waterwheel: angular velocity and torque of the fluid")
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
     a1.plot(t, omega, "C0")
     a1.set_ylabel("ω [rad/s]")
@@ -176,11 +204,15 @@ def wheel_plot(traj, out):
 
 def observables_plot(traj, out):
     """Per-step diagnostics as a PNG: density error (mean and max, %), kinetic energy and
-    pressure iterations over time, plus ω(t) and the fluid's torque with a wheel."""
+    pressure iterations over time, plus ω(t) and the fluid's torque with a wheel. A file
+    without any (a run that ended before its first step) gets a picture that says so."""
     plt = _plt()
+    title = f"{traj.scenario.get('name', 'run')} {traj.dim}D: per-step diagnostics"
+    _, t, mean = traj.observable("density_error_mean")
+    if not t.size:
+        return _no_observables(traj, out, title)
     rows = 4 if traj.has_wheel else 2
     fig, axes = plt.subplots(rows, 1, figsize=(6.5, 2.0 * rows + 0.6), sharex=True)
-    _, t, mean = traj.observable("density_error_mean")
     _, _, peak = traj.observable("density_error_max")
     axes[0].semilogy(t, np.maximum(100 * mean, 1e-6), label="mean")
     axes[0].semilogy(t, np.maximum(100 * peak, 1e-6), lw=0.6, label="max")
@@ -199,7 +231,25 @@ def observables_plot(traj, out):
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    axes[0].set_title(f"{traj.scenario.get('name', 'run')} {traj.dim}D: per-step diagnostics")
+    axes[0].set_title(title)
+    return _save(fig, out)
+
+
+#: What a diagnostics picture of a file without per-step observables says.
+NO_OBSERVABLES = "no observables recorded"
+
+
+def _no_observables(traj, out, title):
+    """A picture with ``title`` that says the file holds no per-step observables (instead
+    of empty axes); returns the path."""
+    fig, ax = _plt().subplots(figsize=(6.5, 2.2))
+    ax.axis("off")
+    n = traj.n_frames
+    ax.text(0.5, 0.5, f"{NO_OBSERVABLES}: {Path(traj.path).name} holds {n} frame"
+            f"{'' if n == 1 else 's'} and no per-step values\n(its run ended before it "
+            "recorded a step)",
+            ha="center", va="center", transform=ax.transAxes)
+    ax.set_title(title)
     return _save(fig, out)
 
 
@@ -207,10 +257,13 @@ def observables_plot(traj, out):
 MAX_FPS = {".gif": 100, ".mp4": 1000}
 
 
-def check_movie(out, fps=15) -> Path:
+def check_movie(out, fps=15, *, overwrite: bool = False, flag: str = "--out") -> Path:
     """``Path(out)`` if an animation can be written there at ``fps``, else ValueError (or
     OSError) saying what to change: a .gif or .mp4 name, ffmpeg for .mp4, a writable
-    folder, 0 < fps ≤ ``MAX_FPS``. Checked before anything is drawn (or run)."""
+    folder, 0 < fps ≤ ``MAX_FPS``, and — unless ``overwrite`` — no file there already
+    (FileExistsError; an empty one does not count). Checked before anything is drawn (or
+    run). ``flag``: the command-line option the message names for the file (``--out`` of
+    ``jaxsph render``, ``--movie`` of ``jaxsph run``)."""
     from ..io.exporters import check_writable
 
     out = Path(out)
@@ -228,7 +281,11 @@ def check_movie(out, fps=15) -> Path:
     if suffix == ".mp4" and not _ffmpeg_available():
         raise ValueError("writing .mp4 needs ffmpeg: pip install imageio-ffmpeg "
                          "(or jaxsph[movie]), or write a .gif instead")
-    return check_writable(out, "animation")
+    out = check_writable(out, "animation")
+    if not overwrite and out.is_file() and out.stat().st_size > 0:
+        raise FileExistsError(f"{out} exists ({out.stat().st_size} bytes): pass --overwrite "
+                              f"(overwrite=True) or choose another {flag}")
+    return out
 
 
 def _ffmpeg_available() -> bool:
@@ -277,10 +334,30 @@ def _gif_writer(fps: float, colors: int = 128):
     return PaletteGifWriter(fps=fps)
 
 
+def _publish(part: Path, out: Path, overwrite: bool) -> None:
+    """Move the finished ``part`` onto ``out``; without ``overwrite`` never onto a file
+    that appeared there meanwhile (a hard link fails if ``out`` exists)."""
+    if not overwrite:
+        try:
+            os.link(part, out)
+            return
+        except FileExistsError:
+            if out.stat().st_size > 0:
+                raise FileExistsError(f"{out} exists (written while this movie was drawn): "
+                                      "pass --overwrite (overwrite=True) or choose another "
+                                      "--out") from None
+        except OSError:  # no hard links on this file system
+            pass
+    os.replace(part, out)
+
+
 def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int = 120,
-            progress: bool = False, frames=None, dpi: int = 90):
+            progress: bool = False, frames=None, dpi: int = 90, overwrite: bool = False):
     """Write an animation of the stored frames: ``.gif`` (Pillow, always available) or
     ``.mp4`` (needs ffmpeg: ``pip install imageio-ffmpeg`` or one on PATH). Returns the path.
+
+    An existing ``out`` is replaced only with ``overwrite`` (else FileExistsError, before
+    anything is drawn).
 
     ``frames``: frame indices to show, as for ``jaxsph.io.exporters.parse_frames`` (default:
     up to ``max_frames`` spread over the run). ``fps``: frames per second, 0 < fps ≤
@@ -296,7 +373,7 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
     import matplotlib.animation as animation
     from tqdm.auto import tqdm
 
-    out = check_movie(out, fps)
+    out = check_movie(out, fps, overwrite=overwrite)
     fps = float(fps)
     if traj.n_frames == 0:
         raise ValueError(f"{traj.path} holds no frames to animate")
@@ -315,8 +392,8 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         # H.264 in yuv420p needs even pixel sizes; the figure's follow the tank's aspect.
         writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=[
             "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
-    b = traj.boundary_position
-    aspect = (np.ptp(b[:, 1]) + 1e-9) / (np.ptp(b[:, 0]) + 1e-9)
+    lo, hi = extent(traj)
+    aspect = (hi[1] - lo[1] + 1e-9) / (hi[0] - lo[0] + 1e-9)
     fig, ax = plt.subplots(figsize=(7, max(2.5, 7 * aspect + 0.8)))
     vmax = None
     if color_by == "pressure":
@@ -325,10 +402,17 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         last = traj.frame(int(idx[len(idx) // 2]))
         vmax = float(np.linalg.norm(last["velocity"], axis=1).max()) or 1.0
     out.parent.mkdir(parents=True, exist_ok=True)
-    with writer.saving(fig, str(out), dpi=dpi):
-        for i in tqdm(idx, desc="animate", unit="frame", disable=not progress):
-            ax.clear()
-            draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax)
-            writer.grab_frame()
-    plt.close(fig)
+    # written aside and moved onto ``out`` when complete: a movie that fails half-way
+    # (a full disk, Ctrl-C) leaves the one it was to replace as it was
+    part = out.with_name(f".{out.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}{out.suffix}")
+    try:
+        with writer.saving(fig, str(part), dpi=dpi):
+            for i in tqdm(idx, desc="animate", unit="frame", disable=not progress):
+                ax.clear()
+                draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax)
+                writer.grab_frame()
+        _publish(part, out, overwrite)
+    finally:
+        plt.close(fig)
+        part.unlink(missing_ok=True)
     return out
