@@ -204,7 +204,11 @@ def _resume(args, parser_defaults) -> int:
 
     given = {k: v for k, v in vars(args).items()
              if k not in RESUME_FLAGS and v != parser_defaults.get(k)}
-    traj = read_trajectory(args.resume) if given else None
+    traj = read_trajectory(args.resume)
+    if traj.n_frames and traj.frame(-1)["position"].dtype.itemsize == 8:
+        import jax  # a process-wide setting: this is the program, not the library
+
+        jax.config.update("jax_enable_x64", True)  # a float64 run continues in float64
     changed = []
     for k, v in sorted(given.items()):
         flag = scenefile.BY_NAME[k].flag if k in scenefile.BY_NAME else "--" + k.replace("_", "-")
@@ -221,16 +225,14 @@ def _resume(args, parser_defaults) -> int:
                          f"with the settings stored in {args.resume} (flags equal to the stored "
                          "values are accepted)")
     if args.scenario is not None:
-        _check_resumed_scene(args.scenario, traj or read_trajectory(args.resume), args.resume)
+        _check_resumed_scene(args.scenario, traj, args.resume)
     out = args.out or args.resume
     # Resumed in place, the run's own pictures are the file's and follow it; pictures next
     # to a new --out are new files, refused if they exist unless --overwrite.
     keep = args.overwrite or args.out is None
     pictures = None
     if args.plot is not False:
-        stored = traj or read_trajectory(args.resume)
-        pictures = _picture_paths(out, stored.scenario.get("name"), stored.has_wheel,
-                                  args.movie)
+        pictures = _picture_paths(out, traj.scenario.get("name"), traj.has_wheel, args.movie)
         _check_pictures(pictures, keep)
     result = resume(args.resume, frame=args.frame, t_end=args.t_end, out=args.out,
                     progress=not args.quiet, overwrite=args.overwrite)

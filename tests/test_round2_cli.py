@@ -106,3 +106,22 @@ def test_a_folder_named_like_a_scene_file_is_named(tmp_path, monkeypatch, capsys
     assert main(["run", "adir.toml"]) == 2
     err = one_error_line(capsys)
     assert "adir.toml is a folder" in err and "does not exist" not in err
+
+
+def test_resume_of_a_float64_run_continues_in_float64(tmp_path):
+    """A fresh process (x64 off, as a user's shell): ``jaxsph run --resume`` of a float64
+    file once continued in float32 with only JAX UserWarnings."""
+    def cli(*argv):
+        return subprocess.run([sys.executable, "-m", "jaxsph.cli", *argv], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=300)
+
+    first = cli("run", "dambreak", "--dx", "0.2", "--t-end", "0.02", "--dtype", "float64",
+                "--no-plot", "--quiet", "--out", "f.h5")
+    assert first.returncode == 0, first.stderr
+    again = cli("run", "--resume", "f.h5", "--t-end", "0.04", "--no-plot", "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert "UserWarning" not in again.stderr and "float32" not in again.stderr
+    import jaxsph
+
+    traj = jaxsph.read_trajectory(tmp_path / "f.h5")
+    assert traj.times[-1] > 0.03 and traj.frame(-1)["position"].dtype == "float64"

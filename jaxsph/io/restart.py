@@ -15,6 +15,7 @@ from ..core.config import Config
 from ..neighbours.system import make_neighbour_system
 from ..core.rigid import RigidBody, WheelState
 from ..scenes.builders import Case
+from ..scenes.numerics import require_x64
 from ..core.state import BoundaryState, FluidState, Params, State
 from .h5md import _open, read_trajectory
 
@@ -40,6 +41,9 @@ def load_case(path, frame: int = -1) -> Case:
     dim = config.dim
     with _open(path) as f:
         dtype = f["particles/fluid/position/value"].dtype
+        require_x64(dtype, f"load_case({str(path)!r})",
+                    asked=f"{path} holds a dtype='float64' run",
+                    instead=f"resume it from the command line: jaxsph run --resume {path}")
         xb = f["particles/boundary/position"][()]
         vol = f["particles/boundary/volume"][()]
         g_b = f["particles/boundary"]

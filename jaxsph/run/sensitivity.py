@@ -34,7 +34,7 @@ DEFAULT_GROWTH_FACTOR = 1e3
 DEFAULT_WINDOW = 10
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(repr=False)
 class Sensitivity:
     """What ``sensitivity`` returns; every array has one entry per step (n_steps,), entry s
     for the state after step s + 1, and each dict has one entry per parameter of ``wrt``.
@@ -86,6 +86,42 @@ class Sensitivity:
         trustworthy: ``reference_step + 1 + min(horizon)`` (None: no horizon was reached)."""
         reached = [h for h in self.horizon.values() if h is not None]
         return None if not reached else self.reference_step + 1 + min(reached)
+
+    def median_growth_rate(self, name: str) -> float:
+        """Median finite-time growth rate of ``norm[name]`` from ``reference_step`` on, 1/s
+        (NaN when the run is no longer than the window)."""
+        r = np.asarray(self.growth_rate[name])[self.reference_step:]
+        return float(np.nanmedian(r)) if np.any(np.isfinite(r)) else math.nan
+
+    def __repr__(self) -> str:
+        """A few lines: steps and time span, the parameters, each one's horizon and growth,
+        and the arrays' shapes (not their values: ``print(sens)`` of a long run stays short)."""
+        time = np.asarray(self.time)
+        n = int(time.shape[0]) if time.ndim else 0
+        span = f", t = {time[0]:.4g}…{time[-1]:.4g} s" if n else ""
+        turn = ("the wheel's first turn" if np.any(np.asarray(self.wheel_omega) != 0)
+                else "no wheel turn: the start")
+        lines = [f"Sensitivity: {n} steps{span}, wrt {', '.join(self.wrt)}",
+                 f"  reference step {self.reference_step} ({turn}); horizon = steps after it "
+                 f"until the norm grows {self.growth_factor:g}×; growth-rate window "
+                 f"{self.window} steps"]
+        for name in self.wrt:
+            h = self.horizon.get(name)
+            norm = np.asarray(self.norm[name])
+            grown = (float(norm[-1] / max(norm[self.reference_step], 1e-300))
+                     if norm.size > self.reference_step else math.nan)
+            lines.append(f"  {name}: horizon {'not reached' if h is None else f'{h} steps'}, "
+                         f"median growth rate {self.median_growth_rate(name):.3g}/s, norm "
+                         f"×{grown:.3g} from the reference step to the end")
+        trusted = self.trusted_steps
+        lines.append(f"  trusted_steps: {trusted}" + (
+            f" (no horizon reached within the {n} steps)" if trusted is None else ""))
+        per = ("fluid_position", "fluid_velocity", "wheel_angle", "wheel_angular_velocity",
+               "norm", "growth_rate")
+        first = self.norm[self.wrt[0]] if self.wrt else time
+        lines.append(f"  arrays: time {np.shape(time)}, wheel_omega {np.shape(self.wheel_omega)}"
+                     f"; {', '.join(per)}: {{parameter: {np.shape(first)}}}")
+        return "\n".join(lines)
 
 
 @functools.lru_cache(maxsize=16)
@@ -243,9 +279,7 @@ def horizon_warning(case, params, n_steps: int, window_steps: int, names, *,
     worst = min((h, n) for n, h in sens.horizon.items() if h is not None)
     growth = {n: float(sens.norm[n][-1] / max(sens.norm[n][sens.reference_step], 1e-300))
               for n in names}
-    rates = {n: float(np.nanmedian(sens.growth_rate[n][sens.reference_step:]))
-             if np.any(np.isfinite(sens.growth_rate[n][sens.reference_step:])) else math.nan
-             for n in names}
+    rates = {n: sens.median_growth_rate(n) for n in names}
     text = (f"the fitted run ({n_steps} steps, loss over the last {window_steps}) ends "
             f"{n_steps - trusted} steps past the trustworthy horizon: the state's derivative "
             f"w.r.t. {worst[1]} grows by {growth_factor:g}× within {worst[0]} steps of step "

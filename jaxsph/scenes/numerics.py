@@ -8,6 +8,10 @@ are the ``[numerics]`` table of a scene file and the ``jaxsph run`` flags of tha
 
 ``Numerics.resolve`` fills in what was left as None: a stiffness from the pressure gain
 (iterative SESPH) or from a sound speed (basic solver), and the largest stable dt.
+
+``dtype='float64'`` needs JAX's x64 mode, a process-wide switch the library never flips:
+without it JAX would quietly give float32 arrays, so the builders refuse (``require_x64``)
+with the line to add, ``X64_LINE``, before building anything.
 """
 from __future__ import annotations
 
@@ -35,6 +39,43 @@ DEFAULT_GAIN = 0.5
 BASIC_MACH_FACTOR = 10.0
 #: dtype names a scene file or the command line may give.
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
+#: The line that turns JAX's x64 mode on: process-wide, so the program's (script's,
+#: notebook's) business, never the library's; the command line runs it for dtype float64.
+X64_LINE = 'jax.config.update("jax_enable_x64", True)'
+
+
+def x64_enabled() -> bool:
+    """Whether JAX gives float64 arrays now: x64 on, process-wide (``X64_LINE``,
+    JAX_ENABLE_X64=1) or inside a ``jax.enable_x64(True)`` block."""
+    import jax
+
+    return np.dtype(jax.dtypes.canonicalize_dtype(np.float64)) == np.float64
+
+
+def require_x64(dtype, caller: str | None = None, *,
+                asked: str = "dtype='float64' was asked for",
+                instead: str = "ask for dtype='float32'") -> None:
+    """ValueError if ``dtype`` (a name, NumPy or JAX dtype; None: nothing asked) is float64
+    while JAX's x64 mode is off: JAX would silently truncate every array to float32 (with
+    only a UserWarning each). The message names dtype='float64', that x64 is off, and the
+    line that fixes it (``X64_LINE``); ``caller`` (e.g. 'waterwheel()') leads it, ``asked``
+    says where the float64 comes from (e.g. "run.h5 holds a dtype='float64' run"),
+    ``instead`` the other way out."""
+    if dtype is None:
+        return
+    try:
+        wanted = np.dtype(DTYPES.get(dtype, dtype) if isinstance(dtype, str) else dtype)
+    except TypeError:
+        return  # not a dtype: named by the dtype checks
+    if wanted != np.float64 or x64_enabled():
+        return
+    raise ValueError(
+        f"{caller + ': ' if caller else ''}{asked}, but JAX's x64 mode is off, so JAX "
+        "would silently build a float32 case. Enable x64 at the top of the "
+        "program (script or notebook), before any JAX array is made:\n"
+        f"    {X64_LINE}\n"
+        "(or set JAX_ENABLE_X64=1 in the environment; the jaxsph command line does this for "
+        f"dtype float64), or {instead}")
 
 
 def _setting(default, help: str, kind: str, *, choices: tuple = (), check: str | None = None):
@@ -177,7 +218,9 @@ class Numerics:
         if not isinstance(self.check_dt, (bool, np.bool_)):
             raise ValueError(f"check_dt={self.check_dt!r} must be True or False")
         if self.dtype is not None:
-            self.state_dtype  # noqa: B018 -- raises for a bad name or a non-float dtype
+            # raises for a bad name or a non-float dtype; x64 is checked where a case is
+            # built (collect, resolve, state_dtype), not here: a Numerics is only settings
+            self._requested_dtype()
 
     @classmethod
     def names(cls) -> tuple:
@@ -201,7 +244,10 @@ class Numerics:
         base = cls() if numerics is None else numerics
         if not isinstance(base, cls):
             raise TypeError(f"numerics={numerics!r} must be a jaxsph Numerics")
-        return dataclasses.replace(base, **overrides) if overrides else base
+        result = dataclasses.replace(base, **overrides) if overrides else base
+        # Every builder starts here: float64 without x64 is refused before anything is built.
+        require_x64(result._requested_dtype(), caller)
+        return result
 
     @classmethod
     def from_config(cls, config: Config, stiffness: float | None = None, **overrides) -> "Numerics":
@@ -218,16 +264,24 @@ class Numerics:
                       shifting=config.shifting, wall_viscosity=config.wall_viscosity)
         return cls(**{**values, **overrides})
 
-    @property
-    def state_dtype(self):
-        """The JAX dtype for the state (None: JAX's default float)."""
+    def _requested_dtype(self):
+        """The dtype asked for (None: JAX's default float), checked as a float dtype name or
+        dtype, whether or not JAX's x64 mode would give it."""
         if self.dtype is None:
             return None
         if isinstance(self.dtype, str):
             if self.dtype not in DTYPES:
                 raise ValueError(f"dtype={self.dtype!r}: choose one of {list(DTYPES)}")
             return DTYPES[self.dtype]
-        return float_dtype(self.dtype)
+        return float_dtype(self.dtype, check_x64=False)
+
+    @property
+    def state_dtype(self):
+        """The JAX dtype for the state (None: JAX's default float); ValueError for float64
+        while JAX's x64 mode is off (``require_x64``)."""
+        requested = self._requested_dtype()
+        require_x64(requested)
+        return requested
 
     def speed(self, estimate: float) -> float:
         """The expected peak flow speed, m/s: ``v_ref`` if given, else the scene's ``estimate``."""
@@ -235,12 +289,14 @@ class Numerics:
 
     @property
     def effective_dtype(self):
-        """The float dtype the state will have: ``dtype`` as JAX gives it (float32 unless
-        x64 is enabled, whatever was asked for), JAX's default float without one."""
+        """The float dtype JAX gives ``dtype`` (float32 unless x64 is enabled, whatever was
+        asked for; ``resolve`` and the builders refuse float64 without x64), JAX's default
+        float without one."""
         import jax
 
+        requested = self._requested_dtype()
         return np.dtype(jax.dtypes.canonicalize_dtype(
-            jnp.result_type(float) if self.state_dtype is None else self.state_dtype))
+            jnp.result_type(float) if requested is None else requested))
 
     def resolve(self, dim: int, dx: float, v_ref: float, rest_density: float,
                 wheel_motion: str = "free", viscosity: float = 0.0,
@@ -262,8 +318,8 @@ class Numerics:
         (``config.check_representable``), before any of them is cast.
         """
         v_ref = positive_float("v_ref", v_ref, "the largest flow speed expected, m/s")
+        requested = self.state_dtype  # float64 without x64: refused, naming the fix
         dtype = self.effective_dtype
-        requested = self.state_dtype
         given = [("rest_density", rest_density, "kg/m^dim"), ("viscosity", viscosity, "m²/s"),
                  ("gravity", gravity, "m/s²"), ("v_ref", v_ref, "m/s")]
         if self.stiffness is not None:
@@ -343,8 +399,9 @@ class Numerics:
         return head + f" and the CFL dt of v_ref={v_ref:g} m/s (k ∝ ρ0·v_ref²)"
 
 
-def float_dtype(dtype):
-    """``dtype`` as a NumPy float dtype (float32, float64 …), else ValueError naming it."""
+def float_dtype(dtype, *, check_x64: bool = True):
+    """``dtype`` as a NumPy float dtype (float32, float64 …), else ValueError naming it;
+    float64 while JAX's x64 mode is off too (``require_x64``) unless ``check_x64`` is False."""
     try:
         d = np.dtype(dtype)
     except TypeError:
@@ -352,4 +409,6 @@ def float_dtype(dtype):
     if not np.issubdtype(d, np.floating):
         raise ValueError(f"dtype={d.name} must be a floating-point dtype (float32 or float64): "
                          "positions and velocities would be truncated")
+    if check_x64:
+        require_x64(d)
     return jnp.dtype(d)

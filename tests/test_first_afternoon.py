@@ -1,0 +1,142 @@
+"""A user's first afternoon: float64 asked for without JAX's x64 mode is refused with the
+line that fixes it, and ``print()`` of a ``Sensitivity`` is a few lines.
+
+x64 is process-wide and this suite turns it on (conftest.py), so what a user sees in a
+fresh interpreter is run in a subprocess; ``jax.enable_x64(False)`` gives the same
+message in-process (checked below), which covers the other entry points cheaply.
+"""
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.scenes.builders import BUILDERS
+from jaxsph.scenes.numerics import X64_LINE, Numerics
+
+FIX = 'jax.config.update("jax_enable_x64", True)'
+
+
+def fresh_python(code: str, cwd, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``python -c code`` in a new interpreter, x64 off as in a user's: JAX_ENABLE_X64 unset."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    env.setdefault("JAX_PLATFORMS", "cpu")
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def check_x64_message(message: str, caller: str | None = "waterwheel()"):
+    assert "dtype='float64'" in message, message
+    assert "x64 mode is off" in message, message
+    assert FIX in [line.strip() for line in message.splitlines()], message  # alone on its line
+    if caller:
+        assert message.startswith(caller), message
+
+
+def test_float64_without_x64_is_refused_in_a_fresh_python(tmp_path):
+    """What the user typed, in a fresh interpreter: refused before anything is built, no
+    JAX UserWarnings; the line from the message, run first, fixes it."""
+    typed = 'import jaxsph; jaxsph.waterwheel(dim=2, dtype="float64")'
+    r = fresh_python(typed, tmp_path)
+    assert r.returncode == 1, r.stdout + r.stderr
+    err = r.stderr
+    assert "UserWarning" not in err and "truncated to dtype float32" not in err, err
+    raised = err[err.index("ValueError: "):].removeprefix("ValueError: ").rstrip()
+    check_x64_message(raised)
+    assert X64_LINE == FIX
+
+    # In-process with jax.enable_x64(False) the message is the same: that block reproduces
+    # the user's situation for this check (the other tests below rely on it).
+    with jax.enable_x64(False), pytest.raises(ValueError) as info:
+        jaxsph.waterwheel(dim=2, dtype="float64")
+    assert str(info.value) == raised
+
+    # The fix, as the message says it: that line first, then the same call builds float64.
+    fixed = ("import jax\n" + FIX + "\nimport jaxsph\n"
+             "case = jaxsph.waterwheel(dim=2, dx=0.1, dtype='float64')\n"
+             "print(case.state.fluid.x.dtype, case.params.stiffness.dtype)")
+    r = fresh_python(fixed, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["float64", "float64"], r.stdout
+
+
+@pytest.mark.parametrize("name", sorted(BUILDERS))
+def test_every_builder_refuses_float64_without_x64(name):
+    """Each builder checks first (its own defaults), by name and by NumPy/JAX dtype, and
+    with the dtype inside a ``Numerics``."""
+    with jax.enable_x64(False):
+        for dtype in ("float64", np.float64, jax.numpy.float64):
+            with pytest.raises(ValueError) as info:
+                BUILDERS[name](dtype=dtype)
+            check_x64_message(str(info.value), f"{name}()")
+        with pytest.raises(ValueError) as info:
+            BUILDERS[name](numerics=Numerics(dtype="float64"))
+        check_x64_message(str(info.value), f"{name}()")
+
+
+def test_other_entry_points_refuse_float64_without_x64():
+    from jaxsph.core.config import Config
+    from jaxsph.scenes.geometry import fluid_block, tank_walls
+
+    with jax.enable_x64(False):
+        # a scene file with dtype = "float64", built from Python (the CLI enables x64 itself)
+        scene = jaxsph.load_scene("dambreak").with_overrides({"dtype": "float64"})
+        for build in (scene.build, scene.estimate):
+            with pytest.raises(ValueError) as info:
+                build()
+            check_x64_message(str(info.value), None)
+        with pytest.raises(ValueError) as info:
+            Numerics(dtype="float64").resolve(2, 0.1, 1.0, rest_density=1000.0)
+        check_x64_message(str(info.value), None)
+        cfg = Config(dim=2, dx=0.1, dt=1e-3)
+        params = jaxsph.Params.create(2, stiffness=1e5)
+        with pytest.raises(ValueError) as info:
+            jaxsph.make_case(fluid_block([0, 0], [0.5, 0.5], 0.1), tank_walls([0, 0], [1, 1], 0.1),
+                             cfg, params, tank_lower=[0, 0], tank_upper=[1, 1], v_ref=1.0,
+                             dtype="float64")
+        check_x64_message(str(info.value), None)
+        # a Numerics is only settings: made without x64, it is refused where it builds
+        settings = Numerics(dtype="float64")
+        assert settings.effective_dtype == np.float32
+        # float32 and the default stay allowed
+        assert jaxsph.dambreak(dx=0.2, dtype="float32").state.fluid.x.dtype == np.float32
+    assert settings.state_dtype == np.float64  # x64 on again (the suite's setting)
+
+
+def test_cli_float64_run_enables_x64_itself(tmp_path):
+    """`jaxsph run … --dtype float64` in a fresh process: the CLI turns x64 on before the
+    builder checks, so the run goes through and is stored in float64."""
+    out = tmp_path / "f64.h5"
+    code = ("import sys\nfrom jaxsph.cli import main\n"
+            f"sys.exit(main(['run', 'dambreak', '--dx', '0.2', '--dtype', 'float64', "
+            f"'--t-end', '0.02', '--no-plot', '--quiet', '--out', {str(out)!r}]))")
+    r = fresh_python(code, tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "UserWarning" not in r.stderr, r.stderr
+    assert jaxsph.read_trajectory(out).frame(-1)["position"].dtype == np.float64
+
+
+# --------------------------------------------------------------------------- Sensitivity
+def test_print_of_a_sensitivity_is_a_few_lines(capsys):
+    """What the user typed: print(jaxsph.sensitivity(case, …)) of a real (tiny) run."""
+    case = jaxsph.waterwheel(dim=2, dx=0.2, paddles=3, viscosity=1e-3, dtype="float64")
+    n = 40
+    sens = jaxsph.sensitivity(case, n_steps=n, wrt=("viscosity", "stiffness"))
+    print(sens)
+    text = capsys.readouterr().out
+    lines = text.rstrip("\n").splitlines()
+    assert len(lines) < 20 and len(text) < 2000, text
+    assert repr(sens) == str(sens) == text.rstrip("\n")
+    assert "array(" not in text and "[" not in text.replace("{parameter:", ""), text
+    assert lines[0].startswith(f"Sensitivity: {n} steps") and "viscosity, stiffness" in lines[0]
+    assert f"reference step {sens.reference_step}" in text
+    for name in ("viscosity", "stiffness"):
+        h = sens.horizon[name]
+        row = next(line for line in lines if line.strip().startswith(f"{name}:"))
+        assert ("not reached" if h is None else f"horizon {h} steps") in row, row
+        assert f"median growth rate {sens.median_growth_rate(name):.3g}/s" in row, row
+    assert f"trusted_steps: {sens.trusted_steps}" in text
+    assert f"({n},)" in lines[-1] and "norm" in lines[-1] and "growth_rate" in lines[-1]
