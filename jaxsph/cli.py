@@ -81,10 +81,12 @@ def _parser():
     rp.add_argument("file")
 
     frames_help = "frames: 'all' (default), 'K', '-1', 'a:b[:s]' or a list '0,5,-1'"
-    ex = sub.add_parser("export", help="write frames as extended XYZ / GSD (OVITO), VTP, PLY, "
-                                       "legacy VTK (splashsurf, Blender)")
+    ex = sub.add_parser("export", help="write frames as extended XYZ / GSD (OVITO), VTP/VTU "
+                                       "(ParaView; VTU also meshio), PLY, legacy VTK "
+                                       "(splashsurf, Blender)")
     ex.add_argument("file")
-    ex.add_argument("--format", required=True, help="xyz, gsd, vtp, ply or vtk")
+    ex.add_argument("--format", required=True,
+                    help="xyz, gsd, vtp, vtu, ply or vtk (meshio reads vtu and vtk, not vtp)")
     ex.add_argument("--out", required=True, help="output folder")
     ex.add_argument("--frames", default=None, help=frames_help)
     ex.add_argument("--particles", default=None,

@@ -88,7 +88,7 @@ def test_info(default_run, monkeypatch, capsys):
     assert "completed" in out and "frames" in out
 
 
-@pytest.mark.parametrize("fmt", ["xyz", "gsd", "vtp", "ply", "vtk"])
+@pytest.mark.parametrize("fmt", ["xyz", "gsd", "vtp", "vtu", "ply", "vtk"])
 def test_export(default_run, monkeypatch, capsys, fmt):
     folder = f"export_{fmt}"
     out = in_folder(monkeypatch, default_run,

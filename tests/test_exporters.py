@@ -1,6 +1,6 @@
 """Exporters: every format is read back by an independent reader (OVITO, gsd, plyfile,
-meshio, an XML parser) and compared with the H5MD frames; frame/particle selection; errors;
-headless OVITO rendering."""
+meshio, VTK's own readers — the ``vtk`` wheel —, an XML parser) and compared with the H5MD
+frames; frame/particle selection; errors; headless OVITO rendering."""
 import sys
 import xml.etree.ElementTree as ET
 
@@ -230,6 +230,141 @@ def test_legacy_vtk_read_back_by_meshio(runs, run, tmp_path):
             same(mesh.point_data["pressure"], pres, dtype)
             if v is not None:
                 same(mesh.point_data["velocity"], v, dtype)
+
+
+VTK_MISSING = "the vtk wheel (pip install vtk, in jaxsph[dev]) reads the VTK files back"
+VTK_VERTEX = 1  # vtkCellType.h
+
+
+def vtk_dataset(reader_class, path):
+    """(points (N, 3), {point array: values}, cell types (C,), class name) of ``path`` as
+    the VTK reader ``reader_class`` reads it; fails on any VTK error or warning."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonCore import vtkCommand
+
+    errors = []
+    reader = reader_class()
+    for event in (vtkCommand.ErrorEvent, vtkCommand.WarningEvent):
+        reader.AddObserver(event, lambda obj, ev: errors.append(ev))
+    reader.SetFileName(str(path))
+    reader.Update()
+    assert not errors and reader.GetErrorCode() == 0, (path, errors)
+    out = reader.GetOutput()
+    pd = out.GetPointData()
+    arrays = {pd.GetArrayName(k): vtk_to_numpy(pd.GetArray(k))
+              for k in range(pd.GetNumberOfArrays())}
+    points = (vtk_to_numpy(out.GetPoints().GetData()) if out.GetNumberOfPoints()
+              else np.zeros((0, 3)))
+    types = np.array([out.GetCellType(k) for k in range(out.GetNumberOfCells())])
+    return points, arrays, types, out.GetClassName()
+
+
+def check_vtk_arrays(points, arrays, want, dtype):
+    """``points`` and the point arrays equal ``expected(traj, i)[set]`` in the run's dtype."""
+    x, v, rho, pres = want
+    assert points.shape == x.shape
+    same(points, x, dtype)
+    assert sorted(arrays) == ["density", "pressure", "speed", "velocity"]
+    assert arrays["velocity"].shape == x.shape and arrays["density"].shape == (len(x),)
+    assert all(a.dtype == dtype for a in arrays.values())  # float32 stays float32
+    same(arrays["density"], rho, dtype)
+    same(arrays["pressure"], pres, dtype)
+    if v is not None:
+        same(arrays["velocity"], v, dtype)
+    np.testing.assert_allclose(arrays["speed"], np.linalg.norm(arrays["velocity"], axis=1),
+                               rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("fmt", ["vtp", "vtu"])
+@pytest.mark.parametrize("run", RUNS)
+def test_vtk_xml_and_pvd_read_back_by_vtk(runs, run, fmt, tmp_path):
+    """Every .vtp/.vtu through VTK's XML readers (the type's own and the generic one), and
+    the .pvd: VTK has no PVD reader (ParaView's vtkPVDReader is not in the vtk wheel), so
+    VTK's XML parser reads it and every DataSet it lists is read with VTK's readers."""
+    pytest.importorskip("vtkmodules.vtkIOXML", reason=VTK_MISSING)
+    from vtkmodules.vtkIOXML import (vtkXMLGenericDataObjectReader, vtkXMLPolyDataReader,
+                                     vtkXMLUnstructuredGridReader)
+    from vtkmodules.vtkIOXMLParser import vtkXMLDataParser
+
+    own, kind = {"vtp": (vtkXMLPolyDataReader, "vtkPolyData"),
+                 "vtu": (vtkXMLUnstructuredGridReader, "vtkUnstructuredGrid")}[fmt]
+    traj = jaxsph.read_trajectory(runs[run])
+    files = export_trajectory(runs[run], fmt, tmp_path, progress=False)
+    sets = ["fluid", "boundary"] + (["wheel"] if traj.has_wheel else [])
+    want_names = [f"boundary.{fmt}", "trajectory.pvd"] + [
+        f"{s}_{step:08d}.{fmt}" for step in traj.steps for s in sets if s != "boundary"]
+    assert sorted(f.name for f in files) == sorted(want_names)  # boundary written once
+    dtype = traj.frame(0)["position"].dtype
+
+    parser = vtkXMLDataParser()
+    parser.SetFileName(str(tmp_path / "trajectory.pvd"))
+    assert parser.Parse() == 1
+    root = parser.GetRootElement()
+    assert root.GetName() == "VTKFile" and root.GetAttribute("type") == "Collection"
+    collection = root.GetNestedElement(0)
+    rows = [collection.GetNestedElement(k) for k in range(collection.GetNumberOfNestedElements())]
+    assert len(rows) == len(sets) * traj.n_frames
+    for k, row in enumerate(rows):
+        i, part = divmod(k, len(sets))
+        assert row.GetName() == "DataSet" and int(row.GetAttribute("part")) == part
+        assert float(row.GetAttribute("timestep")) == traj.times[i]
+        path = tmp_path / row.GetAttribute("file")
+        assert path.is_file() and path.suffix == f".{fmt}"
+        want = expected(traj, i)[sets[part]]
+        for reader in (own, vtkXMLGenericDataObjectReader):
+            points, arrays, types, name = vtk_dataset(reader, path)
+            assert name == kind
+            np.testing.assert_array_equal(types, np.full(len(want[0]), VTK_VERTEX))
+            check_vtk_arrays(points, arrays, want, dtype)
+
+
+@pytest.mark.parametrize("run", RUNS)
+def test_legacy_vtk_read_back_by_vtk(runs, run, tmp_path):
+    pytest.importorskip("vtkmodules.vtkIOLegacy", reason=VTK_MISSING)
+    pytest.importorskip("meshio")  # writes the legacy files
+    from vtkmodules.vtkIOLegacy import vtkUnstructuredGridReader
+
+    traj = jaxsph.read_trajectory(runs[run])
+    export_trajectory(runs[run], "vtk", tmp_path, progress=False)
+    dtype = traj.frame(0)["position"].dtype
+    for i in range(traj.n_frames):
+        for name, want in expected(traj, i).items():
+            stem = "boundary" if name == "boundary" else f"{name}_{traj.steps[i]:08d}"
+            points, arrays, types, kind = vtk_dataset(vtkUnstructuredGridReader,
+                                                      tmp_path / f"{stem}.vtk")
+            assert kind == "vtkUnstructuredGrid"
+            np.testing.assert_array_equal(types, np.full(len(want[0]), VTK_VERTEX))
+            check_vtk_arrays(points, arrays, want, dtype)
+
+
+def test_cli_export_vtu_is_read_by_meshio(runs, tmp_path, monkeypatch, capsys):
+    """What the user typed: `jaxsph export run.h5 --format vtu --out DIR`, then
+    meshio.read of a frame, which for the .vtp says "Could not deduce file format"."""
+    meshio = pytest.importorskip("meshio")
+    from jaxsph.cli import main
+
+    run = "wheel2d"
+    traj = jaxsph.read_trajectory(runs[run])
+    monkeypatch.chdir(tmp_path)
+    for fmt in ("vtu", "vtp"):
+        assert main(["export", str(runs[run]), "--format", fmt, "--out", fmt, "--quiet"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    dtype = traj.frame(0)["position"].dtype
+    for i in range(traj.n_frames):
+        for name, (x, v, rho, pres) in expected(traj, i).items():
+            stem = "boundary" if name == "boundary" else f"{name}_{traj.steps[i]:08d}"
+            mesh = meshio.read(tmp_path / "vtu" / f"{stem}.vtu")
+            same(mesh.points, x, dtype)
+            assert [c.type for c in mesh.cells] == ["vertex"]
+            np.testing.assert_array_equal(mesh.cells[0].data.ravel(), np.arange(len(x)))
+            assert sorted(mesh.point_data) == ["density", "pressure", "speed", "velocity"]
+            same(mesh.point_data["density"], rho, dtype)
+            same(mesh.point_data["pressure"], pres, dtype)
+            if v is not None:
+                same(mesh.point_data["velocity"], v, dtype)
+    # why .vtu exists: meshio 5.3 (the newest) has no .vtp reader
+    with pytest.raises(meshio.ReadError, match="Could not deduce file format"):
+        meshio.read(tmp_path / "vtp" / "boundary.vtp")
 
 
 def test_wheel_velocity_is_the_rigid_rotation(runs, tmp_path):

@@ -85,13 +85,15 @@ def test_plot_of_a_file_without_observables_says_so(tmp_path, capsys, monkeypatc
     with jaxsph.TrajectoryWriter("one.h5", case, case.params, extra={"t_end": 1.0}) as w:
         w.write_frame(case.state, case.neighbours)
     texts = {}
-    save = plotting._save
+    from matplotlib.figure import Figure
 
-    def spy(fig, out, dpi=110):
+    save = Figure.savefig
+
+    def spy(fig, out, *args, **kwargs):  # what each saved picture says
         texts[Path(out).name] = [t.get_text() for ax in fig.axes for t in ax.texts]
-        return save(fig, out, dpi)
+        return save(fig, out, *args, **kwargs)
 
-    monkeypatch.setattr(plotting, "_save", spy)
+    monkeypatch.setattr(Figure, "savefig", spy)
     assert main(["plot", "one.h5", "--out", "plots"]) == 0
     assert any(plotting.NO_OBSERVABLES in t for t in texts["one_diagnostics.png"]), texts
     assert Path("plots/one_diagnostics.png").stat().st_size > 0

@@ -5,13 +5,28 @@ format   files written in ``out_dir``                        read by
 =======  ==================================================  ===============================
 xyz      ``frame_{step:08d}.xyz``: extended XYZ, all sets    OVITO, ASE
 gsd      ``trajectory.gsd``: every frame, all sets           OVITO, HOOMD, gsd.hoomd
-vtp      ``{set}_{step:08d}.vtp`` + ``trajectory.pvd``       ParaView, OVITO
-ply      ``{set}_{step:08d}.ply`` (binary little-endian)     splashsurf, Blender
-vtk      ``{set}_{step:08d}.vtk`` (legacy 4.2, binary)       splashsurf, ParaView, meshio
+vtp      ``{set}_{step:08d}.vtp`` + ``trajectory.pvd``       ParaView, OVITO, VTK
+                                                             (vtkXMLPolyDataReader); not
+                                                             meshio (5.3 reads no .vtp)
+vtu      ``{set}_{step:08d}.vtu`` + ``trajectory.pvd``       meshio, ParaView, VTK
+                                                             (vtkXMLUnstructuredGridReader);
+                                                             not OVITO (3.17 reads no .vtu)
+ply      ``{set}_{step:08d}.ply`` (binary little-endian)     splashsurf, Blender, plyfile
+vtk      ``{set}_{step:08d}.vtk`` (legacy 4.2, binary)       splashsurf, ParaView, meshio,
+                                                             VTK (vtkUnstructuredGridReader)
 =======  ==================================================  ===============================
 
 ``{set}`` is fluid, boundary or wheel. The static boundary is written once, without a step
 (``boundary.vtp``), in the per-set formats. 2D runs are written with z = 0.
+
+``vtp`` and ``vtu`` hold the same points and point data (velocity, density, pressure,
+speed) as uncompressed ASCII VTK XML: PolyData with one vertex per particle, or an
+UnstructuredGrid of VTK_VERTEX cells. Pick ``vtu`` for meshio (``meshio.read`` of a
+``.vtp`` fails with "Could not deduce file format"), either for ParaView. Their
+``trajectory.pvd`` (a ParaView collection: one DataSet per frame and set, the set as
+``part``) is read by ParaView's own PVD reader; the plain ``vtk`` wheel and meshio have
+none, so open the per-frame files there. Both name it ``trajectory.pvd``: export the two
+formats into different folders.
 
 The trajectory stores velocity, density and pressure only for fluid particles. Exported
 boundary and wheel samples get the rest density and zero pressure (rather than NaN, which
@@ -31,7 +46,7 @@ from tqdm.auto import tqdm
 
 from .h5md import read_trajectory
 
-FORMATS = ("xyz", "gsd", "vtp", "ply", "vtk")
+FORMATS = ("xyz", "gsd", "vtp", "vtu", "ply", "vtk")
 #: Particle sets, in file order; also the GSD type names (typeid = index here).
 PARTICLE_SETS = ("fluid", "boundary", "wheel")
 _EXTRA = 'pip install "jaxsph[export]"'
@@ -108,7 +123,8 @@ def export_trajectory(path, fmt: str, out_dir, frames=None, particles=None,
 
     Args:
         path: the ``.h5`` trajectory written by ``jaxsph.simulate``.
-        fmt: one of ``FORMATS`` ('xyz', 'gsd', 'vtp', 'ply', 'vtk'); see the module docstring
+        fmt: one of ``FORMATS`` ('xyz', 'gsd', 'vtp', 'vtu', 'ply', 'vtk'); see the module
+            docstring
             for the files each writes.
         out_dir: output folder (created if missing; existing files are overwritten).
         frames: which frames, as for :func:`parse_frames` (default: all).
@@ -306,7 +322,7 @@ def _write_gsd(traj, frames, out_dir):
     return [path]
 
 
-# --- per-set formats: VTP, PLY, legacy VTK --------------------------------------------------
+# --- per-set formats: VTP, VTU, PLY, legacy VTK ---------------------------------------------
 
 
 def _per_set(write_one, ext):
@@ -328,23 +344,38 @@ def _per_set(write_one, ext):
                     write_one(path, d)
                     written.append(path)
                 records.append((time, name, path))
-        if ext == "vtp":
+        if ext in ("vtp", "vtu"):
             written.append(_write_pvd(out_dir / "trajectory.pvd", records))
         return written
 
     return writer
 
 
-def _vtp_array(name, values, components=1) -> str:
-    """One ASCII DataArray element; float32/float64 keep their type, anything else is Int64."""
+def _vtp_array(name, values, components: int | None = 1) -> str:
+    """One ASCII DataArray element; float32/float64 keep their type, uint8 (cell types) is
+    UInt8, any other integer Int64. ``components`` None leaves NumberOfComponents out (VTK's
+    default, 1): meshio then reads a scalar as (N,), not (N, 1)."""
     if values.dtype.kind == "f":
         vtk_type = {4: "Float32", 8: "Float64"}[values.dtype.itemsize]
         fmt = _float_fmt(values.dtype)
+    elif values.dtype == np.uint8:
+        vtk_type, fmt = "UInt8", "%d"
     else:
         vtk_type, fmt = "Int64", "%d"
     body = " ".join(fmt % v for v in np.ravel(values))
-    return (f'<DataArray type="{vtk_type}" Name={quoteattr(name)} '
-            f'NumberOfComponents="{components}" format="ascii">{body}</DataArray>\n')
+    count = "" if components is None else f'NumberOfComponents="{components}" '
+    return (f'<DataArray type="{vtk_type}" Name={quoteattr(name)} {count}'
+            f'format="ascii">{body}</DataArray>\n')
+
+
+def _point_data(d, scalar: int | None = 1) -> str:
+    """The PointData element of a .vtp or .vtu: velocity, density, pressure and speed
+    (``scalar``: the scalars' NumberOfComponents, None to leave it out)."""
+    arrays = (_vtp_array("velocity", d["velocity"], 3)
+              + _vtp_array("density", d["density"], scalar)
+              + _vtp_array("pressure", d["pressure"], scalar)
+              + _vtp_array("speed", np.linalg.norm(d["velocity"], axis=1), scalar))
+    return f'<PointData Scalars="density" Vectors="velocity">\n{arrays}</PointData>\n'
 
 
 def _write_vtp_file(path, d):
@@ -352,21 +383,42 @@ def _write_vtp_file(path, d):
     # base64/header-size bookkeeping.
     n = len(d["position"])
     ids = np.arange(n, dtype=np.int64)
-    point_data = (_vtp_array("velocity", d["velocity"], 3) + _vtp_array("density", d["density"])
-                  + _vtp_array("pressure", d["pressure"])
-                  + _vtp_array("speed", np.linalg.norm(d["velocity"], axis=1)))
+    point_data = _point_data(d)
     path.write_text(
         '<?xml version="1.0"?>\n'
         '<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" '
         'header_type="UInt64">\n<PolyData>\n'
         f'<Piece NumberOfPoints="{n}" NumberOfVerts="{n}" NumberOfLines="0" '
         'NumberOfStrips="0" NumberOfPolys="0">\n'
-        f'<PointData Scalars="density" Vectors="velocity">\n{point_data}</PointData>\n'
+        f'{point_data}'
         # OVITO finds positions only in a Points array named "Points".
         f'<Points>\n{_vtp_array("Points", d["position"], 3)}</Points>\n'
         # One vertex cell per particle, so ParaView draws points without a Glyph filter.
         f'<Verts>\n{_vtp_array("connectivity", ids)}{_vtp_array("offsets", ids + 1)}'
         '</Verts>\n</Piece>\n</PolyData>\n</VTKFile>\n')
+
+
+#: VTK's cell type number of a single point (vtkCellType.h), one cell per particle in .vtu.
+VTK_VERTEX = 1
+
+
+def _write_vtu_file(path, d):
+    # The .vtp's points and point data as an UnstructuredGrid (what meshio reads): one
+    # VTK_VERTEX cell per particle; uncompressed ASCII like the .vtp.
+    n = len(d["position"])
+    ids = np.arange(n, dtype=np.int64)
+    path.write_text(
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
+        'header_type="UInt64">\n<UnstructuredGrid>\n'
+        f'<Piece NumberOfPoints="{n}" NumberOfCells="{n}">\n'
+        # Scalars without NumberOfComponents: meshio gives (N,) arrays, as from the .vtk.
+        f'{_point_data(d, None)}'
+        f'<Points>\n{_vtp_array("Points", d["position"], 3)}</Points>\n'
+        f'<Cells>\n{_vtp_array("connectivity", ids, None)}'
+        f'{_vtp_array("offsets", ids + 1, None)}'
+        f'{_vtp_array("types", np.full(n, VTK_VERTEX, np.uint8), None)}'
+        '</Cells>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n')
 
 
 def _write_pvd(path, records):
@@ -410,6 +462,7 @@ _WRITERS = {
     "xyz": _write_xyz,
     "gsd": _write_gsd,
     "vtp": _per_set(_write_vtp_file, "vtp"),
+    "vtu": _per_set(_write_vtu_file, "vtu"),
     "ply": _per_set(_write_ply_file, "ply"),
     "vtk": _per_set(_write_vtk_file, "vtk"),
 }
