@@ -138,6 +138,8 @@ def _parser():
     bl.add_argument("--samples", type=int, default=32, help="Cycles samples per pixel")
     bl.add_argument("--resolution", type=int, nargs=2, default=(960, 540), metavar=("W", "H"))
     bl.add_argument("--particle-radius", type=float, help="m (particles: default from spacing)")
+    bl.add_argument("--overwrite", action="store_true",
+                    help="replace an existing --out script (without it, it is refused)")
     bl.add_argument("--device", default="CPU", type=str.upper, choices=("CPU", "GPU"),
                     help="Cycles device: CPU (default) or GPU — the script uses the first of "
                          "OptiX, CUDA, HIP, Metal, oneAPI that Blender finds and otherwise "
@@ -202,7 +204,7 @@ def _check_resumed_scene(scenario, traj, path) -> None:
 
 def _resume(args, parser_defaults) -> int:
     from .io.h5md import read_trajectory
-    from .run.simulate import resume
+    from .run.simulate import resume, resume_destination
 
     given = {k: v for k, v in vars(args).items()
              if k not in RESUME_FLAGS and v != parser_defaults.get(k)}
@@ -228,7 +230,7 @@ def _resume(args, parser_defaults) -> int:
                          "values are accepted)")
     if args.scenario is not None:
         _check_resumed_scene(args.scenario, traj, args.resume)
-    out = args.out or args.resume
+    out = resume_destination(args.resume, args.out)  # a staged X.partial.h5 ends as X.h5
     # Resumed in place, the run's own pictures are the file's and follow it; pictures next
     # to a new --out are new files, refused if they exist unless --overwrite.
     keep = args.overwrite or args.out is None
@@ -241,9 +243,9 @@ def _resume(args, parser_defaults) -> int:
     s = result.summary
     print(f"resumed {args.resume} from step {s['resumed_from_step']}: {s['steps_this_run']} more "
           f"steps to t = {s['simulated_time_s']:.4g} s in {s['wall_time_s']:.1f} s wall")
-    print(f"trajectory: {out}")
+    print(f"trajectory: {result.path}")
     if pictures is not None:
-        _pictures(out, pictures, args.quiet)
+        _pictures(result.path, pictures, args.quiet)
     return 0
 
 
@@ -291,7 +293,8 @@ def _run(args, parser_defaults) -> int:
 
     if args.resume is not None:
         # (an existing --out is judged by resume itself: it may be the file resumed in place)
-        _check_outputs(args.out, args.movie if args.plot is not False else None, True)
+        _check_outputs(args.out, args.movie if args.plot is not False else None, True,
+                       source=args.resume)
         return _resume(args, parser_defaults)
     if args.frame != -1:
         raise ValueError("--frame goes with --resume FILE.h5")
@@ -377,7 +380,7 @@ def _size(n_bytes) -> str:
     return f"{n:.3g} TiB"
 
 
-def _check_outputs(out, movie, overwrite=False) -> None:
+def _check_outputs(out, movie, overwrite=False, source=None) -> None:
     """OSError/ValueError now if the trajectory ``out`` (and the pictures next to it) or
     the ``movie`` could not be written after the run: a folder where a file is meant, a
     folder that cannot be written, a movie that is not .gif/.mp4 or .mp4 without ffmpeg."""
@@ -386,12 +389,14 @@ def _check_outputs(out, movie, overwrite=False) -> None:
 
     if out is not None:
         check_writable(out, "--out")
-        check_out(out, overwrite)  # exists without --overwrite, or written by another run
+        # exists without --overwrite, written by another run, or its partial file holds a
+        # run to resume (``source``: the file resumed, which may be that partial file)
+        check_out(out, overwrite, source=source)
     if movie is not None:
         from .viz.plotting import check_movie
 
         try:
-            check_movie(movie)
+            check_movie(movie, overwrite=overwrite, flag="--movie")
         except (ValueError, OSError) as e:
             raise ValueError(f"--movie: {e}") from None
 
@@ -428,8 +433,11 @@ def _info(args) -> int:
     else:
         state = f"{status}: {t.reason}" if t.reason else status
     if status not in ("completed", "running") and t.n_frames and "--resume" not in state:
+        staged = t.extra.get("staged_for")
+        onto = (f", which moves it onto {Path(t.path).with_name(staged['name'])} when it "
+                "completes" if isinstance(staged, dict) and "name" in staged else "")
         state += (f" (frames 0…{t.n_frames - 1} intact; continue with "
-                  f"jaxsph run --resume {t.path})")
+                  f"jaxsph run --resume {t.path}{onto})")
     print(f"{t.path}: H5MD trajectory ({size:.1f} MiB), {t.dim}D, scenario "
           f"{t.scenario.get('name', 'custom')}, {state}")
     if t.n_frames:
@@ -548,7 +556,8 @@ def _blender(args) -> int:
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     out = blender_script(inputs, args.out, kind=args.kind, render_dir=args.render_dir,
                          resolution=tuple(args.resolution), samples=args.samples,
-                         particle_radius=args.particle_radius, device=args.device)
+                         particle_radius=args.particle_radius, device=args.device,
+                         overwrite=args.overwrite)
     print(f"script: {out}\nrender with: blender -b -P {out}")
     return 0
 

@@ -1,6 +1,7 @@
 """Fault tests with real processes: SIGKILL, SIGINT and SIGTERM at random moments, a full disk,
-truncated copies, two runs on one file. After each, every completed frame reads back equal
-to an uninterrupted run's, and ``jaxsph info`` exits 0 and names the right status.
+truncated copies, two runs on one file, --overwrite with partial files. After each, every
+completed frame reads back equal to an uninterrupted run's, and ``jaxsph info`` exits 0 and
+names the right status.
 
 Each case is time-boxed; the file runs in about a minute on 2 cores (also under -n 2).
 """
@@ -253,3 +254,54 @@ def test_truncated_copy_of_a_killed_run(reference, tmp_path):
         else:
             assert r.returncode == 2 and ("damaged" in r.stderr or "truncated" in r.stderr)
     shutil.rmtree(tmp_path / "x", ignore_errors=True)
+
+
+@pytest.mark.parametrize("how", ["sigkill", "full_disk"])
+def test_overwrite_keeps_the_partial_file_of_a_run_that_stopped(how, reference, tmp_path):
+    # --overwrite writes ow.partial.h5 first; killed or stopped by a full disk, the messages
+    # say "continue with jaxsph run --resume ow.partial.h5": the same --overwrite command
+    # again must not delete it, and that resume must end in ow.h5, as --overwrite promised
+    out, partial = tmp_path / "ow.h5", tmp_path / "ow.partial.h5"
+    shutil.copyfile(reference.path, out)  # the run to replace
+    if how == "sigkill":
+        proc = start(out, "--overwrite")
+        try:
+            wait_for_frames(partial, proc)
+            time.sleep(random.Random(3).uniform(0, 0.5))
+            proc.kill()
+        finally:
+            proc.kill()
+            proc.wait()
+    else:
+        r = subprocess.run([sys.executable, "-c", FULL_DISK, "800000", "seen_coming", "run",
+                            *FLAGS, "--out", str(out), "--overwrite"], capture_output=True,
+                           text=True, timeout=TIMEOUT)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert f"continue with jaxsph run --resume {partial}" in r.stderr, r.stderr
+    assert out.read_bytes() == reference.path.read_bytes()
+    assert f"jaxsph run --resume {partial}" in info(partial)
+    kept = partial.read_bytes()
+    r = cli("run", *FLAGS, "--out", out, "--overwrite")  # the first command, again
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"{partial} holds a jaxsph trajectory of" in r.stderr, r.stderr
+    assert f"jaxsph run --resume {partial}" in r.stderr and "delete" in r.stderr, r.stderr
+    assert partial.read_bytes() == kept
+    r = cli("run", "--resume", partial, "--quiet", "--no-plot")
+    assert r.returncode == 0, r.stderr
+    assert not partial.exists() and not list(tmp_path.glob("*partial*"))
+    traj = assert_frames_match(out, reference, at_least=reference.n_frames)
+    assert traj.status == "completed" and "resumed_from_step" in traj.summary
+    assert "completed" in info(out)
+
+
+def test_overwrite_with_a_full_disk_at_frame_0(reference, tmp_path):
+    out = tmp_path / "ow.h5"
+    shutil.copyfile(reference.path, out)
+    r = subprocess.run([sys.executable, "-c", FULL_DISK, "100000", "seen_coming", "run",
+                        *FLAGS, "--out", str(out), "--overwrite"], capture_output=True,
+                       text=True, timeout=TIMEOUT)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "disk full before frame 0" in r.stderr and "run it again" in r.stderr, r.stderr
+    assert "--resume" not in r.stderr, r.stderr  # there is nothing to resume
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ow.h5"]
+    assert out.read_bytes() == reference.path.read_bytes()

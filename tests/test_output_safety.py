@@ -75,6 +75,13 @@ def test_overwrite_replaces_only_a_completed_run(done, capsys, monkeypatch):
     assert done.read_bytes() == before
     traj = jaxsph.read_trajectory(partial)
     assert traj.n_frames == 1 and traj.status == "failed" and "boom" in traj.reason
+    # The failed run's frames are what the message pointed to: --overwrite keeps them
+    # (issue 22, DL1) and says how to continue it.
+    kept = partial.read_bytes()
+    assert run(done, "--overwrite", "--chunk-length", "2", "--frame-every", "2") == 2
+    assert f"jaxsph run --resume {partial}" in capsys.readouterr().err
+    assert partial.read_bytes() == kept
+    partial.unlink()
     # Ctrl-C: the same, status 'interrupted'.
     calls.clear()
 
@@ -91,6 +98,7 @@ def test_overwrite_replaces_only_a_completed_run(done, capsys, monkeypatch):
     assert main(["info", str(partial)]) == 0
     assert "interrupted" in capsys.readouterr().out
     # A completed run replaces the file, and leaves no partial file.
+    partial.unlink()
     monkeypatch.setattr(jaxsph.TrajectoryWriter, "write_frame", write)
     assert run(done, "--overwrite", t_end="0.01") == 0
     traj = jaxsph.read_trajectory(done)

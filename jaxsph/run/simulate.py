@@ -95,24 +95,130 @@ def _exists(path) -> FileExistsError:
                            "(overwrite=True) or choose another --out")
 
 
-def check_out(out, overwrite: bool = False) -> Path:
+#: ``/parameters`` 'extra' key of a file written aside (``<stem>.partial.h5``) to replace
+#: another: ``{"name": the file it is moved onto when its run completes, "replaces": that
+#: file's [size, mtime_ns] when the run began (None: there was none)}``. ``resume`` of the
+#: file in place honours it: the completed run is moved there, as ``--overwrite`` promised.
+STAGED_FOR = "staged_for"
+
+
+def _identity(path):
+    """[size, mtime_ns] of a non-empty file, else None (missing, or empty: a lock's file)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return [st.st_size, st.st_mtime_ns] if st.st_size else None
+
+
+def _same_path(a, b) -> bool:
+    a, b = Path(a), Path(b)
+    if a.exists() and b.exists():
+        return os.path.samefile(a, b)
+    return Path(os.path.abspath(a)) == Path(os.path.abspath(b))
+
+
+def _precious(path):
+    """What ``path`` (a staging file about to be written) holds when writing it would lose
+    something — the frames of a run that a message told the user to resume, or a file that
+    is not a jaxsph trajectory — in words; None when it is missing, empty, or a trajectory
+    without frames. ``Busy`` when another run holds it."""
+    path = Path(path)
+    holder = lock_holder(path)
+    if holder is not None:
+        raise Busy(busy_message(path, holder))
+    try:
+        if not path.stat().st_size:
+            return None
+        if read_trajectory(path).n_frames == 0:
+            return None
+    except FileNotFoundError:
+        return None
+    except Exception:  # noqa: BLE001 - unreadable: not ours to destroy
+        pass
+    return _holds(path)
+
+
+def _kept(staging, target, holds) -> FileExistsError:
+    """The refusal to write a run to ``staging`` (``target``'s partial file) that holds
+    something (see ``_precious``)."""
+    try:
+        status = read_trajectory(staging).status
+    except Exception:  # noqa: BLE001
+        status = None
+    why = (f"the new run would be written to {staging} first (and moved onto {target} when "
+           f"it completes), but {staging} holds {holds}")
+    if status in ("killed", "failed", "interrupted"):
+        return FileExistsError(
+            f"{why}, left by a run of {target} that did not complete: continue that run with "
+            f"jaxsph run --resume {staging} (it is moved onto {target} when it completes), "
+            f"or move or delete {staging} yourself, then run this again")
+    if status == "completed":
+        return FileExistsError(
+            f"{why}, a completed run that was never moved onto {target}: move it there "
+            f"yourself (mv {staging} {target}) or delete it, then run this again")
+    return FileExistsError(f"{why}: move or delete {staging} yourself, then run this again")
+
+
+def _check_staging(staging, target) -> None:
+    """``FileExistsError`` (or ``Busy``) if a run of ``target`` may not write ``staging``."""
+    holds = _precious(staging)
+    if holds is not None:
+        raise _kept(staging, target, holds)
+
+
+def _landing(source, extra, overwrite: bool = False):
+    """The file ``source`` is moved onto when its resumed run completes: for a
+    ``<stem>.partial.h5`` written aside to replace ``<stem>.h5`` (its ``STAGED_FOR``
+    record), that file; else None. ``FileExistsError`` if that file has changed since the
+    staged run began (another run wrote it), unless ``overwrite``."""
+    record = (extra or {}).get(STAGED_FOR)
+    if not isinstance(record, dict) or not isinstance(record.get("name"), str):
+        return None
+    source = Path(source)
+    landing = source.with_name(Path(record["name"]).name)
+    if landing.name == source.name or not source.name.startswith(landing.stem + ".partial"):
+        return None  # a copy under another name: an ordinary file
+    now = _identity(landing)
+    if not overwrite and now is not None and now != record.get("replaces"):
+        raise FileExistsError(
+            f"{source} was written to replace {landing} (a run under --overwrite), but "
+            f"{landing} has changed since (it now holds {_holds(landing)}): pass --out NEW.h5 "
+            f"to continue the run into a new file, or --overwrite to replace {landing} with "
+            "it when it completes")
+    return landing
+
+
+def check_out(out, overwrite: bool = False, source=None) -> Path:
     """Check now what ``simulate(..., out=out, overwrite=overwrite)`` checks before it runs:
     ``out`` is a possible trajectory file name (not a folder, ``.h5``, a writable folder),
-    no other run writes it, and it does not exist unless ``overwrite``. Returns the Path."""
+    no other run writes it, and it does not exist unless ``overwrite`` — and then its
+    ``<stem>.partial.h5``, where the run is written first, holds nothing a run could lose
+    (the frames of an earlier run that did not complete: resume that, or move it away).
+    ``source``: the file a resumed run continues (it may be that partial file). Returns the
+    Path."""
     path = check_output_path(out)
     holder = lock_holder(path)
     if holder is not None:
         raise Busy(busy_message(path, holder))
-    if not overwrite and path.exists() and path.stat().st_size > 0:
-        raise _exists(path)
+    if path.exists() and path.stat().st_size > 0:
+        if not overwrite:
+            raise _exists(path)
+        staging = partial_path(path)
+        if source is None or not _same_path(staging, source):
+            _check_staging(staging, path)
     return path
 
 
 class _Output:
     """The files a run writes, locked for the run (see ``simulate``'s ``overwrite``).
 
-    ``target``: the trajectory asked for; ``path``: the file frames go to — ``target``, or
-    with ``aside`` its ``<stem>.partial.h5``, moved onto ``target`` when the run completes.
+    ``target``: the trajectory written (``out``); ``path``: the file frames go to —
+    ``target``, or with ``aside`` its ``<stem>.partial.h5``, moved onto ``target`` when the
+    run completes; ``final``: where the completed file ends up — ``target``, or for a
+    ``<stem>.partial.h5`` resumed in place the ``<stem>.h5`` it was written to replace
+    (``STAGED_FOR``). ``staged``: the ``STAGED_FOR`` record the file carries (None when
+    ``path`` is ``final``). ``staging``: where a continued file is copied first.
     """
 
     def __init__(self, out, overwrite: bool, continue_from=None):
@@ -121,21 +227,42 @@ class _Output:
         # (``runs/`` on a fresh clone; check_output_path said it can be made).
         self.target.parent.mkdir(parents=True, exist_ok=True)
         self.locks = []
+        self.created = []  # files made (empty) for their lock: removed if still empty
+        self.completed = False
         try:
             self._claim(overwrite, continue_from)
         except BaseException:
             self.release()
             raise
 
+    def _lock_new(self, path) -> None:
+        """Lock ``path``, creating it; ``FileExistsError``/``Busy`` if it appears meanwhile."""
+        existed = path.exists()
+        try:
+            self.locks.append(WriteLock(path, create=True if existed else "exclusive"))
+        except FileExistsError:  # another run has just created it
+            holder = lock_holder(path)
+            raise (Busy(busy_message(path, holder)) if holder else _exists(path)) from None
+        if not existed:
+            self.created.append(path)
+
     def _claim(self, overwrite, continue_from):
         target = self.target
         self.staging = partial_path(target)
+        self.final = target
         source = None if continue_from is None else Path(continue_from[0])
         same = source is not None and target.exists() and os.path.samefile(source, target)
+        onto = None  # continuing X.partial.h5 with out=X.h5: in place, then moved there
+        if source is not None and not same and _same_path(self.staging, source):
+            if not overwrite:
+                check_out(target)  # Busy if a run writes it, else FileExistsError
+            onto, target = target, source
+            self.target, self.staging, same = target, partial_path(target), True
         if source is not None:  # no run may write the source while it is copied
             self.locks.append(WriteLock(source, write=same))
         if same:
-            n, frame = read_trajectory(source).n_frames, continue_from[1]
+            traj = read_trajectory(source)
+            n, frame = traj.n_frames, continue_from[1]
             last = frame in (-1, n - 1)
             if not last and not overwrite:
                 raise ValueError(
@@ -143,32 +270,56 @@ class _Output:
                     f"{frame % n + 1}…{n - 1}: pass --out NEW.h5 to write the continued run "
                     f"to a new file, or --overwrite to replace {source} once the run completes")
             self.aside = not last
+            landing = onto or _landing(source, traj.extra, overwrite)
+            if landing is not None:  # a staged run resumed: it ends up where it was meant to
+                self.final = landing
+                if landing.exists() and landing.stat().st_size > 0:
+                    self.locks.append(WriteLock(landing))
+                else:
+                    self._lock_new(landing)
         elif target.exists() and target.stat().st_size > 0:
             if not overwrite:
                 check_out(target)  # Busy if a run writes it, else FileExistsError
             self.locks.append(WriteLock(target))
             self.aside = True
         else:
-            try:
-                self.locks.append(WriteLock(target, create="exclusive" if not target.exists()
-                                            else True))
-            except FileExistsError:  # another run has just created it
-                holder = lock_holder(target)
-                raise (Busy(busy_message(target, holder)) if holder else _exists(target)) from None
+            self._lock_new(target)
             self.aside = False
+        if self.aside:  # the run's own file: never over one a message pointed to
+            _check_staging(self.staging, target)
+        elif source is not None and _precious(self.staging) is not None:
+            # only a scratch copy, moved onto target at once: leave that file be
+            self.staging = target.with_name(f"{target.stem}.partial-{os.getpid()}{target.suffix}")
         if self.aside or source is not None:
             self.locks.append(WriteLock(self.staging, create=True))
         self.path = self.staging if self.aside else target
+        self.staged = None
+        if self.path != self.final:
+            self.staged = {"name": self.final.name, "replaces": _identity(self.final)}
+
+    @property
+    def elsewhere(self) -> bool:
+        """The frames go to another file than the one the completed run ends up in."""
+        return self.path != self.final
 
     def complete(self) -> None:
         if self.aside:
             os.replace(self.path, self.target)
-            self.path = self.target
+        if self.final != self.target:
+            os.replace(self.target, self.final)
+        self.path = self.final
+        self.completed = True
 
     def release(self) -> None:
         for lock in self.locks:
             lock.release()
         self.locks = []
+        for path in self.created:
+            if not self.completed or path != self.final:
+                with contextlib.suppress(OSError):
+                    if not path.stat().st_size:
+                        path.unlink()
+        self.created = []
 
 
 def _frames_note(output, n_frames: int) -> str:
@@ -177,9 +328,11 @@ def _frames_note(output, n_frames: int) -> str:
         return ""
     where = (f"Frames 0…{n_frames - 1} are in {output.path}" if n_frames
              else f"No frame was written to {output.path}")
-    if output.aside:
-        where += (f" ({output.target} is unchanged; resume with jaxsph run --resume "
-                  f"{output.path})")
+    if output.elsewhere and n_frames:
+        where += (f" ({output.final} is unchanged; resume with jaxsph run --resume "
+                  f"{output.path}, which moves it onto {output.final} when it completes)")
+    elif output.elsewhere:
+        where += f" ({output.final} is unchanged)"
     return where + "."
 
 
@@ -293,8 +446,12 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             ``case.neighbours`` must be that frame's).
         overwrite: if ``out`` exists (and is not the file continued in place), the run is
             written aside to ``<stem>.partial.h5`` and moved onto ``out`` only when it
-            completes; if it fails, ``out`` is untouched. Without it an existing ``out``
-            raises ``FileExistsError`` before anything is done.
+            completes; if it fails, ``out`` is untouched and the partial file, resumable,
+            records ``out`` (``STAGED_FOR``): ``resume`` of it in place moves the completed
+            run onto ``out``. A partial file that holds frames already (an earlier run that
+            did not complete, which the messages said to resume) is never written over:
+            ``FileExistsError``. Without ``overwrite`` an existing ``out`` raises
+            ``FileExistsError`` before anything is done.
     """
     from .checks import run_inputs
     params, state = run_inputs(case, params, state)  # types, particle counts, dtypes
@@ -354,14 +511,16 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                 raise
         except Exception as e:  # noqa: BLE001 - h5py raises OSError or RuntimeError
             last = frames_written - 1
+            # (a file without frames is removed when the run stops: nothing to resume)
             where = (f"frames 0…{last} are intact in {output.path}" if frames_written
-                     else f"nothing was written to {output.path}")
+                     else "no frame was written")
             after = f"after frame {last}" if frames_written else "before frame 0"
-            unchanged = f" ({output.target} is unchanged)" if output.aside else ""
+            unchanged = f" ({output.final} is unchanged)" if output.elsewhere else ""
             if disk_full(e):
+                then = (f"continue with jaxsph run --resume {output.path}" if frames_written
+                        else "run it again")
                 raise OSError(f"disk full {after}; {where}{unchanged}: free some "
-                              f"space, then continue with jaxsph run --resume {output.path}"
-                              ) from None
+                              f"space, then {then}") from None
             raise OSError(f"writing {output.path} failed {after} ({e}); "
                           f"{where}{unchanged}") from None
         io_time += _time.perf_counter() - t_io
@@ -381,6 +540,9 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             extra = {"t_end": t_end, "frame_every": every, "frame_origin": origin,
                      **({"frame_origin_time": t_origin} if config.adaptive else {}),
                      **(extra_metadata or {})}
+            extra.pop(STAGED_FOR, None)
+            if output.staged is not None:  # where `resume` moves the file when it completes
+                extra[STAGED_FOR] = output.staged
             if continue_from is None:
                 write(lambda: None, nbytes=2 * frame_bytes)  # room for the file and frame 0?
                 writer = TrajectoryWriter(output.path, case, params, extra=extra)
@@ -399,9 +561,16 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         last_frame = start_step if writer is not None else None
         previous = sum(len(v) for v in logs["step"])
         # adaptive: the steps are not known in advance, the bar counts simulated seconds
-        bar = tqdm(total=round(t_end - t_start, 9) if config.adaptive else n_steps,
+        # (its count is set from the state's time, never past the total: float32 times
+        # land a little beyond t_end, and tqdm warns about a bar over 100 %)
+        total_s = round(t_end - t_start, 9)
+        t_last = float(np.asarray(t_end, state.time.dtype))  # the time the run ends at
+        bar = tqdm(total=total_s if config.adaptive else n_steps,
                    unit="s" if config.adaptive else "step", disable=not progress,
-                   desc=case.scenario.get("name", "run"))
+                   desc=case.scenario.get("name", "run"),
+                   **({"bar_format": "{l_bar}{bar}| {n:.4g}/{total:.4g} s [{elapsed}<"
+                                     "{remaining}, {rate_fmt}{postfix}]"}
+                      if config.adaptive else {}))
 
         def run_chunk(start, nb, fn):
             nonlocal compile_time
@@ -474,12 +643,16 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                     + "lower the stiffness, or raise the pressure iterations/viscosity"
                     + (" or the wheel inertia. " if has_body(case.state) else ". ")
                     + (f"Frames up to step {last_frame} are in {output.path}"
-                       + (f" ({output.target} is unchanged)." if output.aside else ".")
+                       + (f" ({output.final} is unchanged)." if output.elsewhere else ".")
                        if output else ""),
                     step=bad, time=t_bad)
-            t_before = float(state.time)
             state, nbrs = new_state, new_nbrs
-            bar.update(taken if t_stop is None else float(state.time) - t_before)
+            if t_stop is None:
+                bar.update(taken)
+            else:  # adaptive: the simulated seconds so far
+                now = float(state.time)
+                bar.n = total_s if now >= t_last else min(total_s, round(now - t_start, 9))
+                bar.update(0)
             if progress and taken:
                 bar.set_postfix(t=f"{float(state.time):.3f}s",
                                 rho_err=f"{float(obs_np['density_error_mean'].mean()):.2%}")
@@ -582,11 +755,31 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
                 output.complete()
         finally:
             if output is not None:
-                if writer is None and output.path.exists() and not output.path.stat().st_size:
-                    output.path.unlink()  # created empty for its lock, never written
+                if (status != "completed" and continue_from is None and not frames_written
+                        and output.path.exists()):
+                    # created for this run (empty for its lock, or without a frame when the
+                    # run stopped before frame 0): nothing in it to resume
+                    output.path.unlink()
                 output.release()
     return RunResult(state=state, observables=observables, summary=summary,
-                     path=None if out is None else str(output.target), neighbours=nbrs)
+                     path=None if out is None else str(output.final), neighbours=nbrs)
+
+
+def resume_destination(path, out=None) -> Path:
+    """The file ``resume(path, out=out)`` leaves the completed run in: ``out``, else
+    ``path`` itself — or, for a ``<stem>.partial.h5`` left by a run under ``overwrite``,
+    the ``<stem>.h5`` it is moved onto (its pictures go next to that). Reads only the
+    file's metadata; ``resume`` itself checks the rest."""
+    path = Path(path)
+    if out is not None and not _same_path(out, path):
+        return Path(out)
+    try:
+        extra = read_trajectory(path).extra
+    except Exception:  # noqa: BLE001 - resume says what is wrong with it
+        return path
+    # (a changed <stem>.h5 is refused by resume without overwrite: then nothing moves)
+    landing = _landing(path, extra, overwrite=True)
+    return path if landing is None else landing
 
 
 def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
@@ -604,7 +797,12 @@ def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
         out: write the continued trajectory here (default: ``path`` itself, rewritten).
             Continuing ``path`` in place from a frame that is not its last needs
             ``overwrite`` (its later frames are dropped, once the run completes); an
-            existing other ``out`` needs ``overwrite`` too.
+            existing other ``out`` needs ``overwrite`` too. A ``<stem>.partial.h5`` that a
+            run under ``overwrite`` left (killed, or stopped by a full disk) is moved onto
+            the ``<stem>.h5`` it was to replace once its run completes — in place, as the
+            messages say, or with ``out`` that file — unless that file has changed since
+            the run began (another run wrote it): then ``FileExistsError``, unless
+            ``overwrite``.
         progress: show a progress bar.
         overwrite: see above.
 
@@ -626,9 +824,11 @@ def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
             f"resuming {path} in place from frame {frame} would drop its frames "
             f"{frame % n + 1}…{n - 1}: pass --out NEW.h5 to write the continued run to a new "
             f"file, or --overwrite to replace {path} once the run completes")
-    if not same:
-        check_out(target, overwrite)
     extra = traj.extra
+    if same:
+        _landing(path, extra, overwrite)  # FileExistsError now if its target has changed
+    else:
+        check_out(target, overwrite, source=path)
     if t_end is None:
         if "t_end" not in extra:
             raise ValueError(f"{path} does not record its end time: pass t_end")
@@ -638,6 +838,6 @@ def resume(path, frame: int = -1, t_end: float | None = None, out=None, *,
                     frame_every=extra.get("frame_every"), progress=progress,
                     extra_metadata={k: v for k, v in extra.items()
                                     if k not in ("t_end", "frame_every", "frame_origin",
-                                                 "frame_origin_time")},
+                                                 "frame_origin_time", STAGED_FOR)},
                     frame_origin=extra.get("frame_origin", 0), continue_from=(path, frame),
                     overwrite=overwrite, frame_origin_time=extra.get("frame_origin_time"))

@@ -188,7 +188,8 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
                    kind: str = "auto", render_dir: str | Path | None = None,
                    resolution: tuple[int, int] = (960, 540), samples: int = 32, fps: float = 25,
                    particle_radius: float | None = None, camera: dict | None = None,
-                   engine: str = "CYCLES", device: str = "CPU") -> Path:
+                   engine: str = "CYCLES", device: str = "CPU",
+                   overwrite: bool = False) -> Path:
     """Write a Blender script that renders one PNG per frame; returns its path.
 
     Args:
@@ -215,10 +216,14 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
             ``lens`` (mm), ``clip_start``, ``clip_end``. By default planar data (all z equal) get an
             orthographic camera looking along −z, 3D data a perspective view from the +x, +y, +z
             side, framing the bounding box of all frames.
+        overwrite: replace an existing ``out_py`` (without it an existing file is refused
+            before any input is read, and a file that appears there meanwhile is not
+            replaced either).
 
     Raises:
         ValueError: no files found (naming the pattern), an unknown ``kind`` or ``engine``, bad
             numbers, missing or repeated step numbers, or ``kind='mesh'`` for vertex-only files.
+        FileExistsError: ``out_py`` exists and ``overwrite`` is False.
     """
     if kind not in KINDS:
         raise ValueError(f"unknown kind {kind!r}; valid kinds: {', '.join(map(repr, KINDS))}")
@@ -243,6 +248,8 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
     from ..io.exporters import check_writable
 
     check_writable(out_py, "script")  # before reading any input
+    if not overwrite:
+        _refuse_existing(out_py)
     if render_dir is not None:
         check_writable(render_dir, "render folder", folder=True)
 
@@ -318,8 +325,25 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
     out_py.parent.mkdir(parents=True, exist_ok=True)
     text = _script_text(config)
     compile(text, str(out_py), "exec")  # an error in the script shows here, not inside Blender
-    out_py.write_text(text, encoding="utf-8")  # Python source is UTF-8 (non-ASCII paths)
+    # Python source is UTF-8 (non-ASCII paths); 'x': never onto a file made meanwhile
+    empty = out_py.is_file() and not out_py.stat().st_size
+    try:
+        with open(out_py, "w" if overwrite or empty else "x", encoding="utf-8") as f:
+            f.write(text)
+    except FileExistsError:
+        _refuse_existing(out_py)
+        raise
     return out_py
+
+
+def _refuse_existing(out_py) -> None:
+    """``FileExistsError`` naming ``out_py`` if it exists with something in it (a user's
+    script is not replaced without asking; an empty file holds nothing to lose)."""
+    path = Path(out_py).expanduser()
+    if path.is_symlink() or (path.exists() and path.stat().st_size):
+        size = path.stat().st_size if path.exists() else 0
+        raise FileExistsError(f"{out_py} exists ({size} bytes): pass --overwrite "
+                              "(overwrite=True) or choose another --out")
 
 
 def _check_camera(camera):
