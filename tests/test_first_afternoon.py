@@ -140,3 +140,12 @@ def test_print_of_a_sensitivity_is_a_few_lines(capsys):
         assert f"median growth rate {sens.median_growth_rate(name):.3g}/s" in row, row
     assert f"trusted_steps: {sens.trusted_steps}" in text
     assert f"({n},)" in lines[-1] and "norm" in lines[-1] and "growth_rate" in lines[-1]
+
+
+def test_print_of_a_run_result_is_short(tmp_path):
+    """``print(jaxsph.simulate(...))`` dumped every observable array."""
+    case = jaxsph.dambreak(dim=2, dx=0.2)
+    result = jaxsph.simulate(case, t_end=0.05, out=tmp_path / "r.h5", progress=False)
+    text = repr(result)
+    assert len(text.splitlines()) <= 6 and len(text) < 1500, text
+    assert "RunResult: completed" in text and "r.h5" in text and "density_error" in text

@@ -32,7 +32,7 @@ from ..filesafety import (Busy, WriteLock, busy_message, check_output_path, chec
 MAX_STEP = 2**31 - 1
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(repr=False)
 class RunResult:
     """What ``simulate`` returns.
 
@@ -51,6 +51,23 @@ class RunResult:
     summary: dict
     path: object
     neighbours: object = None
+
+    def __repr__(self) -> str:
+        """A few lines (the arrays are thousands): steps, file, state and what was recorded."""
+        s, obs = self.summary or {}, self.observables or {}
+        x = getattr(getattr(self.state, "fluid", None), "x", None)
+        named = sorted(k for k in obs if k not in ("step", "time"))
+        shown = ", ".join(f"{k} {np.shape(obs[k])}" for k in named[:8])
+        more = f", … (+{len(named) - 8}: .observables)" if len(named) > 8 else ""
+        return "\n".join([
+            f"RunResult: {s.get('status', '?')}, {s.get('steps', '?')} steps to t = "
+            f"{float(s.get('simulated_time_s', math.nan)):.4g} s in "
+            f"{float(s.get('wall_time_s', math.nan)):.1f} s wall",
+            f"  path: {self.path}",
+            f"  state: {np.shape(x)[0] if x is not None else 0} fluid particles, "
+            f"{getattr(x, 'dtype', None)}",
+            f"  observables ({len(obs.get('step', ()))} steps): {shown}{more}",
+            f"  summary: {', '.join(sorted(s))}"])
 
 
 def _frame_interval(n_chunks: int, chunk: int, frame_every: int | None,
