@@ -149,3 +149,16 @@ def test_print_of_a_run_result_is_short(tmp_path):
     text = repr(result)
     assert len(text.splitlines()) <= 6 and len(text) < 1500, text
     assert "RunResult: completed" in text and "r.h5" in text and "density_error" in text
+
+
+def test_frame_every_off_the_chunk_names_chunk_length(tmp_path):
+    """``simulate(case, t_end, out=..., frame_every=10)`` said only 'use 50'."""
+    case = jaxsph.dambreak(dim=2, dx=0.2)
+    with pytest.raises(ValueError, match=r"chunk_length=10") as e:
+        jaxsph.simulate(case, t_end=0.5, out=tmp_path / "r.h5", frame_every=10,
+                        progress=False)
+    assert "frame_every=50" in str(e.value)
+    case = jaxsph.dambreak(dim=2, dx=0.2, chunk_length=10)  # the way out it names
+    result = jaxsph.simulate(case, t_end=0.2, out=tmp_path / "r.h5", frame_every=10,
+                             progress=False)
+    assert np.all(np.diff(jaxsph.read_trajectory(result.path).steps)[:-1] == 10)

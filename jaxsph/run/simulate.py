@@ -82,8 +82,10 @@ def _frame_interval(n_chunks: int, chunk: int, frame_every: int | None,
     if whole_chunks and frame_every % chunk:
         raise ValueError(
             f"frame_every={frame_every} must be a multiple of the chunk length {chunk} "
-            f"(frames are written between jitted chunks): use {chunk * max(1, round(frame_every / chunk))}"
-        )
+            f"(frames are written between jitted chunks): use frame_every="
+            f"{chunk * max(1, round(frame_every / chunk))}, or keep frames every "
+            f"{frame_every} steps with chunks as long, chunk_length={int(frame_every)} (a builder "
+            f"keyword or --chunk-length; a fit from this trajectory wants frames that close)")
     return int(frame_every)
 
 
