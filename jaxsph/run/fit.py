@@ -140,7 +140,7 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         iterations: int | None = None, learning_rate: float = 0.2, optimizer=None,
         weights: dict | None = None, checkpoint=True, progress: bool = True,
         tolerance: float | None = None, neighbours=None,
-        check_horizon: bool = False) -> FitResult:
+        check_horizon: bool | None = None) -> FitResult:
     """Recover ``names`` of ``Params`` so the run matches ``targets`` — or, with
     ``reference=``, a reference trajectory by multiple shooting.
 
@@ -176,15 +176,24 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
             ``velocity`` (every fluid particle at the frames). Default
             ``shooting.DEFAULT_QUANTITIES`` (ω and velocities; without a wheel the
             velocities; the impact's spiky torque makes the loss rough).
-        segment_steps: reference fits: steps per segment, a multiple of the frame interval.
-            Default: the steps after the surge hits the wheel until the state's derivative
-            has grown 10× (``shooting.DEFAULT_SEGMENT_GROWTH``), measured with
-            ``jaxsph.sensitivity`` at ``init`` from the frame before the wheel first turns,
-            rounded down to whole frames, at most ``shooting.MAX_DEFAULT_SEGMENT_STEPS``
-            (see ``shooting.default_segment_steps``): one forward-mode pass per name. Not
-            the 1e3× horizon where gradients stop matching finite differences: Gauss–Newton
+        segment_steps: reference fits: steps per segment, a multiple of the frame interval
+            F or fewer than F steps. Default (``shooting.default_segment_steps``): the
+            steps h after the surge hits the wheel until the state's derivative has grown
+            2× (``shooting.DEFAULT_SEGMENT_GROWTH``), measured with ``jaxsph.sensitivity``
+            at ``init`` from the frame before the wheel first turns (one forward-mode pass
+            per name), at most ``shooting.MAX_DEFAULT_SEGMENT_STEPS``; rounded down to
+            whole frames when h ≥ F, else F while the derivative grows at most 10× in F
+            steps (a frame inside: the velocities are compared), else h. Not the 1e3×
+            horizon where gradients stop matching finite differences, nor 10×: Gauss–Newton
             needs the residuals nearly linear in log p over its steps, and on the dx 0.04
-            waterwheel segments of that horizon (70 steps) stalled where 10 steps fit.
+            waterwheel segments of the 10× length (46 steps) stalled where 19 fit. When the
+            frames are sparser than that (``simulate``'s default: a frame every chunk, 50
+            steps), one segment of h steps starts at each frame and is scored on the
+            per-step observables (the wheel's ω) only: no frame lies inside it for the
+            particle velocities. Where nothing per-step is left to score (no wheel), the fit
+            refuses before iterating, naming the frame interval needed and the ``simulate``
+            call that writes it. With ``progress`` the segments and why they are that long
+            are printed first; given segments longer than the default draw a warning.
         start_frames: reference fits: the frames segments start from (default every
             segment_steps/F-th frame from frame 0: consecutive segments over the whole
             reference).
@@ -211,9 +220,10 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
             (``RuntimeWarning``, with the growth and the horizon) when ``n_steps`` runs
             past the trustworthy horizon — there the gradient describes the chaos of the
             impact more than the parameters, and the fit may stall or wander. The
-            ``Sensitivity`` is kept as ``FitResult.sensitivity``. Reference fits: measure
-            the horizon even when ``segment_steps`` is given, and warn if the segments are
-            longer.
+            ``Sensitivity`` is kept as ``FitResult.sensitivity``. Reference fits: the
+            default (None) measures it whether or not ``segment_steps`` is given, and warns
+            when given segments are longer than the default length; False skips that
+            measurement (and the warning) when ``segment_steps`` is given.
     """
     if method is not None and method not in METHODS:
         raise ValueError(f"method={method!r}: choose one of {list(METHODS)}")
@@ -350,14 +360,22 @@ def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, 
     traj = shooting.read_reference(case, reference)
     sens = None
     t0 = time.perf_counter()
-    if segment_steps is None or check_horizon:
-        k, sens = shooting.default_segment_steps(case, traj, base, names)
-        if segment_steps is None:
-            segment_steps = k
+    given = segment_steps is not None
+    if given:  # bad segments fail before the sensitivity probe is paid for
+        segments = shooting.make_segments(case, traj, segment_steps, quantities=quantities,
+                                          start_frames=start_frames)
+    why = None
+    if not given or check_horizon is not False:
+        k, sens, default_why = shooting.default_segment_steps(case, traj, base, names,
+                                                              explain=True)
+        if given:
+            shooting.warn_segment_length(segments.steps, k, default_why, sens, stacklevel=4)
         else:
-            shooting.warn_horizon(int(segment_steps), sens, stacklevel=4)
-    segments = shooting.make_segments(case, traj, segment_steps, quantities=quantities,
-                                      start_frames=start_frames)
+            why = "default: " + default_why
+            segments = shooting.make_segments(case, traj, k, quantities=quantities,
+                                              start_frames=start_frames)
+    if progress:
+        tqdm.write(shooting.segment_plan_text(segments, why))
     spec = tuple((q, w) for q, w in segments.quantities.items())
     fn, traces = shooting.loss_functions(case.config, case.neighbour_system, segments.steps,
                                          segments.frame_interval, spec, names, method)

@@ -9,7 +9,11 @@ its ``Trajectory``) is cut into segments of K steps; segment b starts from the r
 stored state at its start frame (fluid x, v, ρ, p; wheel θ, ω from the frame's restart
 record), runs K steps with the trial parameters, and is compared with the reference over
 those K steps. All segments run as one ``vmap``-ed batch (one compiled program; each
-member has its own start state and neighbour list).
+member has its own start state and neighbour list). Where the frames are sparser than the
+segments can be long (``simulate``'s default writes one every 50 steps), a segment of K
+steps starts at every frame and is scored on the per-step observables alone
+(``default_segment_steps``, ``make_segments``); with none of those to score the fit
+refuses up front, naming the frame interval it needs.
 
 Quantities compared (``quantities``: name → weight):
 
@@ -17,7 +21,7 @@ Quantities compared (``quantities``: name → weight):
   ``wheel_angular_velocity``, ``wheel_torque``, ``kinetic_energy``,
   ``density_error_mean``, probe readings): every one of the K steps;
 * ``position``, ``velocity``: every fluid particle's, at the reference frames inside the
-  segment (K must then be a multiple of the frame interval).
+  segment (K must then be a multiple of the frame interval; shorter segments have none).
 
 The loss is Σ_q w_q · mean((pred_q − ref_q)²) / s_q², the mean over every compared entry
 of every segment; s_q² is mean(ref_q²) over those entries, except for ``position``, where
@@ -47,10 +51,11 @@ from ..errors import NeighbourOverflowError
 from .rollout import compiled_rollout
 from .sensitivity import DEFAULT_GROWTH_FACTOR, _horizon, sensitivity
 
-__all__ = ["DEFAULT_QUANTITIES", "DEFAULT_SEGMENT_GROWTH", "MAX_DEFAULT_SEGMENT_STEPS",
-           "PARTICLE_QUANTITIES", "Segments", "default_segment_steps", "loss_functions",
-           "make_segments",
-           "read_reference", "segment_predictions"]
+__all__ = ["DEFAULT_QUANTITIES", "DEFAULT_SEGMENT_GROWTH", "FRAME_SEGMENT_GROWTH",
+           "MAX_DEFAULT_SEGMENT_STEPS",
+           "PARTICLE_QUANTITIES", "Segments", "default_segment_steps", "denser_frames_text",
+           "loss_functions", "make_segments", "read_reference", "segment_length",
+           "segment_predictions", "trustworthy_steps"]
 
 #: Particle fields compared at the reference's frames (the rest are per-step observables).
 PARTICLE_QUANTITIES = ("position", "velocity")
@@ -67,19 +72,31 @@ MAX_DEFAULT_SEGMENT_STEPS = 100
 #: Default segments end where the state's derivative has grown this many times since the
 #: surge hit the wheel — far inside the 1e3× horizon that marks where gradients stop
 #: agreeing with finite differences. Gauss–Newton needs the residuals nearly linear in
-#: log p over its steps (a factor 3 in ν), not only a correct derivative: on the default 2D
-#: waterwheel (dx 0.04, float64, ν* = 0.002 m²/s, from 3ν*, 0.5k*) the 1e3× horizon is
-#: ~73 steps, and segments of 70 steps stalled (ν still 3.0ν* after 5 iterations) while
-#: segments of 10 steps (10× growth: ~18 steps for ν) recovered ν and k exactly in 6
-#: (experiments/twin_fit.py).
-DEFAULT_SEGMENT_GROWTH = 10.0
+#: log p over its steps (a factor 3 in ν), not only a correct derivative. Fits of (ν, k)
+#: from 3ν*, 0.5k* (float64, experiments/shooting_defaults.py), scored on ω alone (frames
+#: every 50 steps): the 2D waterwheel at dx 0.04, ν* = 0.005 m²/s (2× growth after 19
+#: steps, 3× after 29, 10× after 46) recovered both to 1e-13 with segments of 10 and 19
+#: steps and stalled at 2.5ν* with 29 and 3.2ν* with 46; the dx 0.1 twin of
+#: tests/test_shooting.py (2× after 7, 3× after 12, 10× after 30) recovered them with 5, 7
+#: and 10 steps and stalled with 12, 15, 20 and 30. With frames every 5 steps (velocities
+#: compared too) 15 steps converged there and 30 stalled at 1.5ν*. (The earlier 10× rule
+#: converged only where rounding down to frames every 10 steps cut it short.)
+DEFAULT_SEGMENT_GROWTH = 2.0
+#: A default segment may still be one frame interval F long, past the 2× length, while the
+#: derivative grows at most this much within those F steps: one frame inside, so the
+#: particles' velocities are compared too. Every twin measured with frames every 10 steps
+#: converged so (tests/test_shooting.py, notebooks/fit_viscosity.ipynb: 10 steps where the
+#: derivative grew 2× within 2; experiments/twin_fit.py).
+FRAME_SEGMENT_GROWTH = 10.0
 
 
 @dataclasses.dataclass
 class Segments:
     """The shooting segments of a reference (what ``make_segments`` returns).
 
-    B segments of K steps; m = K / F reference frames inside each (F: frame interval).
+    B segments of K steps; m = K // F reference frames inside each (F: frame interval; m = 0
+    when K < F: the reference's frames are sparser than the segments, which are then scored
+    on per-step observables only).
 
     Attributes:
         start_frames: (B,) reference frame index each segment starts from.
@@ -91,9 +108,11 @@ class Segments:
         quantities: name → weight of each compared quantity.
         reference: name → the reference values the segments are scored on: observables
             (B, K, ...) at steps start + 1 … start + K; ``position``/``velocity``
-            (B, m, N, D) at the frames start + F … start + K.
+            (B, m, N, D) at the frames start + F … start + K (none when m = 0).
         scale: name → s_q (see the module doc), in the quantity's unit.
         time: (B, K) the time of each compared step, s.
+        dropped: default quantities left out because no frame lies inside a segment
+            (K < F: ``position``/``velocity`` cannot be compared), e.g. ('velocity',).
     """
 
     start_frames: np.ndarray
@@ -106,6 +125,7 @@ class Segments:
     reference: dict
     scale: dict
     time: np.ndarray
+    dropped: tuple = ()
 
     @property
     def n_segments(self) -> int:
@@ -262,15 +282,22 @@ def make_segments(case, reference, segment_steps: int, *, quantities=None, start
     Args:
         case: the case the segments run with (config, walls, wheel body, neighbour system).
         reference: H5MD path or ``Trajectory`` (checked by ``read_reference``).
-        segment_steps: K, a multiple of the reference's frame interval F, at most the
-            reference's length.
+        segment_steps: K, at most the reference's length, and either a multiple of the
+            reference's frame interval F (segments end on frames) or shorter than F: then
+            each segment starts at a frame and is scored on the K per-step observables after
+            it, with no frame inside it, so ``position``/``velocity`` cannot be compared —
+            the default quantities leave them out (``Segments.dropped``), named ones raise.
+            A reference with too sparse frames for the trustworthy length takes this way:
+            its observables are stored every step even where its frames are not.
         quantities: name → weight (or a list of names: weight 1; default
             ``DEFAULT_QUANTITIES`` that the reference has).
         start_frames: the frames segments start from (default every K/F-th frame from the
-            first, as many as fit: consecutive segments covering the reference).
+            first, as many as fit: consecutive segments covering the reference; with K < F
+            every frame).
         minimum: least neighbour-list capacities (e.g. a grown list's).
     """
     traj = read_reference(case, reference)
+    named = quantities is not None
     quantities = _check_quantities(case, traj, quantities)
     f, grid = frame_grid(traj)
     first, last = int(traj.steps[grid[0]]), int(traj.steps[grid[-1]])
@@ -280,12 +307,36 @@ def make_segments(case, reference, segment_steps: int, *, quantities=None, start
         raise ValueError(f"segment_steps={k} is longer than the reference ({length} steps from "
                          f"step {first} to {last}, frames every {f}): use at most {length}, or "
                          "a longer reference")
-    if k % f:
+    if k > f and k % f:
         lo = max(f, k // f * f)
         raise ValueError(f"segment_steps={k} is not a multiple of the reference's frame interval "
-                         f"({f} steps): segments start and end on frames; use {lo} or {lo + f}")
-    per = k // f
-    usable = grid[:grid.size - per]  # frames a whole segment can start from
+                         f"({f} steps): segments start and end on frames; use {lo} or {lo + f} "
+                         f"(or fewer than {f}: scored on per-step observables only)")
+    m = k // f  # reference frames inside a segment (after its start)
+    dropped = ()
+    if m == 0:
+        parts = [q for q in quantities if q in PARTICLE_QUANTITIES]
+        if parts and named:
+            raise ValueError(
+                f"quantities {parts} are compared at the reference's frames, every {f} steps, "
+                f"but segments of {k} steps see none after their start: leave them out (score "
+                f"on per-step observables such as 'wheel_angular_velocity'), or "
+                + denser_frames_text(case, traj, k))
+        dropped = tuple(parts)
+        quantities = {q: w for q, w in quantities.items() if q not in PARTICLE_QUANTITIES}
+        if not any(w > 0 for w in quantities.values()):
+            raise ValueError(
+                f"reference {traj.path} has frames every {f} steps, so segments of {k} steps "
+                f"see no frame to compare the particles' "
+                f"{'/'.join(parts)} with, and the default quantities have no per-step "
+                f"observable of this case (without a wheel there is no ω): "
+                + denser_frames_text(case, traj, k)
+                + "; or name per-step observables, e.g. quantities=['kinetic_energy']")
+    per = max(1, m)
+    # the last step a segment may reach: the last frame on the grid when it compares frames,
+    # else the last stored step (the observables run to the end of the reference)
+    end = last if m else int(traj.steps[-1])
+    usable = grid[traj.steps[grid] + k <= end]  # frames a whole segment can start from
     if start_frames is None:
         starts = usable[::per]
     else:
@@ -298,13 +349,12 @@ def make_segments(case, reference, segment_steps: int, *, quantities=None, start
         if bad:
             raise ValueError(f"start_frames {bad}: a segment of {k} steps must start at one of "
                              f"the frames {usable.tolist()[:6]}{'…' if usable.size > 6 else ''} "
-                             f"(frames every {f} steps; it must end by the last, step {last})")
+                             f"(frames every {f} steps; it must end by step {end})")
     position = {int(i): j for j, i in enumerate(grid)}  # frame index → place on the grid
     dtype = jnp.result_type(case.state.fluid.x)
     states = [_start_state(case, traj, int(s), dtype) for s in starts]
     start_steps = np.asarray([int(traj.steps[s]) for s in starts], np.int64)
     ref, scale = {}, {}
-    m = k // f
     frames = {}
     for q in quantities:
         if q in PARTICLE_QUANTITIES:
@@ -331,6 +381,13 @@ def make_segments(case, reference, segment_steps: int, *, quantities=None, start
             s2 = float(np.mean(np.asarray(vals, float) ** 2))
             ref[q] = vals
         if not (s2 > 0 and math.isfinite(s2)):
+            if dropped and math.isfinite(s2) and all(
+                    not np.any(np.asarray(v, float)) for v in ref.values()):
+                raise ValueError(
+                    f"quantity {q!r} is zero over every segment ({starts.size} of {k} steps, "
+                    f"one per frame, frames every {f} steps) and the particles' "
+                    f"{'/'.join(dropped)} need a frame inside a segment: nothing is left to "
+                    "fit; " + denser_frames_text(case, traj, k))
             raise ValueError(f"quantity {q!r} is {'not finite' if not math.isfinite(s2) else 'zero'} "
                              f"over every segment of the reference, so its relative misfit is "
                              f"undefined: leave it out of quantities (or start the segments where "
@@ -343,7 +400,28 @@ def make_segments(case, reference, segment_steps: int, *, quantities=None, start
     return Segments(start_frames=starts, start_steps=start_steps, steps=k, frame_interval=f,
                     states=stack(states), neighbours=stack(nbrs), quantities=quantities,
                     reference={q: jnp.asarray(v, dtype) for q, v in ref.items()}, scale=scale,
-                    time=time)
+                    time=time, dropped=dropped)
+
+
+def denser_frames_text(case, traj, k: int) -> str:
+    """How to write a reference whose frames are close enough for segments of ``k`` steps:
+    frames every F' ≤ k steps (F' a multiple of the chunk length, which may be lowered),
+    as a ``simulate`` call."""
+    chunk = int(case.config.chunk_length)
+    t_end = traj.extra.get("t_end") if traj.path is not None else None
+    t_end = float(traj.times[-1]) if t_end is None else float(t_end)
+    where = Path(str(traj.path)) if traj.path is not None else Path("reference.h5")
+    if k >= chunk:
+        every, run = k // chunk * chunk, "case"
+    else:
+        every = k
+        run = ("dataclasses.replace(case, config=dataclasses.replace(case.config, "
+               f"chunk_length={k}))")
+    return (f"write the reference with frames every {every} steps (at most the {k}-step "
+            f"segments), e.g. jaxsph.simulate({run}, t_end={t_end:.10g}, "
+            f"out='{where.with_name(f'{where.stem}_every{every}.h5')}', frame_every={every}) "
+            "(frames go between chunks of "
+            f"chunk_length steps); measured data: states every <= {k} steps")
 
 
 def common_lists(nsys, states, minimum: Capacities | None = None) -> list:
@@ -377,7 +455,13 @@ def grow_lists(nsys, segments: Segments, overflow) -> Segments:
 def _segment_fn(config, neighbour_system, k: int, f: int, observed: tuple, particles: tuple,
                 checkpoint):
     """``run(state, nbrs, params) -> (pred dict, overflow)``: one segment of k steps in
-    k/f blocks of f (the particle fields are read at each block's end)."""
+    k/f blocks of f (the particle fields are read at each block's end); one block of k
+    when k < f (no frame inside the segment: no particle fields)."""
+    if k < f:
+        if particles:
+            raise ValueError(f"{particles} are compared at frames every {f} steps: a segment "
+                             f"of {k} steps has none inside it")
+        f = k
     run = compiled_rollout(config, neighbour_system, f, checkpoint)
 
     def segment(state, nbrs, params):
@@ -512,24 +596,30 @@ def evaluate(fn, segments: Segments, nsys, *args):
 # ------------------------------------------------------------------ the default length
 def default_segment_steps(case, reference, params, names, *,
                           growth_factor: float = DEFAULT_SEGMENT_GROWTH,
-                          cap: int = MAX_DEFAULT_SEGMENT_STEPS):
+                          cap: int = MAX_DEFAULT_SEGMENT_STEPS, explain: bool = False):
     """K for segments well inside the trustworthy window, and the ``Sensitivity`` it came
-    from (measured with the 1e3× ``DEFAULT_GROWTH_FACTOR``, so ``horizon_text`` can warn).
+    from (measured with the 1e3× ``DEFAULT_GROWTH_FACTOR``, so ``horizon_text`` can warn);
+    with ``explain`` also a short text saying why K (what ``fit`` prints).
 
     ``jaxsph.sensitivity`` (forward mode, w.r.t. ``names`` at ``params``) is run from the
     reference's last frame before the wheel first turns (frame 0 without a wheel) for up to
     ``cap`` steps past that turn; the steps h after the impact until the state's derivative
-    has grown ``growth_factor``× (default 10×, see ``DEFAULT_SEGMENT_GROWTH``) are taken at
+    has grown ``growth_factor``× (default 2×, see ``DEFAULT_SEGMENT_GROWTH``) are taken at
     the most violent part of the event, so every segment of h steps is at least as linear.
-    K = h rounded down to a multiple of the frame interval F (at least F; at most ``cap``
-    and the reference's length; the probed steps after the impact when the growth is not
-    reached within them). Names whose tangent is still zero just before the impact (the
-    wheel's friction: ω = 0 there) are left out of h unless all are (``informative_names``).
+    h is at most ``cap`` and the reference's length (the probed steps after the impact when
+    the growth is not reached within them). Names whose tangent is still zero just before
+    the impact (the wheel's friction: ω = 0 there) are left out of h unless all are
+    (``informative_names``). With the reference's frame interval F:
 
-    Measured on the default 2D waterwheel (dx 0.04, float64, ν* = 0.002 m²/s, at 3ν*,
-    0.5k*): 10× after 19 steps for ν and 28 for k (1e3×: 73 and 77), so K = 10 with frames
-    every 10 steps; segments of 20 steps already made a 3-parameter Gauss–Newton crawl
-    (ν still 1.2ν* after 15 iterations) where 10 steps converged in 6.
+    * h ≥ F: K = h rounded down to whole frames;
+    * h < F, but the derivative grows at most ``FRAME_SEGMENT_GROWTH`` (10×) within F
+      steps: K = F (one frame inside a segment: the velocities are compared too);
+    * frames sparser than that (``simulate``'s default writes one every chunk, 50 steps):
+      K = h, one segment starting at each frame and scored on the per-step observables of
+      its first h steps (``make_segments``; the observables are stored every step).
+      Rounding up to F instead — the earlier rule — made the fit crawl: on the 2D
+      waterwheel at dx 0.04 (ν* = 0.005 m²/s, from 3ν*, 0.5k*) segments of 50 steps moved
+      ν from 0.015 to 0.0143 in 7 iterations; K = h = 19 recovers ν and k to 1e-13 in 9.
     """
     traj = read_reference(case, reference)
     f, grid = frame_grid(traj)
@@ -549,13 +639,65 @@ def default_segment_steps(case, reference, params, names, *,
     nbrs = common_lists(case.neighbour_system, [state])[0]
     sens = sensitivity(case, params, n, wrt=names, growth_factor=DEFAULT_GROWTH_FACTOR,
                        state=state, neighbours=nbrs)
-    reached = [h for h in (grown_after_impact(sens, name, growth_factor)
-                           for name in informative_names(sens)) if h is not None]
     # not reached: as long as the probe ran past the impact (cap, or less where the
     # reference ends sooner), which is what is known to be inside the window
-    h = min(reached) if reached else max(n - lead, 1)
-    k = max(f, min(h, cap, length) // f * f)
-    return k, sens
+    k, why = segment_length(sens, f, max(n - lead, 1), min(cap, length), growth_factor)
+    return (k, sens, why) if explain else (k, sens)
+
+
+def segment_length(sens, f: int, probed: int, longest: int,
+                   growth_factor: float = DEFAULT_SEGMENT_GROWTH) -> tuple:
+    """(K, why): the rule of ``default_segment_steps`` for a measured ``sens``, frames every
+    ``f`` steps, ``probed`` steps after the impact (what a growth not reached stands for)
+    and segments at most ``longest`` steps."""
+    h, name = trustworthy_steps(sens, growth_factor)
+    grown = (f"the derivative w.r.t. {name} grows {growth_factor:g}× within {h} steps of the "
+             "impact" if h is not None else
+             f"the derivative grows less than {growth_factor:g}× within the {probed} steps "
+             "probed after the impact")
+    h = max(1, min(probed if h is None else h, longest))
+    wide, _ = trustworthy_steps(sens, FRAME_SEGMENT_GROWTH)
+    wide = probed if wide is None else wide
+    if h >= f:
+        k = h // f * f
+        return k, grown + ("" if k == h else f", rounded down to whole frames (every {f} steps)")
+    if f <= min(wide, longest):
+        return f, (f"one frame interval: {grown}, but at most {FRAME_SEGMENT_GROWTH:g}× "
+                   f"within the {f} steps to the next frame")
+    return h, f"{grown}; the frames, every {f} steps, are sparser: one segment per frame"
+
+
+def trustworthy_steps(sens, growth_factor: float = DEFAULT_SEGMENT_GROWTH) -> tuple:
+    """(h, name): the fewest steps after the impact in which the tangent of one of the
+    informative names of ``sens`` (``informative_names``) grows ``growth_factor``×, and
+    that name; (None, None) when none does within the probe."""
+    reached = [(h, n) for h, n in ((grown_after_impact(sens, n, growth_factor), n)
+                                   for n in informative_names(sens)) if h is not None]
+    return min(reached) if reached else (None, None)
+
+
+def segment_plan_text(segments: Segments, why: str | None = None) -> str:
+    """One line on the segments a fit runs: how many, how long and why, what is compared."""
+    k, f, b = segments.steps, segments.frame_interval, segments.n_segments
+    why = why or f"segment_steps given; frames every {f} steps"
+    text = f"fit: {b} segments of {k} steps ({why}); scored on {', '.join(segments.quantities)}"
+    if segments.dropped:
+        text += f" (not {', '.join(segments.dropped)}: no frame inside a segment)"
+    return text
+
+
+def long_segment_text(k: int, default: int, why: str, sens=None) -> str | None:
+    """A warning text when given segments of ``k`` steps are longer than the ``default``
+    length (``default_segment_steps``; ``why`` its reason)."""
+    if k <= default:
+        return None
+    far = [] if sens is None else [sens.horizon[n] for n in informative_names(sens)
+                                   if sens.horizon[n] is not None]
+    past = (f"; they even run past the {sens.growth_factor:g}× horizon of {min(far)} steps "
+            "where gradients stop matching finite differences") if far and k > min(far) else ""
+    return (f"segment_steps={k} is longer than the default of {default} steps ({why}){past}: "
+            "Gauss–Newton needs residuals nearly linear in log p over its steps and may "
+            f"crawl or stall; use segment_steps <= {default} (or leave it out)")
 
 
 def informative_names(sens) -> list:
@@ -595,5 +737,13 @@ def horizon_text(k: int, sens, growth_factor: float) -> str | None:
 
 def warn_horizon(k, sens, growth_factor=DEFAULT_GROWTH_FACTOR, stacklevel=3):
     text = horizon_text(k, sens, growth_factor)
+    if text is not None:
+        warnings.warn("fit: " + text, RuntimeWarning, stacklevel=stacklevel)
+
+
+def warn_segment_length(k, default, why, sens=None, stacklevel=3):
+    """Warn (``RuntimeWarning``) when given segments are longer than the default length
+    (``long_segment_text``)."""
+    text = long_segment_text(k, default, why, sens)
     if text is not None:
         warnings.warn("fit: " + text, RuntimeWarning, stacklevel=stacklevel)
