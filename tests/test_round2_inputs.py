@@ -13,6 +13,7 @@ import jaxsph
 from jaxsph.cli import main
 from jaxsph.scenes import scenefile
 from jaxsph.scenes.geometry import fluid_block, tank_walls
+from test_scenefile import box_mesh
 
 
 @pytest.fixture(autouse=True)
@@ -41,15 +42,6 @@ def stop_at_build(monkeypatch):
         raise Built(self)
 
     monkeypatch.setattr(scenefile.Scene, "build", build)
-
-
-def box_mesh(path, centre, extents):
-    trimesh = pytest.importorskip("trimesh")
-    pytest.importorskip("rtree")
-    mesh = trimesh.creation.box(extents=extents)
-    mesh.apply_translation(centre)
-    mesh.export(path)
-    return path
 
 
 # --------------------------------------------------------------------------- overrides
