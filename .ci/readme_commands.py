@@ -3,6 +3,7 @@
     python3 .ci/readme_commands.py main    the first command (install and run the main job)
     python3 .ci/readme_commands.py test    the second command (install and run the tests)
     python3 .ci/readme_commands.py files   the files the Quick start says the main job leaves
+    python3 .ci/readme_commands.py trajectory   the first of them that is a trajectory (.h5)
 
 The Quick start section must hold exactly two ```bash blocks of one command each, and name
 the main job's outputs as `runs/...` in its text; anything else is an error, so a README
@@ -47,5 +48,10 @@ if __name__ == "__main__":
         print(commands(section)[1])
     elif what == "files":
         print("\n".join(outputs(section)))
+    elif what == "trajectory":
+        h5 = [f for f in outputs(section) if f.endswith(".h5")]
+        if not h5:
+            sys.exit("README.md's Quick start names no `runs/....h5` trajectory")
+        print(h5[0])
     else:
-        sys.exit("usage: readme_commands.py main|test|files")
+        sys.exit("usage: readme_commands.py main|test|files|trajectory")

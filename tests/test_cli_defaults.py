@@ -139,11 +139,11 @@ def test_readme_quick_start_is_two_commands_naming_their_outputs():
     script = ROOT / ".ci" / "readme_commands.py"
     got = {w: subprocess.run([sys.executable, str(script), w], capture_output=True, text=True,
                              check=True).stdout.split("\n")[:-1]
-           for w in ("main", "test", "files")}
+           for w in ("main", "test", "files", "trajectory")}
     (main_cmd,), (test_cmd,) = got["main"], got["test"]
     assert "jaxsph run" in main_cmd and "pip install -e ." in main_cmd
     assert "pytest" in test_cmd
     out = main_cmd.split("--out ")[1].split()[0]
-    assert out in got["files"]
+    assert out in got["files"] and got["trajectory"] == [out]
     stem = out.removesuffix(".h5")
     assert {f"{stem}.png", f"{stem}.gif"} <= set(got["files"])
