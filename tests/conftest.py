@@ -17,3 +17,27 @@ def martin_moyce_path():
     if shared.exists():
         return shared
     return ROOT / "jaxsph" / "data" / "martin_moyce_1952_surge_front.csv"
+
+
+def once_for_all_workers(tmp_path_factory, name: str, make):
+    """``make(folder)`` run once per test session, not once per pytest-xdist worker: a
+    module fixture runs in every worker that gets one of its module's tests (``-n 2`` splits
+    modules), so an expensive setup (a gallery run, a reference trajectory) ran twice.
+    The first worker fills ``folder`` under a file lock; the others wait and reuse it.
+    Returns the folder (the same one for every worker)."""
+    import fcntl
+    import os
+    import shutil
+
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the session's folder, shared by its workers
+    folder, done = root / name, root / f"{name}.done"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            make(folder)
+            done.touch()
+    return folder

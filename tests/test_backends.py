@@ -6,9 +6,9 @@ brute force (fluid, moving wheel samples and walls, 2D and 3D), bit-for-bit resu
 against central finite differences (float64), and an ensemble equal to its single runs.
 Overflow recovery per backend is in ``test_neighbours.py`` (parametrised the same way).
 
-'jax-md' (no longer a default anywhere) compiles slowly: the default suite runs its resume
-test only; ``JAXSPH_ALL_BACKENDS=1 pytest tests/test_backends.py`` runs every test on it
-too (all pass; about 75 s more on one core).
+'jax-md' (no longer a default anywhere) compiles slowly: its resume test is marked heavy
+(``pytest -m heavy``); ``JAXSPH_ALL_BACKENDS=1 pytest tests/test_backends.py`` runs every
+test on it (all pass; about 75 s more on one core).
 """
 import os
 
@@ -31,7 +31,9 @@ HEAVY = () if os.environ.get("JAXSPH_ALL_BACKENDS") else ("jax-md",)
 EVERY_BACKEND = pytest.mark.parametrize("backend", [
     b if b not in HEAVY else pytest.param(b, marks=pytest.mark.skip(
         reason=f"{b}: heavy compile; JAXSPH_ALL_BACKENDS=1 runs it")) for b in REGISTRY])
-ALL_BACKENDS = pytest.mark.parametrize("backend", list(REGISTRY))
+# resume runs on jax-md too, marked heavy (`pytest -m heavy`; ~70 s of CI on 2 cores)
+ALL_BACKENDS = pytest.mark.parametrize("backend", [
+    b if b not in HEAVY else pytest.param(b, marks=pytest.mark.heavy) for b in REGISTRY])
 
 
 def pairs_of(case, nbrs):

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import once_for_all_workers
 
 # dambreak at dx 0.1: 3 s simulated = 664 steps in chunks of 10, a frame every 10 steps
 FLAGS = ["dambreak", "--dx", "0.1", "--t-end", "3", "--chunk-length", "10",
@@ -56,12 +57,15 @@ def info(path):
     return r.stdout.splitlines()[0]
 
 
+def run_reference(folder):
+    r = cli("run", *FLAGS, "--out", folder / "ref.h5")
+    assert r.returncode == 0, r.stderr
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    out = tmp_path_factory.mktemp("faults") / "ref.h5"
-    r = cli("run", *FLAGS, "--out", out)
-    assert r.returncode == 0, r.stderr
-    return jaxsph.read_trajectory(out)
+    folder = once_for_all_workers(tmp_path_factory, "faults_reference", run_reference)
+    return jaxsph.read_trajectory(folder / "ref.h5")
 
 
 def assert_frames_match(path, reference, at_least=1):
@@ -256,7 +260,7 @@ def test_truncated_copy_of_a_killed_run(reference, tmp_path):
     shutil.rmtree(tmp_path / "x", ignore_errors=True)
 
 
-@pytest.mark.parametrize("how", ["sigkill", "full_disk"])
+@pytest.mark.parametrize("how", ["sigkill", pytest.param("full_disk", marks=pytest.mark.heavy)])
 def test_overwrite_keeps_the_partial_file_of_a_run_that_stopped(how, reference, tmp_path):
     # --overwrite writes ow.partial.h5 first; killed or stopped by a full disk, the messages
     # say "continue with jaxsph run --resume ow.partial.h5": the same --overwrite command

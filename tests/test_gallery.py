@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import once_for_all_workers
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "experiments" / "gallery.py"
 FILES = ("waterwheel_2d.gif", "waterwheel_2d_wheel.png", "waterwheel_3d_ovito.png",
@@ -24,15 +26,20 @@ FILES = ("waterwheel_2d.gif", "waterwheel_2d_wheel.png", "waterwheel_3d_ovito.pn
 TINY_RESOLUTION = (96, 54)  # gallery.SIZES["tiny"]["resolution"]: the OVITO and Blender renders
 
 
-@pytest.fixture(scope="module")
-def gallery(tmp_path_factory):
-    out = tmp_path_factory.mktemp("gallery")
+def run_gallery(out: Path) -> None:
     proc = subprocess.run([sys.executable, str(SCRIPT), "--tiny", "--out", str(out)],
                           capture_output=True, text=True, timeout=600, cwd=out,
                           env=dict(os.environ, JAX_PLATFORMS="cpu"))
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
-    skipped = dict(re.findall(r"^skipped (\S+): (.*)$", proc.stdout, re.M))
-    return out, proc.stdout, skipped
+    (out / "stdout.txt").write_text(proc.stdout)
+
+
+@pytest.fixture(scope="module")
+def gallery(tmp_path_factory):
+    out = once_for_all_workers(tmp_path_factory, "gallery", run_gallery)
+    stdout = (out / "stdout.txt").read_text()
+    skipped = dict(re.findall(r"^skipped (\S+): (.*)$", stdout, re.M))
+    return out, stdout, skipped
 
 
 def picture(gallery, name):

@@ -2,6 +2,8 @@
 prescribed motion, bad input, differentiability, and the default waterwheel run."""
 import dataclasses
 import math
+import os
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -402,13 +404,24 @@ def test_waterwheel_trajectory_pictures_and_rebuild(tmp_path, coarse):
 
 def test_default_waterwheel_run(tmp_path):
     """The README's main job (CLI defaults): no NaN, the wheel turns with the flow, and the
-    mean density error stays within the solver's 1 % bound at every step."""
-    out = tmp_path / "ww.h5"
+    mean density error stays within the solver's 1 % bound at every step.
+
+    In CI the README's Quick start has just made this very run (``.ci/run`` exports its
+    trajectory as JAXSPH_QUICKSTART_H5): that file is checked instead of a second run."""
     # the CLI's defaults, in the CLI's float32 (the suite itself runs with x64 on)
-    res = jaxsph.simulate(jaxsph.waterwheel(dim=2, dtype=jnp.float32),
-                          t_end=cli.DEFAULT_T_END["waterwheel"], out=out, progress=False)
-    assert res.summary["steps"] > 1500
+    case = jaxsph.waterwheel(dim=2, dtype=jnp.float32)
+    given = os.environ.get("JAXSPH_QUICKSTART_H5")
+    if given:
+        out = Path(given)
+        traj = jaxsph.read_trajectory(out)
+        assert traj.scenario.get("name") == "waterwheel" and traj.n_fluid == case.n_fluid
+        assert traj.config["dt"] == pytest.approx(case.config.dt, rel=1e-6)
+        assert traj.status == "completed"
+    else:
+        out = tmp_path / "ww.h5"
+        jaxsph.simulate(case, t_end=cli.DEFAULT_T_END["waterwheel"], out=out, progress=False)
     traj = jaxsph.read_trajectory(out)
+    assert traj.summary["steps"] > 1500
     assert traj.times[-1] == pytest.approx(1.5, abs=traj.config["dt"])  # the step nearest t_end
     _, t, omega = traj.observable("wheel/angular_velocity")
     assert np.all(np.isfinite(omega))
