@@ -164,6 +164,7 @@ def test_simulate_ends_at_t_end_with_frames_at_the_fixed_runs_times(adaptive_run
     assert abs(res.summary["wheel_angle_final_rad"]) > 0.5
 
 
+@pytest.mark.heavy  # the adaptive twin of test_restart's resume from any frame (45 s)
 def test_adaptive_resume_from_any_frame_is_bit_for_bit(adaptive_run, tmp_path):
     full, res = adaptive_run
     part = tmp_path / "part.h5"

@@ -105,7 +105,9 @@ def test_sigkill_at_a_random_moment(seed, reference, tmp_path):
     assert traj.status == "completed"
 
 
-@pytest.mark.parametrize("sig, rc", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+# SIGTERM stops through the SIGINT handler: Ctrl-C itself is a heavy repeat
+@pytest.mark.parametrize("sig, rc", [pytest.param(signal.SIGINT, 130, marks=pytest.mark.heavy),
+                                     (signal.SIGTERM, 143)])
 def test_sigint_and_sigterm_stop_cleanly(reference, tmp_path, sig, rc):
     out = tmp_path / "i.h5"
     proc = start(out)

@@ -131,6 +131,7 @@ jaxsph.simulate(case, t_end={n} * case.config.dt, out=sys.argv[1], frame_every={
 """
 
 
+@pytest.mark.heavy  # test_faults kills real runs at random moments and resumes them
 def test_sigkilled_run_keeps_every_finished_frame_and_resumes(uninterrupted, tmp_path, capsys):
     full, _ = uninterrupted
     out = tmp_path / "killed.h5"
