@@ -82,6 +82,15 @@ def fill_the_disk_at(monkeypatch, k):
     return lambda: monkeypatch.setattr(jaxsph.TrajectoryWriter, "write_frame", write)
 
 
+def overwrite_stopped_by_a_full_disk(done, monkeypatch):
+    """``--overwrite`` of ``done`` stopped by a full disk at frame 1: its
+    ``run.partial.h5`` (frame 0) is what the message points to; the disk is free again."""
+    disk_freed = fill_the_disk_at(monkeypatch, 1)
+    assert run(done, "--overwrite") == 2
+    disk_freed()
+    return done.with_name("run.partial.h5")
+
+
 # ----------------------------------------------------------------------------- DL1
 def test_overwrite_keeps_the_partial_file_a_message_pointed_to(done, tmp_path, capsys,
                                                                monkeypatch):
@@ -141,10 +150,7 @@ def test_a_partial_file_of_no_frames_is_no_obstacle(done, tmp_path, capsys):
 
 def test_resumed_partial_is_not_moved_onto_a_file_written_since(done, tmp_path, capsys,
                                                                 monkeypatch):
-    partial = tmp_path / "run.partial.h5"
-    disk_freed = fill_the_disk_at(monkeypatch, 1)
-    assert run(done, "--overwrite") == 2
-    disk_freed()
+    partial = overwrite_stopped_by_a_full_disk(done, monkeypatch)
     done.unlink()
     assert run(done, "--t-end", "0.02") == 0  # a new run.h5, not the one --overwrite meant
     newer = done.read_bytes()
@@ -173,10 +179,7 @@ def test_resumed_partial_is_not_moved_onto_a_file_written_since(done, tmp_path, 
 def test_resume_in_place_leaves_a_pointed_to_partial_file_alone(done, tmp_path, capsys,
                                                                 monkeypatch):
     # run.partial.h5 of a failed --overwrite; then run.h5 itself is resumed to a later t_end
-    partial = tmp_path / "run.partial.h5"
-    disk_freed = fill_the_disk_at(monkeypatch, 1)
-    assert run(done, "--overwrite") == 2
-    disk_freed()
+    partial = overwrite_stopped_by_a_full_disk(done, monkeypatch)
     kept = partial.read_bytes()
     assert main(["run", "--resume", str(done), "--t-end", "0.05", "--quiet",
                  "--no-plot"]) == 0
