@@ -122,7 +122,9 @@ def wheel():
     """Coarse 2D waterwheel (200 fluid particles, float64) past the impact."""
     case = jaxsph.waterwheel(dim=2, dx=0.1, viscosity=1e-3, dtype=jnp.float64)
     n = 150
-    s = jaxsph.sensitivity(case, n_steps=n, wrt="viscosity", growth_factor=100.0)
+    # growth alone: these tests are about the growth horizon (the secant check has its own)
+    s = jaxsph.sensitivity(case, n_steps=n, wrt="viscosity", growth_factor=100.0,
+                           secant_steps=())
     return case, n, s
 
 
@@ -144,13 +146,101 @@ def test_sensitivity_growth_rate_and_horizon_past_the_impact(wheel):
 def test_fit_warns_past_the_trustworthy_horizon(wheel):
     case, n, s = wheel
     omega = s.wheel_omega[-10:]
-    with pytest.warns(RuntimeWarning, match=r"past the trustworthy horizon.*viscosity grows"):
+    with pytest.warns(RuntimeWarning, match=r"past the trustworthy window: .*viscosity"):
         r = jaxsph.fit(case, {"wheel_angular_velocity": omega}, n, names=("viscosity",),
                        iterations=1, progress=False, check_horizon=True)
     assert r.sensitivity is not None and r.sensitivity.horizon["viscosity"] is not None
     from jaxsph.run.sensitivity import horizon_warning
     inside = s.reference_step + 6  # ends inside the horizon: no warning text
     assert horizon_warning(case, case.params, inside, 5, ("viscosity",))[1] is None
+
+
+# --- roughness: the secant check and the loss check ---------------------------------------
+
+def test_sensitivity_loss_check_is_the_loss_s_tangent_and_its_secants(tank):
+    """loss= gives p·∂L/∂p by forward mode and the central secants of the runs at p(1 ± h):
+    both equal what rollout gives for them, and a smooth loss is trusted."""
+    n, nu = 8, tank.params.viscosity
+    loss = lambda obs: jnp.mean(obs.kinetic_energy[-3:])  # noqa: E731
+    s = jaxsph.sensitivity(tank, n_steps=n, wrt=("viscosity",), loss=loss, window=2)
+
+    def run(v):
+        return loss(jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=v), n,
+                                   checkpoint=False)[1])
+
+    ad = float(jax.jvp(run, (nu,), (nu,))[1])  # relative tangent: p ∂L/∂p
+    assert s.loss_value == pytest.approx(float(run(nu)), rel=1e-12)
+    assert s.loss_gradient["viscosity"] == pytest.approx(ad, rel=1e-7)
+    for h, sec in zip(s.secant_steps, s.loss_secants["viscosity"]):
+        fd = float((run(nu * (1 + h)) - run(nu * (1 - h))) / (2 * h))
+        assert sec == pytest.approx(fd, rel=1e-6)  # vmapped and single runs round differently
+    assert s.secant_steps == (1e-2, 1e-3, 1e-4) and s.loss_trusted is True
+    assert np.all(s.loss_secant_error["viscosity"] < 1e-2)
+    err = s.secant_error["viscosity"]
+    assert err.shape == (3, n) and np.nanmax(err) < 0.1 and s.rough_step["viscosity"] is None
+    text = repr(s)
+    assert "loss_trusted: True" in text and "secant check at h = 0.01, 0.001, 0.0001" in text
+    with pytest.raises(ValueError, match=r"secant_steps contains 0.7"):
+        jaxsph.sensitivity(tank, n_steps=2, secant_steps=(0.7,))
+    with pytest.raises(ValueError, match="loss=3 must be a function"):
+        jaxsph.sensitivity(tank, n_steps=2, loss=3)
+    with pytest.raises(ValueError, match=r"loss returned loss of shape \(8,\)"):
+        jaxsph.sensitivity(tank, n_steps=n, wrt="viscosity", window=2,
+                           loss=lambda obs: obs.kinetic_energy)
+
+
+def test_sensitivity_flags_the_issue_s_rough_window_at_nu_0_01():
+    """The issue's case: coarse 2D waterwheel (dx 0.05, float64), ν = 0.01, the impact at
+    step 143. Mean ω over the 20 steps after it: AD −3.62, FD +333 / −121 / +180 at 1e-2…1e-4,
+    once called trusted — now not; over 10 steps AD 100.8 and FD within 5.5 % at 1e-4: trusted."""
+    case = jaxsph.waterwheel(dim=2, dx=0.05, dtype=jnp.float64)
+    p = dataclasses.replace(case.params, viscosity=jnp.asarray(0.01))
+    from jaxsph.run.sensitivity import horizon_warning
+    loss20 = lambda obs: obs.wheel_angular_velocity[-20:].mean()  # noqa: E731
+    s, text = horizon_warning(case, p, 163, 20, ("viscosity",), loss=loss20)
+    assert s.reference_step == 143 and s.horizon["viscosity"] is None  # growth: no warning
+    assert s.loss_gradient["viscosity"] / 0.01 == pytest.approx(-3.62, rel=1e-2)
+    np.testing.assert_allclose(np.asarray(s.loss_secants["viscosity"]) / 0.01,
+                               [333, -121, 180], rtol=1e-2)
+    assert s.loss_trusted is False
+    assert text is not None and "does not predict its change over a relative step of 0.0001" in text
+    assert "viscosity: p·∂L/∂p = -0.0362, secant 1.8 (off by 51)" in text
+    assert "6 steps past the trustworthy window" in text  # the rough step, 157
+    s10 = jaxsph.sensitivity(case, p, 153, wrt="viscosity",
+                             loss=lambda obs: obs.wheel_angular_velocity[-10:].mean())
+    assert s10.loss_gradient["viscosity"] / 0.01 == pytest.approx(100.8, rel=1e-2)
+    assert s10.loss_secant_error["viscosity"][-1] < 0.1 and s10.loss_trusted is True
+
+
+def test_ensemble_gradient_of_a_smooth_loss_agrees_with_its_secant(tank):
+    """Where the loss is smooth both estimators and the ensemble secant agree; the API's
+    refusals name the bad value."""
+    n = 8
+    loss = lambda obs: jnp.mean(obs.kinetic_energy[-3:])  # noqa: E731
+    g = jaxsph.ensemble_gradient(tank, loss, n_steps=n, members=8, spread=1e-3, check=True,
+                                 check_step=1e-3)
+    nu = float(tank.params.viscosity)
+    _, obs = jaxsph.rollout(tank, n_steps=n, checkpoint=False)
+    ad = float(jax.jvp(lambda v: loss(jaxsph.rollout(
+        tank, dataclasses.replace(tank.params, viscosity=v), n, checkpoint=False)[1]),
+        (tank.params.viscosity,), (jnp.ones_like(tank.params.viscosity),))[1])
+    assert g.value == pytest.approx(float(loss(obs)), rel=1e-3)
+    assert g.first_order["viscosity"] == pytest.approx(ad, rel=1e-3)
+    assert g.secant["viscosity"] == pytest.approx(ad, rel=1e-3)
+    assert g.agree["viscosity"] and 0 < g.weight["viscosity"] <= 1
+    # the smoothed loss's slope differs from L' by O(σ²) (curvature), not by noise
+    assert g.zeroth_order["viscosity"] == pytest.approx(ad, rel=1e-4)
+    assert g.gradient["viscosity"] == pytest.approx(ad, rel=1e-2)
+    assert g.member_values.shape == (8,) and g.member_gradients["viscosity"].shape == (8,)
+    assert "EnsembleGradient: 8 members" in repr(g) and nu > 0
+    for kwargs, match in (({"members": 5}, "members=5: give an even number"),
+                          ({"spread": 0.7}, "spread=0.7 is a relative spread"),
+                          ({"wrt": "viscosty"}, "wrt 'viscosty' is not a Params field"),
+                          ({"jitter": -1.0}, "jitter=-1.0 must be")):
+        with pytest.raises(ValueError, match=match):
+            jaxsph.ensemble_gradient(tank, loss, n_steps=2, **kwargs)
+    with pytest.raises(ValueError, match="loss=None must be a function"):
+        jaxsph.ensemble_gradient(tank, None, n_steps=2)
 
 
 # --- truncated horizon ----------------------------------------------------------------------

@@ -98,14 +98,20 @@ def _loss_and_grad(config, neighbour_system, n_steps: int, checkpoint, names: tu
         traces[0] += 1  # Python side effect: runs once per trace, not per call
         params = dataclasses.replace(base, **{n: jnp.exp(theta[n]) for n in names})
         _, final_nbrs, obs = run(state, nbrs, params)
-        total = 0.0
-        for k, w in weights:
-            t = targets[k]
-            pred = getattr(obs, k)[-t.shape[0]:]
-            total = total + w * jnp.mean((pred - t) ** 2) / (jnp.mean(t**2) + 1e-30)
-        return total, final_nbrs.overflow
+        return target_loss(obs, targets, weights), final_nbrs.overflow
 
     return jax.jit(jax.value_and_grad(loss_fn, has_aux=True)), traces
+
+
+def target_loss(obs, targets: dict, weights) -> jax.Array:
+    """The fit's loss of a run's observables: Σ_k w_k mean((obs_k[-T_k:] − t_k)²)/mean(t_k²)
+    over the targets (each compared with the last T_k steps); ``weights`` is ((name, w), …)."""
+    total = 0.0
+    for k, w in weights:
+        t = targets[k]
+        pred = getattr(obs, k)[-t.shape[0]:]
+        total = total + w * jnp.mean((pred - t) ** 2) / (jnp.mean(t**2) + 1e-30)
+    return total
 
 
 def _check_names(case, names, init):
@@ -310,8 +316,10 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
     sens = None
     if check_horizon:
         window = max(len(np.asarray(v)) for v in targets.values())
+        weight_items = tuple((k, float(weights[k])) for k in sorted(tgt))
         sens, text = horizon_warning(case, base, n_steps, window, names, state=state,
-                                     neighbours=nbrs)
+                                     neighbours=nbrs,
+                                     loss=lambda obs: target_loss(obs, tgt, weight_items))
         if text is not None:
             warnings.warn("fit: " + text, RuntimeWarning, stacklevel=2)
     # Strongly typed from the start: a weak-typed θ (from Python-float params) would turn

@@ -7,6 +7,13 @@ step) no longer tells which way the loss goes over any usable parameter step.
 ``sensitivity`` measures that growth for a user's own case with one forward-mode pass per
 parameter (``jax.jvp`` inside the scan: memory of one state and its tangent, whatever the
 length).
+
+Growth alone misses a second failure: a loss can be rough — kinked by the hard pressure
+clamp and by particles changing neighbours — so that its exact derivative says nothing about
+any finite change although the tangent has not grown much yet. ``sensitivity`` therefore
+also runs the rollout at p·(1 ± h) for a few small relative steps h (``secant_steps``, in the
+same scan: the cost of 2 forward runs per step and parameter) and compares the secant of the
+state with its tangent at every step; a window is trusted only where both hold.
 """
 from __future__ import annotations
 
@@ -25,13 +32,18 @@ from ..core.step import make_step
 from ..neighbours.system import run_with_regrow
 from .rollout import check_steps
 
-__all__ = ["DEFAULT_GROWTH_FACTOR", "DEFAULT_WINDOW", "Sensitivity", "sensitivity"]
+__all__ = ["DEFAULT_GROWTH_FACTOR", "DEFAULT_SECANT_STEPS", "DEFAULT_SECANT_TOLERANCE",
+           "DEFAULT_WINDOW", "Sensitivity", "sensitivity"]
 
 #: ``horizon``: the number of steps after the reference step until the tangent norm is this
 #: many times its value there.
 DEFAULT_GROWTH_FACTOR = 1e3
 #: Steps of the sliding window of the finite-time growth rate.
 DEFAULT_WINDOW = 10
+#: Relative parameter steps h of the secant check (the run at p·(1 ± h)), largest first.
+DEFAULT_SECANT_STEPS = (1e-2, 1e-3, 1e-4)
+#: Largest relative mismatch |secant − tangent| / |tangent| still counted as linear.
+DEFAULT_SECANT_TOLERANCE = 0.1
 
 
 @dataclasses.dataclass(repr=False)
@@ -64,6 +76,26 @@ class Sensitivity:
             ``reference_step + horizon`` (see ``trusted_steps``) cannot be trusted.
         growth_factor: the factor of the horizon. window: the growth rate's window, steps.
         wheel_omega: (n_steps,) the wheel's ω of the primal run, rad/s.
+        secant_steps: the relative steps h of the secant check, largest first (empty: no
+            check was run).
+        secant_error: parameter → (len(secant_steps), n_steps): how far the tangent is
+            from predicting the finite change of the run at p·(1 ± h):
+            |(S(p(1+h)) − S(p(1−h)))/(2h) − p ∂S/∂p| relative to |p ∂S/∂p|, the larger of
+            the whole state's (the norm above) and the wheel ω's over the last ``window``
+            steps. 0.01 means the linearisation predicts a change of h to 1 %; NaN where
+            the tangent is still below the secant's round-off.
+        secant_tolerance: the largest ``secant_error`` counted as linear.
+        rough_step: parameter → the first step index at which ``secant_error`` at the
+            smallest h exceeds ``secant_tolerance`` (None: never within the run, or not
+            checked): from there on no finite difference — and no optimiser step — sees
+            what the exact derivative says. In a case whose wheel turns the check
+            follows the wheel's ω (what its losses read), counted from the first turn;
+            otherwise the whole state.
+        state_secant_error: parameter → (K, n_steps): the whole state's mismatch alone.
+        loss_value, loss_gradient, loss_secants: with ``loss=``: L, p ∂L/∂p (forward mode),
+            and parameter → (K,) central secants (L(p(1+h)) − L(p(1−h)))/(2h), the same
+            quantity measured over finite changes; ``loss_secant_error`` and
+            ``loss_trusted`` compare them.
     """
 
     wrt: tuple
@@ -79,13 +111,54 @@ class Sensitivity:
     growth_factor: float
     window: int
     wheel_omega: np.ndarray
+    secant_steps: tuple = ()
+    secant_error: dict = dataclasses.field(default_factory=dict)
+    secant_tolerance: float = DEFAULT_SECANT_TOLERANCE
+    rough_step: dict = dataclasses.field(default_factory=dict)
+    state_secant_error: dict = dataclasses.field(default_factory=dict)
+    loss_value: float | None = None
+    loss_gradient: dict = dataclasses.field(default_factory=dict)
+    loss_secants: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def loss_secant_error(self) -> dict:
+        """parameter → (K,) |secant − tangent| / |tangent| of the ``loss`` at each h."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return {n: np.abs(np.asarray(self.loss_secants[n]) - g) / abs(g)
+                    for n, g in self.loss_gradient.items() if n in self.loss_secants}
+
+    @property
+    def loss_trusted(self) -> bool | None:
+        """Whether the ``loss``'s exact derivative can be used (None: no loss was given):
+        the run ends within ``trusted_steps`` and, for every parameter, the loss's secant
+        at the smallest h agrees with its tangent within ``secant_tolerance``."""
+        if self.loss_value is None:
+            return None
+        t = self.trusted_steps
+        if t is not None and int(np.shape(self.time)[0]) > t:
+            return False
+        errs = self.loss_secant_error
+        if not errs or any(e.size == 0 for e in errs.values()):
+            return False  # no secant was run: nothing shows the loss is smooth
+        return all(bool(e[-1] <= self.secant_tolerance) for e in errs.values())
 
     @property
     def trusted_steps(self) -> int | None:
         """Run length (steps from the start) up to which every parameter's gradient is
-        trustworthy: ``reference_step + 1 + min(horizon)`` (None: no horizon was reached)."""
-        reached = [h for h in self.horizon.values() if h is not None]
-        return None if not reached else self.reference_step + 1 + min(reached)
+        trustworthy: both the growth and the secant check hold —
+        ``min(reference_step + 1 + min(horizon), min(rough_step))`` (None: neither limit
+        was reached within the run)."""
+        limits = [self.reference_step + 1 + h for h in self.horizon.values() if h is not None]
+        limits += [r for r in self.rough_step.values() if r is not None]
+        return min(limits) if limits else None
+
+    def trusted_by(self) -> str:
+        """Which limit sets ``trusted_steps``: 'growth', 'secant' or 'none'."""
+        t = self.trusted_steps
+        if t is None:
+            return "none"
+        rough = [r for r in self.rough_step.values() if r is not None]
+        return "secant" if rough and min(rough) == t else "growth"
 
     def median_growth_rate(self, name: str) -> float:
         """Median finite-time growth rate of ``norm[name]`` from ``reference_step`` on, 1/s
@@ -113,22 +186,67 @@ class Sensitivity:
             lines.append(f"  {name}: horizon {'not reached' if h is None else f'{h} steps'}, "
                          f"median growth rate {self.median_growth_rate(name):.3g}/s, norm "
                          f"×{grown:.3g} from the reference step to the end")
+        if self.secant_steps:
+            for name in self.wrt:
+                r = self.rough_step.get(name)
+                err = np.asarray(self.secant_error.get(name, np.zeros((0, 0))))
+                worst = (np.nanmax(err[-1]) if err.size and np.any(np.isfinite(err[-1]))
+                         else math.nan)
+                lines.append(f"  {name}: secant check at h = "
+                             f"{', '.join(f'{h:g}' for h in self.secant_steps)}: " + (
+                                 "nothing resolved (NaN: within a window of the first turn, "
+                                 "or the tangent below round-off)" if not err.size or not
+                                 np.any(np.isfinite(err[-1])) else
+                                 f"rough from step {r} (error > {self.secant_tolerance:g} at "
+                                 f"h = {self.secant_steps[-1]:g})" if r is not None else
+                                 f"linear throughout (largest error {worst:.2g} at "
+                                 f"h = {self.secant_steps[-1]:g})"))
+        else:
+            lines.append("  no secant check (secant_steps=()): trusted_steps is the growth "
+                         "limit alone")
+        if self.loss_value is not None:
+            lines.append(f"  loss = {self.loss_value:.6g}")
+            errs = self.loss_secant_error
+            for name in self.wrt:
+                g = self.loss_gradient.get(name)
+                sec = np.asarray(self.loss_secants.get(name, ()))
+                lines.append(f"    {name}: p·∂L/∂p = {g:.4g}" + (
+                    "; secants " + ", ".join(f"{v:.4g} (h {h:g}, error {e:.2g})" for v, h, e in
+                                             zip(sec, self.secant_steps, errs[name]))
+                    if sec.size else "; no secant (secant_steps=())"))
+            lines.append(f"  loss_trusted: {self.loss_trusted}")
         trusted = self.trusted_steps
         lines.append(f"  trusted_steps: {trusted}" + (
-            f" (no horizon reached within the {n} steps)" if trusted is None else ""))
+            f" (no horizon or roughness within the {n} steps)" if trusted is None
+            else f" (set by the {self.trusted_by()} check)"))
         per = ("fluid_position", "fluid_velocity", "wheel_angle", "wheel_angular_velocity",
                "norm", "growth_rate")
         first = self.norm[self.wrt[0]] if self.wrt else time
         lines.append(f"  arrays: time {np.shape(time)}, wheel_omega {np.shape(self.wheel_omega)}"
-                     f"; {', '.join(per)}: {{parameter: {np.shape(first)}}}")
+                     f"; {', '.join(per)}: {{parameter: {np.shape(first)}}}"
+                     + (f"; secant_error: {{parameter: ({len(self.secant_steps)}, {n})}}"
+                        if self.secant_steps else ""))
         return "\n".join(lines)
 
 
 @functools.lru_cache(maxsize=16)
-def _tangent_fn(config, neighbour_system, n_steps: int, name: str):
-    """One jitted ``run(state, nbrs, params) -> ((x, v, θ, ω, ω primal), overflow)`` per setup:
-    the per-step RMS tangents of a rollout w.r.t. log ``name`` (forward mode in the scan)."""
+def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps: tuple = ()):
+    """One jitted ``run(state, nbrs, params) -> (outputs, overflow)`` per setup: the per-step
+    RMS tangents of a rollout w.r.t. log ``name`` (forward mode in the scan), and with
+    ``secant_steps`` (K relative steps h) the mismatch of the secant of the runs at
+    p·(1 ± h) — 2K members stepped beside the tangent, vmapped — against the tangent.
+
+    outputs: (x, v, θ, ω, signed ω tangent, ω primal), each (n_steps,), the observables
+    (n_steps, ...) and the tangents of their float leaves; with secant steps also the
+    (x, v, θ, ω) mismatches, each (n_steps, K) in the tangent's units, and the perturbed
+    members' observables (n_steps, 2K, ...).
+    """
     step = make_step(config, neighbour_system)
+    hs = tuple(float(h) for h in secant_steps)
+    # the observables' float leaves are differentiated (a loss of them gets its tangent)
+    obs_floats = lambda obs: [a for a in jax.tree_util.tree_leaves(obs)  # noqa: E731
+                              if jnp.issubdtype(jnp.result_type(a), jnp.inexact)]
+    k = len(hs)
 
     def run(state, nbrs, params):
         leaves, treedef = jax.tree_util.tree_flatten(state)
@@ -144,41 +262,72 @@ def _tangent_fn(config, neighbour_system, n_steps: int, name: str):
                 treedef, [next(fl) if f else next(other) for f in floats])
 
         # Relative tangent: d params = p · e_name, so the tangent is ∂/∂(log p).
+        value = getattr(params, name)
         dparams = jax.tree_util.tree_map(jnp.zeros_like, params)
-        dparams = dataclasses.replace(dparams, **{name: getattr(params, name)})
+        dparams = dataclasses.replace(dparams, **{name: value})
+        rms = lambda a: jnp.sqrt(jnp.mean(jnp.sum(a * a, -1), -1))  # noqa: E731
+        if k:
+            dtype = jnp.result_type(value)
+            h = jnp.asarray(hs, dtype)
+            factors = jnp.concatenate([1 + h, 1 - h])  # (2K,): p(1+h)…, then p(1−h)…
+            many = lambda a: jnp.broadcast_to(a, (2 * k,) + jnp.shape(a))  # noqa: E731
+            pparams = jax.tree_util.tree_map(many, params)
+            pparams = dataclasses.replace(pparams, **{name: value * factors})
+            pstep = jax.vmap(step)
 
         def body(carry, _):
-            s, ds, nb = carry
+            s, ds, nb, ps, pnb = carry
             fl, other = split(s)
 
             def f(fl_, p_):
                 s2, nb2, obs = step(merge(fl_, other), nb, p_)
                 fl2, other2 = split(s2)
-                return fl2, (other2, nb2, obs)
+                return (fl2, obs_floats(obs)), (other2, nb2, obs)
 
-            fl2, dfl2, (other2, nb2, obs) = jax.jvp(f, (fl, params), (ds, dparams), has_aux=True)
+            (fl2, obs_f), (dfl2, dobs_f), (other2, nb2, obs) = jax.jvp(
+                f, (fl, params), (ds, dparams), has_aux=True)
             s2 = merge(fl2, other2)
             d = merge(dfl2, other2)  # the integer leaves are not read from d
-            rms = lambda a: jnp.sqrt(jnp.mean(jnp.sum(a * a, -1)))  # noqa: E731
             out = (rms(d.fluid.x), rms(d.fluid.v), jnp.abs(d.wheel.angle),
-                   jnp.abs(d.wheel.angular_velocity), obs.wheel_angular_velocity)
-            return (s2, dfl2, nb2), out
+                   jnp.abs(d.wheel.angular_velocity), d.wheel.angular_velocity,
+                   obs.wheel_angular_velocity, obs, dobs_f)
+            if k:
+                ps, pnb, pobs = pstep(ps, pnb, pparams)
+                sec = lambda a: (a[:k] - a[k:]) / (2 * h.reshape((k,) + (1,) * (a.ndim - 1)))  # noqa: E731
+                mis = (rms(sec(ps.fluid.x) - d.fluid.x), rms(sec(ps.fluid.v) - d.fluid.v),
+                       jnp.abs(sec(ps.wheel.angle) - d.wheel.angle),
+                       sec(ps.wheel.angular_velocity) - d.wheel.angular_velocity)
+                out = out + mis + (pobs,)
+            return (s2, dfl2, nb2, ps, pnb), out
 
         fl0, _ = split(state)
         ds0 = [jnp.zeros_like(a) for a in fl0]
-        (_, _, final_nbrs), out = lax.scan(body, (state, ds0, nbrs), None, length=n_steps)
-        return out, final_nbrs.overflow
+        if k:
+            ps0 = jax.tree_util.tree_map(many, state)
+            pnb0 = jax.tree_util.tree_map(many, nbrs)
+        else:
+            ps0 = pnb0 = None
+        (_, _, final_nbrs, _, final_pnb), out = lax.scan(
+            body, (state, ds0, nbrs, ps0, pnb0), None, length=n_steps)
+        overflow = final_nbrs.overflow
+        if k:  # a perturbed member that overflowed grows the shared list too
+            overflow = overflow | jax.tree_util.tree_map(jnp.any, final_pnb.overflow)
+        return out, overflow
 
     return jax.jit(run)
 
 
 def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffness"), *,
                 growth_factor: float = DEFAULT_GROWTH_FACTOR, window: int = DEFAULT_WINDOW,
+                secant_steps=DEFAULT_SECANT_STEPS,
+                secant_tolerance: float = DEFAULT_SECANT_TOLERANCE, loss=None,
                 state=None, neighbours=None) -> Sensitivity:
     """Per-step growth of the state's derivative w.r.t. each parameter of ``wrt``.
 
     One forward-mode pass (``jax.jvp`` through each step of a ``lax.scan``) per parameter:
-    the cost of ~2–3 forward runs each, and the memory of one, whatever ``n_steps``.
+    the cost of ~2–3 forward runs each, and the memory of one, whatever ``n_steps``; the
+    secant check adds 2 forward runs per relative step and parameter, stepped in the same
+    scan (the default three steps: ~6 more forward runs per parameter).
 
     The trustworthy horizon: the tangent norm (see ``Sensitivity.norm``) is taken at the
     reference step — the first step after which the wheel turns, i.e. the impact (step 0
@@ -188,6 +337,15 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     where the norm has grown by that much (experiments/gradient_horizon.py): losses that end
     later measure chaos more than the parameter.
 
+    Roughness: growth is not the only way a gradient stops predicting finite changes. At
+    ν = 0.01 m²/s on the coarse 2D waterwheel the norm grows 1e3× only 66 steps after the
+    impact, yet a loss over the first 20 of them has FD slopes of +333, −121, +180 at
+    relative steps 1e-2…1e-4 against AD's −3.6: the hard clamp's kinks. The secant check
+    (``secant_steps``) runs the rollout at p·(1 ± h) and measures at every step how far the
+    tangent is from the secant (``Sensitivity.secant_error``); ``rough_step`` is where it
+    first exceeds ``secant_tolerance`` at the smallest h, and ``trusted_steps`` ends at
+    whichever comes first (experiments/gradient_roughness.py).
+
     Args:
         case: the scenario; its config must have ``time_step='fixed'``.
         params: ``Params`` (default ``case.params``).
@@ -195,7 +353,18 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
         wrt: the ``Params`` fields (one name or several; each must be non-zero: the
             tangent is relative to its value).
         growth_factor: growth (> 1) of the norm that ends the horizon.
-        window: steps of the sliding window of the growth rate.
+        window: steps of the sliding window of the growth rate (and of the wheel ω's
+            secant mismatch).
+        secant_steps: relative steps h of the secant check (each in (0, 0.5)), default
+            (1e-2, 1e-3, 1e-4); ``()`` skips the check (growth alone, ~3× cheaper). In
+            float32 the smallest step is round-off-bound sooner: prefer float64.
+        secant_tolerance: the largest relative secant mismatch counted as linear (0.1).
+        loss: optional ``loss(obs) -> scalar`` of the run's ``Observables`` (each field
+            with the leading (n_steps,) axis, as ``rollout`` returns them): its forward-mode
+            derivative and its central secants at ``secant_steps`` are compared
+            (``Sensitivity.loss_trusted``). This is the check that sees a window whose
+            derivative cancels (mean ω over steps where ω's tangent changes sign), which no
+            per-step measure can.
         state, neighbours: start state and list (default the case's).
 
     Returns:
@@ -206,6 +375,9 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     growth_factor = positive_float("growth_factor", growth_factor, "a growth factor > 1, e.g. 1e3")
     if not growth_factor > 1:
         raise ValueError(f"growth_factor={growth_factor!r} must be > 1 (e.g. 1e3)")
+    secant_steps = _check_secant_steps(secant_steps)
+    secant_tolerance = positive_float("secant_tolerance", secant_tolerance,
+                                      "a relative mismatch, e.g. 0.1")
     if case.config.adaptive:
         raise ValueError("sensitivity needs time_step='fixed' (an adaptive run is forward-only): "
                          "dataclasses.replace(case.config, time_step='fixed')")
@@ -228,16 +400,25 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     radius = float(np.max(np.linalg.norm(samples, axis=-1))) if samples.size else 0.0
 
     parts = {k: {} for k in ("x", "v", "theta", "omega")}
-    norm, rate, omega = {}, {}, None
+    norm, rate, omega, secant_error, rough = {}, {}, None, {}, {}
+    state_secant_error, loss_value, loss_gradient, loss_secants = {}, None, {}, {}
+    if loss is not None and not callable(loss):
+        raise ValueError(f"loss={loss!r} must be a function of the run's Observables "
+                         "(leading (n_steps,) axis) returning a scalar, e.g. "
+                         "lambda obs: obs.wheel_angular_velocity[-20:].mean()")
+    eps = float(jnp.finfo(jnp.result_type(state.fluid.x)).eps)
+    extent = float(np.max(np.abs(np.asarray(state.fluid.x)))) + dx
+    weights = (1 / dx, dt / dx, radius / dx, dt * radius / dx)
     for n in wrt:
-        fn = _tangent_fn(case.config, case.neighbour_system, n_steps, n)
+        steps_n = secant_steps
+        fn = _tangent_fn(case.config, case.neighbour_system, n_steps, n, steps_n)
         (out, nbrs, _) = run_with_regrow(lambda nb: fn(state, nb, params), case.neighbour_system,
                                          nbrs, state, where="in sensitivity")
-        x, v, th, om, omega = (np.asarray(a, float) for a in out)
-        for k, a in zip(parts, (x, v, th, om)):
-            parts[k][n] = a
-        s = np.sqrt((x / dx) ** 2 + (v * dt / dx) ** 2 + (th * radius / dx) ** 2
-                    + (om * dt * radius / dx) ** 2)
+        x, v, th, om, dom, omega = (np.asarray(a, float) for a in out[:6])
+        obs, dobs = out[6], out[7]
+        for key, a in zip(parts, (x, v, th, om)):
+            parts[key][n] = a
+        s = np.sqrt(sum((w * a) ** 2 for w, a in zip(weights, (x, v, th, om))))
         norm[n] = s
         with np.errstate(divide="ignore", invalid="ignore"):
             log = np.log(s)
@@ -245,6 +426,15 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
             if window < n_steps:
                 r[window:] = (log[window:] - log[:-window]) / (window * dt)
         rate[n] = np.where(np.isfinite(r), r, np.nan)
+        if steps_n:
+            err, state_secant_error[n] = _secant_error(
+                out[8:12], s, dom, omega, weights, steps_n, window, eps, extent)
+            secant_error[n] = err
+            above = np.flatnonzero(err[-1] > secant_tolerance)
+            rough[n] = int(above[0]) if above.size else None
+        if loss is not None:
+            loss_value, loss_gradient[n], loss_secants[n] = _loss_check(
+                loss, obs, dobs, out[12] if steps_n else None, steps_n)
 
     turning = np.flatnonzero(omega != 0)
     reference = int(turning[0]) if turning.size else 0
@@ -253,7 +443,80 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     return Sensitivity(wrt=wrt, time=time, fluid_position=parts["x"], fluid_velocity=parts["v"],
                        wheel_angle=parts["theta"], wheel_angular_velocity=parts["omega"],
                        norm=norm, growth_rate=rate, reference_step=reference, horizon=horizon,
-                       growth_factor=growth_factor, window=window, wheel_omega=omega)
+                       growth_factor=growth_factor, window=window, wheel_omega=omega,
+                       secant_steps=secant_steps, secant_error=secant_error,
+                       secant_tolerance=secant_tolerance, rough_step=rough,
+                       state_secant_error=state_secant_error, loss_value=loss_value,
+                       loss_gradient=loss_gradient, loss_secants=loss_secants)
+
+
+def _check_secant_steps(steps) -> tuple:
+    """``secant_steps`` as a tuple of floats in (0, 0.5), largest first; () for none."""
+    if steps is None:
+        return ()
+    try:
+        hs = tuple(float(h) for h in np.atleast_1d(np.asarray(steps, dtype=float)))
+    except (TypeError, ValueError):
+        raise ValueError(f"secant_steps={steps!r}: give relative steps, e.g. (1e-2, 1e-3, 1e-4), "
+                         "or () for none") from None
+    for h in hs:
+        if not (math.isfinite(h) and 0 < h < 0.5):
+            raise ValueError(f"secant_steps contains {h!r}: each relative step must be in "
+                             "(0, 0.5), e.g. (1e-2, 1e-3, 1e-4)")
+    return tuple(sorted(set(hs), reverse=True))
+
+
+def _secant_error(mismatch, norm, omega_tangent, omega, weights, steps, window: int,
+                  eps: float, extent: float):
+    """((K, n_steps) relative secant mismatch, (K, n_steps) the state's alone).
+
+    When the wheel turns: the wheel ω's mismatch over a trailing window of ``window``
+    steps — the quantity a wheel's loss reads — from one full window after its first turn
+    on (NaN before: the first contact is one discrete event, rough at any h, that a window
+    mean of ω smooths out; the loss check sees it where it matters). Otherwise the whole
+    state's (combined norm, as ``norm``). NaN where the tangent is below what the secant
+    at that h can resolve (round-off of the perturbed runs)."""
+    mx, mv, mth, mom = (np.asarray(a, float).T for a in mismatch)  # each (K, n_steps)
+    wx, wv, wth, wom = weights
+    state = np.sqrt((wx * mx) ** 2 + (wv * mv) ** 2 + (wth * mth) ** 2 + (wom * mom) ** 2)
+    hs = np.asarray(steps)[:, None]
+    # a secant of positions ~extent resolves changes down to eps·extent/h (in dx units)
+    floor_state = 10 * eps * extent * wx / hs
+    with np.errstate(divide="ignore", invalid="ignore"):
+        state_err = np.where(norm[None] > floor_state, state / norm[None], np.nan)
+        kernel = np.ones(window)
+        num = np.sqrt(np.stack([np.convolve(m ** 2, kernel)[:m.size] for m in mom]))
+        den = np.sqrt(np.convolve(omega_tangent ** 2, kernel)[:omega_tangent.size])[None]
+        scale = np.sqrt(np.convolve(omega ** 2, kernel)[:omega.size])[None]
+        floor_omega = 10 * eps * np.maximum(scale, 1e-300) / hs
+        omega_err = np.where(den > floor_omega, num / den, np.nan)
+    turning = np.flatnonzero(omega != 0)
+    if not turning.size:
+        return state_err, state_err
+    omega_err[:, :turning[0] + window] = np.nan
+    return omega_err, state_err
+
+
+def _loss_check(loss, obs, dobs_floats, perturbed, steps):
+    """(L, p ∂L/∂p by forward mode, (K,) central secants (L(p(1+h)) − L(p(1−h)))/(2h)) of
+    ``loss(obs)``: the tangent from the scan's observable tangents, the secants from the
+    perturbed members' observables (n_steps, 2K, ...)."""
+    leaves, treedef = jax.tree_util.tree_flatten(obs)
+    it = iter(dobs_floats)
+    tangents = [next(it) if jnp.issubdtype(jnp.result_type(a), jnp.inexact)
+                else np.zeros(np.shape(a), jax.dtypes.float0) for a in leaves]
+    value, tangent = jax.jvp(loss, (obs,), (jax.tree_util.tree_unflatten(treedef, tangents),))
+    for name, a in (("loss", value), ("its tangent", tangent)):
+        if np.ndim(a) != 0:
+            raise ValueError(f"loss returned {name} of shape {np.shape(a)}: it must return one "
+                             "scalar, e.g. obs.wheel_angular_velocity[-20:].mean()")
+    if perturbed is None:
+        return float(value), float(tangent), np.zeros(0)
+    members = jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), perturbed)
+    values = np.asarray(jax.vmap(loss)(members), float)
+    k = len(steps)
+    secants = (values[:k] - values[k:]) / (2 * np.asarray(steps))
+    return float(value), float(tangent), secants
 
 
 def _horizon(norm: np.ndarray, reference: int, factor: float) -> int | None:
@@ -268,24 +531,48 @@ def _horizon(norm: np.ndarray, reference: int, factor: float) -> int | None:
 
 
 def horizon_warning(case, params, n_steps: int, window_steps: int, names, *,
-                  growth_factor: float = DEFAULT_GROWTH_FACTOR, state=None, neighbours=None):
+                    growth_factor: float = DEFAULT_GROWTH_FACTOR, state=None, neighbours=None,
+                    loss=None):
     """The ``Sensitivity`` of ``names`` over ``n_steps`` and a warning text when a loss over
-    the last ``window_steps`` of them ends past the trustworthy horizon (else None)."""
+    the last ``window_steps`` of them cannot be trusted (else None): it ends past the
+    growth horizon or the secant check's rough step, or — with ``loss`` (a function of the
+    observables) — its secant disagrees with its tangent at the smallest relative step."""
     sens = sensitivity(case, params, n_steps, wrt=names, growth_factor=growth_factor,
-                       state=state, neighbours=neighbours)
+                       state=state, neighbours=neighbours, loss=loss)
+    texts = []
     trusted = sens.trusted_steps
-    if trusted is None or n_steps <= trusted:
+    if trusted is not None and n_steps > trusted:
+        growth = {n: float(sens.norm[n][-1] / max(sens.norm[n][sens.reference_step], 1e-300))
+                  for n in names}
+        rates = {n: sens.median_growth_rate(n) for n in names}
+        if sens.trusted_by() == "secant":
+            worst = min((r, n) for n, r in sens.rough_step.items() if r is not None)
+            why = (f"the tangent w.r.t. {worst[1]} stops predicting the run's change at a "
+                   f"relative step of {sens.secant_steps[-1]:g} from step {worst[0]} on "
+                   f"(secant mismatch > {sens.secant_tolerance:g})")
+        else:
+            worst = min((h, n) for n, h in sens.horizon.items() if h is not None)
+            why = (f"the state's derivative w.r.t. {worst[1]} grows by {growth_factor:g}× "
+                   f"within {worst[0]} steps of step {sens.reference_step} (the wheel's first "
+                   "turn)")
+        texts.append(
+            f"the fitted run ({n_steps} steps, loss over the last {window_steps}) ends "
+            f"{n_steps - trusted} steps past the trustworthy window: {why}, so only the first "
+            f"{trusted} steps can be trusted; growth over the run "
+            + ", ".join(f"{n} ×{growth[n]:.3g} (median rate {rates[n]:.3g}/s)" for n in names))
+    if loss is not None and sens.secant_steps:
+        bad = {n: e[-1] for n, e in sens.loss_secant_error.items()
+               if not e[-1] <= sens.secant_tolerance}
+        if bad:
+            texts.append(
+                "the loss's exact derivative does not predict its change over a relative step "
+                f"of {sens.secant_steps[-1]:g}: "
+                + ", ".join(f"{n}: p·∂L/∂p = {sens.loss_gradient[n]:.3g}, secant "
+                            f"{sens.loss_secants[n][-1]:.3g} (off by {bad[n]:.2g})" for n in bad)
+                + " — the loss is rough (clamp kinks, a window whose derivative cancels)")
+    if not texts:
         return sens, None
-    worst = min((h, n) for n, h in sens.horizon.items() if h is not None)
-    growth = {n: float(sens.norm[n][-1] / max(sens.norm[n][sens.reference_step], 1e-300))
-              for n in names}
-    rates = {n: sens.median_growth_rate(n) for n in names}
-    text = (f"the fitted run ({n_steps} steps, loss over the last {window_steps}) ends "
-            f"{n_steps - trusted} steps past the trustworthy horizon: the state's derivative "
-            f"w.r.t. {worst[1]} grows by {growth_factor:g}× within {worst[0]} steps of step "
-            f"{sens.reference_step} (the wheel's first turn), so only the first {trusted} steps "
-            "can be trusted; growth over the run "
-            + ", ".join(f"{n} ×{growth[n]:.3g} (median rate {rates[n]:.3g}/s)" for n in names)
-            + ". Shorten the run, fit segments (multiple shooting), or use "
-            "rollout(..., gradient_horizon=K)")
-    return sens, text
+    return sens, "; ".join(texts) + (
+        ". Shorten the run, fit segments (multiple shooting: fit(case, reference=...)), use "
+        "rollout(..., gradient_horizon=K), or a smoothed ensemble gradient "
+        "(jaxsph.ensemble_gradient)")

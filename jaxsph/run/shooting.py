@@ -637,8 +637,10 @@ def default_segment_steps(case, reference, params, names, *,
     n = max(1, min(int(traj.steps[-1]) - offset, lead + cap + 1))
     state = _start_state(case, traj, start, jnp.result_type(case.state.fluid.x))
     nbrs = common_lists(case.neighbour_system, [state])[0]
+    # growth alone sets the segment length (the secant check would triple the probe's cost
+    # and a segment 2× inside the growth horizon is far inside the rough step as well)
     sens = sensitivity(case, params, n, wrt=names, growth_factor=DEFAULT_GROWTH_FACTOR,
-                       state=state, neighbours=nbrs)
+                       secant_steps=(), state=state, neighbours=nbrs)
     # not reached: as long as the probe ran past the impact (cap, or less where the
     # reference ends sooner), which is what is known to be inside the window
     k, why = segment_length(sens, f, max(n - lead, 1), min(cap, length), growth_factor)
