@@ -14,6 +14,7 @@ import dataclasses
 import functools
 import math
 import time
+import typing
 import warnings
 
 import jax
@@ -37,6 +38,10 @@ METHODS = ("adam", "gauss-newton")
 GN_STEP_TOLERANCE = 1e-6
 #: Gauss–Newton's largest step in log space (a factor e ≈ 2.7 per iteration at most).
 GN_MAX_STEP = 1.0
+#: Gauss–Newton's damped trials per iteration before it gives up (λ grows 4× per trial).
+GN_TRIALS = 12
+#: Why ``fit`` stopped (``FitResult.stop_reason``): see ``FitResult``.
+STOP_REASONS = ("converged", "no_damped_step", "tolerance", "iterations")
 
 
 @dataclasses.dataclass
@@ -63,6 +68,27 @@ class FitResult:
         segments: the ``shooting.Segments`` of a reference fit (else None): start frames,
             segment length, the reference values; ``shooting.segment_predictions(case,
             result.params, result.segments)`` gives what the fitted params predict.
+        stop_reason: why the fit stopped, one of ``STOP_REASONS``:
+
+            * 'converged' (Gauss–Newton): an accepted step moved no log-parameter more
+              than ``GN_STEP_TOLERANCE`` (1e-6, a relative change of the parameter);
+            * 'no_damped_step' (Gauss–Newton): none of the ``GN_TRIALS`` damped steps of
+              an iteration lowered the loss — at a minimum to round-off, where the
+              residuals are too far from linear in log p over even a small step, or for
+              a parameter the residuals do not depend on at all (``stop_message`` gives
+              the last trial's step size and names such parameters); the best iterate
+              is returned;
+            * 'tolerance': the loss reached ``fit(tolerance=...)``;
+            * 'iterations': the ``iterations`` budget ran out first (Adam has no
+              convergence test: it stops here unless ``tolerance`` is met).
+        stop_message: one sentence on the stop with its numbers (the loss, the step, the
+            tolerance, the iterations), e.g. "converged: the last step moved no
+            log-parameter more than 3.1e-09 (< 1e-06) after 9 Gauss–Newton steps, loss
+            2.4e-21"; with ``progress`` it is the last line printed.
+        rejected_seconds: wall time spent evaluating Gauss–Newton trial steps that were
+            rejected (they did not lower the loss), s; part of ``wall_time_s``; 0.0 for
+            Adam, which rejects nothing.
+        rejected: how many trial steps were rejected (``evaluations`` counts them too).
     """
 
     params: object
@@ -77,6 +103,30 @@ class FitResult:
     method: str = "adam"
     evaluations: int = 0
     segments: object = None
+    stop_reason: str = ""
+    stop_message: str = ""
+    rejected_seconds: float = 0.0
+    rejected: int = 0
+
+    def __repr__(self) -> str:
+        """A few lines (the default repr prints every array and the segments' states): the
+        optimiser, why it stopped, the loss and the fitted values."""
+        loss = np.asarray(self.loss)
+        i = self.best_iteration
+        best = (f"loss {loss[0]:.4g} → {loss[i]:.4g} (the best: loss[{i}] of {loss.size})"
+                if loss.size else "no loss")
+        spent = f"{self.wall_time_s:.1f} s"
+        if self.rejected:
+            spent += (f", {self.rejected_seconds:.1f} s of it on {self.rejected} rejected "
+                      f"step{'' if self.rejected == 1 else 's'}")
+        fitted = ", ".join(f"{n} = {float(getattr(self.params, n, math.nan)):.6g}"
+                           for n in self.values)
+        return "\n".join([
+            f"FitResult: {self.method}, stopped: {self.stop_reason or '?'}; {best}",
+            f"  {fitted}",
+            f"  {self.stop_message}",
+            f"  {self.evaluations} evaluations, {self.traces} traces, {self.regrowths} "
+            f"regrowths, {spent}"])
 
 
 @functools.lru_cache(maxsize=16)
@@ -208,15 +258,19 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
             default for references, and only there).
         iterations, learning_rate: optimiser steps (default 100 for Adam, 30 for
             Gauss–Newton, which stops earlier once no log-parameter moves by more than
-            1e-6 or no damped step lowers the loss). Adam's initial rate (in log space:
+            1e-6 or no damped step lowers the loss; ``FitResult.stop_reason`` and
+            ``stop_message`` say which stop ended the fit). Adam's initial rate (in log space:
             0.2 ≈ 20 % per step) is decayed to 2 % of it over the iterations by a cosine
             schedule (a constant rate keeps circling the minimum of these rough losses).
         optimizer: an optax ``GradientTransformation`` instead of Adam.
         weights: targets: name → weight of that target (default 1); for a reference give
             the weights in ``quantities``.
         checkpoint: as in ``rollout``.
-        progress: show a tqdm progress bar.
-        tolerance: stop once the loss is below this.
+        progress: show a tqdm progress bar (reference fits print the segments and why they
+            are that long first) and end with one line: why the fit stopped
+            (``FitResult.stop_message``), its wall time and, when Gauss–Newton rejected
+            trial steps, the time they took.
+        tolerance: stop once the loss is at or below this (stop_reason 'tolerance').
         neighbours: the neighbour list to start from (default ``case.neighbours``).
             When it overflows, it is grown and the iteration redone (the one regrow rule,
             ``neighbours.system.run_with_regrow``); the case's own list is not touched.
@@ -340,14 +394,17 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         grown["times"] += k
         return loss, grad
 
-    best_theta, losses, values, _ = _adam(evaluate, theta, names, iterations, tolerance,
-                                          progress, learning_rate=learning_rate,
-                                          optimizer=optimizer, stacklevel=3)
-    return FitResult(params=to_params(best_theta), loss=np.asarray(losses),
-                     values={n: np.asarray(v) for n, v in values.items()},
-                     best_iteration=int(np.argmin(losses)), wall_time_s=time.perf_counter() - t0,
-                     neighbours=grown["list"], regrowths=grown["times"],
-                     traces=traces[0] - traces_before, sensitivity=sens)
+    best_theta, losses, values, evaluations, stop = _adam(
+        evaluate, theta, names, iterations, tolerance, progress, learning_rate=learning_rate,
+        optimizer=optimizer, stacklevel=3)
+    result = FitResult(params=to_params(best_theta), loss=np.asarray(losses),
+                       values={n: np.asarray(v) for n, v in values.items()},
+                       best_iteration=int(np.argmin(losses)),
+                       wall_time_s=time.perf_counter() - t0, neighbours=grown["list"],
+                       regrowths=grown["times"], traces=traces[0] - traces_before,
+                       sensitivity=sens, evaluations=evaluations, **stop._asdict())
+    _report(result, progress)
+    return result
 
 
 def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, method, names,
@@ -401,17 +458,40 @@ def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, 
         return out
 
     loop = _gauss_newton if method == "gauss-newton" else _adam
-    best_theta, losses, values, evaluations = loop(
+    best_theta, losses, values, evaluations, stop = loop(
         evaluate, theta, names, iterations, tolerance, progress,
         learning_rate=learning_rate, optimizer=optimizer)
     params = dataclasses.replace(base, **{n: jnp.exp(best_theta[n]) for n in names})
-    return FitResult(params=params, loss=np.asarray(losses),
-                     values={n: np.asarray(v) for n, v in values.items()},
-                     best_iteration=int(np.argmin(losses)),
-                     wall_time_s=time.perf_counter() - t0, neighbours=None,
-                     regrowths=regrowths[0], traces=traces[0] - traces_before,
-                     sensitivity=sens, method=method, evaluations=evaluations,
-                     segments=segments)
+    result = FitResult(params=params, loss=np.asarray(losses),
+                       values={n: np.asarray(v) for n, v in values.items()},
+                       best_iteration=int(np.argmin(losses)),
+                       wall_time_s=time.perf_counter() - t0, neighbours=None,
+                       regrowths=regrowths[0], traces=traces[0] - traces_before,
+                       sensitivity=sens, method=method, evaluations=evaluations,
+                       segments=segments, **stop._asdict())
+    _report(result, progress)
+    return result
+
+
+class _Stop(typing.NamedTuple):
+    """Why a loop stopped: the ``FitResult`` fields of the same names."""
+    stop_reason: str
+    stop_message: str
+    rejected_seconds: float = 0.0
+    rejected: int = 0
+
+
+def _report(result: FitResult, progress: bool):
+    """With ``progress``, the fit's last line: why it stopped (``stop_message``), the wall
+    time and, when trial steps were rejected, the time they took — a fit that spends most
+    of its time on rejected steps is stepping where the residuals are far from linear."""
+    if not progress:
+        return
+    spent = f"{result.wall_time_s:.1f} s"
+    if result.rejected_seconds > 0:
+        spent += (f", {result.rejected_seconds:.1f} s of it on {result.rejected} rejected "
+                  f"step{'s' if result.rejected != 1 else ''}")
+    tqdm.write(f"fit: {result.stop_message} ({spent})")
 
 
 def _check_tolerance(tolerance):
@@ -436,14 +516,16 @@ def _gauss_newton(evaluate, theta, names, iterations, tolerance, progress, **_):
     a relative change, whatever the parameter) rather than Marquardt's diag(JᵀJ): a
     parameter the loss hardly sees (a weak friction over short segments) has a tiny
     diagonal, and Marquardt's large-λ step would move it by the whole trust region while
-    the well-determined ones stand still. Returns (best θ, losses, values, evaluations): loss and
-    values before each accepted step, as Adam's loop records them.
+    the well-determined ones stand still. Returns (best θ, losses, values, evaluations,
+    ``_Stop``): loss and values before each accepted step, as Adam's loop records them, and
+    why it stopped (with the wall time of the rejected trials, s).
     """
     (r, jac), evaluations = evaluate(theta), 1
     loss = float(jnp.sum(r * r))
     _finite(loss, theta, names)
     lam = None
     losses, values = [], {n: [] for n in names}
+    steps, rejected, rejected_s, stop = 0, 0, 0.0, None
     bar = tqdm(range(int(iterations)), desc="fit (Gauss-Newton)", disable=not progress)
     for _ in bar:
         losses.append(loss)
@@ -451,6 +533,8 @@ def _gauss_newton(evaluate, theta, names, iterations, tolerance, progress, **_):
             values[n].append(float(jnp.exp(theta[n])))
         bar.set_postfix(loss=f"{loss:.3e}", **{n: f"{values[n][-1]:.4g}" for n in names})
         if tolerance is not None and loss <= tolerance:
+            stop = ("tolerance", f"loss {loss:.3g} <= tolerance {tolerance:g} after "
+                                 f"{_gn_steps(steps)}")
             break
         J = np.stack([np.asarray(jac[n], float) for n in names], axis=1)  # (R, P)
         rv = np.asarray(r, float)
@@ -458,7 +542,7 @@ def _gauss_newton(evaluate, theta, names, iterations, tolerance, progress, **_):
         top = max(float(np.max(np.diag(a))), 1e-300)
         lam = 1e-3 * top if lam is None else max(lam, 1e-12 * top)
         accepted = False
-        for _try in range(12):
+        for _try in range(GN_TRIALS):
             delta = _damped_step(a, g, lam)
             # a trust region of GN_MAX_STEP: raise the damping until the step fits (scaling
             # the step instead would let one badly determined parameter freeze the others)
@@ -466,27 +550,57 @@ def _gauss_newton(evaluate, theta, names, iterations, tolerance, progress, **_):
                 lam *= 4.0
                 delta = _damped_step(a, g, lam)
             trial = {n: theta[n] + jnp.asarray(d, theta[n].dtype) for n, d in zip(names, delta)}
+            # timed up to the host loss: evaluate returns before the device is done
+            t_trial = time.perf_counter()
             (r_t, jac_t), evaluations = evaluate(trial), evaluations + 1
             loss_t = float(jnp.sum(r_t * r_t))
             if np.isfinite(loss_t) and loss_t < loss:
                 theta, r, jac, loss, accepted = trial, r_t, jac_t, loss_t, True
                 lam /= 3.0
+                steps += 1
                 break
+            rejected, rejected_s = rejected + 1, rejected_s + time.perf_counter() - t_trial
             lam *= 4.0
-        if not accepted or float(np.max(np.abs(delta))) < GN_STEP_TOLERANCE:
-            if accepted:  # record where the last step landed
-                losses.append(loss)
-                for n in names:
-                    values[n].append(float(jnp.exp(theta[n])))
+        moved = float(np.max(np.abs(delta)))
+        if not accepted:
+            # a parameter the residuals do not depend on at all (a wheel friction on segments
+            # before the wheel turns) gets no step: name it, it is the likely cause
+            blind = [n for n, col in zip(names, J.T) if not np.any(col)]
+            why = (f"; the residuals do not depend on {', '.join(blind)} here (a zero "
+                   "Jacobian column)" if blind else "")
+            stop = ("no_damped_step",
+                    f"no damped step lowered the loss {loss:.3g} after {_gn_steps(steps)}: "
+                    f"all {GN_TRIALS} trials were rejected, the last moving a log-parameter "
+                    f"by at most {moved:.2g}{why}; the best iterate is returned")
+            break
+        if moved < GN_STEP_TOLERANCE:
+            losses.append(loss)  # record where the last step landed
+            for n in names:
+                values[n].append(float(jnp.exp(theta[n])))
+            stop = ("converged", f"converged: the last step moved no log-parameter more than "
+                                 f"{moved:.2g} (< {GN_STEP_TOLERANCE:g}) after "
+                                 f"{_gn_steps(steps)}, loss {loss:.3g}")
             break
     else:
         losses.append(loss)
         for n in names:
             values[n].append(float(jnp.exp(theta[n])))
+        # the budget's last step may have reached the tolerance: the better reason to give
+        stop = (("tolerance", f"loss {loss:.3g} <= tolerance {tolerance:g} after "
+                              f"{_gn_steps(steps)}")
+                if tolerance is not None and loss <= tolerance else
+                ("iterations", f"iterations exhausted: {_gn_steps(steps)} (iterations="
+                               f"{int(iterations)}), loss {losses[0]:.3g} → {loss:.3g}, the "
+                               f"last still moving a log-parameter by {moved:.2g} "
+                               f"(>= {GN_STEP_TOLERANCE:g})"))
     bar.close()
     best = int(np.argmin(losses))
     best_theta = {n: jnp.log(jnp.asarray(values[n][best], theta[n].dtype)) for n in names}
-    return best_theta, losses, values, evaluations
+    return best_theta, losses, values, evaluations, _Stop(*stop, rejected_s, rejected)
+
+
+def _gn_steps(n: int) -> str:
+    return f"{n} Gauss–Newton step{'' if n == 1 else 's'}"
 
 
 def _damped_step(a, g, lam):
@@ -503,7 +617,8 @@ def _adam(evaluate, theta, names, iterations, tolerance, progress, *, learning_r
     """Adam (or ``optimizer``, default with a cosine-decayed ``learning_rate``) on log
     parameters ``theta`` with ``evaluate(theta) -> (loss, grad)``, warning once if the loss
     grows past ``LOSS_GROWTH_WARNING``× its start (``stacklevel`` points the warning at the
-    user's call). Returns (best θ, losses, values per name, iterations)."""
+    user's call). Returns (best θ, losses, values per name, iterations, ``_Stop``): Adam
+    has no convergence test, it stops at ``tolerance`` or after ``iterations``."""
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, int(iterations),
                                                               alpha=0.02))
     opt_state = opt.init(theta)
@@ -527,8 +642,15 @@ def _adam(evaluate, theta, names, iterations, tolerance, progress, *, learning_r
             best, best_theta = loss, theta
         bar.set_postfix(loss=f"{loss:.3e}", **{n: f"{values[n][-1]:.4g}" for n in names})
         if tolerance is not None and loss <= tolerance:
+            stop = _Stop("tolerance", f"loss {loss:.3g} <= tolerance {tolerance:g} at "
+                                      f"iteration {len(losses) - 1} of {int(iterations)}")
             break
         updates, opt_state = opt.update(grad, opt_state, theta)
         theta = optax.apply_updates(theta, updates)
+    else:
+        i = int(np.argmin(losses))
+        stop = _Stop("iterations", f"iterations exhausted: all {int(iterations)} optimiser "
+                                   f"steps taken, loss {losses[0]:.3g} → best {losses[i]:.3g} "
+                                   f"at iteration {i}")
     bar.close()
-    return best_theta, losses, values, len(losses)
+    return best_theta, losses, values, len(losses), stop
