@@ -8,7 +8,7 @@
     jaxsph export runs/ww.h5 --format xyz --out ovito/    particles for OVITO/splashsurf/Blender
     jaxsph surface runs/ww.h5 --out meshes/         surface meshes (pysplashsurf; 2D: contours)
     jaxsph render runs/ww.h5 --out ww.mp4           matplotlib movie (.mp4 or .gif)
-    jaxsph plot runs/ww.h5 --out plots/             snapshots, diagnostics, wheel ω and torque
+    jaxsph plot runs/ww.h5 --out plots/             snapshots, diagnostics, wheel ω/torque, probes
     jaxsph blender-script meshes/ --out render.py   a script for ``blender -b -P render.py``
 """
 from __future__ import annotations
@@ -122,7 +122,8 @@ def _parser():
     re.add_argument("--quiet", action="store_true", help="no progress bar")
 
     pl = sub.add_parser("plot", help="PNG pictures: snapshots, diagnostics (density error, "
-                                     "energy), wheel ω and torque, dam-break surge front")
+                                     "energy), wheel ω and torque, dam-break surge front, "
+                                     "probe and gauge series")
     pl.add_argument("file")
     pl.add_argument("--out", required=True, help="output folder")
     pl.add_argument("--color-by", default="speed", help="speed (default), pressure or density")
@@ -236,7 +237,10 @@ def _resume(args, parser_defaults) -> int:
     keep = args.overwrite or args.out is None
     pictures = None
     if args.plot is not False:
-        pictures = _picture_paths(out, traj.scenario.get("name"), traj.has_wheel, args.movie)
+        from .viz.plotting import has_probes
+
+        pictures = _picture_paths(out, traj.scenario.get("name"), traj.has_wheel, args.movie,
+                                  has_probes(traj))
         _check_pictures(pictures, keep)
     result = resume(args.resume, frame=args.frame, t_end=args.t_end, out=args.out,
                     progress=not args.quiet, overwrite=args.overwrite)
@@ -249,14 +253,17 @@ def _resume(args, parser_defaults) -> int:
     return 0
 
 
-def _picture_paths(out, scenario, has_wheel, movie) -> dict:
-    """The pictures ``jaxsph run`` writes next to trajectory ``out``: kind → path."""
+def _picture_paths(out, scenario, has_wheel, movie, probes: bool = False) -> dict:
+    """The pictures ``jaxsph run`` writes next to trajectory ``out``: kind → path (with
+    ``probes``: the probe and gauge series too)."""
     stem = Path(out).with_suffix("")
     paths = {"picture": Path(f"{stem}.png")}
     if scenario == "dambreak":
         paths["surge front"] = Path(f"{stem}_front.png")
     elif has_wheel:
         paths["wheel"] = Path(f"{stem}_wheel.png")
+    if probes:
+        paths["probes"] = Path(f"{stem}_probes.png")
     paths["movie"] = Path(movie or f"{stem}.gif")
     return paths
 
@@ -276,11 +283,12 @@ def _check_pictures(paths: dict, overwrite: bool) -> None:
 
 def _pictures(path, paths: dict, quiet) -> None:
     """Draw the run's pictures ``paths`` (``_picture_paths``, already checked)."""
-    from .viz.plotting import animate, snapshots, surge_front_plot, wheel_plot
+    from .viz.plotting import animate, probes_plot, snapshots, surge_front_plot, wheel_plot
     from .io.h5md import read_trajectory
 
     traj = read_trajectory(path)
-    draw = {"picture": snapshots, "surge front": surge_front_plot, "wheel": wheel_plot}
+    draw = {"picture": snapshots, "surge front": surge_front_plot, "wheel": wheel_plot,
+            "probes": probes_plot}
     for kind, where in paths.items():
         if kind == "movie":
             print(f"movie: {animate(traj, where, progress=not quiet, overwrite=True)}")
@@ -330,7 +338,7 @@ def _run(args, parser_defaults) -> int:
         from .core.rigid import has_body
 
         pictures = _picture_paths(output.out, case.scenario.get("name"), has_body(case.state),
-                                  output.movie)
+                                  output.movie, c.probes is not None)
         _check_pictures(pictures, args.overwrite)
     n_steps = round(output.t_end / c.dt)
     if n_steps > MAX_STEPS and not args.force:  # a run of days is a mistake until said otherwise
@@ -526,8 +534,8 @@ def _render(args) -> int:
 
 
 def _plot(args) -> int:
-    from .viz.plotting import (COLOR_BY, observables_plot, snapshots, surge_front_plot,
-                               wheel_plot)
+    from .viz.plotting import (COLOR_BY, has_probes, observables_plot, probes_plot, snapshots,
+                               surge_front_plot, wheel_plot)
     from .io.exporters import check_writable
     from .io.h5md import read_trajectory
 
@@ -545,6 +553,8 @@ def _plot(args) -> int:
         written.append(wheel_plot(traj, out / f"{stem}_wheel.png"))
     if traj.scenario.get("name") == "dambreak":
         written.append(surge_front_plot(traj, out / f"{stem}_front.png"))
+    if has_probes(traj):
+        written.append(probes_plot(traj, out / f"{stem}_probes.png"))
     for w in written:
         print(f"picture: {w}")
     return 0

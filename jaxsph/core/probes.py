@@ -15,7 +15,9 @@
 A wall probe (Buchner's P1 on a tank wall) sits on the fluid side of the wall face: at the
 face the Shepard sum sees only half a kernel of fluid but normalises it, so the reading is
 that of the first fluid layer; ``wall_probe(point, normal, dx)`` puts a probe half a
-particle spacing inside the fluid, where the first layer's centres lie.
+particle spacing inside the fluid, where the first layer's centres lie (a scene file's
+``[probes] wall_pressure = [[x, y, nx, ny]]``: ``wall_probes``). ``with_probes`` warns
+(UserWarning) about a plain pressure probe placed exactly on a wall face it knows of.
 
 All readings are evaluated from the state at the end of a step (the positions,
 velocities, densities and pressures a trajectory frame of that step stores), inside the
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -42,6 +45,9 @@ SURFACE_LEVEL = 0.5
 #: Probe points evaluated per block: each block is a (block, N) kernel matrix, so the
 #: memory of a probe evaluation stays ~this × N numbers however many gauge samples there are.
 BLOCK_ELEMENTS = 2**22
+#: A pressure probe within this fraction of dx of a wall face counts as on it
+#: (``with_probes`` warns): a face coordinate typed in, or computed from one, to round-off.
+ON_FACE_TOLERANCE = 1e-6
 
 
 def _points(name: str, value, dim: int | None, width: str) -> tuple:
@@ -184,14 +190,136 @@ def wall_probe(point, normal, dx: float) -> list:
     return (p + 0.5 * float(dx) * n / norm).tolist()
 
 
+#: What one wall-probe entry holds, per dimension (the error messages' words).
+WALL_ENTRY = {2: "x, y, nx, ny", 3: "x, y, z, nx, ny, nz"}
+
+
+def wall_probes(entries, dx: float | None, dim: int | None = None,
+                name: str = "wall_pressure") -> tuple:
+    """Pressure-probe points of wall-probe entries, each placed as ``wall_probe`` does.
+
+    Args:
+        entries: a list of entries ``[x, y, nx, ny]`` (3D ``[x, y, z, nx, ny, nz]``): a point
+            on a wall face, m, then the wall's normal pointing into the fluid (any length).
+        dx: the particle spacing, m; None only checks the entries (returns ``()``).
+        dim: 2 or 3; None: any, from the entries' length (all the same).
+        name: what messages call the entries (a scene key or a flag).
+
+    Returns a tuple of points (D floats each), m. Raises ValueError naming the entry and
+    what to give: a wrong count of numbers, a non-finite number, a zero normal.
+    """
+    if isinstance(entries, np.ndarray):
+        entries = entries.tolist()
+    shape = f"[{WALL_ENTRY[2]}] in 2D, [{WALL_ENTRY[3]}] in 3D"
+    if (not isinstance(entries, (list, tuple)) or not entries
+            or not all(isinstance(e, (list, tuple, np.ndarray)) for e in entries)):
+        raise ValueError(f"{name}={entries!r} must be a list of wall probes, one list each: "
+                         f"{shape} (a point on the wall face, m, then the wall's normal "
+                         "pointing into the fluid), e.g. [[3.22, 0.12, -1.0, 0.0]]")
+    lengths = {2 * dim} if dim is not None else {4, 6}
+    out, seen = [], set()
+    for k, entry in enumerate(entries):
+        entry = list(np.asarray(entry).tolist()) if isinstance(entry, np.ndarray) else list(entry)
+        if not all(isinstance(c, (int, float, np.integer, np.floating))
+                   and not isinstance(c, bool) for c in entry):  # a bool or a string: no number
+            raise ValueError(f"{name}[{k}]={entry!r} must be numbers: {shape}")
+        values = [float(c) for c in entry]
+        if len(values) not in lengths:
+            want = (f"{2 * dim} ({WALL_ENTRY[dim]}) in a {dim}D scene" if dim is not None
+                    else f"4 ({WALL_ENTRY[2]}) in 2D or 6 ({WALL_ENTRY[3]}) in 3D")
+            raise ValueError(f"{name}[{k}]={values} has {len(values)} number"
+                             f"{'' if len(values) == 1 else 's'}: give {want}: a "
+                             "point on the wall face, m, then the wall's normal pointing into "
+                             "the fluid")
+        if not all(math.isfinite(c) for c in values):
+            raise ValueError(f"{name}[{k}]={values} must be finite numbers ({shape})")
+        d = len(values) // 2
+        point, normal = values[:d], values[d:]
+        if not any(normal):
+            raise ValueError(f"{name}[{k}]={values}: the normal {normal} is zero: give the "
+                             "direction from the wall face into the fluid, e.g. "
+                             f"{[-1.0] + [0.0] * (d - 1)} on the wall at the tank's far end "
+                             "(x = length)")
+        seen.add(d)
+        out.append((point, normal))
+    if len(seen) > 1:
+        raise ValueError(f"{name}: mixes 2D and 3D entries ({shape}): give one kind")
+    if dx is None:
+        return ()
+    return tuple(tuple(wall_probe(point, normal, dx)) for point, normal in out)
+
+
+def wall_faces(case) -> list:
+    """The flat wall faces a probe of ``case`` may touch: (axis, coordinate, lower, upper,
+    side) each, m — the face is ``x[axis] = coordinate`` over the box ``lower``–``upper``
+    (D,), the fluid on its ``side`` (+1: towards larger x[axis], −1: smaller).
+
+    Known faces: the tank's (``geometry`` 'tank_lower'/'tank_upper', none along a periodic
+    axis; a Poiseuille/Couette channel's walls at y = 0 and y = 'channel_width') and the box
+    obstacles' (``scenario['obstacles']`` with lower and upper). Mesh bodies and the wheel
+    are not flat faces one types coordinates for: not listed.
+    """
+    dim = case.config.dim
+    lo = np.asarray(case.geometry["tank_lower"], float)
+    hi = np.asarray(case.geometry["tank_upper"], float)
+    periodic = tuple(case.config.periodic or (False,) * dim)
+    faces = []
+    for a in range(dim):
+        if periodic[a]:
+            continue
+        low, high = lo[a], hi[a]
+        if a == VERTICAL_AXIS and "channel_width" in case.geometry:
+            # the channel's tank box reaches past its walls by the lattice's margin
+            low, high = 0.0, float(case.geometry["channel_width"])
+        faces += [(a, float(low), lo, hi, +1), (a, float(high), lo, hi, -1)]
+    for body in (case.scenario or {}).get("obstacles", ()):
+        if isinstance(body, dict) and "lower" in body and "upper" in body:
+            b_lo = np.asarray(body["lower"], float)
+            b_hi = np.asarray(body["upper"], float)
+            if b_lo.shape == b_hi.shape == (dim,):
+                faces += [f for a in range(dim)
+                          for f in ((a, float(b_lo[a]), b_lo, b_hi, -1),
+                                    (a, float(b_hi[a]), b_lo, b_hi, +1))]
+    return faces
+
+
+def _warn_on_faces(case, pressure) -> None:
+    """UserWarning for each pressure probe exactly on a wall face (``wall_faces``): the
+    Shepard sum there sees half a kernel of fluid; the message gives the wall probe to use."""
+    dx = float(case.config.dx)
+    tol = ON_FACE_TOLERANCE * dx
+    faces = wall_faces(case)
+    for k, pt in enumerate(pressure):
+        x = np.asarray(pt, float)
+        for axis, coord, lower, upper, side in faces:
+            others = [a for a in range(len(x)) if a != axis]
+            if (abs(x[axis] - coord) <= tol
+                    and np.all(x[others] >= lower[others] - tol)
+                    and np.all(x[others] <= upper[others] + tol)):
+                normal = [0.0] * len(x)
+                normal[axis] = float(side)
+                point = [float(c) for c in pt]
+                moved = [round(c, 12) for c in wall_probe(point, normal, dx)]
+                warnings.warn(
+                    f"probes: pressure[{k}]={point} lies exactly on the wall face "
+                    f"{'xyz'[axis]} = {coord:g} m, where the Shepard sum sees only half a "
+                    f"kernel of fluid: place it dx/2 inside the fluid with "
+                    f"jaxsph.wall_probe({point}, {normal}, dx) = {moved} (in a scene file: "
+                    f"[probes] wall_pressure = [{point + normal}]; on the command line: "
+                    f"--probe-wall-pressure {' '.join(f'{c:g}' for c in point + normal)})",
+                    UserWarning, stacklevel=3)
+                break
+
+
 def with_probes(case, probes):
     """``case`` with ``probes`` recorded every step (a new Case; ``case`` is unchanged).
 
     Gauge lines left without ``gauge_floor``/``gauge_top`` run from the tank's floor to its
     lid (``case.geometry`` 'tank_lower'/'tank_upper'). Every probe and gauge must lie inside
-    the tank (a point outside would read 0 for ever: a typo, most likely). ``probes=None``
-    (or an empty set) removes them. The neighbour system and list are shared: probes change
-    no particle.
+    the tank (a point outside would read 0 for ever: a typo, most likely). A pressure probe
+    exactly on a wall face (``wall_faces``, within ``ON_FACE_TOLERANCE``·dx) gets a
+    UserWarning naming the ``wall_probe`` to use instead. ``probes=None`` (or an empty set)
+    removes them. The neighbour system and list are shared: probes change no particle.
     """
     cfg = case.config
     dim = cfg.dim
@@ -210,6 +338,7 @@ def with_probes(case, probes):
                     raise ValueError(f"probes: {name}[{k}]={list(pt)} lies outside the tank "
                                      f"{lo[axes].tolist()}–{hi[axes].tolist()} m (axes "
                                      f"{['xyz'[a] for a in axes]}): move it inside")
+        _warn_on_faces(case, probes.pressure)
         probes = dataclasses.replace(
             probes,
             gauge_floor=float(lo[VERTICAL_AXIS]) if probes.gauge_floor is None else probes.gauge_floor,

@@ -38,6 +38,9 @@ prints one to start from)::
 
     [probes]                    # recorded per step under /observables/probes/…
     pressure = [[5.0, 0.1]]     # points, m (→ probe_pressure, flag --probe-pressure X Y)
+    wall_pressure = [[5.0, 0.1, -1.0, 0.0]]  # a point on a wall face, then the normal into
+                                # the fluid: placed dx/2 inside, as jaxsph.wall_probe does
+                                # (3D: [x, y, z, nx, ny, nz]; flag --probe-wall-pressure)
     velocity = [[2.0, 0.5]]     # (→ probe_velocity)
     gauges = [1.0, 3.0]         # x of a vertical line (3D: [x, z]) (→ gauge, flag --gauge X)
 
@@ -59,7 +62,9 @@ import re
 import tomllib
 from pathlib import Path
 
-from ..core.probes import Probes, with_probes
+import numpy as np
+
+from ..core.probes import Probes, wall_probes, with_probes
 from .builders import BODY_KEYS, BUILDERS, FLUID_KEYS, builder_arguments, estimate
 from .case import Case
 from .numerics import Numerics
@@ -109,7 +114,8 @@ class Key:
             of numbers or one number) or 'entries' (an array of tables).
         help: what it is, with units.
         choices: allowed strings (compared case-insensitively), if limited.
-        check: 'positive' or 'nonnegative' for numbers.
+        check: 'positive' or 'nonnegative' for numbers; 'wall' for wall-probe entries
+            (``core.probes.wall_probes``: a point and a normal each).
         aliases: extra flags ``(flag, value, help)`` that set it to ``value`` (``--fixed-wheel``).
         in_table: its key inside the table when that is not derived from ``name``
             (``[probes] pressure`` is ``probe_pressure``).
@@ -230,8 +236,15 @@ KEYS = (
     *_from_fields(Output, "output"),
     Key("probe_pressure", "probes", "points",
         "pressure probes, m: points x y [z] (repeat the flag for more); each step records the "
-        "Shepard-interpolated fluid pressure there (Pa, /observables/probes/pressure); a wall "
-        "probe goes dx/2 inside the fluid from the wall face", in_table="pressure"),
+        "Shepard-interpolated fluid pressure there (Pa, /observables/probes/pressure); on a "
+        "wall use wall_pressure (--probe-wall-pressure), which puts the probe dx/2 inside the "
+        "fluid", in_table="pressure"),
+    Key("probe_wall_pressure", "probes", "points",
+        "wall pressure probes: a point on a wall face, m, then the wall's normal pointing into "
+        "the fluid, x y nx ny (3D: x y z nx ny nz; repeat the flag for more); each is placed "
+        "dx/2 inside the fluid along the normal, as jaxsph.wall_probe does, and recorded after "
+        "the pressure probes (Pa, /observables/probes/pressure)", check="wall",
+        in_table="wall_pressure"),
     Key("probe_velocity", "probes", "points",
         "velocity probes, m: points x y [z] (repeat the flag for more); the Shepard-"
         "interpolated fluid velocity per step (m/s, /observables/probes/velocity)",
@@ -250,7 +263,7 @@ for _k in KEYS:
 ENTRY_KEYS = {"fluid": FLUID_KEYS, "obstacle": BODY_KEYS}
 OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(Output))
 #: The ``[probes]`` keys (``core.probes.Probes``): attached to the built case, any builder.
-PROBE_NAMES = ("probe_pressure", "probe_velocity", "gauge")
+PROBE_NAMES = ("probe_pressure", "probe_wall_pressure", "probe_velocity", "gauge")
 #: What every scene takes besides its builder's arguments.
 RUN_NAMES = OUTPUT_NAMES + PROBE_NAMES
 #: One-line help per table (the argument groups of ``jaxsph run --help``).
@@ -266,8 +279,8 @@ TABLE_HELP = {
     "params": "physical parameters (differentiable Params)",
     "numerics": "time step, solver, kernel, neighbour search (jaxsph.scenes.numerics.Numerics)",
     "output": "what the run writes",
-    "probes": "pressure/velocity probes and water-height gauges, recorded per step "
-              "(jaxsph.Probes; none by default)",
+    "probes": "pressure probes (in the fluid or on a wall face), velocity probes and "
+              "water-height gauges, recorded per step (jaxsph.Probes; none by default)",
 }
 
 
@@ -360,6 +373,12 @@ def _convert(kind: str, value, name: str, help: str, where: str, base: Path | No
     elif kind == "bool":
         if not isinstance(value, bool):
             raise bad(f"must be {_KIND_WORDS[kind]}")
+    elif kind == "points" and check == "wall":  # [[x, y, nx, ny], …]: a point and a normal
+        try:
+            wall_probes(value, None, name=name)  # checks only: dx comes with the case
+        except ValueError as e:
+            raise ValueError(f"{where}: {e}") from None  # it says what to give
+        return [[float(c) for c in entry] for entry in value]
     elif kind == "points":
         points = value if isinstance(value, (list, tuple)) and value else None
         if points is not None:
@@ -461,13 +480,29 @@ class Scene:
         """The keyword arguments for ``BUILDERS[self.builder]``."""
         return {k: v for k, v in self.values.items() if k not in RUN_NAMES}
 
-    def probes(self):
-        """The ``[probes]`` of this scene as a ``Probes`` (None without any)."""
+    def probes(self, dx: float | None = None, dim: int | None = None):
+        """The ``[probes]`` of this scene as a ``Probes`` (None without any).
+
+        The wall probes (``wall_pressure``: a point on a wall face and the normal into the
+        fluid) are placed dx/2 inside the fluid as ``wall_probe`` does and follow the
+        pressure probes. ``dx`` (m) and ``dim``: the case's (``build`` passes them); default
+        the scene's ``[scene] dx`` and ``dim``. Wall probes without any dx: ValueError.
+        """
         given = {k: self.values[k] for k in PROBE_NAMES if k in self.values}
         if not given:
             return None
-        return Probes(pressure=given.get("probe_pressure", ()),
-                      velocity=given.get("probe_velocity", ()), gauges=given.get("gauge", ()))
+        pressure = [tuple(p) for p in given.get("probe_pressure", ())]
+        walls = given.get("probe_wall_pressure")
+        if walls:
+            dx = self.values.get("dx") if dx is None else dx
+            dim = self.values.get("dim") if dim is None else dim
+            if dx is None:
+                raise ValueError(f"{self.source}: [probes] wall_pressure needs the particle "
+                                 "spacing to place its probes dx/2 inside the fluid: give "
+                                 "[scene] dx (or build the scene: the case's dx is used)")
+            pressure += list(wall_probes(walls, float(dx), dim, name="wall_pressure"))
+        return Probes(pressure=pressure, velocity=given.get("probe_velocity", ()),
+                      gauges=given.get("gauge", ()))
 
     def output(self) -> Output:
         """The run's outputs, defaults filled in (``out``: runs/<name>.h5)."""
@@ -534,10 +569,31 @@ class Scene:
         """
         try:
             case = BUILDERS[self.builder](**self.builder_kwargs(), force=bool(force))
-            probes = self.probes()
+            # wall probes go dx/2 inside the fluid at the spacing the case has (a builder's
+            # default dx when the scene gives none)
+            probes = self.probes(dx=case.config.dx, dim=case.config.dim)
+            self._check_wall_probes(case, probes)
             return case if probes is None else with_probes(case, probes)
         except ValueError as e:
             raise ValueError(f"{self.source}: {e}") from e
+
+
+    def _check_wall_probes(self, case, probes) -> None:
+        """ValueError naming the ``wall_pressure`` entry whose probe (dx/2 from its point)
+        lies outside the tank: ``with_probes`` would name it as a plain pressure probe."""
+        walls = self.values.get("probe_wall_pressure") or ()
+        if not walls:
+            return
+        lo = np.asarray(case.geometry["tank_lower"], float)
+        hi = np.asarray(case.geometry["tank_upper"], float)
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
+        placed = probes.pressure[len(probes.pressure) - len(walls):]
+        for j, (entry, pt) in enumerate(zip(walls, placed)):
+            if np.any(np.asarray(pt) < lo - tol) or np.any(np.asarray(pt) > hi + tol):
+                raise ValueError(f"wall_pressure[{j}]={entry} puts its probe at "
+                                 f"{[round(c, 12) for c in pt]}, outside the tank "
+                                 f"{lo.tolist()}–{hi.tolist()} m: give a point on a wall face "
+                                 "of the tank and the normal pointing into the fluid")
 
 
 def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scene") -> Scene:

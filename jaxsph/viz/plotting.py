@@ -1,4 +1,8 @@
-"""matplotlib pictures of trajectories (no display needed: the Agg backend is used)."""
+"""matplotlib pictures of trajectories (no display needed: the Agg backend is used).
+
+Snapshots and movies colour the fluid by speed (or pressure, density) with a colour bar and
+mark the run's probes and gauges (``probes_plot`` draws their series over time).
+"""
 from __future__ import annotations
 
 import io
@@ -59,10 +63,7 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
         if wheel is not None:
             wheel = wheel[inside(wheel)]
         title += f", slab z = {lo:.2f}…{hi:.2f} m"
-    vmin = 0.0
-    if color_by == "density":  # around ρ0: compression of a few per cent is what matters
-        rho0 = float(traj.params["rest_density"])
-        vmin, vmax = 0.98 * rho0, (1.03 * rho0 if vmax is None else vmax)
+    vmin, vmax = colour_limits(traj, color_by, vmax)
     dx = traj.config["dx"]
     size = max(0.3, 20000.0 / max(len(x), 1))
     ax.scatter(b[:, 0], b[:, 1], s=size, c="0.6", marker="s", linewidths=0)
@@ -78,6 +79,16 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
     ax.set_xlim(lo[0] - dx, hi[0] + dx)
     ax.set_ylim(lo[1] - dx, hi[1] + dx)
     return sc
+
+
+def colour_limits(traj, color_by: str, vmax: float | None = None) -> tuple:
+    """(vmin, vmax) of the colour scale ``draw_frame`` uses: from 0 (speed m/s, pressure
+    Pa) up to ``vmax`` (None: each frame's own top); density (kg/m^D) around ρ0, where
+    compression of a few per cent is what matters: 0.98 ρ0 to ``vmax`` or 1.03 ρ0."""
+    if color_by == "density":
+        rho0 = float(traj.params["rest_density"])
+        return 0.98 * rho0, (1.03 * rho0 if vmax is None else vmax)
+    return 0.0, vmax
 
 
 def extent(traj) -> tuple[np.ndarray, np.ndarray]:
@@ -126,7 +137,8 @@ def color_values(frame: dict, color_by: str):
 
 
 def snapshots(traj, out, n: int = 4, color_by: str = "speed"):
-    """Save a PNG with ``n`` frames spread over the run; returns the path."""
+    """Save a PNG with ``n`` frames spread over the run, the run's probes and gauges
+    marked (``ProbeMarks``), and a colour bar; returns the path."""
     plt = _plt()
     idx = np.unique(np.linspace(0, traj.n_frames - 1, n).round().astype(int))
     cols = min(len(idx), 2)
@@ -136,8 +148,10 @@ def snapshots(traj, out, n: int = 4, color_by: str = "speed"):
     vmax = None
     if color_by == "speed":
         vmax = max(float(np.linalg.norm(f["velocity"], axis=1).max()) for f in frames) or 1.0
+    marks = ProbeMarks(traj)
     for ax, i, fr in zip(axes.flat, idx, frames):
         sc = draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax, frame=fr)
+        marks.draw(ax, fr)
     for ax in list(axes.flat)[len(idx):]:
         ax.axis("off")
     fig.colorbar(sc, ax=axes, label=COLOR_BY[color_by], shrink=0.8)
@@ -146,6 +160,160 @@ def snapshots(traj, out, n: int = 4, color_by: str = "speed"):
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+# --------------------------------------------------------------------------- probes
+#: The probe series a trajectory may hold (``core.probes``, /observables/probes/…): the
+#: observable, its ``Probes`` field in the file's config, the label prefix, the axis label.
+PROBE_SERIES = (("probes/pressure", "pressure", "P", "pressure [Pa]"),
+                ("probes/velocity", "velocity", "V", "velocity [m/s]"),
+                ("probes/gauge", "gauges", "G", "water height [m]"))
+
+
+def probe_layout(traj) -> dict:
+    """Where the probes of ``traj`` sit (its config's ``probes``): 'pressure' (P, D),
+    'velocity' (Q, D), 'gauges' (G, D−1) arrays, m (empty without any), and 'gauge_floor',
+    'gauge_top' (m, or None): the lowest and highest point of the gauge lines."""
+    given = traj.config.get("probes") or {}
+    dim = traj.dim
+    out = {}
+    for _, field, _, _ in PROBE_SERIES:
+        width = dim - 1 if field == "gauges" else dim
+        out[field] = np.asarray(given.get(field) or np.zeros((0, width)), float).reshape(-1, width)
+    out["gauge_floor"], out["gauge_top"] = given.get("gauge_floor"), given.get("gauge_top")
+    return out
+
+
+def has_probes(traj) -> bool:
+    """Whether ``traj`` holds any probe or gauge series (``PROBE_SERIES``)."""
+    names = set(traj.observable_names())
+    return any(path in names for path, _, _, _ in PROBE_SERIES)
+
+
+def _coords(values) -> str:
+    return ", ".join(f"{v:.4g}" for v in values)
+
+
+def probe_label(field: str, k: int, position, dim: int) -> str:
+    """'P1 (3.215, 0.12) m', 'V2 (…) m' or 'G1 x = 0.5 m' (3D: 'G1 (x, z) = (…) m'): the
+    ``k``-th probe of ``field`` ('pressure', 'velocity', 'gauges') and where it sits."""
+    prefix = {f: p for _, f, p, _ in PROBE_SERIES}[field]
+    if field == "gauges":
+        where = (f"x = {position[0]:.4g}" if dim == 2
+                 else f"(x, z) = ({_coords(position)})")
+        return f"{prefix}{k + 1} {where} m"
+    return f"{prefix}{k + 1} ({_coords(position)}) m"
+
+
+def probes_plot(traj, out):
+    """The probe and gauge series of ``traj`` over time as a PNG, one panel per kind:
+    pressures (Pa), velocities (m/s: each component, one colour per probe) and water
+    heights above the gauges' floor (m), each line labelled with its probe's position.
+    Returns the path. ValueError if ``traj`` holds no probe series (``has_probes``)."""
+    names = set(traj.observable_names())
+    kinds = [k for k in PROBE_SERIES if k[0] in names]
+    if not kinds:
+        raise ValueError(f"{traj.path} holds no probe or gauge series: probe plots need a run "
+                         "with [probes] in its scene (or --probe-pressure, "
+                         "--probe-wall-pressure, --probe-velocity, --gauge)")
+    title = f"{traj.scenario.get('name', 'run')} {traj.dim}D: probes and gauges"
+    series = [(k, *traj.observable(k[0])[1:]) for k in kinds]
+    if not any(t.size for _, t, _ in series):
+        return _no_observables(traj, out, title)
+    plt = _plt()
+    layout = probe_layout(traj)
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(7.5, 2.3 * len(kinds) + 0.6),
+                             sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    components = "xyz"[:traj.dim]
+    for ax, ((_, field, _, ylabel), t, values) in zip(axes, series):
+        values = np.asarray(values, float)
+        positions = layout[field]
+        n = values.shape[1] if values.ndim > 1 else 0
+        for k in range(n):
+            label = (probe_label(field, k, positions[k], traj.dim) if k < len(positions)
+                     else f"{field} #{k + 1}")  # a file without the positions in its config
+            if field == "velocity":  # (S, Q, D): one colour per probe, a style per component
+                for d, style in zip(range(values.shape[2]), ("-", "--", ":")):
+                    ax.plot(t, values[:, k, d], style, color=f"C{k % 10}", lw=0.9,
+                            label=f"{label}: v_{components[d]}")
+            else:
+                ax.plot(t, values[:, k], color=f"C{k % 10}", lw=0.9, label=label)
+        if field == "velocity":
+            ax.axhline(0, color="0.5", lw=0.5)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        lines = len(ax.get_lines()) - (field == "velocity")
+        # outside the axes: a dozen labels would hide the curves
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  ncol=1 + (lines - 1) // 12, frameon=False)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title(title)
+    return _save(fig, out)
+
+
+class ProbeMarks:
+    """Draws the probes and gauges of a trajectory onto its frames' axes (``draw_frame``):
+    pressure probes as white circles, velocity probes as white triangles, labelled P1…,
+    V1… as in ``probes_plot``; each gauge as a dashed vertical line from its floor to its
+    top (labelled G1…) with a tick at the water height it read at the frame's step. In 3D the
+    points are seen along z like the particles; those outside the drawn slab are hollow,
+    gauge lines outside it dotted. Without probes it draws nothing.
+
+    The layout and the gauge series are read once (a movie draws many frames)."""
+
+    # white with a black edge: visible on every colour of the map and on the grey walls,
+    # and both are in a GIF's shared palette (a bright colour of a few pixels is not)
+    STYLE = {"pressure": dict(marker="o", color="white"),
+             "velocity": dict(marker="^", color="white")}
+
+    def __init__(self, traj):
+        self.traj = traj
+        self.layout = probe_layout(traj)
+        self.gauge_steps = self.gauge_heights = None
+        if len(self.layout["gauges"]) and "probes/gauge" in traj.observable_names():
+            steps, _, heights = traj.observable("probes/gauge")
+            self.gauge_steps, self.gauge_heights = np.asarray(steps), np.asarray(heights)
+
+    def __bool__(self) -> bool:
+        return any(len(self.layout[f]) for _, f, _, _ in PROBE_SERIES)
+
+    def draw(self, ax, frame: dict) -> int:
+        """Mark the probes on ``ax`` (a frame drawn by ``draw_frame``); ``frame``: that
+        frame (its 'step' picks the gauges' readings). Returns the number of marks."""
+        traj, layout = self.traj, self.layout
+        if not self:
+            return 0
+        dim = traj.dim
+        z_lo, z_hi = slab(traj) if dim == 3 else (None, None)
+        text = dict(fontsize=7, textcoords="offset points", xytext=(4, 3),
+                    bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.7))
+        count = 0
+        for field, style in self.STYLE.items():
+            for k, pt in enumerate(layout[field]):
+                inside = dim == 2 or z_lo <= pt[2] <= z_hi
+                ax.plot(pt[0], pt[1], ls="none", ms=5, mew=0.8, mec="k", marker=style["marker"],
+                        mfc=style["color"] if inside else "none", zorder=5)
+                ax.annotate(probe_label(field, k, pt, dim).split()[0], (pt[0], pt[1]),
+                            zorder=6, **text)
+                count += 1
+        floor, top = layout["gauge_floor"], layout["gauge_top"]
+        if len(layout["gauges"]):
+            lo, hi = extent(traj)
+            floor = float(lo[1]) if floor is None else float(floor)
+            top = float(hi[1]) if top is None else float(top)
+        for k, g in enumerate(layout["gauges"]):
+            inside = dim == 2 or z_lo <= g[1] <= z_hi
+            ax.plot([g[0], g[0]], [floor, top], "--" if inside else ":", color="k", lw=0.7,
+                    zorder=4)
+            ax.annotate(f"G{k + 1}", (g[0], top), zorder=6, **text)
+            if self.gauge_steps is not None and self.gauge_steps.size:
+                # the reading of the step nearest the frame's (frame 0: before the first step)
+                i = int(np.argmin(np.abs(self.gauge_steps - frame.get("step", 0))))
+                y = floor + float(self.gauge_heights[i, k])
+                ax.plot(g[0], y, ls="none", marker="_", ms=9, mew=1.5, color="k", zorder=5)
+            count += 1
+        return count
 
 
 def front_history(traj):
@@ -354,7 +522,9 @@ def _publish(part: Path, out: Path, overwrite: bool) -> None:
 def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int = 120,
             progress: bool = False, frames=None, dpi: int = 90, overwrite: bool = False):
     """Write an animation of the stored frames: ``.gif`` (Pillow, always available) or
-    ``.mp4`` (needs ffmpeg: ``pip install imageio-ffmpeg`` or one on PATH). Returns the path.
+    ``.mp4`` (needs ffmpeg: ``pip install imageio-ffmpeg`` or one on PATH), with a colour bar
+    (``COLOR_BY``: speed in m/s by default) and the probes marked (``ProbeMarks``). Returns
+    the path.
 
     An existing ``out`` is replaced only with ``overwrite`` (else FileExistsError, before
     anything is drawn).
@@ -394,13 +564,25 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
             "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
     lo, hi = extent(traj)
     aspect = (hi[1] - lo[1] + 1e-9) / (hi[0] - lo[0] + 1e-9)
-    fig, ax = plt.subplots(figsize=(7, max(2.5, 7 * aspect + 0.8)))
+    # 7 inches wide; the colour bar takes about a seventh of it, so the picture's height
+    # follows the narrower axes (a wide tank gets no empty band above and below)
+    fig, ax = plt.subplots(figsize=(7, max(2.5, 6 * aspect + 0.8)))
     vmax = None
     if color_by == "pressure":
         vmax = float(np.max(traj.frame(int(idx[len(idx) // 2]))["pressure"])) or 1.0
     if color_by == "speed":
         last = traj.frame(int(idx[len(idx) // 2]))
         vmax = float(np.linalg.norm(last["velocity"], axis=1).max()) or 1.0
+    # One colour bar for the whole movie: every frame is drawn on the same fixed scale (the
+    # middle frame's top), so the bar is made from that scale, not from a frame's scatter
+    # (``ax.clear()`` removes those).
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    vmin, vtop = colour_limits(traj, color_by, vmax)
+    fig.colorbar(ScalarMappable(Normalize(vmin, vtop), cmap="viridis"), ax=ax,
+                 label=COLOR_BY[color_by], fraction=0.05, pad=0.02)
+    marks = ProbeMarks(traj)
     out.parent.mkdir(parents=True, exist_ok=True)
     # written aside and moved onto ``out`` when complete: a movie that fails half-way
     # (a full disk, Ctrl-C) leaves the one it was to replace as it was
@@ -409,7 +591,9 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         with writer.saving(fig, str(part), dpi=dpi):
             for i in tqdm(idx, desc="animate", unit="frame", disable=not progress):
                 ax.clear()
-                draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax)
+                fr = traj.frame(int(i))
+                draw_frame(ax, traj, int(i), color_by=color_by, vmax=vmax, frame=fr)
+                marks.draw(ax, fr)
                 writer.grab_frame()
         _publish(part, out, overwrite)
     finally:
