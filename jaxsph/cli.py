@@ -365,8 +365,8 @@ def _run(args, parser_defaults) -> int:
     print(f"done: {s['fluid_particles']} fluid particles, {s['steps']} steps "
           f"({s['simulated_time_s']:.3f} s simulated) in {s['wall_time_s']:.1f} s wall "
           f"({s['first_chunk_incl_compile_s']:.1f} s first chunk incl. compile), "
-          f"{s['particle_steps_per_s']:.3g} particle-steps/s; density error max "
-          f"{s['density_error_max']:.3%}, mean {s['density_error_mean']:.3%}; "
+          f"{s['particle_steps_per_s']:.3g} particle-steps/s; "
+          f"{_density_error_text(s, c.solver.name)}; "
           f"{s['neighbour_rebuilds']} neighbour rebuilds, {s['neighbour_reallocations']} re-allocations")
     if "wheel_omega_peak_rad_s" in s:
         print(f"wheel: peak ω {s['wheel_omega_peak_rad_s']:.3g} rad/s at t = "
@@ -376,6 +376,25 @@ def _run(args, parser_defaults) -> int:
     if pictures is not None:
         _pictures(output.out, pictures, args.quiet)
     return 0
+
+
+#: The mean density error (ρ/ρ0 − 1)⁺ an incompressible-flow SPH run aims to stay under.
+DENSITY_ERROR_TARGET = 0.01
+
+
+def _density_error_text(summary: dict, solver: str) -> str:
+    """The run's density errors with what they mean: the max is one particle at one step
+    (a splash, the impact) and says little; the mean is the compressibility, judged against
+    the usual 1 % target, with what to change when it is above."""
+    mean, peak = summary["density_error_mean"], summary["density_error_max"]
+    text = (f"density error mean {mean:.3%} (max {peak:.3%}: the worst particle at the worst "
+            "step)")
+    if mean <= DENSITY_ERROR_TARGET:
+        return text + f", within the {DENSITY_ERROR_TARGET:.0%} target"
+    advice = ("the basic solver makes one pressure pass per step: use --solver sesph (the "
+              "default), or raise --stiffness" if solver == "basic" else
+              "raise --iterations or lower --dt")
+    return text + f", above the {DENSITY_ERROR_TARGET:.0%} target: {advice}"
 
 
 def _size(n_bytes) -> str:

@@ -162,3 +162,33 @@ def test_frame_every_off_the_chunk_names_chunk_length(tmp_path):
     result = jaxsph.simulate(case, t_end=0.2, out=tmp_path / "r.h5", frame_every=10,
                              progress=False)
     assert np.all(np.diff(jaxsph.read_trajectory(result.path).steps)[:-1] == 10)
+
+
+# --------------------------------------------------------------------------- the start line
+@pytest.mark.parametrize("dim,dx", [(2, 0.05), (2, 0.04), (3, 0.1)])
+def test_start_line_counts_the_wheel_samples_the_case_has(dim, dx):
+    """`jaxsph run waterwheel` printed "218 wheel particles" where `info` and the summary
+    said 200 samples (158 vs 140 at dx 0.04): the line before building now gives the
+    count the built case has (the scene's estimate, which the start line prints)."""
+    from jaxsph.scenes import scenefile
+    scene = scenefile.load_scene("waterwheel").with_overrides({"dim": dim, "dx": dx})
+    built = scene.build()
+    assert scene.estimate()["n_wheel"] == built.state.wheel_body.samples.shape[0] > 0
+
+
+def test_density_error_line_says_whether_it_is_acceptable(tmp_path, capsys):
+    """The basic solver's "density error max 21.6 %" came without saying whether that is
+    acceptable: the line now leads with the mean, judges it against the 1 % target and
+    says what to change (the basic solver: use sesph)."""
+    from jaxsph.cli import _density_error_text, main
+    ok = _density_error_text({"density_error_mean": 0.0009, "density_error_max": 0.135}, "sesph")
+    assert ok.startswith("density error mean 0.090% (max 13.500%") and "within the 1% target" in ok
+    bad = _density_error_text({"density_error_mean": 0.03, "density_error_max": 0.216}, "basic")
+    assert "above the 1% target: the basic solver makes one pressure pass" in bad
+    assert "raise --iterations" in _density_error_text(
+        {"density_error_mean": 0.03, "density_error_max": 0.2}, "sesph")
+    out = tmp_path / "basic.h5"
+    assert main(["run", "dambreak", "--dx", "0.1", "--t-end", "0.05", "--solver", "basic",
+                 "--no-plot", "--quiet", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "density error mean" in text and "target" in text

@@ -73,7 +73,8 @@ def test_cli_run_and_info(tmp_path, capsys):
                "--out", str(out), "--quiet", "--iterations", "5", "--viscosity", "1e-5"])
     assert rc == 0
     text = capsys.readouterr().out
-    for word in ("fluid particles", "steps", "wall", "particle-steps/s", "density error max"):
+    for word in ("fluid particles", "steps", "wall", "particle-steps/s", "density error mean",
+                 "the worst particle at the worst step"):
         assert word in text
     assert out.exists() and (tmp_path / "db.png").stat().st_size > 10_000
     assert (tmp_path / "db_front.png").exists()

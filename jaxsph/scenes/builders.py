@@ -443,13 +443,15 @@ def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
     n_r, n_t = max(1, round(paddle_length / dx)), max(1, round(paddle_thickness / dx))
     radial = hub_radius + (n_r - 0.5) * paddle_length / n_r
     radius = max(math.hypot(radial, 0.5 * (n_t - 1) * dx), hub_radius) + 0.5 * dx
-    count = (int(math.pi * (hub_radius / dx + 1) ** 2) + paddles * n_r * n_t) * (
-        max(1, round(wheel_width / dx)) if dim == 3 else 1)
+    # The samples themselves (cheap: a few thousand points even in 3D), so the count that
+    # the run's start line and the memory estimate give is the one the case will have (a
+    # disc-area estimate said 218 where the wheel has 200 samples).
+    samples = paddle_wheel_samples(dim, dx, paddles, hub_radius, paddle_length,
+                                   paddle_thickness, wheel_width, phase=-0.5 * math.pi)
+    count = int(len(samples))
 
     def build():
-        return paddle_wheel_samples(dim, dx, paddles, hub_radius, paddle_length,
-                                    paddle_thickness, wheel_width, phase=-0.5 * math.pi), \
-            wheel_inertia
+        return samples, wheel_inertia
 
     geometry = {"paddles": paddles, "hub_radius": hub_radius, "paddle_length": paddle_length,
                 "paddle_thickness": paddle_thickness, "tip_radius": tip, "width": wheel_width}
