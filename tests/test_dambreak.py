@@ -72,7 +72,9 @@ def test_basic_solver_runs_and_is_more_compressible():
     assert float(np.max(obs_s.density_error_mean)) < float(np.max(obs_b.density_error_mean))
 
 
-@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+# float32 is the heavy twin (47 s): the same physics in float64 runs by default
+@pytest.mark.parametrize("dtype", [pytest.param(jnp.float32, marks=pytest.mark.heavy),
+                                   jnp.float64])
 def test_dambreak_3d_flows_and_stays_incompressible(dtype):
     case = jaxsph.dambreak(dim=3, dx=1 / 8, dtype=dtype)
     assert case.state.fluid.x.dtype == dtype

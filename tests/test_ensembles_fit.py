@@ -141,6 +141,8 @@ def test_ensemble_regrows_when_a_later_member_overflows():
     np.testing.assert_allclose(obs.kinetic_energy[1], single.kinetic_energy, rtol=1e-12)
 
 
+@pytest.mark.heavy  # 43 s; the regrow rule itself is covered by the ensemble's and the
+# neighbour tests by default
 def test_fit_regrows_its_list_without_a_new_function(small):
     """A fit started from a far too small list grows it (and leaves the case's alone); the
     loss is traced once per list shape, never once per iteration or per regrow: a second

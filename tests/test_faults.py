@@ -262,7 +262,10 @@ def test_truncated_copy_of_a_killed_run(reference, tmp_path):
     shutil.rmtree(tmp_path / "x", ignore_errors=True)
 
 
-@pytest.mark.parametrize("how", ["sigkill", pytest.param("full_disk", marks=pytest.mark.heavy)])
+# both heavy: a SIGKILL at a random moment (test_sigkill_at_a_random_moment) and --overwrite
+# refusing a partial file run by default
+@pytest.mark.parametrize("how", [pytest.param("sigkill", marks=pytest.mark.heavy),
+                                 pytest.param("full_disk", marks=pytest.mark.heavy)])
 def test_overwrite_keeps_the_partial_file_of_a_run_that_stopped(how, reference, tmp_path):
     # --overwrite writes ow.partial.h5 first; killed or stopped by a full disk, the messages
     # say "continue with jaxsph run --resume ow.partial.h5": the same --overwrite command

@@ -33,6 +33,8 @@ def twin(tmp_path_factory):
     return case, path
 
 
+@pytest.mark.heavy  # the three-parameter twin (52 s); by default the Gauss–Newton path is
+# covered by test_fit_from_a_reference_with_default_frames and tests/test_fit_stops.py
 def test_shooting_fit_recovers_viscosity_stiffness_and_friction(twin):
     case, path = twin
     true = case.params
