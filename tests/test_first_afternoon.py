@@ -192,3 +192,24 @@ def test_density_error_line_says_whether_it_is_acceptable(tmp_path, capsys):
                  "--no-plot", "--quiet", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "density error mean" in text and "target" in text
+
+
+# --------------------------------------------------------------------------- README example
+@pytest.mark.heavy  # ~2 min: a reverse-mode gradient, a 2-parameter sensitivity, 32 members
+def test_readme_first_gradient_example_runs_as_written(tmp_path):
+    """The README's first gradient example, exactly as written there, in a fresh Python:
+    float64 with the x64 line, the loss inside the window after the impact, and its own
+    check says the gradient can be trusted (the example followed none of the README's
+    advice before: the last 100 of 400 steps, the wheel first turning at step 373, float32)."""
+    import re
+    from pathlib import Path
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Gradients, fitting, ensembles"):]
+    block = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    code = block[:block.index("# fit ν and k")]
+    assert 'jax.config.update("jax_enable_x64", True)' in code and "loss=omega20" in code
+    r = fresh_python(code + "\nassert hit == 140, hit\nassert sens.loss_trusted, sens\n"
+                     "print('ok', float(g.viscosity), eg.gradient['viscosity'])\n", tmp_path,
+                     timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.splitlines()[-1].startswith("ok ")
