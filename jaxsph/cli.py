@@ -366,7 +366,7 @@ def _run(args, parser_defaults) -> int:
           f"({s['simulated_time_s']:.3f} s simulated) in {s['wall_time_s']:.1f} s wall "
           f"({s['first_chunk_incl_compile_s']:.1f} s first chunk incl. compile), "
           f"{s['particle_steps_per_s']:.3g} particle-steps/s; "
-          f"{_density_error_text(s, c.solver.name)}; "
+          f"{density_error_text(s, c.solver.name)}; "
           f"{s['neighbour_rebuilds']} neighbour rebuilds, {s['neighbour_reallocations']} re-allocations")
     if "wheel_omega_peak_rad_s" in s:
         print(f"wheel: peak ω {s['wheel_omega_peak_rad_s']:.3g} rad/s at t = "
@@ -382,7 +382,7 @@ def _run(args, parser_defaults) -> int:
 DENSITY_ERROR_TARGET = 0.01
 
 
-def _density_error_text(summary: dict, solver: str) -> str:
+def density_error_text(summary: dict, solver: str) -> str:
     """The run's density errors with what they mean: the max is one particle at one step
     (a splash, the impact) and says little; the mean is the compressibility, judged against
     the usual 1 % target, with what to change when it is above."""

@@ -180,12 +180,12 @@ def test_density_error_line_says_whether_it_is_acceptable(tmp_path, capsys):
     """The basic solver's "density error max 21.6 %" came without saying whether that is
     acceptable: the line now leads with the mean, judges it against the 1 % target and
     says what to change (the basic solver: use sesph)."""
-    from jaxsph.cli import _density_error_text, main
-    ok = _density_error_text({"density_error_mean": 0.0009, "density_error_max": 0.135}, "sesph")
+    from jaxsph.cli import density_error_text, main
+    ok = density_error_text({"density_error_mean": 0.0009, "density_error_max": 0.135}, "sesph")
     assert ok.startswith("density error mean 0.090% (max 13.500%") and "within the 1% target" in ok
-    bad = _density_error_text({"density_error_mean": 0.03, "density_error_max": 0.216}, "basic")
+    bad = density_error_text({"density_error_mean": 0.03, "density_error_max": 0.216}, "basic")
     assert "above the 1% target: the basic solver makes one pressure pass" in bad
-    assert "raise --iterations" in _density_error_text(
+    assert "raise --iterations" in density_error_text(
         {"density_error_mean": 0.03, "density_error_max": 0.2}, "sesph")
     out = tmp_path / "basic.h5"
     assert main(["run", "dambreak", "--dx", "0.1", "--t-end", "0.05", "--solver", "basic",

@@ -76,7 +76,7 @@ def tank():
 
 
 # --------------------------------------------------------------------------- scene key
-def test_wall_probe_key_is_placed_like_wall_probe_and_recorded(run):
+def test_wall_probe_key_is_placed_like_wall_probe_and_recorded(run, tmp_path):
     scene, out = run
     want = [[0.25, 0.25]] + [jaxsph.wall_probe(p, n, DX) for p, n in WALLS]
     np.testing.assert_allclose(want[1:], [[0.45, 0.2], [0.25, 0.05]], atol=1e-12)
@@ -91,12 +91,15 @@ def test_wall_probe_key_is_placed_like_wall_probe_and_recorded(run):
                                    atol=1e-12)
     # the floor probe under 0.45 m of water reads about ρ g · 0.45 once the tank settles a bit
     assert 0.3 * 1000 * 9.81 * 0.45 < p[-5:, 2].mean() < 2.0 * 1000 * 9.81 * 0.45, p[-5:, 2]
-    # the same probes from the flag of `jaxsph run` (argparse as the CLI builds it)
-    args = cli._parser().parse_args(["run", "hydrostatic_tank", "--dx", "0.1", "--width",
-                                     "0.5", "--fill", "0.5", "--probe-wall-pressure", "0.5",
-                                     "0.2", "-1", "0"])
-    flagged = scenefile.load_scene("hydrostatic_tank").with_overrides(scenefile.overrides(args))
-    assert flagged.build().config.probes.pressure == (tuple(want[1]),)
+    # the same probe from the flag, as a user types `jaxsph run`
+    flagged = tmp_path / "flag.h5"
+    rc, _, err = quiet_main(["run", "hydrostatic_tank", "--dx", "0.1", "--width", "0.5",
+                             "--fill", "0.5", "--probe-wall-pressure", "0.5", "0.2", "-1", "0",
+                             "--t-end", "0.01", "--no-plot", "--out", str(flagged)])
+    assert rc == 0, err
+    with h5py.File(flagged, "r") as f:
+        np.testing.assert_allclose(f["observables/probes/pressure/position"][()], [want[1]],
+                                   atol=1e-12)
 
 
 @pytest.mark.parametrize("value, message", [
@@ -183,8 +186,8 @@ def test_probe_series_figure_and_snapshot_marks(run, tmp_path, monkeypatch):
     traj = jaxsph.read_trajectory(out)
     assert plotting.has_probes(traj)
     figures = []
-    save = plotting._save
-    monkeypatch.setattr(plotting, "_save", lambda fig, path, **k: (figures.append(fig),
+    save = plotting.save_figure
+    monkeypatch.setattr(plotting, "save_figure", lambda fig, path, **k: (figures.append(fig),
                                                                     save(fig, path, **k))[1])
     png = plotting.probes_plot(traj, tmp_path / "p.png")
     assert png.is_file() and png.stat().st_size > 0
@@ -230,7 +233,7 @@ def test_without_probes_plot_is_unchanged(tank, tmp_path):
 def test_render_gif_has_a_colour_bar(run, tmp_path, monkeypatch, color_by, label):
     _, out = run
     seen = []
-    make = plotting._gif_writer
+    make = plotting.gif_writer
 
     def writer(fps, **kw):  # the real writer, noting what each frame's figure holds
         w = make(fps, **kw)
@@ -243,7 +246,7 @@ def test_render_gif_has_a_colour_bar(run, tmp_path, monkeypatch, color_by, label
         w.grab_frame = grab_frame
         return w
 
-    monkeypatch.setattr(plotting, "_gif_writer", writer)
+    monkeypatch.setattr(plotting, "gif_writer", writer)
     gif = tmp_path / "m.gif"
     rc, _, err = quiet_main(["render", str(out), "--out", str(gif), "--frames", "0,-1",
                              "--color-by", color_by, "--quiet"])

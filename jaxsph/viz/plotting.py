@@ -27,7 +27,7 @@ def pyplot():
 _plt = pyplot  # the name used inside this module
 
 
-def _save(fig, out, dpi=110):
+def save_figure(fig, out, dpi=110):
     """Lay out, write and close ``fig``; returns the path."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -249,7 +249,7 @@ def probes_plot(traj, out):
                   ncol=1 + (lines - 1) // 12, frameon=False)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 class ProbeMarks:
@@ -341,7 +341,7 @@ def surge_front_plot(traj, out, extra: dict | None = None):
     ax.set_xlim(0, max(3.5, float(T.max()) if T.size else 3.5))
     ax.legend()
     ax.grid(alpha=0.3)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def wheel_plot(traj, out):
@@ -367,7 +367,7 @@ def wheel_plot(traj, out):
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     a1.set_title("waterwheel: angular velocity and torque of the fluid")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def observables_plot(traj, out):
@@ -400,7 +400,7 @@ def observables_plot(traj, out):
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 #: What a diagnostics picture of a file without per-step observables says.
@@ -418,7 +418,7 @@ def _no_observables(traj, out, title):
             "recorded a step)",
             ha="center", va="center", transform=ax.transAxes)
     ax.set_title(title)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 #: Frames per second a movie may have: GIF frame delays are whole hundredths of a second.
@@ -468,7 +468,7 @@ def _ffmpeg_available() -> bool:
     return animation.FFMpegWriter.isAvailable()
 
 
-def _gif_writer(fps: float, colors: int = 128):
+def gif_writer(fps: float, colors: int = 128):
     """A matplotlib movie writer for GIFs whose frames share one palette, not dithered.
 
     Pillow's default (a palette per frame, Floyd–Steinberg dithering) fills the flat
@@ -557,7 +557,7 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         idx = np.asarray(parse_frames(frames, traj.n_frames), int)
     plt = _plt()
     if out.suffix.lower() == ".gif":
-        writer = _gif_writer(fps)
+        writer = gif_writer(fps)
     else:
         # H.264 in yuv420p needs even pixel sizes; the figure's follow the tank's aspect.
         writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=[
