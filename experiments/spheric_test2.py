@@ -4,7 +4,8 @@ The built-in scene ``spheric_test2`` (jaxsph/data/scenes/spheric_test2.toml: tan
 3.22 × 1 × 1 m, water 1.228 × 0.55 m against the far wall, the 0.161 m box on the floor)
 is run at each dx with the gauges H1–H4 on the centreline (x = 0.496, 0.992, 1.488,
 2.638 m, z = half the built tank's depth; y is up here, the benchmark's z). A gauge reads
-the height above the floor of the highest point where the SPH colour field is ≥ 0.5.
+the wetted length of its line (the total length where the SPH colour field is ≥ 0.5;
+gauge_mode='top': the highest such point).
 
     python experiments/spheric_test2.py                       # dx = 0.0502 m
     nice -n 5 python experiments/spheric_test2.py --dx 0.0502 0.0322
@@ -13,8 +14,8 @@ Printed per dx: particles, steps, wall time; per gauge the arrival time (first t
 the height reaches ``--arrival`` = 0.02 m, the measurement's crossing interpolated the same
 way) and the RMS height error over 0 ≤ t ≤ 2 s at the measurement's samples (every 0.01 s),
 of the raw gauge and of the gauge after a running median over ``--median`` = 0.05 s, which
-removes the spikes of spray crossing a gauge line above the water (a gauge reads the
-highest point where c ≥ 0.5, and a clump of a few splashed particles reaches it in 3D).
+removes the spikes of spray crossing a gauge line above the water (in gauge_mode='top' a
+clump of a few splashed particles above the water sets the reading).
 Writes ``experiments/figures/spheric_test2.png`` and ``experiments/out/spheric_test2.csv``.
 """
 from __future__ import annotations
@@ -71,12 +72,12 @@ def run(dx: float, t_end: float, viscosity: float | None, boundary_pressure: str
              "upper": [length, *water["upper"][1:]]}
     case = jaxsph.custom(**{**kwargs, "fluid": [water]})
     z = 0.5 * float(case.geometry["tank_upper"][2])  # the centreline of the built tank
-    case = jaxsph.with_probes(case, jaxsph.Probes(gauges=[[x, z] for x in GAUGE_X.values()]))
+    case = jaxsph.with_probes(case, jaxsph.Probes(gauge=[[x, z] for x in GAUGE_X.values()]))
     t0 = time.perf_counter()
     result = jaxsph.simulate(case, t_end=t_end, out=None, progress=False)
     wall = time.perf_counter() - t0
     return (case, np.asarray(result.observables["time"]),
-            np.asarray(result.observables["gauge_height"]), wall)
+            np.asarray(result.observables["probe_gauge"]), wall)
 
 
 def main():

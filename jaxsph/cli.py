@@ -19,6 +19,7 @@ import re
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 from .scenes import scenefile
@@ -483,7 +484,7 @@ def _info(args) -> int:
     steps = t.restart_steps
     print(f"  resumable from {steps.size} frames" + (f" (steps {steps[0]} … {steps[-1]})"
                                                      if steps.size else ""))
-    print(f"  observables: {', '.join(t.observable_names())}")
+    print(f"  observables: {', '.join(t.observable_names)}")
     if t.summary:
         print(f"  summary: {json.dumps(t.summary, default=float)}")
     return 0
@@ -596,6 +597,9 @@ COMMANDS = {"scene": _scene, "info": _info, "repair": _repair, "export": _export
 
 
 def main(argv=None) -> int:
+    # a renamed flag or scene key (--gauge, gauges) warns: Python hides DeprecationWarnings
+    # outside __main__, so the command line shows jaxsph's own
+    warnings.filterwarnings("default", category=DeprecationWarning, module="jaxsph")
     parser = _parser()
     args = parser.parse_args(argv)
     from .errors import NeighbourOverflowError, SimulationError

@@ -1,10 +1,12 @@
 """Wall probes in scene files (``[probes] wall_pressure``, ``--probe-wall-pressure``), the
 warning for a plain pressure probe on a wall face, and what ``jaxsph plot`` / ``render`` draw
-of probes: the probe-series figure, the marks on the snapshots and the movie's colour bar.
+of probes: the probe-series figure, the marks on the snapshots and the movie's colour bar;
+and which frames the snapshots and the movie show (evenly in time).
 
 One tiny run (a 0.5 m hydrostatic tank at dx = 0.1 m, ~30 steps) made by ``jaxsph run`` on a
 scene file serves every plotting test."""
 import contextlib
+import dataclasses
 import io
 import warnings
 
@@ -39,7 +41,7 @@ plot = false
 pressure = [[0.25, 0.25]]
 wall_pressure = [[0.5, 0.2, -1.0, 0.0], [0.25, 0.0, 0.0, 2.0]]  # right wall, floor
 velocity = [[0.25, 0.3]]
-gauges = [0.15, 0.35]
+gauge = [0.15, 0.35]
 """
 WALLS = [([0.5, 0.2], [-1.0, 0.0]), ([0.25, 0.0], [0.0, 2.0])]
 
@@ -200,6 +202,8 @@ def test_probe_series_figure_and_snapshot_marks(run, tmp_path, monkeypatch):
     assert legends[0] == ["P1 (0.25, 0.25) m", "P2 (0.45, 0.2) m", "P3 (0.25, 0.05) m"]
     assert legends[1] == ["V1 (0.25, 0.3) m: v_x", "V1 (0.25, 0.3) m: v_y"]
     assert legends[2] == ["G1 x = 0.15 m", "G2 x = 0.35 m"]
+    # what the heights are: the gauge mode of the run (the default, the wetted length)
+    assert panels[2].get_legend().get_title().get_text() == "wetted length"
     # the snapshots: every probe and gauge marked and labelled on each frame
     plt = plotting.pyplot()
     fig, ax = plt.subplots()
@@ -256,3 +260,55 @@ def test_render_gif_has_a_colour_bar(run, tmp_path, monkeypatch, color_by, label
 
     with Image.open(gif) as im:
         assert im.n_frames == 2 and im.size[0] == 630  # 7 inches at 90 dpi, as before
+
+
+# --------------------------------------------------------------------------- frame choice
+def test_frames_in_time():
+    # the final partial chunk: a last frame 3 steps after the one before it
+    assert plotting.frames_in_time([0, 50, 100, 103], 4).tolist() == [0, 1, 3]
+    assert plotting.frames_in_time(np.arange(51) * 0.1, 4).tolist() == [0, 17, 33, 50]
+    times = np.r_[np.arange(51) * 50.0, 2503.0]
+    assert plotting.frames_in_time(times, 4).tolist() == [0, 17, 33, 51]
+    # at most T frames; even with room for all, the one 3 steps before the last is dropped
+    assert plotting.frames_in_time(times, 200).tolist() == list(range(50)) + [51]
+    assert plotting.frames_in_time([0.0, 1.0, 2.0], 10).tolist() == [0, 1, 2]
+    assert plotting.frames_in_time([0.5], 4).tolist() == [0]
+    assert plotting.frames_in_time([], 4).tolist() == []
+    assert plotting.frames_in_time([0.0, 1.0, 2.0], 1).tolist() == [0]  # as by index
+    # nearest, ties to the earlier frame; first and last always
+    assert plotting.frames_in_time([0.0, 1.0, 3.0, 4.0], 3).tolist() == [0, 1, 3]
+
+
+@pytest.fixture
+def partial_chunk(tank, tmp_path):
+    """A trajectory whose frames are at steps 0, 50, 100 and 103 (a run whose last chunk
+    was 3 steps long), the fluid lifted a little more at each, so frames differ."""
+    path = tmp_path / "partial.h5"
+    dt = tank.config.dt
+    with TrajectoryWriter(path, tank, tank.params) as w:
+        for k, step in enumerate((0, 50, 100, 103)):
+            fluid = dataclasses.replace(tank.state.fluid, x=tank.state.fluid.x + 0.001 * k)
+            w.write_frame(dataclasses.replace(tank.state, fluid=fluid, step=np.int32(step),
+                                              time=np.float32(step * dt)))
+    return jaxsph.read_trajectory(path)
+
+
+def test_snapshots_and_movie_pick_frames_evenly_in_time(partial_chunk, tmp_path, monkeypatch):
+    traj = partial_chunk
+    assert traj.steps.tolist() == [0, 50, 100, 103]
+    drawn = []
+    draw = plotting.draw_frame
+    monkeypatch.setattr(plotting, "draw_frame",
+                        lambda ax, t, i, **k: (drawn.append(i), draw(ax, t, i, **k))[1])
+    png = plotting.snapshots(traj, tmp_path / "s.png", n=4)
+    assert png.is_file() and png.stat().st_size > 0
+    # by index all four, the last two 3 steps apart; in time the first, the one nearest a
+    # third of the run and the last (steps 0, 50, 103)
+    assert drawn == [0, 1, 3]
+    drawn.clear()
+    gif = plotting.animate(traj, tmp_path / "m.gif", max_frames=4)
+    assert drawn == [0, 1, 3]
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == 3

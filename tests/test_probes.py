@@ -1,6 +1,8 @@
 """Probes and gauges (``jaxsph.Probes``): hydrostatic pressure and water depth, velocity of a
 translating block, the H5MD series, CLI flags and scene keys, gradients vs finite differences;
-and the boundary-pressure setting reaching ``Config`` from the CLI and scene files."""
+the two gauge modes (wetted length, top of the water) on spray, a jet over a box and a
+resting tank; and the boundary-pressure setting reaching ``Config`` from the CLI and scene
+files. (The old spellings of the gauge's names: ``test_probe_names.py``.)"""
 import argparse
 import contextlib
 import dataclasses
@@ -14,7 +16,7 @@ import pytest
 
 import jaxsph
 from jaxsph import cli
-from jaxsph.core.probes import gauge_heights, probe_readings
+from jaxsph.core.probes import gauge_heights, probe_readings, wetted_lengths
 from jaxsph.core.state import observables_class
 from jaxsph.io.h5md import OBSERVABLES, TrajectoryWriter
 from jaxsph.scenes import scenefile
@@ -25,7 +27,7 @@ DX = 0.05
 
 
 POINTS = dict(pressure=[(0.25, 0.25), (0.25, 0.35), (0.25, 0.7)],
-              velocity=[(0.25, 0.25), (0.1, 0.4)], gauges=[0.25, 0.1, 0.4])
+              velocity=[(0.25, 0.25), (0.1, 0.4)], gauge=[0.25, 0.1, 0.4])
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +42,7 @@ def settled(tmp_path_factory):
     probed = jaxsph.with_probes(case, jaxsph.Probes(**POINTS))
     out = tmp_path_factory.mktemp("probes") / "tank.h5"
     flags = [w for name, flag in (("pressure", "--probe-pressure"),
-                                  ("velocity", "--probe-velocity"), ("gauges", "--gauge"))
+                                  ("velocity", "--probe-velocity"), ("gauge", "--probe-gauge"))
              for pt in POINTS[name] for w in (flag, *map(str, np.atleast_1d(pt)))]
     text = io.StringIO()
     with contextlib.redirect_stdout(text):
@@ -53,7 +55,7 @@ def settled(tmp_path_factory):
     traj = jaxsph.read_trajectory(out)
     obs = {name: traj.observable(f"probes/{path}")[2]
            for name, path in (("probe_pressure", "pressure"), ("probe_velocity", "velocity"),
-                              ("gauge_height", "gauge"))}
+                              ("probe_gauge", "gauge"))}
     return case, probed, obs, out
 
 
@@ -66,11 +68,33 @@ def test_hydrostatic_pressure_gauge_and_velocity(settled):
         assert abs(p[k] / exact - 1) < 0.04, (depth, p[k], exact)
     assert np.all(obs["probe_pressure"][:, 2] == 0.0)  # above the water: no fluid within H
     fill = case.geometry["fill_height"]
-    depth = obs["gauge_height"][-50:].mean(axis=0)
+    depth = obs["probe_gauge"][-50:].mean(axis=0)  # the wetted length (the default mode)
     assert np.all(np.abs(depth - fill) <= 0.5 * DX), (depth, fill)
     assert np.all(np.abs(obs["probe_velocity"][-50:]) < 0.02)  # at rest
     # the gauge moves with the water: at the start the column is at rest density too
-    assert abs(obs["gauge_height"][0, 0] - fill) <= 0.5 * DX
+    assert abs(obs["probe_gauge"][0, 0] - fill) <= 0.5 * DX
+
+
+def test_tank_gauge_modes_agree_with_the_fill(settled):
+    """Over water resting on the floor the wetted length and the top of the water are one
+    depth: both within a particle spacing of the fill, read from the run's last frame
+    (the stored series is the wetted length of that same state)."""
+    case, probed, obs, out = settled
+    traj = jaxsph.read_trajectory(out)
+    frame, cfg = traj.frame(-1), probed.config
+    x = jnp.asarray(frame["position"])
+    read = {mode: np.asarray(probe_readings(
+        dataclasses.replace(cfg.probes, gauge_mode=mode), cfg.kernel, cfg.support_radius,
+        cfg.dx, x, jnp.asarray(frame["velocity"]), jnp.asarray(frame["density"]),
+        jnp.asarray(frame["pressure"]), float(probed.params.rest_density) * cfg.dx**2)[
+        "probe_gauge"]) for mode in ("wetted", "top")}
+    fill = case.geometry["fill_height"]
+    for mode, h in read.items():
+        assert np.all(np.abs(h - fill) <= DX), (mode, h, fill)
+    np.testing.assert_allclose(read["wetted"], read["top"], atol=0.5 * DX)
+    steps, _, stored = traj.observable("probes/gauge")
+    assert steps[-1] == frame["step"]
+    np.testing.assert_allclose(stored[-1], read["wetted"], atol=1e-5)
 
 
 def test_trajectory_holds_the_probe_series(settled):
@@ -89,8 +113,11 @@ def test_trajectory_holds_the_probe_series(settled):
         np.testing.assert_array_equal(g["gauge/step"][()], f["observables/max_speed/step"][()])
         np.testing.assert_array_equal(g["velocity/value"][()], obs["probe_velocity"])
     traj = jaxsph.read_trajectory(out)
-    assert traj.config["probes"]["gauges"] == [[0.25], [0.1], [0.4]]
-    assert "probes/gauge" in traj.observable_names()
+    assert traj.config["probes"]["gauge"] == [[0.25], [0.1], [0.4]]
+    assert traj.config["probes"]["gauge_mode"] == "wetted" == traj.gauge_mode
+    with h5py.File(out, "r") as f:
+        assert f["observables/probes/gauge"].attrs["mode"] == "wetted"
+    assert "probes/gauge" in traj.observable_names
     # a resumed run records the same probes
     assert jaxsph.load_case(out).config.probes == probed.config.probes
 
@@ -105,7 +132,7 @@ def test_without_probes_nothing_changes(tmp_path):
     with h5py.File(tmp_path / "plain.h5", "r") as f:
         assert "probes" not in f["observables"]
     assert names == sorted(OBSERVABLES)
-    probed = jaxsph.with_probes(case, jaxsph.Probes(gauges=[0.2]))
+    probed = jaxsph.with_probes(case, jaxsph.Probes(gauge=[0.2]))
     assert observables_class(probed.config) is jaxsph.ProbeObservables
     assert jaxsph.with_probes(probed, None).config == case.config
 
@@ -138,17 +165,92 @@ def test_gauge_interpolates_the_crossing():
     grad = jax.jit(jax.grad(lambda c: gauge_heights(c, heights)[0]))(colour)
     # ∂h/∂c_k = Δ·(0.5 − c_{k+1})/(c_k − c_{k+1})² etc.: only the two bracketing samples
     assert np.count_nonzero(np.asarray(grad)) == 2 and np.all(np.isfinite(grad))
+    # the wetted length: one column from the floor is the same height; the last line adds
+    # its wet stretches, 0.1 + 0.5/0.8·0.1 (the crossing 1 → 0.2) + 0.1/0.6·0.1 + 0.05
+    wet = jax.jit(wetted_lengths)(colour, heights)
+    np.testing.assert_allclose(wet, [0.55, 0.0, 1.0, 0.1 + 0.0625 + 0.1 / 6 + 0.05],
+                               atol=1e-12)
+    grads = jax.jit(jax.jacrev(lambda c: wetted_lengths(c, heights)))(colour)
+    assert np.all(np.isfinite(grads))
+    # only the samples at the ends of a crossing segment move it: 5–6; 1–2, 3–4 and 4–5
+    assert np.flatnonzero(np.asarray(grads[0, 0])).tolist() == [5, 6]
+    assert np.flatnonzero(np.asarray(grads[3, 3])).tolist() == [1, 2, 3, 4, 5]
+
+
+# --------------------------------------------------------------------------- gauge modes
+def _slab(heights, lower, upper, width):
+    """A colour profile (S,) of water between ``lower`` and ``upper`` (m): 1 inside, 0
+    outside, a linear ramp ``width`` wide through c = ½ at each face (as a kernel blurs it)."""
+    h = np.asarray(heights)
+    return np.clip(np.minimum((h - lower) / width + 0.5, (upper - h) / width + 0.5), 0.0, 1.0)
+
+
+def test_wetted_gauge_on_colour_profiles():
+    """The issue's cases as colour profiles on a 1.6 m line sampled every 1 cm (dx = 2 cm):
+    a 0.95 m bulk with a detached spray blob 1.22–1.26 m, and a jet 0.1 m thick at
+    0.4–0.5 m over a dry box (no water below it on the line). The top reads the spray's
+    and the jet's tops; the wetted length the water there is."""
+    dx = 0.02
+    heights = jnp.linspace(0.0, 1.6, 161)
+    bulk = _slab(heights, -1.0, 0.95, dx)
+    spray = np.maximum(bulk, _slab(heights, 1.22, 1.26, dx))
+    jet = _slab(heights, 0.4, 0.5, dx)
+    colour = jnp.asarray(np.stack([bulk, spray, jet]))
+    top, wetted = gauge_heights(colour, heights), wetted_lengths(colour, heights)
+    np.testing.assert_allclose(top, [0.95, 1.26, 0.5], atol=1e-6)
+    np.testing.assert_allclose(wetted, [0.95, 0.95 + 0.04, 0.1], atol=1e-6)
+
+
+def _lattice_gauge(blocks, mode, dx=0.01, top=1.6):
+    """The gauge at x = 0.5 m over fluid lattices ``blocks`` ((lower, upper) boxes, m) at
+    rest density, as a function of the positions (N, 2) — and those positions."""
+    x = jnp.asarray(np.concatenate([fluid_block(lo, hi, dx) for lo, hi in blocks]))
+    cfg = jaxsph.Config(dim=2, dx=dx, dt=1e-3)
+    probes = jaxsph.Probes(gauge=[0.5], gauge_floor=0.0, gauge_top=top, gauge_mode=mode)
+    n = x.shape[0]
+
+    def reading(x):
+        return probe_readings(probes, cfg.kernel, cfg.support_radius, dx, x, jnp.zeros_like(x),
+                              jnp.full(n, RHO0), jnp.zeros(n), RHO0 * dx**2)["probe_gauge"][0]
+
+    return reading, x
+
+
+@pytest.mark.parametrize("case, blocks, top, wetted", [
+    ("spray", [([0.3, 0.0], [0.7, 0.95]), ([0.4, 1.22], [0.6, 1.26])], 1.26, 0.99),
+    ("jet over a box", [([0.3, 0.4], [0.7, 0.5])], 0.5, 0.1),
+    ("resting water", [([0.3, 0.0], [0.7, 0.95])], 0.95, 0.95),
+])
+def test_gauge_modes_on_particles(case, blocks, top, wetted):
+    """The same cases made of particles (dx = 1 cm, the colour field the step computes): the
+    top reads 1.26 m and 0.5 m, the wetted length 0.95 + 0.04 m and 0.1 m, within a
+    tenth of dx. Both are differentiable in the particles' positions: finite gradients,
+    and lifting the water clear of the floor by ε moves the top by about ε (1.15: the
+    linear interpolation between samples), the wetted length not at all — as central
+    differences say."""
+    up = jnp.array([0.0, 1.0])
+    for mode, want in (("top", top), ("wetted", wetted)):
+        reading, x = _lattice_gauge(blocks, mode)
+        got, grad = jax.value_and_grad(reading)(x)
+        assert abs(float(got) - want) < 0.1 * 0.01, (case, mode, float(got), want)
+        assert np.all(np.isfinite(grad)) and np.any(np.asarray(grad) != 0.0), (case, mode)
+        if mode == "top" or case == "jet over a box":  # (the floor's sample c ≈ ½ is a kink)
+            lift = float(jnp.sum(grad[:, 1]))  # d reading / d ε for x + ε·ŷ
+            eps = 1e-5
+            fd = float(reading(x + eps * up) - reading(x - eps * up)) / (2 * eps)
+            assert abs(lift - fd) < 0.01 * max(1.0, abs(fd)), (case, mode, lift, fd)
+            assert abs(lift - (1.15 if mode == "top" else 0.0)) < 0.05, (case, mode, lift)
 
 
 def test_grad_of_probe_series_matches_finite_differences():
     case = jaxsph.dambreak(dim=2, dx=0.1, viscosity=1e-3)
     probed = jaxsph.with_probes(case, jaxsph.Probes(pressure=[(0.5, 0.3)],
-                                                    velocity=[(0.5, 1.0)], gauges=[0.5]))
+                                                    velocity=[(0.5, 1.0)], gauge=[0.5]))
 
     def series(params):
         _, obs = jaxsph.rollout(probed, params, n_steps=20)
         return jnp.stack([jnp.mean(obs.probe_pressure[-5:, 0]),
-                          jnp.mean(obs.gauge_height[-5:, 0]),
+                          jnp.mean(obs.probe_gauge[-5:, 0]),
                           jnp.mean(obs.probe_velocity[-5:, 0, 1])])
 
     ad = np.asarray(jax.jacrev(series)(probed.params).stiffness)
@@ -167,15 +269,18 @@ def test_probe_input_errors():
     case = jaxsph.hydrostatic_tank(dim=2, dx=0.1, width=0.5, fill=0.5)
     with pytest.raises(ValueError, match=r"pressure\[0\].*outside the tank"):
         jaxsph.with_probes(case, jaxsph.Probes(pressure=[(0.25, 2.0)]))
-    with pytest.raises(ValueError, match=r"gauges\[1\].*1 coordinates|gauges\[1\]"):
-        jaxsph.with_probes(case, jaxsph.Probes(gauges=[0.1, (0.2, 0.3)]))
+    with pytest.raises(ValueError, match=r"gauge\[1\]=\[0.2, 0.3\] has 2 coordinates"):
+        jaxsph.with_probes(case, jaxsph.Probes(gauge=[0.1, (0.2, 0.3)]))
+    with pytest.raises(ValueError, match="gauge_mode='height': choose one of wetted, top"):
+        jaxsph.Probes(gauge=[0.2], gauge_mode="height")
     with pytest.raises(ValueError, match=r"velocity\[0\].*finite"):
         jaxsph.Probes(velocity=[(0.1, float("nan"))])
     with pytest.raises(ValueError, match="gauge_floor and gauge_top"):
-        jaxsph.Config(dim=2, dx=0.1, dt=1e-3, probes=jaxsph.Probes(gauges=[0.2]))
-    cfg = jaxsph.Config(dim=2, dx=0.1, dt=1e-3, probes=jaxsph.Probes(gauges=[0.2],
+        jaxsph.Config(dim=2, dx=0.1, dt=1e-3, probes=jaxsph.Probes(gauge=[0.2]))
+    cfg = jaxsph.Config(dim=2, dx=0.1, dt=1e-3, probes=jaxsph.Probes(gauge=[0.2],
                                                                      gauge_floor=0.0,
-                                                                     gauge_top=1.0))
+                                                                     gauge_top=1.0,
+                                                                     gauge_mode="top"))
     assert jaxsph.Config.from_dict(cfg.to_dict()) == cfg
     np.testing.assert_allclose(jaxsph.wall_probe([1.0, 0.2], [-2.0, 0.0], 0.02), [0.99, 0.2])
 
@@ -191,7 +296,7 @@ fill = 0.5
 boundary_pressure = "mirror"
 [probes]
 pressure = [[0.25, 0.2], [0.25, 0.05]]
-gauges = [0.25]
+gauge = [0.25]
 """
 
 
@@ -199,8 +304,13 @@ def test_scene_file_probes_and_boundary_pressure():
     case = scenefile.parse_scene(SCENE).build()
     assert case.config.boundary_pressure == "mirror"
     assert case.config.probes == jaxsph.Probes(pressure=[(0.25, 0.2), (0.25, 0.05)],
-                                               gauges=[0.25], gauge_floor=0.0,
+                                               gauge=[0.25], gauge_floor=0.0,
                                                gauge_top=case.geometry["tank_upper"][1])
+    top = scenefile.parse_scene(SCENE + 'gauge_mode = "Top"\n').build()
+    assert top.config.probes == dataclasses.replace(case.config.probes, gauge_mode="top")
+    with pytest.raises(ValueError, match=r"gauge_mode='tallest' is not allowed: choose one "
+                                         r"of wetted, top"):
+        scenefile.parse_scene(SCENE + 'gauge_mode = "tallest"\n')
     plain = scenefile.parse_scene(SCENE.split("[probes]")[0]).build()
     assert plain.config.probes is None and plain.config.boundary_pressure == "mirror"
     with pytest.raises(ValueError, match=r"\[probes\].*unknown key 'height'"):
@@ -208,7 +318,7 @@ def test_scene_file_probes_and_boundary_pressure():
     with pytest.raises(ValueError, match=r"pressure=.*must be a list of points"):
         scenefile.parse_scene(SCENE.replace("[[0.25, 0.2], [0.25, 0.05]]", '"here"'))
     with pytest.raises(ValueError, match="outside the tank"):
-        scenefile.parse_scene(SCENE.replace("gauges = [0.25]", "gauges = [3.0]")).build()
+        scenefile.parse_scene(SCENE.replace("gauge = [0.25]", "gauge = [3.0]")).build()
 
 
 @pytest.mark.parametrize("flag, want", [([], "akinci"), (["--boundary-pressure", "mirror"],
@@ -226,5 +336,9 @@ def test_cli_probe_flag_errors(capsys):
                      "--probe-pressure", "0.25", "0.2", "0.1"]) == 2
     assert "pressure[0]=[0.25, 0.2, 0.1] has 3 coordinates" in capsys.readouterr().err
     assert cli.main(["run", "hydrostatic_tank", "--dx", "0.1", "--no-plot",
-                     "--gauge", "7.0"]) == 2
-    assert "gauges[0]=[7.0] lies outside the tank" in capsys.readouterr().err
+                     "--probe-gauge", "7.0"]) == 2
+    assert "gauge[0]=[7.0] lies outside the tank" in capsys.readouterr().err
+    assert cli.main(["run", "hydrostatic_tank", "--dx", "0.1", "--no-plot",
+                     "--probe-gauge", "0.2", "--probe-gauge-mode", "highest"]) == 2
+    assert ("--probe-gauge-mode: probe_gauge_mode='highest' is not allowed: choose one of "
+            "wetted, top") in capsys.readouterr().err

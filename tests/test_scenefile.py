@@ -58,7 +58,9 @@ def test_every_builder_argument_is_a_scene_key_and_a_flag(capsys):
                 "--paddle-length", "--paddle-thickness", "--axle", "--wheel-width",
                 "--wheel-density", "--wheel-inertia", "--wheel-friction", "--wheel-load",
                 "--fixed-wheel", "--wheel-omega", "--resume", "--frame", "--boundary-pressure",
-                "--tank-length", "--tank-height", "--depth"):
+                "--tank-length", "--tank-height", "--depth", "--probe-pressure",
+                "--probe-wall-pressure", "--probe-velocity", "--probe-gauge",
+                "--probe-gauge-mode", "--gauge"):  # (--gauge: --probe-gauge's old name)
         assert old in flags, old
 
 

@@ -41,7 +41,7 @@ def test_spheric_test2_scene_holds_the_benchmark():
     (box,) = v["obstacles"]
     assert box["lower"] == pytest.approx([0.6635, 0.0, 0.5 - 0.2015])
     assert box["upper"] == pytest.approx([0.8245, 0.161, 0.5 + 0.2015])
-    assert scene.probes().gauges == ((0.496, 0.5), (0.992, 0.5), (1.488, 0.5), (2.638, 0.5))
+    assert scene.probes().gauge == ((0.496, 0.5), (0.992, 0.5), (1.488, 0.5), (2.638, 0.5))
     # at the file's dx (3.22 m / 100) the water is 0.675 m³, the box a shell of samples
     est = scene.estimate()
     bare = scenefile.load_scene("spheric_test2")
@@ -100,7 +100,7 @@ def test_coarse_spheric_test2_surge_reaches_the_gauges_in_order():
     case = scenefile.load_scene("spheric_test2").with_overrides({"dx": 0.1}).build()
     result = jaxsph.simulate(case, t_end=0.5, out=None, progress=False)
     t = np.asarray(result.observables["time"])
-    h = np.asarray(result.observables["gauge_height"])  # (steps, 4): H1 … H4, m
+    h = np.asarray(result.observables["probe_gauge"])  # (steps, 4): H1 … H4, m
 
     def arrival(k):
         wet = np.flatnonzero(h[:, k] >= 0.02)

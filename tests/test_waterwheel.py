@@ -369,7 +369,7 @@ def test_waterwheel_trajectory_pictures_and_rebuild(tmp_path, coarse):
     res = jaxsph.simulate(case, t_end=0.6, out=out, frame_every=50, progress=False)
     traj = jaxsph.read_trajectory(out)
     assert traj.has_wheel
-    names = traj.observable_names()
+    names = traj.observable_names
     for name in ("angle", "angular_velocity", "torque", "torque_pressure", "torque_viscous",
                  "force"):
         assert f"wheel/{name}" in names

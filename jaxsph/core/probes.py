@@ -8,9 +8,19 @@
 * Water-height gauges: a vertical line at fixed horizontal coordinates (x in 2D, (x, z)
   in 3D: y is up, gravity points along −y in every builder). The colour field
   ``c(y) = Σ_f V_f W(x − x_f)`` (≈ 1 inside the water, 0 outside) is sampled on the line
-  between the floor and the tank top at a spacing ≤ dx/2; the height is the highest point
-  where c ≥ 0.5, measured from the floor (m). An isolated droplet has c < 0.5 at its centre
-  (cubic spline, 2D: dx²·W(0) = 0.45), so spray does not count.
+  between the floor and the tank top at a spacing ≤ dx/2; the line is wet where c ≥ 0.5.
+  Two readings (``Probes.gauge_mode``), both measured in m:
+
+  - 'wetted' (the default): the wetted length, the total length of the wet parts of the
+    line (``wetted_lengths``), as a resistance wire gauge integrates its immersed length.
+    Spray above the water adds only its own thickness, and a jet thrown over a dry
+    obstacle counts as its thickness, not as the height of its top;
+  - 'top': the height of the highest wet point above the floor (``gauge_heights``), which
+    reads the top of any spray or jet crossing the line (SPHERIC Test 2: 0.4–0.8 m spikes).
+
+  Over one water column resting on the floor both give its depth. An isolated droplet has
+  c < 0.5 at its centre (cubic spline, 2D: dx²·W(0) = 0.45), so single drops count in
+  neither.
 
 A wall probe (Buchner's P1 on a tank wall) sits on the fluid side of the wall face: at the
 face the Shepard sum sees only half a kernel of fluid but normalises it, so the reading is
@@ -21,13 +31,23 @@ particle spacing inside the fluid, where the first layer's centres lie (a scene 
 
 All readings are evaluated from the state at the end of a step (the positions,
 velocities, densities and pressures a trajectory frame of that step stores), inside the
-jitted step, and are differentiable: the gauge height interpolates the crossing linearly
-between the two samples that bracket it (``gauge_heights``), so it moves continuously
-with the particles (it jumps only when a new wet region appears above the old surface).
+jitted step, and are differentiable: both gauge readings interpolate each wet/dry crossing
+linearly between the two samples that bracket it, so they move continuously with the
+particles. The wetted length is continuous everywhere (a wet region that appears or
+vanishes has zero length then); the top jumps when a new wet region appears above the old
+surface.
+
+One name per probe kind K (pressure, velocity, wall_pressure, gauge): ``Probes(K=…)``, the
+scene file's ``[probes] K``, the flag ``--probe-K``, the observable ``probe_K`` stored under
+``/observables/probes/K`` (wall probes are pressure probes placed by ``wall_probe``: they
+are read into ``probe_pressure``). The gauge's old spellings (``Probes(gauges=…)``,
+``[probes] gauges``, ``--gauge``, the observable ``gauge_height``) still work, with a
+DeprecationWarning naming the new one.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 
@@ -48,6 +68,12 @@ BLOCK_ELEMENTS = 2**22
 #: A pressure probe within this fraction of dx of a wall face counts as on it
 #: (``with_probes`` warns): a face coordinate typed in, or computed from one, to round-off.
 ON_FACE_TOLERANCE = 1e-6
+#: What a gauge reads (``Probes.gauge_mode``); the first is the default. 'wetted': the
+#: total wet length of the line; 'top': the height of its highest wet point.
+GAUGE_MODES = ("wetted", "top")
+#: The mode of gauges recorded before the mode existed (files whose metadata names the
+#: gauges ``gauges``): they read the top.
+LEGACY_GAUGE_MODE = "top"
 
 
 def _points(name: str, value, dim: int | None, width: str) -> tuple:
@@ -77,35 +103,64 @@ def _points(name: str, value, dim: int | None, width: str) -> tuple:
     return tuple(out)
 
 
+def _old_spelling(cls):
+    """``cls.__init__`` also taking ``gauges=`` (the gauge's old name) with a
+    DeprecationWarning: the dataclass's own ``__init__`` knows only ``gauge``."""
+    generated = cls.__init__
+
+    @functools.wraps(generated)
+    def __init__(self, *args, **kwargs):
+        if "gauges" in kwargs:
+            if "gauge" in kwargs:
+                raise TypeError("Probes: give gauge= only (gauges= is its old name)")
+            warnings.warn("Probes(gauges=...) is deprecated: use Probes(gauge=...)",
+                          DeprecationWarning, stacklevel=2)
+            kwargs["gauge"] = kwargs.pop("gauges")
+        generated(self, *args, **kwargs)
+
+    cls.__init__ = __init__
+    return cls
+
+
+@_old_spelling
 @dataclasses.dataclass(frozen=True)
 class Probes:
     """Where a run records pressure, velocity and water height (static: part of ``Config``).
 
     Attributes:
-        pressure: points (x, y[, z]) of the pressure probes, m: P points.
+        pressure: points (x, y[, z]) of the pressure probes, m: P points (wall probes too:
+            ``wall_probe`` places them).
         velocity: points of the velocity probes, m: Q points.
-        gauges: horizontal positions of the water-height gauges, m: x in 2D, (x, z) in 3D
-            (a vertical line each): G gauges.
+        gauge: horizontal positions of the water-height gauges, m: x in 2D, (x, z) in 3D
+            (a vertical line each): G gauges. (``gauges=``: its old name, deprecated.)
+        gauge_mode: what a gauge reads (``GAUGE_MODES``): 'wetted' (default), the total
+            length of the line where the colour field is ≥ 0.5, m; or 'top', the height of
+            the highest such point above ``gauge_floor``, m.
         gauge_floor, gauge_top: y of the lowest and highest sample of every gauge line, m;
             heights are measured from ``gauge_floor``. None: the tank's floor and lid,
             filled in by ``with_probes`` (a ``Config`` needs them when there are gauges).
 
     Each reading is one observable per step: ``probe_pressure`` (P,) Pa,
-    ``probe_velocity`` (Q, D) m/s, ``gauge_height`` (G,) m — in H5MD under
+    ``probe_velocity`` (Q, D) m/s, ``probe_gauge`` (G,) m — in H5MD under
     ``/observables/probes/{pressure,velocity,gauge}``.
     """
 
     pressure: tuple = ()
     velocity: tuple = ()
-    gauges: tuple = ()
+    gauge: tuple = ()
     gauge_floor: float | None = None
     gauge_top: float | None = None
+    gauge_mode: str = GAUGE_MODES[0]
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         set_("pressure", _points("pressure", self.pressure, None, "x y [z]"))
         set_("velocity", _points("velocity", self.velocity, None, "x y [z]"))
-        set_("gauges", _points("gauges", self.gauges, None, "x in 2D, x z in 3D"))
+        set_("gauge", _points("gauge", self.gauge, None, "x in 2D, x z in 3D"))
+        if not isinstance(self.gauge_mode, str) or self.gauge_mode not in GAUGE_MODES:
+            raise ValueError(f"gauge_mode={self.gauge_mode!r}: choose one of "
+                             f"{', '.join(GAUGE_MODES)} (the wetted length of the gauge line, "
+                             "or the height of its highest wet point)")
         for name in ("gauge_floor", "gauge_top"):
             v = getattr(self, name)
             if v is not None:
@@ -122,19 +177,26 @@ class Probes:
             raise ValueError(f"gauge_top={self.gauge_top:g} m must lie above gauge_floor="
                              f"{self.gauge_floor:g} m")
 
+    @property
+    def gauges(self) -> tuple:
+        """The old name of ``gauge`` (deprecated)."""
+        warnings.warn("Probes.gauges is deprecated: use Probes.gauge", DeprecationWarning,
+                      stacklevel=2)
+        return self.gauge
+
     def __bool__(self) -> bool:
-        return bool(self.pressure or self.velocity or self.gauges)
+        return bool(self.pressure or self.velocity or self.gauge)
 
     @property
     def counts(self) -> tuple:
         """(P, Q, G): the numbers of pressure probes, velocity probes and gauges."""
-        return len(self.pressure), len(self.velocity), len(self.gauges)
+        return len(self.pressure), len(self.velocity), len(self.gauge)
 
     def check(self, dim: int) -> "Probes":
         """This set, checked for ``dim`` dimensions (ValueError naming a bad point)."""
         _points("pressure", self.pressure, dim, "x y" + (" z" if dim == 3 else ""))
         _points("velocity", self.velocity, dim, "x y" + (" z" if dim == 3 else ""))
-        _points("gauges", self.gauges, dim - 1, "x" if dim == 2 else "x z")
+        _points("gauge", self.gauge, dim - 1, "x" if dim == 2 else "x z")
         return self
 
     def gauge_samples(self, dx: float) -> int:
@@ -145,7 +207,7 @@ class Probes:
         """Plain-Python description (trajectory metadata); ``Probes(**d)`` rebuilds it."""
         return {"pressure": [list(p) for p in self.pressure],
                 "velocity": [list(p) for p in self.velocity],
-                "gauges": [list(p) for p in self.gauges],
+                "gauge": [list(p) for p in self.gauge], "gauge_mode": self.gauge_mode,
                 "gauge_floor": self.gauge_floor, "gauge_top": self.gauge_top}
 
 
@@ -153,21 +215,29 @@ def as_probes(value, dim: int, *, need_range: bool = True):
     """``value`` (a ``Probes``, its ``to_dict()``, or None) as a checked ``Probes``, or None
     when it holds no probe (so a run without probes has the Config it always had).
 
+    A dict from a file written before the gauge's rename (key ``gauges``, no
+    ``gauge_mode``) reads as it was recorded: its gauges read the top
+    (``LEGACY_GAUGE_MODE``); no warning, the user typed nothing.
+
     ``need_range``: gauges must have their floor and top (a ``Config``'s probes do)."""
     if value is None:
         return None
     if isinstance(value, dict):
+        value = dict(value)
+        if "gauges" in value and "gauge" not in value:  # trajectory metadata of old files
+            value["gauge"] = value.pop("gauges")
+            value.setdefault("gauge_mode", LEGACY_GAUGE_MODE)
         unknown = sorted(set(value) - {f.name for f in dataclasses.fields(Probes)})
         if unknown:
-            raise ValueError(f"probes: unknown keys {unknown}; allowed: pressure, velocity, "
-                             "gauges, gauge_floor, gauge_top")
+            raise ValueError(f"probes: unknown keys {unknown}; allowed: "
+                             + ", ".join(f.name for f in dataclasses.fields(Probes)))
         value = Probes(**value)
     if not isinstance(value, Probes):
         raise ValueError(f"probes={value!r} must be a jaxsph Probes (or None)")
     value = value.check(dim)
     if not value:
         return None
-    if need_range and value.gauges and (value.gauge_floor is None or value.gauge_top is None):
+    if need_range and value.gauge and (value.gauge_floor is None or value.gauge_top is None):
         raise ValueError("gauges need the floor and top of their lines: give gauge_floor and "
                          "gauge_top (m), or attach the probes with jaxsph.with_probes(case, "
                          "probes), which takes the tank's")
@@ -331,7 +401,7 @@ def with_probes(case, probes):
         lateral = [a for a in range(dim) if a != VERTICAL_AXIS]
         named = (("pressure", probes.pressure, list(range(dim))),
                  ("velocity", probes.velocity, list(range(dim))),
-                 ("gauges", probes.gauges, lateral))
+                 ("gauge", probes.gauge, lateral))
         for name, points, axes in named:
             for k, pt in enumerate(points):
                 if np.any(np.asarray(pt) < lo[axes] - tol) or np.any(np.asarray(pt) > hi[axes] + tol):
@@ -352,12 +422,12 @@ def probe_points(probes: Probes, dim: int, dx: float, dtype) -> tuple:
     parts = [np.asarray(probes.pressure, float).reshape(-1, dim),
              np.asarray(probes.velocity, float).reshape(-1, dim)]
     heights = np.zeros(0)
-    if probes.gauges:
+    if probes.gauge:
         s = probes.gauge_samples(dx)
         heights = np.linspace(0.0, probes.gauge_top - probes.gauge_floor, s)
         lateral = [a for a in range(dim) if a != VERTICAL_AXIS]
-        lines = np.zeros((len(probes.gauges), s, dim))
-        lines[:, :, lateral] = np.asarray(probes.gauges, float)[:, None, :]
+        lines = np.zeros((len(probes.gauge), s, dim))
+        lines[:, :, lateral] = np.asarray(probes.gauge, float)[:, None, :]
         lines[:, :, VERTICAL_AXIS] = probes.gauge_floor + heights
         parts.append(lines.reshape(-1, dim))
     return jnp.asarray(np.concatenate(parts), dtype), jnp.asarray(heights, dtype)
@@ -389,7 +459,8 @@ def shepard_sums(points, x, volume, values, kernel, h: float, dim: int, period=N
 
 
 def gauge_heights(colour, heights):
-    """The highest point of each line where the colour field reaches ``SURFACE_LEVEL``.
+    """The highest point of each line where the colour field reaches ``SURFACE_LEVEL``
+    (gauge mode 'top').
 
     Args: ``colour`` (G, S) c at the samples, ``heights`` (S,) their heights above the
     floor, m (increasing). Returns (G,) heights, m: the crossing between the highest wet
@@ -410,6 +481,34 @@ def gauge_heights(colour, heights):
     return jnp.where(jnp.any(wet, axis=1), h, 0.0)
 
 
+def wetted_lengths(colour, heights):
+    """The total length of each line where the colour field is ≥ ``SURFACE_LEVEL``
+    (gauge mode 'wetted').
+
+    Args: ``colour`` (G, S) c at the samples, ``heights`` (S,) their heights above the
+    floor, m (increasing). Returns (G,) lengths, m: Σ over the S − 1 segments of the part
+    where the linear interpolant of c between the segment's samples is ≥ ½ — the whole
+    segment when both ends are wet, none when both are dry, and up to the crossing,
+    (c_wet − ½)/|c_k − c_{k+1}|·(h_{k+1} − h_k) from the wet end, where one is (the same
+    interpolation as ``gauge_heights``). Over one column of water from the floor up it is
+    ``gauge_heights``; spray above it adds its own thickness only. A continuous,
+    piecewise-smooth function of c: a wet stretch that appears or vanishes has zero length
+    then, so the reading never jumps.
+    """
+    a = colour[:, :-1] - SURFACE_LEVEL  # (G, S − 1): each segment's lower end …
+    b = colour[:, 1:] - SURFACE_LEVEL  # … and upper end, relative to the surface level
+    span = jnp.diff(heights)  # (S − 1,) m
+    both = (a >= 0) & (b >= 0)
+    cross = (a >= 0) != (b >= 0)  # then |a − b| > 0: one end ≥ 0 > the other
+    gap = jnp.where(cross, jnp.abs(a - b), 1.0)  # (the other branches' 1: finite gradients)
+    frac = jnp.where(both, 1.0, jnp.where(cross, jnp.maximum(a, b) / gap, 0.0))
+    return jnp.sum(frac * span, axis=1)
+
+
+#: Gauge mode → the reading of the colour on the gauge lines: f(colour (G, S), heights (S,)).
+GAUGE_READINGS = {"wetted": wetted_lengths, "top": gauge_heights}
+
+
 def probe_readings(probes: Probes, kernel, h: float, dx: float, x, v, rho, p, mass,
                    period=None) -> dict:
     """The probes' readings for the fluid state given, as ``Observables`` fields.
@@ -419,8 +518,8 @@ def probe_readings(probes: Probes, kernel, h: float, dx: float, x, v, rho, p, ma
     ``kernel``, ``h`` (support, m) and ``dx`` (spacing, m) of the run; ``period`` the
     static period of periodic axes (``core.periodic``; None: none).
 
-    Returns {'probe_pressure': (P,) Pa, 'probe_velocity': (Q, D) m/s, 'gauge_height': (G,)
-    m}. Cost: (P + Q + G·S)·N kernel evaluations per step, S = 2·(top − floor)/dx + 1
+    Returns {'probe_pressure': (P,) Pa, 'probe_velocity': (Q, D) m/s, 'probe_gauge': (G,)
+    m (``probes.gauge_mode``: wetted length or top, ``GAUGE_READINGS``)}. Cost: (P + Q + G·S)·N kernel evaluations per step, S = 2·(top − floor)/dx + 1
     (e.g. 4 gauges on a 1 m line at dx = 0.01 with N = 10⁵: 8·10⁷, about a tenth of a
     step's pair work at that size); memory O(BLOCK_ELEMENTS) per block.
     """
@@ -435,7 +534,8 @@ def probe_readings(probes: Probes, kernel, h: float, dx: float, x, v, rho, p, ma
     mean = jnp.where(some[:, None], num / jnp.where(some, den, 1.0)[:, None], 0.0)
     out = {"probe_pressure": mean[:n_p, 0],
            "probe_velocity": mean[n_p:n_p + n_v, 1:]}
-    out["gauge_height"] = jnp.zeros((0,), x.dtype)
+    out["probe_gauge"] = jnp.zeros((0,), x.dtype)
     if n_g:
-        out["gauge_height"] = gauge_heights(den[n_p + n_v:].reshape(n_g, -1), heights)
+        read = GAUGE_READINGS[probes.gauge_mode]
+        out["probe_gauge"] = read(den[n_p + n_v:].reshape(n_g, -1), heights)
     return out

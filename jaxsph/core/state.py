@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -285,7 +286,9 @@ class ProbeObservables(Observables):
     Attributes:
         probe_pressure: (P,) Shepard-interpolated fluid pressure at the pressure probes, Pa.
         probe_velocity: (Q, D) Shepard-interpolated fluid velocity at the velocity probes, m/s.
-        gauge_height: (G,) water height above the gauge floor at each gauge, m.
+        probe_gauge: (G,) water height at each gauge, m: the wetted length of its line, or
+            the height of its highest wet point above the gauge floor
+            (``Probes.gauge_mode``). ``gauge_height``: its old name (deprecated).
 
     Each is read from the state at the end of the step and is differentiable, so ``fit``
     can take it as a target.
@@ -293,7 +296,12 @@ class ProbeObservables(Observables):
 
     probe_pressure: jax.Array
     probe_velocity: jax.Array
-    gauge_height: jax.Array
+    probe_gauge: jax.Array
+
+    @property
+    def gauge_height(self):
+        """The old name of ``probe_gauge`` (deprecated)."""
+        return getattr(self, observable_name("gauge_height", stacklevel=3))
 
 
 @pytree_dataclass
@@ -301,8 +309,40 @@ class AdaptiveProbeObservables(ProbeObservables, AdaptiveObservables):
     """``ProbeObservables`` of an adaptive run: also each step's ``time_step``, s."""
 
 
-#: The probe fields of ``ProbeObservables``.
-PROBE_FIELDS = ("probe_pressure", "probe_velocity", "gauge_height")
+#: The probe fields of ``ProbeObservables``: ``probe_K`` for each probe kind K.
+PROBE_FIELDS = ("probe_pressure", "probe_velocity", "probe_gauge")
+#: Old observable names → their names now (each still read, with a DeprecationWarning).
+RENAMED_OBSERVABLES = {"gauge_height": "probe_gauge"}
+
+
+def observable_name(name: str, stacklevel: int = 2) -> str:
+    """``name`` as observables are named now: an old name (``RENAMED_OBSERVABLES``) becomes
+    the new one with a DeprecationWarning naming it (``stacklevel``: whose line the warning
+    shows, 2: the caller's); any other name comes back as it is."""
+    new = RENAMED_OBSERVABLES.get(name) if isinstance(name, str) else None
+    if new is None:
+        return name
+    warnings.warn(f"the observable {name!r} is deprecated: use {new!r}", DeprecationWarning,
+                  stacklevel=stacklevel)
+    return new
+
+
+class ObservableDict(dict):
+    """A dict of observables (name → series) that still answers the old names
+    (``RENAMED_OBSERVABLES``) of its keys, with a DeprecationWarning; iteration, ``len``
+    and ``keys()`` show the new names only."""
+
+    def __getitem__(self, name):
+        if not dict.__contains__(self, name) and name in RENAMED_OBSERVABLES:
+            name = observable_name(name, stacklevel=3)
+        return dict.__getitem__(self, name)
+
+    def __contains__(self, name):
+        return dict.__contains__(self, name) or (
+            name in RENAMED_OBSERVABLES and dict.__contains__(self, RENAMED_OBSERVABLES[name]))
+
+    def get(self, name, default=None):
+        return self[name] if name in self else default
 
 
 def observables_class(config) -> type:

@@ -16,7 +16,7 @@ Layout (see DESIGN.md)::
     /observables/wheel/force/{step,time,value[S,D]}
     /observables/probes/pressure/{step,time,value[S,P]; position[P,D]}   runs with probes
     /observables/probes/velocity/{step,time,value[S,Q,D]; position[Q,D]}
-    /observables/probes/gauge/{step,time,value[S,G]; position[G,D−1]; attrs floor, top}
+    /observables/probes/gauge/{step,time,value[S,G]; position[G,D−1]; attrs floor, top, mode}
     /parameters                           config, params, scenario, geometry (JSON attrs)
 
 The file is written in SWMR mode (HDF5 single-writer/multiple-reader): every dataset is
@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import warnings
 from pathlib import Path
 
 import h5py
@@ -36,7 +37,9 @@ import numpy as np
 
 from ..version import __version__
 from ..neighbours.system import restart_record
+from ..core.probes import LEGACY_GAUGE_MODE, as_probes
 from ..core.rigid import has_body, moving_positions
+from ..core.state import RENAMED_OBSERVABLES, observable_name
 from .. import filesafety as safety
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
@@ -57,11 +60,23 @@ WHEEL_OBSERVABLES = {
 
 
 #: ... and by runs with probes (``Config.probes``), each only when it has entries:
-#: pressure (S, P) Pa, velocity (S, Q, D) m/s, gauge heights above the floor (S, G) m.
+#: pressure (S, P) Pa, velocity (S, Q, D) m/s, water heights (S, G) m (the wetted length
+#: or the top of the water: the group's attr ``mode``). Probe kind K: ``probe_K`` →
+#: ``probes/K``.
 PROBE_OBSERVABLES = {
     "probe_pressure": "probes/pressure",
     "probe_velocity": "probes/velocity",
-    "gauge_height": "probes/gauge",
+    "probe_gauge": "probes/gauge",
+}
+#: Every ``Observables`` field a file may store → its path under /observables.
+OBSERVABLE_PATHS = {**OBSERVABLES, **WHEEL_OBSERVABLES, **PROBE_OBSERVABLES}
+#: What the gauge group's attr ``about`` says, per ``Probes.gauge_mode``.
+GAUGE_ABOUT = {
+    "wetted": ("water height (m): the wetted length of the vertical line at position (x in "
+               "2D, x z in 3D) from floor to top, the total length where the SPH colour "
+               "field is >= 0.5"),
+    "top": ("water height above the floor (m): the highest point of the vertical line at "
+            "position (x in 2D, x z in 3D) where the SPH colour field reaches 0.5"),
 }
 
 
@@ -79,7 +94,7 @@ def _observable_shape(name, config) -> tuple:
     return {"wheel_force": (dim,),
             **({"probe_pressure": (len(probes.pressure),),
                 "probe_velocity": (len(probes.velocity), dim),
-                "gauge_height": (len(probes.gauges),)} if probes is not None else {}),
+                "probe_gauge": (len(probes.gauge),)} if probes is not None else {}),
             }.get(name, ())
 
 
@@ -212,15 +227,15 @@ class TrajectoryWriter:
     @staticmethod
     def _probe_positions(group, probes):
         for name, points in (("pressure", probes.pressure), ("velocity", probes.velocity),
-                             ("gauge", probes.gauges)):
+                             ("gauge", probes.gauge)):
             if points:
                 group[f"probes/{name}"].create_dataset("position", data=np.asarray(points, float))
-        if probes.gauges:
+        if probes.gauge:
             gauge = group["probes/gauge"]
             gauge.attrs["floor"], gauge.attrs["top"] = probes.gauge_floor, probes.gauge_top
-            gauge.attrs["about"] = ("water height above the floor (m): the highest point of the "
-                                    "vertical line at position (x in 2D, x z in 3D) where the "
-                                    "SPH colour field reaches 0.5")
+            # what the heights are (files without it: 'top', the only mode there was)
+            gauge.attrs["mode"] = probes.gauge_mode
+            gauge.attrs["about"] = GAUGE_ABOUT[probes.gauge_mode]
 
     def _handles(self):
         f = self.file
@@ -228,8 +243,7 @@ class TrajectoryWriter:
         self.frames = {name: series(f[f"particles/fluid/{name}"]) for name in FRAME_FIELDS}
         self.wheel = series(f["particles/wheel/position"]) if "particles/wheel" in f else None
         self.observables = {name: series(f[f"observables/{path}"])
-                            for name, path in {**OBSERVABLES, **WHEEL_OBSERVABLES,
-                                               **PROBE_OBSERVABLES}.items()
+                            for name, path in OBSERVABLE_PATHS.items()
                             if f"observables/{path}" in f}
         r = f["restart"]
         self.restart = (r["step"], r["time"], {k: r[k] for k in RESTART_FIELDS if k in r})
@@ -460,10 +474,16 @@ class Trajectory:
         return out
 
     def observable(self, name: str):
-        """(steps, times, values) arrays of observable ``name`` (a path such as
-        'kinetic_energy' or 'wheel/angular_velocity')."""
+        """(steps, times, values) arrays of observable ``name``: a path such as
+        'kinetic_energy', 'wheel/angular_velocity' or 'probes/gauge', or the
+        ``Observables`` field stored there ('wheel_angular_velocity', 'probe_gauge'; an old
+        field name such as 'gauge_height' with a DeprecationWarning naming the new one)."""
+        if isinstance(name, str) and name in RENAMED_OBSERVABLES:
+            name = observable_name(name, stacklevel=3)
         with _open(self.path) as f:
             g = f["observables"].get(name)
+            if g is None and isinstance(name, str) and name in OBSERVABLE_PATHS:
+                g = f["observables"].get(OBSERVABLE_PATHS[name])  # a field name
             if g is None or "value" not in g:
                 raise KeyError(f"no observable {name!r}: have {_observable_paths(f)}")
             n = min(g["step"].shape[0], g["time"].shape[0], g["value"].shape[0])
@@ -503,10 +523,41 @@ class Trajectory:
         with _open(self.path) as f:
             return json.loads(f["parameters"].attrs.get("extra", "{}"))
 
+    @property
     def observable_names(self) -> list[str]:
-        """Paths of the stored observables, e.g. ['density_error_max', …, 'wheel/torque']."""
+        """Paths of the stored observables, e.g. ['density_error_max', …, 'wheel/torque'] (a
+        property, as ``n_frames`` and ``status`` are; calling it, ``observable_names()``,
+        still returns the list, with a DeprecationWarning)."""
         with _open(self.path) as f:
-            return _observable_paths(f)
+            return ObservableNames(_observable_paths(f))
+
+    @property
+    def probes(self):
+        """The run's ``Probes`` (its config's, with the tank's gauge floor and top), or None
+        without any. A file written before gauges had a mode reads ``gauge_mode='top'``:
+        what its gauges recorded."""
+        return as_probes(self.config.get("probes"), self.dim, need_range=False)
+
+    @property
+    def gauge_mode(self) -> str | None:
+        """What the stored gauge series is (``Probes.gauge_mode``): 'wetted' (the wetted
+        length of each line) or 'top' (the highest wet point); None without gauges."""
+        with _open(self.path) as f:
+            g = f["observables"].get("probes/gauge")
+            if g is None:
+                return None
+            mode = g.attrs.get("mode", LEGACY_GAUGE_MODE)
+            return mode.decode() if isinstance(mode, bytes) else str(mode)
+
+
+class ObservableNames(list):
+    """``Trajectory.observable_names``: a list of paths that may still be called, as when
+    it was a method (``t.observable_names()``), with a DeprecationWarning."""
+
+    def __call__(self) -> list[str]:
+        warnings.warn("observable_names is a property now: drop the ()", DeprecationWarning,
+                      stacklevel=2)
+        return list(self)
 
 
 def _observable_paths(f) -> list[str]:

@@ -24,7 +24,7 @@ import optax
 from tqdm.auto import tqdm
 
 from ..core.config import positive_float, positive_int
-from ..core.state import observables_class, validate_params
+from ..core.state import observable_name, observables_class, validate_params
 from ..neighbours.system import run_with_regrow
 from .rollout import check_steps, compiled_rollout
 from . import shooting
@@ -219,7 +219,7 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         case: the scenario (config, start state, neighbour system); with ``reference``,
             one built like the reference (same scenario, particles, walls, wheel, dt).
         targets: ``Observables`` field name → (W,) target series (the last W steps), or
-            (W, P) probe series such as ``probe_pressure`` or ``gauge_height`` of a case
+            (W, P) probe series such as ``probe_pressure`` or ``probe_gauge`` of a case
             built with ``with_probes``.
         n_steps: rollout length (static).
         names: the ``Params`` fields to fit (positive ones: optimised as logarithms).
@@ -331,6 +331,9 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
     if not isinstance(targets, dict) or not targets:
         raise ValueError("targets must be a non-empty dict: observable name → (W,) series, e.g. "
                          "{'wheel_angular_velocity': omega[-50:]}")
+    # old spellings (gauge_height) name the same series: one name per quantity from here on
+    targets = {observable_name(k): v for k, v in targets.items()}
+    weights = {observable_name(k): w for k, w in weights.items()} if weights else weights
     for k, v in targets.items():
         if k not in fields:
             raise ValueError(f"target {k!r} is not an observable: choose from {sorted(fields)}")

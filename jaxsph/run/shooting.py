@@ -223,7 +223,7 @@ def _check_quantities(case, traj, quantities) -> dict:
     if not quantities:
         raise ValueError(f"quantities is empty: give what to compare, e.g. "
                          f"{{'wheel_angular_velocity': 1.0, 'velocity': 1.0}} (from {valid})")
-    have = set(traj.observable_names())
+    have = set(traj.observable_names)
     for q, w in quantities.items():
         if q not in valid:
             raise ValueError(f"quantity {q!r} is not something a segment can be scored on: "

@@ -21,7 +21,7 @@ from ..errors import SimulationError
 from ..core.rigid import has_body
 from ..neighbours.system import run_with_regrow
 from .rollout import compiled_rollout
-from ..core.state import validate_params
+from ..core.state import ObservableDict, validate_params
 from ..io.h5md import TrajectoryWriter, observables_of, read_trajectory
 from ..io.restart import load_case
 from ..filesafety import (Busy, WriteLock, busy_message, check_output_path, check_room,
@@ -719,7 +719,8 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
         if bar is not None:
             bar.close()
         wall = _time.perf_counter() - t_wall0
-        observables = {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in logs.items()}
+        observables = ObservableDict({k: (np.concatenate(v) if v else np.zeros(0))
+                                  for k, v in logs.items()})
         done = int(observables["step"].size)
         run_now = done - previous  # steps computed by this call (the rest came from the file)
         summary = {

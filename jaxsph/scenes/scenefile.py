@@ -42,7 +42,9 @@ prints one to start from)::
                                 # the fluid: placed dx/2 inside, as jaxsph.wall_probe does
                                 # (3D: [x, y, z, nx, ny, nz]; flag --probe-wall-pressure)
     velocity = [[2.0, 0.5]]     # (→ probe_velocity)
-    gauges = [1.0, 3.0]         # x of a vertical line (3D: [x, z]) (→ gauge, flag --gauge X)
+    gauge = [1.0, 3.0]          # x of a vertical line (3D: [x, z]) (→ probe_gauge, flag
+                                # --probe-gauge X)
+    gauge_mode = "wetted"       # wetted length of the line | top: its highest wet point
 
 One schema (``KEYS``: table, key, builder argument, kind, help) serves the file reader,
 the error messages and the ``jaxsph run`` flags (``add_arguments``): a key ``k`` of table
@@ -50,6 +52,11 @@ the error messages and the ``jaxsph run`` flags (``add_arguments``): a key ``k``
 ``tank_length``, ``[wheel] friction`` → ``wheel_friction``), else ``k``; its flag is
 ``--`` + the argument name with dashes (``--tank-length``, ``--wheel-friction``). Paths in
 a file are relative to the file; paths on the command line to the working directory.
+
+A ``[probes]`` key K is the name ``probe_K`` and the flag ``--probe-K`` (``core.probes``: one
+name per probe kind). A renamed key keeps its old spellings for a while (``Key.old_keys``,
+``old_flags``, ``RENAMED``): ``[probes] gauges`` and ``--gauge`` still set ``probe_gauge``,
+with a DeprecationWarning naming the new spelling.
 """
 from __future__ import annotations
 
@@ -60,11 +67,12 @@ import json
 import math
 import re
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from ..core.probes import Probes, wall_probes, with_probes
+from ..core.probes import GAUGE_MODES, Probes, wall_probes, with_probes
 from .builders import BODY_KEYS, BUILDERS, FLUID_KEYS, builder_arguments, estimate
 from .case import Case
 from .numerics import Numerics
@@ -119,6 +127,9 @@ class Key:
         aliases: extra flags ``(flag, value, help)`` that set it to ``value`` (``--fixed-wheel``).
         in_table: its key inside the table when that is not derived from ``name``
             (``[probes] pressure`` is ``probe_pressure``).
+        old_keys: former spellings of its key in the table, still read with a
+            DeprecationWarning (``[probes] gauges``).
+        old_flags: former flags, still taken with a DeprecationWarning (``--gauge``).
     """
 
     name: str
@@ -129,6 +140,8 @@ class Key:
     check: str | None = None
     aliases: tuple = ()
     in_table: str | None = None
+    old_keys: tuple = ()
+    old_flags: tuple = ()
 
     @property
     def key(self) -> str:
@@ -249,13 +262,22 @@ KEYS = (
         "velocity probes, m: points x y [z] (repeat the flag for more); the Shepard-"
         "interpolated fluid velocity per step (m/s, /observables/probes/velocity)",
         in_table="velocity"),
-    Key("gauge", "probes", "points",
+    Key("probe_gauge", "probes", "points",
         "water-height gauges, m: x (2D) or x z (3D) of a vertical line from the floor to the "
-        "lid (repeat the flag for more); per step the height above the floor of the highest "
-        "point where the SPH colour field is ≥ 0.5 (m, /observables/probes/gauge)",
-        in_table="gauges"),
+        "lid (repeat the flag for more); per step the water height on it, m, as gauge_mode "
+        "says (/observables/probes/gauge)",
+        in_table="gauge", old_keys=("gauges",), old_flags=("--gauge",)),
+    Key("probe_gauge_mode", "probes", "str",
+        "what the gauges read: wetted (default: the total length of the line where the SPH "
+        "colour field is ≥ 0.5; spray above the water adds only its thickness) or top (the "
+        "height above the floor of the highest such point)", GAUGE_MODES,
+        in_table="gauge_mode"),
 )
 BY_NAME = {k.name: k for k in KEYS}
+#: Former schema names (``Scene.with_overrides``' keys, argparse dests) → the names now.
+RENAMED = {"gauge": "probe_gauge"}
+#: (table, former key) → the schema key it now is.
+OLD_KEYS = {(k.table, old): k for k in KEYS for old in k.old_keys}
 #: Table → its keys, in schema order; entry tables ([[fluid]], [[obstacle]]) hold one key.
 TABLES: dict = {}
 for _k in KEYS:
@@ -263,7 +285,8 @@ for _k in KEYS:
 ENTRY_KEYS = {"fluid": FLUID_KEYS, "obstacle": BODY_KEYS}
 OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(Output))
 #: The ``[probes]`` keys (``core.probes.Probes``): attached to the built case, any builder.
-PROBE_NAMES = ("probe_pressure", "probe_wall_pressure", "probe_velocity", "gauge")
+PROBE_NAMES = ("probe_pressure", "probe_wall_pressure", "probe_velocity", "probe_gauge",
+               "probe_gauge_mode")
 #: What every scene takes besides its builder's arguments.
 RUN_NAMES = OUTPUT_NAMES + PROBE_NAMES
 #: One-line help per table (the argument groups of ``jaxsph run --help``).
@@ -288,7 +311,7 @@ TABLE_HELP = {
 _KIND_WORDS = {"int": "a whole number", "float": "a number", "str": "a string",
                "bool": "true or false", "path": "a file path (string)",
                "floats": "a list of numbers, e.g. [1.6, 0.6]",
-               "points": "a list of points, e.g. [[1.6, 0.6], [2.0, 0.1]] (gauges: [1.0, 2.5])",
+               "points": "a list of points, e.g. [[1.6, 0.6], [2.0, 0.1]] (gauge: [1.0, 2.5])",
                "number_or_floats": "a number or a list of numbers"}
 
 
@@ -501,8 +524,9 @@ class Scene:
                                  "spacing to place its probes dx/2 inside the fluid: give "
                                  "[scene] dx (or build the scene: the case's dx is used)")
             pressure += list(wall_probes(walls, float(dx), dim, name="wall_pressure"))
+        mode = str(given.get("probe_gauge_mode", GAUGE_MODES[0])).lower()
         return Probes(pressure=pressure, velocity=given.get("probe_velocity", ()),
-                      gauges=given.get("gauge", ()))
+                      gauge=given.get("probe_gauge", ()), gauge_mode=mode)
 
     def output(self) -> Output:
         """The run's outputs, defaults filled in (``out``: runs/<name>.h5)."""
@@ -522,6 +546,7 @@ class Scene:
         """
         if not overrides:
             return self
+        overrides = _renamed(overrides)
         takes = set(builder_arguments(self.builder)) | set(RUN_NAMES)
         unknown = [n for n in overrides if n not in BY_NAME]
         if unknown:
@@ -654,6 +679,14 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
         where = f"{source} [{table}]"
         for k, v in content.items():
             key = TABLES[table].get(k)
+            if key is None and (table, k) in OLD_KEYS:  # a renamed key: read, and say so
+                key = OLD_KEYS[table, k]
+                if key.key in content:
+                    raise ValueError(f"{where}: {k} and {key.key} are the same key ({k} is "
+                                     f"its old name): give {key.key} only")
+                warnings.warn(f"{where}: {k} is deprecated: write {key.key} = "
+                              f"{_shown(v)} (the key's name now)", DeprecationWarning,
+                              stacklevel=2)
             if key is None:
                 elsewhere = [f"[{t}]" for t, ks in TABLES.items() if k in ks and t != table]
                 raise UnknownSceneKey(
@@ -779,6 +812,43 @@ def add_arguments(parser) -> None:
             for flag, value, alias_help in key.aliases:
                 group.add_argument(flag, dest=key.name, action="store_const", const=value,
                                    help=alias_help)
+            for flag in key.old_flags:  # the same values as key.flag, and a warning
+                old = {k: v for k, v in options.items() if k not in ("action", "help")}
+                group.add_argument(flag, **old, action=_old_flag(options.get("action"),
+                                                                 key.flag),
+                                   help=f"deprecated: {key.flag}")
+
+
+def _old_flag(action, new: str):
+    """An argparse action for a renamed flag: warns (DeprecationWarning naming ``new``),
+    then stores (``action`` None) or appends (``action`` 'append') as the new flag does."""
+
+    class OldFlag(argparse.Action):
+        def __call__(self, parser, namespace, values, option_string=None):
+            # (attributed to this module, not argparse: a filter on jaxsph's warnings, as
+            # the command line may set, shows it)
+            warnings.warn(f"{option_string} is deprecated: use {new}", DeprecationWarning)
+            if action == "append":
+                values = list(getattr(namespace, self.dest, None) or []) + [values]
+            setattr(namespace, self.dest, values)
+
+    assert action in (None, "append"), action  # (no renamed flag of another kind yet)
+    return OldFlag
+
+
+def _renamed(values: dict) -> dict:
+    """``values`` (schema name → value) with former names (``RENAMED``) as the names now,
+    each with a DeprecationWarning; both spellings of one key: ValueError."""
+    out = dict(values)
+    for old, new in RENAMED.items():
+        if old in out:
+            if new in out:
+                raise ValueError(f"{old!r} and {new!r} are the same key ({old!r} is its old "
+                                 f"name): give {new!r} only")
+            warnings.warn(f"the scene key name {old!r} is deprecated: use {new!r}",
+                          DeprecationWarning, stacklevel=3)
+            out[new] = out.pop(old)
+    return out
 
 
 def overrides(args) -> dict:

@@ -136,11 +136,39 @@ def color_values(frame: dict, color_by: str):
     return frame[color_by]
 
 
+def frames_in_time(times, n: int) -> np.ndarray:
+    """Indices of at most ``n`` frames spread evenly over the run's time: ``n`` target
+    times evenly spaced from the first frame's time to the last's, each mapped to the
+    frame nearest it, repeats dropped; the first and last frame always among them.
+
+    By index, a last frame written a few steps after the one before it (the final,
+    partial chunk of a run) would be picked as well as that one: two nearly identical
+    pictures. Args: ``times`` (T,) the frames' times, s (non-decreasing); ``n`` ≥ 1.
+    Returns increasing indices (at most min(n, T); ``n`` = 1: the first frame); empty for
+    T = 0.
+    """
+    times = np.asarray(times, float).reshape(-1)
+    count = times.size
+    if count == 0:
+        return np.zeros(0, int)
+    n = max(1, min(int(n), count))
+    if n == 1:
+        return np.array([0])  # (one picture: the start, as by index)
+    targets = np.linspace(times[0], times[-1], n)
+    # nearest frame to each target (ties: the earlier one); searchsorted keeps it O(n log T)
+    right = np.clip(np.searchsorted(times, targets), 1, count - 1)
+    left = right - 1
+    nearest = np.where(targets - times[left] <= times[right] - targets, left, right)
+    nearest[0], nearest[-1] = 0, count - 1
+    return np.unique(nearest)
+
+
 def snapshots(traj, out, n: int = 4, color_by: str = "speed"):
-    """Save a PNG with ``n`` frames spread over the run, the run's probes and gauges
-    marked (``ProbeMarks``), and a colour bar; returns the path."""
+    """Save a PNG with up to ``n`` frames spread evenly over the run's time
+    (``frames_in_time``), the run's probes and gauges marked (``ProbeMarks``), and a
+    colour bar; returns the path."""
     plt = _plt()
-    idx = np.unique(np.linspace(0, traj.n_frames - 1, n).round().astype(int))
+    idx = frames_in_time(traj.times, n)
     cols = min(len(idx), 2)
     rows = math.ceil(len(idx) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.2 * rows), squeeze=False)
@@ -167,26 +195,33 @@ def snapshots(traj, out, n: int = 4, color_by: str = "speed"):
 #: observable, its ``Probes`` field in the file's config, the label prefix, the axis label.
 PROBE_SERIES = (("probes/pressure", "pressure", "P", "pressure [Pa]"),
                 ("probes/velocity", "velocity", "V", "velocity [m/s]"),
-                ("probes/gauge", "gauges", "G", "water height [m]"))
+                ("probes/gauge", "gauge", "G", "water height [m]"))
+#: How a gauge panel's legend says what the heights are (``Probes.gauge_mode``).
+GAUGE_MODE_WORDS = {"wetted": "wetted length", "top": "highest wet point"}
 
 
 def probe_layout(traj) -> dict:
     """Where the probes of ``traj`` sit (its config's ``probes``): 'pressure' (P, D),
-    'velocity' (Q, D), 'gauges' (G, D−1) arrays, m (empty without any), and 'gauge_floor',
-    'gauge_top' (m, or None): the lowest and highest point of the gauge lines."""
+    'velocity' (Q, D), 'gauge' (G, D−1) arrays, m (empty without any), 'gauge_floor',
+    'gauge_top' (m, or None): the lowest and highest point of the gauge lines, and
+    'gauge_mode' ('wetted' or 'top'; files written before the mode existed: 'top', under
+    their old key 'gauges')."""
     given = traj.config.get("probes") or {}
     dim = traj.dim
     out = {}
     for _, field, _, _ in PROBE_SERIES:
-        width = dim - 1 if field == "gauges" else dim
-        out[field] = np.asarray(given.get(field) or np.zeros((0, width)), float).reshape(-1, width)
+        width = dim - 1 if field == "gauge" else dim
+        points = given.get(field) if field != "gauge" else given.get("gauge",
+                                                                     given.get("gauges"))
+        out[field] = np.asarray(points or np.zeros((0, width)), float).reshape(-1, width)
     out["gauge_floor"], out["gauge_top"] = given.get("gauge_floor"), given.get("gauge_top")
+    out["gauge_mode"] = given.get("gauge_mode", "wetted" if "gauge" in given else "top")
     return out
 
 
 def has_probes(traj) -> bool:
     """Whether ``traj`` holds any probe or gauge series (``PROBE_SERIES``)."""
-    names = set(traj.observable_names())
+    names = set(traj.observable_names)
     return any(path in names for path, _, _, _ in PROBE_SERIES)
 
 
@@ -196,9 +231,9 @@ def _coords(values) -> str:
 
 def probe_label(field: str, k: int, position, dim: int) -> str:
     """'P1 (3.215, 0.12) m', 'V2 (…) m' or 'G1 x = 0.5 m' (3D: 'G1 (x, z) = (…) m'): the
-    ``k``-th probe of ``field`` ('pressure', 'velocity', 'gauges') and where it sits."""
+    ``k``-th probe of ``field`` ('pressure', 'velocity', 'gauge') and where it sits."""
     prefix = {f: p for _, f, p, _ in PROBE_SERIES}[field]
-    if field == "gauges":
+    if field == "gauge":
         where = (f"x = {position[0]:.4g}" if dim == 2
                  else f"(x, z) = ({_coords(position)})")
         return f"{prefix}{k + 1} {where} m"
@@ -208,14 +243,15 @@ def probe_label(field: str, k: int, position, dim: int) -> str:
 def probes_plot(traj, out):
     """The probe and gauge series of ``traj`` over time as a PNG, one panel per kind:
     pressures (Pa), velocities (m/s: each component, one colour per probe) and water
-    heights above the gauges' floor (m), each line labelled with its probe's position.
+    heights (m: the gauges' wetted lengths or highest wet points, as the legend's title
+    says), each line labelled with its probe's position.
     Returns the path. ValueError if ``traj`` holds no probe series (``has_probes``)."""
-    names = set(traj.observable_names())
+    names = set(traj.observable_names)
     kinds = [k for k in PROBE_SERIES if k[0] in names]
     if not kinds:
         raise ValueError(f"{traj.path} holds no probe or gauge series: probe plots need a run "
                          "with [probes] in its scene (or --probe-pressure, "
-                         "--probe-wall-pressure, --probe-velocity, --gauge)")
+                         "--probe-wall-pressure, --probe-velocity, --probe-gauge)")
     title = f"{traj.scenario.get('name', 'run')} {traj.dim}D: probes and gauges"
     series = [(k, *traj.observable(k[0])[1:]) for k in kinds]
     if not any(t.size for _, t, _ in series):
@@ -245,8 +281,10 @@ def probes_plot(traj, out):
         ax.grid(alpha=0.3)
         lines = len(ax.get_lines()) - (field == "velocity")
         # outside the axes: a dozen labels would hide the curves
+        title = (GAUGE_MODE_WORDS.get(layout["gauge_mode"], layout["gauge_mode"])
+                 if field == "gauge" else None)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
-                  ncol=1 + (lines - 1) // 12, frameon=False)
+                  ncol=1 + (lines - 1) // 12, frameon=False, title=title, title_fontsize=7)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
     return save_figure(fig, out)
@@ -256,7 +294,8 @@ class ProbeMarks:
     """Draws the probes and gauges of a trajectory onto its frames' axes (``draw_frame``):
     pressure probes as white circles, velocity probes as white triangles, labelled P1…,
     V1… as in ``probes_plot``; each gauge as a dashed vertical line from its floor to its
-    top (labelled G1…) with a tick at the water height it read at the frame's step. In 3D the
+    top (labelled G1…) with a tick at the water height it read at the frame's step (its
+    wetted length above the floor, in gauge mode 'wetted'). In 3D the
     points are seen along z like the particles; those outside the drawn slab are hollow,
     gauge lines outside it dotted. Without probes it draws nothing.
 
@@ -271,7 +310,7 @@ class ProbeMarks:
         self.traj = traj
         self.layout = probe_layout(traj)
         self.gauge_steps = self.gauge_heights = None
-        if len(self.layout["gauges"]) and "probes/gauge" in traj.observable_names():
+        if len(self.layout["gauge"]) and "probes/gauge" in traj.observable_names:
             steps, _, heights = traj.observable("probes/gauge")
             self.gauge_steps, self.gauge_heights = np.asarray(steps), np.asarray(heights)
 
@@ -298,11 +337,11 @@ class ProbeMarks:
                             zorder=6, **text)
                 count += 1
         floor, top = layout["gauge_floor"], layout["gauge_top"]
-        if len(layout["gauges"]):
+        if len(layout["gauge"]):
             lo, hi = extent(traj)
             floor = float(lo[1]) if floor is None else float(floor)
             top = float(hi[1]) if top is None else float(top)
-        for k, g in enumerate(layout["gauges"]):
+        for k, g in enumerate(layout["gauge"]):
             inside = dim == 2 or z_lo <= g[1] <= z_hi
             ax.plot([g[0], g[0]], [floor, top], "--" if inside else ":", color="k", lw=0.7,
                     zorder=4)
@@ -530,7 +569,7 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
     anything is drawn).
 
     ``frames``: frame indices to show, as for ``jaxsph.io.exporters.parse_frames`` (default:
-    up to ``max_frames`` spread over the run). ``fps``: frames per second, 0 < fps ≤
+    up to ``max_frames`` spread evenly over the run's time, ``frames_in_time``). ``fps``: frames per second, 0 < fps ≤
     ``MAX_FPS``. ``dpi``: pixels per inch of the 7-inch-wide figure (90: 630 pixels wide).
     Every argument is checked before the first frame is drawn.
     """
@@ -551,8 +590,7 @@ def animate(traj, out, color_by: str = "speed", fps: int = 15, max_frames: int =
         if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)) \
                 or max_frames < 1:
             raise ValueError(f"max_frames={max_frames!r} must be a whole number ≥ 1")
-        idx = np.unique(np.linspace(0, traj.n_frames - 1, min(max_frames, traj.n_frames))
-                        .round().astype(int))
+        idx = frames_in_time(traj.times, max_frames)
     else:
         idx = np.asarray(parse_frames(frames, traj.n_frames), int)
     plt = _plt()
