@@ -89,9 +89,9 @@ def part_diagnostic(rows):
             print(rows[-1], flush=True)
 
 
-def part_ensemble(rows, members):
+def part_ensemble(rows, members, spread=0.02, nus=(0.002, 0.01, 0.02)):
     case = coarse()
-    for nu in (0.002, 0.01, 0.02):
+    for nu in nus:
         p = with_nu(case, nu)
         hit, _ = impact_step(case, p)
         loss = window_loss(hit, 20)
@@ -103,7 +103,8 @@ def part_ensemble(rows, members):
         jax.block_until_ready(one.time)
         forward = time.perf_counter() - t1
         s = jaxsph.sensitivity(case, p, n_steps=hit + 20, wrt=("viscosity",), loss=loss)
-        kinds = [("smoothed 2 %", 0.02)] + ([("jitter only", 1e-7)] if nu == 0.01 else [])
+        kinds = [(f"smoothed {spread:.0%}", spread)] + (
+            [("jitter only", 1e-7)] if nu == 0.01 and spread == 0.02 else [])
         for label, spread in kinds:
             g = jaxsph.ensemble_gradient(case, loss, p, n_steps=hit + 20, wrt="viscosity",
                                          members=members, spread=spread, check=True)
@@ -226,16 +227,22 @@ def main():
     ap.add_argument("--part", choices=("all", "diagnostic", "ensemble", "clamp", "horizon"),
                     default="all")
     ap.add_argument("--members", type=int, default=32)
+    ap.add_argument("--spread", type=float, default=0.02,
+                    help="the ensemble's relative spread σ (the check is always ±2 %%)")
+    ap.add_argument("--nu", type=float, nargs="*", default=[0.002, 0.01, 0.02],
+                    help="viscosities of the ensemble part")
     args = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
     rows = []
     parts = ("diagnostic", "clamp", "horizon", "ensemble") if args.part == "all" else (args.part,)
     for part in parts:
         if part == "ensemble":
-            part_ensemble(rows, args.members)
+            part_ensemble(rows, args.members, args.spread, tuple(args.nu))
         else:
             globals()[f"part_{part}"](rows)
         tag = "" if args.part == "all" else f"_{args.part}"
+        if part == "ensemble" and (args.spread != 0.02 or args.members != 32):
+            tag += f"_m{args.members}_s{args.spread:g}"
         (OUT / f"gradient_roughness{tag}.json").write_text(json.dumps(rows, indent=1))
         (OUT / f"gradient_roughness{tag}.md").write_text(markdown(rows) + "\n")
     print(markdown(rows))
