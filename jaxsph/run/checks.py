@@ -27,10 +27,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.state import Params, State
+from ..core.state import Params, State, validate_params
 
 __all__ = ["DtypeMismatchError", "case_dtype", "check_neighbours", "check_params",
-           "check_state", "run_inputs"]
+           "check_state", "check_wrt", "run_inputs"]
 
 
 class DtypeMismatchError(TypeError, ValueError):
@@ -251,3 +251,22 @@ def run_inputs(case, params=None, state=None):
     (None: the case's own)."""
     state = check_state(case, state)
     return check_params(case, params), state
+
+
+def check_wrt(case, params, wrt, caller: str, example: str = "('viscosity', 'stiffness')"):
+    """(params, wrt as a tuple) for the derivative tools (``sensitivity``,
+    ``ensemble_gradient``): a fixed time step, valid ``Params`` (default ``case.params``) and
+    ``wrt`` one or more ``Params`` field names — a ValueError naming the bad value otherwise."""
+    if case.config.adaptive:
+        raise ValueError(f"{caller} needs time_step='fixed' (an adaptive run is forward-only): "
+                         "dataclasses.replace(case.config, time_step='fixed')")
+    params = case.params if params is None else params
+    validate_params(params, case.config)
+    wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
+    if not wrt:
+        raise ValueError(f"wrt is empty: give Params fields, e.g. {example}")
+    fields = {f.name for f in dataclasses.fields(params)}
+    for n in wrt:
+        if n not in fields:
+            raise ValueError(f"wrt {n!r} is not a Params field: choose from {sorted(fields)}")
+    return params, wrt

@@ -39,9 +39,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import positive_float, positive_int
-from ..core.state import validate_params
 from ..neighbours.system import run_with_regrow
-from .checks import check_neighbours, check_state
+from .checks import check_neighbours, check_state, check_wrt
 from .rollout import check_steps, compiled_rollout
 
 __all__ = ["EnsembleGradient", "ensemble_gradient"]
@@ -181,18 +180,8 @@ def ensemble_gradient(case, loss, params=None, n_steps: int = 100, wrt=("viscosi
     if not (math.isfinite(jitter) and jitter >= 0):
         raise ValueError(f"jitter={jitter!r} must be ≥ 0 particle spacings (e.g. 1e-6)")
     check_step = positive_float("check_step", check_step, "a relative step, e.g. 0.02")
-    if case.config.adaptive:
-        raise ValueError("ensemble_gradient needs time_step='fixed': "
-                         "dataclasses.replace(case.config, time_step='fixed')")
-    params = case.params if params is None else params
-    validate_params(params, case.config)
-    wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
-    fields = {f.name for f in dataclasses.fields(params)}
-    if not wrt:
-        raise ValueError("wrt is empty: give Params fields, e.g. ('viscosity',)")
+    params, wrt = check_wrt(case, params, wrt, "ensemble_gradient", "('viscosity',)")
     for n in wrt:
-        if n not in fields:
-            raise ValueError(f"wrt {n!r} is not a Params field: choose from {sorted(fields)}")
         if np.ndim(getattr(params, n)) != 0 or not float(getattr(params, n)) > 0:
             raise ValueError(f"{n}={getattr(params, n)!r}: the members spread it relatively "
                              f"(p·exp(σu)); give a scalar {n} > 0")

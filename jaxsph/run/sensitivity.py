@@ -27,9 +27,9 @@ import numpy as np
 from jax import lax
 
 from ..core.config import positive_float, positive_int
-from ..core.state import validate_params
 from ..core.step import make_step
 from ..neighbours.system import run_with_regrow
+from .checks import check_wrt
 from .rollout import check_steps
 
 __all__ = ["DEFAULT_GROWTH_FACTOR", "DEFAULT_SECANT_STEPS", "DEFAULT_SECANT_TOLERANCE",
@@ -378,18 +378,8 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     secant_steps = _check_secant_steps(secant_steps)
     secant_tolerance = positive_float("secant_tolerance", secant_tolerance,
                                       "a relative mismatch, e.g. 0.1")
-    if case.config.adaptive:
-        raise ValueError("sensitivity needs time_step='fixed' (an adaptive run is forward-only): "
-                         "dataclasses.replace(case.config, time_step='fixed')")
-    params = case.params if params is None else params
-    validate_params(params, case.config)
-    wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
-    fields = {f.name for f in dataclasses.fields(params)}
-    if not wrt:
-        raise ValueError("wrt is empty: give Params fields, e.g. ('viscosity', 'stiffness')")
+    params, wrt = check_wrt(case, params, wrt, "sensitivity")
     for n in wrt:
-        if n not in fields:
-            raise ValueError(f"wrt {n!r} is not a Params field: choose from {sorted(fields)}")
         if not np.any(np.asarray(getattr(params, n)) != 0):
             raise ValueError(f"{n}=0: the tangent is relative to the value (∂/∂log p); give a "
                              f"non-zero {n}")
