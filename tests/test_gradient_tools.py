@@ -195,9 +195,10 @@ def test_sensitivity_flags_the_issue_s_rough_window_at_nu_0_01():
     once called trusted — now not; over 10 steps AD 100.8 and FD within 5.5 % at 1e-4: trusted."""
     case = jaxsph.waterwheel(dim=2, dx=0.05, dtype=jnp.float64)
     p = dataclasses.replace(case.params, viscosity=jnp.asarray(0.01))
-    from jaxsph.run.sensitivity import horizon_warning
+    from jaxsph.run.sensitivity import DEFAULT_SECANT_STEPS, horizon_warning
     loss20 = lambda obs: obs.wheel_angular_velocity[-20:].mean()  # noqa: E731
-    s, text = horizon_warning(case, p, 163, 20, ("viscosity",), loss=loss20)
+    s, text = horizon_warning(case, p, 163, 20, ("viscosity",), loss=loss20,
+                              secant_steps=DEFAULT_SECANT_STEPS)
     assert s.reference_step == 143 and s.horizon["viscosity"] is None  # growth: no warning
     assert s.loss_gradient["viscosity"] / 0.01 == pytest.approx(-3.62, rel=1e-2)
     np.testing.assert_allclose(np.asarray(s.loss_secants["viscosity"]) / 0.01,

@@ -152,8 +152,11 @@ def ensemble_gradient(case, loss, params=None, n_steps: int = 100, wrt=("viscosi
             fall as 1/√members, the cost grows linearly (each member is one forward-mode
             run: ~(1 + len(wrt)) forward runs' work).
         spread: σ, the relative parameter spread of the smoothing (each member uses
-            p·exp(σu), u ~ N(0, 1)): the scale of change the gradient describes — take
-            the step a design or fit will make (default 2 %).
+            p·exp(σu), u ~ N(0, 1)): the scale of change the gradient describes. Take it at
+            least twice the step a design or fit will make: where the loss is rough its
+            slope depends on the scale (coarse waterwheel, ν = 0.002: −239 at σ = 2 %, −37
+            at 4 %), and a secant over ±σ averages that slope over as wide a range as the
+            smoothing (README, "A gradient for rough windows"). Default 2 %.
         jitter: standard deviation of the initial-position jitter, in particle spacings
             (default 1e-6; 0 for none).
         seed: the random members' seed (the same seed gives the same members).

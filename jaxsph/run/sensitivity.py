@@ -400,8 +400,7 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     extent = float(np.max(np.abs(np.asarray(state.fluid.x)))) + dx
     weights = (1 / dx, dt / dx, radius / dx, dt * radius / dx)
     for n in wrt:
-        steps_n = secant_steps
-        fn = _tangent_fn(case.config, case.neighbour_system, n_steps, n, steps_n)
+        fn = _tangent_fn(case.config, case.neighbour_system, n_steps, n, secant_steps)
         (out, nbrs, _) = run_with_regrow(lambda nb: fn(state, nb, params), case.neighbour_system,
                                          nbrs, state, where="in sensitivity")
         x, v, th, om, dom, omega = (np.asarray(a, float) for a in out[:6])
@@ -416,15 +415,15 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
             if window < n_steps:
                 r[window:] = (log[window:] - log[:-window]) / (window * dt)
         rate[n] = np.where(np.isfinite(r), r, np.nan)
-        if steps_n:
+        if secant_steps:
             err, state_secant_error[n] = _secant_error(
-                out[8:12], s, dom, omega, weights, steps_n, window, eps, extent)
+                out[8:12], s, dom, omega, weights, secant_steps, window, eps, extent)
             secant_error[n] = err
             above = np.flatnonzero(err[-1] > secant_tolerance)
             rough[n] = int(above[0]) if above.size else None
         if loss is not None:
             loss_value, loss_gradient[n], loss_secants[n] = _loss_check(
-                loss, obs, dobs, out[12] if steps_n else None, steps_n)
+                loss, obs, dobs, out[12] if secant_steps else None, secant_steps)
 
     turning = np.flatnonzero(omega != 0)
     reference = int(turning[0]) if turning.size else 0
@@ -522,13 +521,14 @@ def _horizon(norm: np.ndarray, reference: int, factor: float) -> int | None:
 
 def horizon_warning(case, params, n_steps: int, window_steps: int, names, *,
                     growth_factor: float = DEFAULT_GROWTH_FACTOR, state=None, neighbours=None,
-                    loss=None):
+                    loss=None, secant_steps=DEFAULT_SECANT_STEPS[-1:]):
     """The ``Sensitivity`` of ``names`` over ``n_steps`` and a warning text when a loss over
     the last ``window_steps`` of them cannot be trusted (else None): it ends past the
     growth horizon or the secant check's rough step, or — with ``loss`` (a function of the
-    observables) — its secant disagrees with its tangent at the smallest relative step."""
+    observables) — its secant disagrees with its tangent at the smallest relative step
+    (``secant_steps``: only that one by default, the step the verdict reads)."""
     sens = sensitivity(case, params, n_steps, wrt=names, growth_factor=growth_factor,
-                       state=state, neighbours=neighbours, loss=loss)
+                       secant_steps=secant_steps, state=state, neighbours=neighbours, loss=loss)
     texts = []
     trusted = sens.trusted_steps
     if trusted is not None and n_steps > trusted:
