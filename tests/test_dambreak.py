@@ -88,6 +88,7 @@ def test_dambreak_3d_flows_and_stays_incompressible(dtype):
     assert z.min() > 0 and z.max() < case.geometry["tank_upper"][2]
 
 
+@pytest.mark.heavy  # 28 s: an option (Solver(tolerance=...)), not the default fixed loop
 def test_tolerance_mode_stops_early_and_is_forward_only():
     case = jaxsph.dambreak(dim=2, dx=0.05, iterations=40, tolerance=1e-3)
     _, obs = jaxsph.rollout(case, n_steps=40)

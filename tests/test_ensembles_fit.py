@@ -77,6 +77,8 @@ def test_sharded_ensemble_equals_unsharded(tmp_path):
     assert float(diff) <= 1e-12
 
 
+@pytest.mark.heavy  # 30 s: the scheme rollout uses from 256 steps; fits and the README's
+# gradients run shorter, with the per-step scheme that test_gradients checks by default
 def test_nested_checkpointing_gives_the_same_gradient(small):
     def loss(params, mode):
         _, obs = jaxsph.rollout(small, params, 31, checkpoint=mode)  # 31 = 5·6 + 1
@@ -93,6 +95,8 @@ def test_nested_checkpointing_gives_the_same_gradient(small):
         jaxsph.rollout(small, small.params, 5, checkpoint="sqrt")
 
 
+@pytest.mark.heavy  # 25 s: Adam's recovery; tests/test_fit_stops.py runs the Adam path by
+# default, the shooting tests the default Gauss–Newton fit
 def test_fit_recovers_viscosity_and_stiffness(small):
     """Targets made with ν*, k*; start 3× and 1/2.5× off; Adam on log-parameters."""
     true = dataclasses.replace(small.params, viscosity=jnp.asarray(2e-2))

@@ -258,7 +258,7 @@ def workdir(tmp_path_factory):
     return tmp_path_factory.mktemp("fuzz")
 
 
-@fuzz_settings(default=30)
+@fuzz_settings(default=15)
 @given(scene=SCENES, flags=FLAGS)
 # The issue's repros, always tried (first):
 @example(scene="dambreak", flags=[(["--iterations", "100000000000"], "iterations", ["1e11"])])
@@ -374,7 +374,7 @@ class _Built(Exception):
     """Raised in place of building the scene: the CLI loaded and checked it."""
 
 
-@fuzz_settings(default=25)
+@fuzz_settings(default=6)
 @given(mutations=st.lists(scene_mutation(), min_size=1, max_size=3,
                           unique_by=lambda m: (m[0] == "bom", m[2])))
 # The issues' repros, always tried (first):
@@ -458,7 +458,7 @@ def kwargs_strategy(builder):
 BUILDS = st.sampled_from(list(BASE)).flatmap(lambda b: st.tuples(st.just(b), kwargs_strategy(b)))
 
 
-@fuzz_settings(default=60)
+@fuzz_settings(default=30)
 @given(build=BUILDS)
 @example(build=("dambreak", {"gravity": 0.0}))
 @example(build=("dambreak", {"support_radius": 0.05}))

@@ -65,6 +65,8 @@ def uninterrupted(tmp_path_factory):
     return out, res
 
 
+@pytest.mark.heavy  # 35 s: every frame; test_output_safety resumes bit for bit from the last
+# frame by default, and the SIGKILL test below from the frames a killed run left
 def test_resume_from_any_frame_is_bit_for_bit(uninterrupted, tmp_path):
     full, res = uninterrupted
     case = make_case()  # noqa: F821
