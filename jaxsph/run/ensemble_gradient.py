@@ -172,10 +172,6 @@ def ensemble_gradient(case, loss, params=None, n_steps: int = 100, wrt=("viscosi
         raise ValueError(f"loss={loss!r} must be a function of the run's Observables returning "
                          "a scalar, e.g. lambda obs: obs.wheel_angular_velocity[-20:].mean()")
     members = positive_int("members", members, "an even number of runs, e.g. 32")
-    if members < 4 or members % 2 or members // 2 <= len(wrt if not isinstance(wrt, str)
-                                                           else (wrt,)):
-        raise ValueError(f"members={members}: give an even number ≥ 4 (antithetic pairs), "
-                         "with more pairs than parameters, e.g. 32")
     spread = positive_float("spread", spread, "a relative spread, e.g. 0.02")
     if spread >= 0.5:
         raise ValueError(f"spread={spread!r} is a relative spread: give one below 0.5, e.g. 0.02")
@@ -184,6 +180,9 @@ def ensemble_gradient(case, loss, params=None, n_steps: int = 100, wrt=("viscosi
         raise ValueError(f"jitter={jitter!r} must be ≥ 0 particle spacings (e.g. 1e-6)")
     check_step = positive_float("check_step", check_step, "a relative step, e.g. 0.02")
     params, wrt = check_wrt(case, params, wrt, "ensemble_gradient", "('viscosity',)")
+    if members < 4 or members % 2 or members // 2 <= len(wrt):
+        raise ValueError(f"members={members}: give an even number ≥ 4 (antithetic pairs), "
+                         "with more pairs than parameters, e.g. 32")
     for n in wrt:
         if np.ndim(getattr(params, n)) != 0 or not float(getattr(params, n)) > 0:
             raise ValueError(f"{n}={getattr(params, n)!r}: the members spread it relatively "
@@ -200,6 +199,7 @@ def ensemble_gradient(case, loss, params=None, n_steps: int = 100, wrt=("viscosi
     u = np.concatenate([u_half, -u_half])            # (M, P): antithetic pairs i, i + M/2
     xi = np.concatenate([xi_half, xi_half])          # a pair shares its jitter
     x0 = jnp.asarray(np.asarray(state.fluid.x) + jitter * case.config.dx * xi, dtype)
+
     def run_members(theta, tangents=True):
         fn = _members_fn(case.config, case.neighbour_system, n_steps, wrt, loss, tangents)
 

@@ -80,10 +80,11 @@ class Sensitivity:
             check was run).
         secant_error: parameter → (len(secant_steps), n_steps): how far the tangent is
             from predicting the finite change of the run at p·(1 ± h):
-            |(S(p(1+h)) − S(p(1−h)))/(2h) − p ∂S/∂p| relative to |p ∂S/∂p|, the larger of
-            the whole state's (the norm above) and the wheel ω's over the last ``window``
-            steps. 0.01 means the linearisation predicts a change of h to 1 %; NaN where
-            the tangent is still below the secant's round-off.
+            |(S(p(1+h)) − S(p(1−h)))/(2h) − p ∂S/∂p| relative to |p ∂S/∂p| — of the
+            wheel's ω over the last ``window`` steps when the wheel turns (NaN until one
+            window after its first turn), else of the whole state (the norm above). 0.01
+            means the linearisation predicts a change of h to 1 %; NaN where the tangent is
+            still below the secant's round-off.
         secant_tolerance: the largest ``secant_error`` counted as linear.
         rough_step: parameter → the first step index at which ``secant_error`` at the
             smallest h exceeds ``secant_tolerance`` (None: never within the run, or not
@@ -229,6 +230,11 @@ class Sensitivity:
         return "\n".join(lines)
 
 
+def _is_float(a) -> bool:
+    """Whether a leaf is differentiated (a float array); integer and bool leaves are not."""
+    return jnp.issubdtype(jnp.result_type(a), jnp.inexact)
+
+
 @functools.lru_cache(maxsize=16)
 def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps: tuple = ()):
     """One jitted ``run(state, nbrs, params) -> (outputs, overflow)`` per setup: the per-step
@@ -244,13 +250,14 @@ def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps:
     step = make_step(config, neighbour_system)
     hs = tuple(float(h) for h in secant_steps)
     # the observables' float leaves are differentiated (a loss of them gets its tangent)
-    obs_floats = lambda obs: [a for a in jax.tree_util.tree_leaves(obs)  # noqa: E731
-                              if jnp.issubdtype(jnp.result_type(a), jnp.inexact)]
+    def obs_floats(obs):
+        return [a for a in jax.tree_util.tree_leaves(obs) if _is_float(a)]
+
     k = len(hs)
 
     def run(state, nbrs, params):
         leaves, treedef = jax.tree_util.tree_flatten(state)
-        floats = [jnp.issubdtype(jnp.result_type(a), jnp.inexact) for a in leaves]
+        floats = [_is_float(a) for a in leaves]
 
         def split(s):
             ls = jax.tree_util.tree_leaves(s)
@@ -492,8 +499,8 @@ def _loss_check(loss, obs, dobs_floats, perturbed, steps):
     perturbed members' observables (n_steps, 2K, ...)."""
     leaves, treedef = jax.tree_util.tree_flatten(obs)
     it = iter(dobs_floats)
-    tangents = [next(it) if jnp.issubdtype(jnp.result_type(a), jnp.inexact)
-                else np.zeros(np.shape(a), jax.dtypes.float0) for a in leaves]
+    tangents = [next(it) if _is_float(a) else np.zeros(np.shape(a), jax.dtypes.float0)
+                for a in leaves]
     value, tangent = jax.jvp(loss, (obs,), (jax.tree_util.tree_unflatten(treedef, tangents),))
     for name, a in (("loss", value), ("its tangent", tangent)):
         if np.ndim(a) != 0:
