@@ -37,10 +37,12 @@ particles. The wetted length is continuous everywhere (a wet region that appears
 vanishes has zero length then); the top jumps when a new wet region appears above the old
 surface.
 
-One name per probe kind K (pressure, velocity, wall_pressure, gauge): ``Probes(K=…)``, the
-scene file's ``[probes] K``, the flag ``--probe-K``, the observable ``probe_K`` stored under
-``/observables/probes/K`` (wall probes are pressure probes placed by ``wall_probe``: they
-are read into ``probe_pressure``). The gauge's old spellings (``Probes(gauges=…)``,
+One name per probe kind K (pressure, velocity, gauge): ``Probes(K=…)``, the scene file's
+``[probes] K``, the flag ``--probe-K``, the observable ``probe_K`` stored under
+``/observables/probes/K``. Wall probes are pressure probes placed by ``wall_probe``: the
+scene key ``wall_pressure`` and flag ``--probe-wall-pressure`` place them (in Python, pass
+``wall_probe(point, normal, dx)`` among ``Probes(pressure=…)``) and they are read into
+``probe_pressure``. The gauge's old spellings (``Probes(gauges=…)``,
 ``[probes] gauges``, ``--gauge``, the observable ``gauge_height``) still work, with a
 DeprecationWarning naming the new one.
 """

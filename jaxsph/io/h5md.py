@@ -39,7 +39,7 @@ from ..version import __version__
 from ..neighbours.system import restart_record
 from ..core.probes import LEGACY_GAUGE_MODE, as_probes
 from ..core.rigid import has_body, moving_positions
-from ..core.state import RENAMED_OBSERVABLES, observable_name
+from ..core.state import observable_name
 from .. import filesafety as safety
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
@@ -478,8 +478,7 @@ class Trajectory:
         'kinetic_energy', 'wheel/angular_velocity' or 'probes/gauge', or the
         ``Observables`` field stored there ('wheel_angular_velocity', 'probe_gauge'; an old
         field name such as 'gauge_height' with a DeprecationWarning naming the new one)."""
-        if isinstance(name, str) and name in RENAMED_OBSERVABLES:
-            name = observable_name(name, stacklevel=3)
+        name = observable_name(name, stacklevel=3)
         with _open(self.path) as f:
             g = f["observables"].get(name)
             if g is None and isinstance(name, str) and name in OBSERVABLE_PATHS:

@@ -164,6 +164,18 @@ def target_loss(obs, targets: dict, weights) -> jax.Array:
     return total
 
 
+def _renamed(given: dict, what: str) -> dict:
+    """``given`` with old observable names (``gauge_height``) replaced by the new ones; the
+    same series named both ways is a ValueError, not one of them dropped."""
+    out = {}
+    for k, v in given.items():
+        new = observable_name(k, stacklevel=4)
+        if new in out:
+            raise ValueError(f"{what} name {new!r} twice ({k!r} is its old name): give it once")
+        out[new] = v
+    return out
+
+
 def _check_names(case, names, init):
     """(names as a tuple, the start Params) after checking both (ValueError naming the value)."""
     if isinstance(names, str):
@@ -332,8 +344,8 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         raise ValueError("targets must be a non-empty dict: observable name → (W,) series, e.g. "
                          "{'wheel_angular_velocity': omega[-50:]}")
     # old spellings (gauge_height) name the same series: one name per quantity from here on
-    targets = {observable_name(k): v for k, v in targets.items()}
-    weights = {observable_name(k): w for k, w in weights.items()} if weights else weights
+    targets = _renamed(targets, "targets")
+    weights = _renamed(weights, "weights") if weights else weights
     for k, v in targets.items():
         if k not in fields:
             raise ValueError(f"target {k!r} is not an observable: choose from {sorted(fields)}")
@@ -365,15 +377,15 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
     def to_params(theta):
         return dataclasses.replace(base, **{n: jnp.exp(theta[n]) for n in names})
 
+    weight_items = tuple((k, float(weights[k])) for k in sorted(tgt))
     value_and_grad, traces = _loss_and_grad(
         case.config, case.neighbour_system, int(n_steps), checkpoint, tuple(names),
-        tuple((k, float(weights[k])) for k in sorted(tgt)))
+        weight_items)
     traces_before = traces[0]
     state, nbrs = case.state, case.neighbours if neighbours is None else neighbours
     sens = None
     if check_horizon:
         window = max(len(np.asarray(v)) for v in targets.values())
-        weight_items = tuple((k, float(weights[k])) for k in sorted(tgt))
         sens, text = horizon_warning(case, base, n_steps, window, names, state=state,
                                      neighbours=nbrs,
                                      loss=lambda obs: target_loss(obs, tgt, weight_items))

@@ -720,7 +720,7 @@ def simulate(case, t_end: float, out=None, *, frame_every: int | None = None, pa
             bar.close()
         wall = _time.perf_counter() - t_wall0
         observables = ObservableDict({k: (np.concatenate(v) if v else np.zeros(0))
-                                  for k, v in logs.items()})
+                                      for k, v in logs.items()})
         done = int(observables["step"].size)
         run_now = done - previous  # steps computed by this call (the rest came from the file)
         summary = {

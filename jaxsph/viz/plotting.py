@@ -281,10 +281,11 @@ def probes_plot(traj, out):
         ax.grid(alpha=0.3)
         lines = len(ax.get_lines()) - (field == "velocity")
         # outside the axes: a dozen labels would hide the curves
-        title = (GAUGE_MODE_WORDS.get(layout["gauge_mode"], layout["gauge_mode"])
-                 if field == "gauge" else None)
+        legend_title = (GAUGE_MODE_WORDS.get(layout["gauge_mode"], layout["gauge_mode"])
+                        if field == "gauge" else None)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
-                  ncol=1 + (lines - 1) // 12, frameon=False, title=title, title_fontsize=7)
+                  ncol=1 + (lines - 1) // 12, frameon=False, title=legend_title,
+                  title_fontsize=7)
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title(title)
     return save_figure(fig, out)
@@ -308,11 +309,18 @@ class ProbeMarks:
 
     def __init__(self, traj):
         self.traj = traj
-        self.layout = probe_layout(traj)
+        self.layout = layout = probe_layout(traj)
         self.gauge_steps = self.gauge_heights = None
-        if len(self.layout["gauge"]) and "probes/gauge" in traj.observable_names:
-            steps, _, heights = traj.observable("probes/gauge")
-            self.gauge_steps, self.gauge_heights = np.asarray(steps), np.asarray(heights)
+        # what every frame shares, found once: the drawn slab (3D) and the gauges' extent
+        self.z_range = slab(traj) if traj.dim == 3 else (None, None)
+        self.floor, self.top = layout["gauge_floor"], layout["gauge_top"]
+        if len(layout["gauge"]):
+            lo, hi = extent(traj)
+            self.floor = float(lo[1]) if self.floor is None else float(self.floor)
+            self.top = float(hi[1]) if self.top is None else float(self.top)
+            if "probes/gauge" in traj.observable_names:
+                steps, _, heights = traj.observable("probes/gauge")
+                self.gauge_steps, self.gauge_heights = np.asarray(steps), np.asarray(heights)
 
     def __bool__(self) -> bool:
         return any(len(self.layout[f]) for _, f, _, _ in PROBE_SERIES)
@@ -324,7 +332,7 @@ class ProbeMarks:
         if not self:
             return 0
         dim = traj.dim
-        z_lo, z_hi = slab(traj) if dim == 3 else (None, None)
+        z_lo, z_hi = self.z_range
         text = dict(fontsize=7, textcoords="offset points", xytext=(4, 3),
                     bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.7))
         count = 0
@@ -336,20 +344,19 @@ class ProbeMarks:
                 ax.annotate(probe_label(field, k, pt, dim).split()[0], (pt[0], pt[1]),
                             zorder=6, **text)
                 count += 1
-        floor, top = layout["gauge_floor"], layout["gauge_top"]
-        if len(layout["gauge"]):
-            lo, hi = extent(traj)
-            floor = float(lo[1]) if floor is None else float(floor)
-            top = float(hi[1]) if top is None else float(top)
+        floor, top = self.floor, self.top
+        reading = None
+        if self.gauge_steps is not None and self.gauge_steps.size:
+            # the readings of the step nearest the frame's (frame 0: before the first step)
+            reading = self.gauge_heights[int(np.argmin(np.abs(self.gauge_steps
+                                                              - frame.get("step", 0))))]
         for k, g in enumerate(layout["gauge"]):
             inside = dim == 2 or z_lo <= g[1] <= z_hi
             ax.plot([g[0], g[0]], [floor, top], "--" if inside else ":", color="k", lw=0.7,
                     zorder=4)
             ax.annotate(f"G{k + 1}", (g[0], top), zorder=6, **text)
-            if self.gauge_steps is not None and self.gauge_steps.size:
-                # the reading of the step nearest the frame's (frame 0: before the first step)
-                i = int(np.argmin(np.abs(self.gauge_steps - frame.get("step", 0))))
-                y = floor + float(self.gauge_heights[i, k])
+            if reading is not None:
+                y = floor + float(reading[k])
                 ax.plot(g[0], y, ls="none", marker="_", ms=9, mew=1.5, color="k", zorder=5)
             count += 1
         return count
