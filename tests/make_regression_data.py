@@ -4,7 +4,9 @@ checks every later version of the code against (to 1e-12).
 Produced at commit 7b3fa0a (before the subpackage restructuring); regenerated when the
 viscous term was calibrated (ν/κ, ``physics.viscous_calibration``) and walls and wheel took
 the Adami no-slip ghost velocity (``Config.wall_viscosity='adami'``), which changes every
-default flow. Rerun only when a change of results is intended and explained in the commit
+default flow; the waterwheel's regenerated again when the wheel's ghost velocity took the
+body's own velocity field (``physics.adami_wall_velocity``; flows without a wheel are
+unchanged bit for bit). Rerun only when a change of results is intended and explained in the commit
 message.
 
     python tests/make_regression_data.py

@@ -81,17 +81,29 @@ def viscous_calibration(kernel, dim) -> float:
     return viscous_response(kernel, int(dim), VISCOSITY_REGULARISER)
 
 
-def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int):
-    """``v_all`` (N+M+1, D) with each boundary sample's row replaced by 2v_b − ṽ_b, m/s.
+def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int, omega=None,
+                        n_moving: int = 0):
+    """``v_all`` (N+M+1, D) with each boundary sample's row replaced by its no-slip ghost
+    velocity, m/s.
 
     ṽ_b = Σ_f v_f W_bf / Σ_f W_bf is the Shepard-weighted velocity of the fluid within H of
-    the sample (Adami, Hu & Adams 2012, eq. 23-24): a ghost velocity that extrapolates the
-    fluid's profile through the wall so that it passes v_b *at the wall*, not at the
-    samples' mean depth. With the sample's own velocity instead, the layers of samples
-    behave as fluid at rest spread over the wall's thickness: a plane Poiseuille flow at
-    H = 2dx then reads an effective ν of 0.4–0.6 of the set one. Samples with no fluid
-    neighbour keep v_b. One scatter over this step's pairs (the rows list, for every fluid
-    particle, the samples within H of it — the fluid within H of each sample).
+    the sample (Adami, Hu & Adams 2012, eq. 23-24). The ghost mirrors the fluid's velocity
+    *relative to the body's own velocity field* u_B(x) about the sample: 2u_B(x_b) − ṽ_b
+    + (ũ_B − u_B(x_b)) with ũ_B = Σ_f u_B(x_f) W_bf / Σ_f W_bf, so it extrapolates the
+    fluid's profile through the wall and passes the wall's velocity *at the wall*, not at
+    the samples' mean depth. For walls at rest or translating, u_B is uniform and the
+    ghost is Adami's 2v_b − ṽ_b. For the wheel (the first ``n_moving`` samples, turning at
+    ``omega`` rad/s about z) u_B(x) = ω ẑ × (x − c) varies across the H over which ṽ_b is
+    taken, and the correction is ω ẑ × d̃_b, d̃_b = Σ_f (x_f − x_b) W_bf / Σ_f W_bf: without
+    it a fluid turning with the body reads a ghost ω·|d̃_b| slower than itself, a drag
+    that is not there (measured on the Taylor–Couette cylinder: the first fluid ring
+    slipped 2 % of ωR1 behind the wall, ``experiments/taylor_couette.py``).
+
+    With the sample's own velocity instead (no ghost), the layers of samples behave as
+    fluid at rest spread over the wall's thickness: a plane Poiseuille flow at H = 2dx
+    then reads an effective ν of 0.4–0.6 of the set one. Samples with no fluid neighbour
+    keep v_b. One scatter over this step's pairs (the rows list, for every fluid particle,
+    the samples within H of it — the fluid within H of each sample).
     Used by the viscous term only; the divergence keeps the samples' own velocity.
     """
     n_all, dim = v_all.shape
@@ -100,12 +112,23 @@ def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int):
     num = jax.ops.segment_sum((w[..., None] * v_f[:, None, :]).reshape(-1, dim), seg, n_all)
     den = jax.ops.segment_sum(w.reshape(-1), seg, n_all)
     seen = den > 0
-    v_tilde = jnp.where(seen[:, None], num / jnp.where(seen, den, 1.0)[:, None], v_all)
+    safe = jnp.where(seen, den, 1.0)[:, None]
+    v_tilde = jnp.where(seen[:, None], num / safe, v_all)
+    ghost = 2.0 * v_all - v_tilde
+    if omega is not None and n_moving:
+        # x_ij = x_f − x_b on the rows of the samples (the minimum image if periodic).
+        off = jax.ops.segment_sum((w[..., None] * pairs.x_ij).reshape(-1, dim), seg, n_all)
+        d = jnp.where(seen[:, None], off / safe, 0.0)
+        idx = jnp.arange(n_all)
+        on_body = ((idx >= n_fluid) & (idx < n_fluid + n_moving))[:, None]
+        spin = omega * jnp.concatenate([-d[:, 1:2], d[:, 0:1], jnp.zeros_like(d[:, 2:])], -1)
+        ghost = ghost + jnp.where(on_body, spin, 0.0)
     is_fluid = (jnp.arange(n_all) < n_fluid)[:, None]
-    return jnp.where(is_fluid, v_all, 2.0 * v_all - v_tilde)
+    return jnp.where(is_fluid, v_all, ghost)
 
 
-def viscosity_coefficients(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=None):
+def viscosity_coefficients(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=None,
+                           weights=None):
     """Per-pair factor c_ij of the viscous acceleration a_i = Σ_j c_ij ∇W_ij, 1/s·m^D, (N, K).
 
     c_ij = 2(d+2)(ν/κ) V_j (v_ij·x_ij)/(r² + 0.01H²) (SPH tutorial, Koschier et al. 2019) with

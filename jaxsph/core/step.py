@@ -121,7 +121,9 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         rho = physics.density(pairs, mass, w0)
         # The viscous term sees walls and wheel through their no-slip ghost velocity (or,
         # wall_viscosity='sample', their own); the coupling reuses these same c_ij.
-        v_visc = (physics.adami_wall_velocity(pairs, fluid.v, v_all, n_fluid)
+        v_visc = (physics.adami_wall_velocity(pairs, fluid.v, v_all, n_fluid,
+                                              omega=wheel.angular_velocity,
+                                              n_moving=body.n_samples)
                   if config.wall_viscosity == "adami" else v_all)
         visc = physics.viscosity_coefficients(pairs, fluid.v, v_visc, rho, params.viscosity, h,
                                               dim, kernel=kernel)
