@@ -6,7 +6,8 @@ viscous term was calibrated (ν/κ, ``physics.viscous_calibration``) and walls a
 the Adami no-slip ghost velocity (``Config.wall_viscosity='adami'``), which changes every
 default flow; the waterwheel's regenerated again when the wheel's ghost velocity took the
 body's own velocity field (``physics.adami_wall_velocity``; flows without a wheel are
-unchanged bit for bit). Rerun only when a change of results is intended and explained in the commit
+unchanged bit for bit, and so is every flow with ``viscosity_correction='none'``, the
+default). Rerun only when a change of results is intended and explained in the commit
 message.
 
     python tests/make_regression_data.py

@@ -11,7 +11,7 @@ import numpy as np
 
 from .kernels import Kernel, get_kernel
 from .periodic import check_periodic
-from .physics import BOUNDARY_PRESSURE, WALL_VISCOSITY
+from .physics import BOUNDARY_PRESSURE, VISCOSITY_CORRECTIONS, WALL_VISCOSITY
 from .probes import as_probes
 from .solvers import Solver, check_clamp, get_solver
 
@@ -106,6 +106,21 @@ class Config:
             velocity: the earlier rule, a wall that drags too little — plane Poiseuille
             reads 0.4–0.6 ν at H = 2dx; ``physics.adami_wall_velocity``). Pressure and
             divergence use the sample's own velocity either way.
+        viscosity_correction: 'none' (default: the tutorial operator alone, whose response
+            on an ordered lattice depends on the shear's direction: 0.68–1.38 κ on a square
+            lattice, cubic spline, H = 2dx) or 'isotropic' (pair weights that remove that
+            dependence, ``core.isotropy``; momentum and angular momentum stay exact): for
+            flows whose particles stay ordered (the rings of a Taylor–Couette cylinder:
+            torque 0.78 → 1.02 of the exact one). In a disordered flow it adds dissipation
+            (Taylor–Green: decay rate +8 %), hence not the default.
+        transport_velocity: the background pressure p_b of the transport-velocity
+            formulation as a multiple of the stiffness, p_b = value·k (default 0: off;
+            ``core.transport``; Adami, Hu & Adams 2013). The particles move with
+            ṽ = v + Δt·a_b, a_b the acceleration of a uniform pressure p_b, which pushes
+            them from crowded into sparse places, and the momentum equation gets the term
+            (1/ρ)∇·(ρ v ⊗ (ṽ − v)). For flows without a free surface only (it would push
+            the particles out through it): needs ``pressure_clamp='none'``. Up to
+            ``MAX_TRANSPORT_VELOCITY``.
     """
 
     dim: int
@@ -127,6 +142,8 @@ class Config:
     periodic: tuple | None = None
     shifting: float = 0.0
     wall_viscosity: str = "adami"
+    viscosity_correction: str = "none"
+    transport_velocity: float = 0.0
 
     def __post_init__(self):
         if isinstance(self.dim, bool) or self.dim not in (2, 3):
@@ -202,6 +219,18 @@ class Config:
         if not isinstance(self.wall_viscosity, str) or self.wall_viscosity not in WALL_VISCOSITY:
             raise ValueError(f"wall_viscosity={self.wall_viscosity!r}: choose one of "
                              f"{list(WALL_VISCOSITY)}")
+        if (not isinstance(self.viscosity_correction, str)
+                or self.viscosity_correction not in VISCOSITY_CORRECTIONS):
+            raise ValueError(f"viscosity_correction={self.viscosity_correction!r}: choose one "
+                             f"of {list(VISCOSITY_CORRECTIONS)}")
+        set_("transport_velocity", transport_velocity_factor(self.transport_velocity))
+        if self.transport_velocity and self.pressure_clamp != "none":
+            raise ValueError(
+                f"transport_velocity={self.transport_velocity:g} with pressure_clamp="
+                f"{self.pressure_clamp!r}: the transport velocity's background pressure pushes "
+                "particles out through a free surface, so it is for flows without one "
+                "(periodic or closed boxes). Set pressure_clamp='none' (the marker of such a "
+                "flow) or transport_velocity=0 (off)")
 
     @property
     def adaptive(self) -> bool:
@@ -238,6 +267,10 @@ class Config:
             **({"shifting": self.shifting} if self.shifting else {}),
             **({"wall_viscosity": self.wall_viscosity}
                if self.wall_viscosity != "adami" else {}),
+            **({"viscosity_correction": self.viscosity_correction}
+               if self.viscosity_correction != "none" else {}),
+            **({"transport_velocity": self.transport_velocity}
+               if self.transport_velocity else {}),
         }
 
     @classmethod
@@ -266,6 +299,33 @@ def shifting_coefficient(value) -> float:
                          f"{MAX_SHIFTING:g}: the coefficient A of the shift −A·H²·∇C per step "
                          "(e.g. 0.03 for a Taylor–Green vortex)")
     return a
+
+
+#: Upper bound of ``Config.transport_velocity`` (p_b/k). The background pressure moves a
+#: particle by Δt²·a_b = −2Δt²(p_b/ρ0)∇C per step (C the colour of ``core.shifting``): a
+#: shift with A·H² = 2Δt²·p_b/ρ0 = 2·(p_b/k)·(cΔt)², which grows with the pressure gain.
+#: At iterative SESPH's default gain 0.5 (cubic, H = 2dx) p_b = k is A ≈ 0.48, past the
+#: shift's own stability limit (~0.12): measured on the Taylor–Green vortex (50 × 50), cubic
+#: SESPH runs up to p_b ≈ 0.3k (energy gained from 0.2k on), Wendland SESPH to 0.12k (blows
+#: up at 0.15k), the basic solver (gain 1) gains energy from 0.12k on. 1 bounds the setting,
+#: not stability; see
+#: ``core.transport.DEFAULT_TRANSPORT_VELOCITY`` for the measured choice.
+MAX_TRANSPORT_VELOCITY = 1.0
+
+
+def transport_velocity_factor(value) -> float:
+    """p_b/k of the transport velocity as a float; ValueError unless it is a number from 0
+    to MAX_TRANSPORT_VELOCITY."""
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        f = math.nan
+    if isinstance(value, bool) or not 0.0 <= f <= MAX_TRANSPORT_VELOCITY:
+        raise ValueError(f"transport_velocity={value!r} must be a number from 0 (off, the "
+                         f"default) to {MAX_TRANSPORT_VELOCITY:g}: the background pressure of "
+                         "the transport-velocity formulation as a multiple of the stiffness, "
+                         "p_b = value·k (e.g. 0.1 for a Taylor–Green vortex)")
+    return f
 
 
 def capacity_multiplier(value) -> float:

@@ -73,6 +73,9 @@ VISCOSITY_REGULARISER = 0.01
 #: velocity 2v_b − ṽ_b of Adami, Hu & Adams 2012, ``adami_wall_velocity``: the default) or
 #: "sample" (the sample's own velocity v_b, the earlier rule: a weaker wall, see there).
 WALL_VISCOSITY = ("adami", "sample")
+#: Per-pair weights of the viscous term: "isotropic" (``isotropy.isotropy_weights``: the
+#: same response to a shear in every direction on any particle arrangement) or "none".
+VISCOSITY_CORRECTIONS = ("isotropic", "none")
 
 
 def viscous_calibration(kernel, dim) -> float:
@@ -137,13 +140,23 @@ def viscosity_coefficients(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, k
     momentum exactly — and V_b = Ψ_b/ρ_i for boundary samples (mirrored density), with the
     velocity ``v_all`` gives them (their own, or ``adami_wall_velocity``'s ghost velocity).
 
+    The pair forces lie along x_ij, which is what makes the stress symmetric, μ(∇v + ∇vᵀ),
+    and a rigid rotation free of viscous torque. Morris et al.'s (1997) form, pair forces
+    along v_ij, has a lattice-independent response but the stress μ∇v: on the
+    Taylor–Couette cylinder its profile is exact while the torque on the inner cylinder
+    reads ½ + R1²/(2R2²) of the true one (0.626 measured at R2 = 2R1, 0.625 predicted),
+    because it resists the rigid-rotation part of the flow; a wheel's torque needs this one.
+
     κ (``viscous_calibration(kernel, dim)``, 0.94–0.96) is the operator's response to
     ν∇²v in a uniform medium: dividing by it makes the effective viscosity the ν the user
     set (measured: plane Poiseuille and Taylor–Green within a few % for both kernels,
     experiments/viscous_flows.py). ``kernel=None`` leaves the raw operator (κ = 1), which
-    gives κ·ν∇²v. The response on a lattice depends on the flow's direction (square
-    lattice sheared along its rows: 0.65–0.68 with the cubic spline at H = 2dx, not
-    corrected here; hexagonal lattices and disordered flows: κ).
+    gives κ·ν∇²v. The response on a lattice depends on the flow's direction: it is a
+    fourth moment Σ x²y² W'/r³ of the neighbourhood (square lattice sheared along its
+    rows: 0.68 κ with the cubic spline at H = 2dx, 0.91 κ with Wendland C2 at 3dx; the
+    staggered rings of a Taylor–Couette start 0.86–1.14 κ, cubic; hexagonal lattices: κ).
+    ``weights`` (N, K), optional: a factor per pair, e.g. ``isotropy.isotropy_weights``,
+    which removes that direction dependence (``Config.viscosity_correction``).
     """
     if kernel is not None:
         viscosity = viscosity / viscous_calibration(kernel, dim)
@@ -152,12 +165,16 @@ def viscosity_coefficients(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, k
                        pairs.m_j / rho_i)
     v_ij = v_f[:, None, :] - v_all[pairs.j]
     vx = jnp.sum(v_ij * pairs.x_ij, -1) / (pairs.r**2 + VISCOSITY_REGULARISER * h * h)
+    if weights is not None:
+        vx = vx * weights
     return viscosity * 2.0 * (dim + 2) * volume * vx
 
 
-def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=None):
+def viscosity_acceleration(pairs: Pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=None,
+                           weights=None):
     """ν∇²v ≈ Σ_j c_ij ∇W_ij (see ``viscosity_coefficients``), m/s², (N, D)."""
-    c = viscosity_coefficients(pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=kernel)
+    c = viscosity_coefficients(pairs, v_f, v_all, rho_f, viscosity, h, dim, kernel=kernel,
+                               weights=weights)
     return jnp.einsum("nk,nkd->nd", c, pairs.grad_w)
 
 

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import coupling, physics, probes as probes_, rigid, shifting
+from . import coupling, isotropy, physics, probes as probes_, rigid, shifting, transport
 from .config import Config, adaptive_dt
 from .pairs import build_pairs
 from .periodic import wrap_positions
@@ -125,9 +125,17 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
                                               omega=wheel.angular_velocity,
                                               n_moving=body.n_samples)
                   if config.wall_viscosity == "adami" else v_all)
+        weights = (isotropy.isotropy_weights(pairs, h, dim, n_fluid)
+                   if config.viscosity_correction == "isotropic" else None)
         visc = physics.viscosity_coefficients(pairs, fluid.v, v_visc, rho, params.viscosity, h,
-                                              dim, kernel=kernel)
+                                              dim, kernel=kernel, weights=weights)
         a_ext = jnp.einsum("nk,nkd->nd", visc, pairs.grad_w) + params.gravity
+        if config.transport_velocity:  # static: off, the step has exactly the ops it had
+            # Transport velocity (Adami et al. 2013): the particles will move with
+            # ṽ = v_new + dv; the momentum gains (1/ρ)∇·(ρ v ⊗ dv), fluid pairs only.
+            dv_transport, a_transport = transport.transport_correction(
+                pairs, fluid.v, rho, config.transport_velocity * params.stiffness, dt)
+            a_ext = a_ext + a_transport
         rigid_body = coupling.couple(body, wheel, pairs, visc, fluid.x, mass, params, dt,
                                      config.boundary_pressure, config.wheel_motion,
                                      period=period)
@@ -141,6 +149,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         result = solver.solve(problem)
 
         x_moved, v_new = fluid.x + dt * result.v, result.v
+        if config.transport_velocity:
+            x_moved = x_moved + dt * dv_transport
         if config.shifting:  # static: a run without shifting has exactly the ops it had
             x_moved, v_new = shifting.shift(pairs, x_moved, v_new, v_all, config.shifting, h,
                                             mass, w0, rho0)

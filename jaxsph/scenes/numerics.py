@@ -27,7 +27,8 @@ import numpy as np
 from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, TIME_STEPS,
                            capacity_multiplier, check_in_range, check_representable, Config,
                            shifting_coefficient, max_stable_dt, positive_float, positive_int,
-                           range_hint, stiffness_for_gain, viscous_dt)
+                           range_hint, stiffness_for_gain, transport_velocity_factor,
+                           viscous_dt)
 from ..core.physics import DEFAULT_CLAMP_WIDTH, PRESSURE_CLAMPS
 from ..core.solvers import BasicSESPH, check_clamp, get_solver
 
@@ -160,6 +161,19 @@ class Numerics:
         "adami", "velocity a wall sample shows the viscous term: adami (no-slip ghost "
         "velocity 2v_b − ṽ_b, Adami et al. 2012; the default) or sample (its own velocity: "
         "the earlier, too weak wall drag)", "str", choices=("adami", "sample"))
+    viscosity_correction: str = _setting(
+        "none", "viscous term: none (the SPH tutorial's operator, whose response on ordered "
+        "particles depends on the shear's direction; the default) or isotropic (pair "
+        "weights giving the same response in every direction: flows whose particles stay "
+        "ordered, e.g. the rings of taylor_couette, its default; in disordered flows it "
+        "adds dissipation)", "str",
+        choices=("isotropic", "none"))
+    transport_velocity: float = _setting(
+        0.0, "transport-velocity formulation (Adami, Hu & Adams 2013): its background "
+        "pressure as a multiple of the stiffness, p_b = value·k (0: off, the default); the "
+        "particles move with v + Δt·a_b, a_b the push of a uniform p_b, which keeps them "
+        "isotropic. Flows without a free surface only (needs pressure_clamp = none); e.g. "
+        "0.1 for a Taylor–Green vortex, at most 1", "float", check="nonnegative")
     adjoint: str | None = _setting(
         None, "how reverse mode goes through the pressure loop: autodiff (JAX's own, the "
         "solvers' default) or custom (gather transposes of the fluid pair sums, a few per cent "
@@ -193,6 +207,7 @@ class Numerics:
                 raise ValueError(f"skin={self.skin!r} must be a distance >= 0 (m), default dx/2")
         capacity_multiplier(self.capacity_multiplier)
         shifting_coefficient(self.shifting)
+        transport_velocity_factor(self.transport_velocity)
         if isinstance(self.time_step, str):  # scene files and flags compare without case
             object.__setattr__(self, "time_step", self.time_step.lower())
         if self.time_step not in TIME_STEPS:
@@ -206,6 +221,11 @@ class Numerics:
         if self.wall_viscosity not in ("adami", "sample"):
             raise ValueError(f"wall_viscosity={self.wall_viscosity!r}: choose 'adami' or "
                              "'sample'")
+        if isinstance(self.viscosity_correction, str):
+            object.__setattr__(self, "viscosity_correction", self.viscosity_correction.lower())
+        if self.viscosity_correction not in ("isotropic", "none"):
+            raise ValueError(f"viscosity_correction={self.viscosity_correction!r}: choose "
+                             "'isotropic' or 'none'")
         for name in ("kernel", "solver", "boundary_pressure", "neighbour_backend"):
             value = getattr(self, name)
             if isinstance(value, str) or (name in ("kernel", "solver")
@@ -261,7 +281,9 @@ class Numerics:
                       neighbour_backend=config.neighbour_backend, time_step=config.time_step,
                       pressure_clamp=config.pressure_clamp,
                       pressure_clamp_width=config.pressure_clamp_width,
-                      shifting=config.shifting, wall_viscosity=config.wall_viscosity)
+                      shifting=config.shifting, wall_viscosity=config.wall_viscosity,
+                      viscosity_correction=config.viscosity_correction,
+                      transport_velocity=config.transport_velocity)
         return cls(**{**values, **overrides})
 
     def _requested_dtype(self):
@@ -351,7 +373,9 @@ class Numerics:
                     neighbour_backend=self.neighbour_backend, time_step=self.time_step,
                     pressure_clamp=self.pressure_clamp,
                     pressure_clamp_width=self.pressure_clamp_width, shifting=self.shifting,
-                    wall_viscosity=self.wall_viscosity)
+                    wall_viscosity=self.wall_viscosity,
+                    viscosity_correction=self.viscosity_correction,
+                    transport_velocity=self.transport_velocity)
         cfl_dt = CFL_FACTOR * dx / v_ref
         visc_dt = viscous_dt(Config(dt=cfl_dt, **base), viscosity)
         # Both limits of the flow (not of the stiffness still to choose): the stiffness is
