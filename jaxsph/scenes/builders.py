@@ -16,6 +16,8 @@ one of these builders and gives its arguments.
   walls, no ``obstacles`` either).
 * ``poiseuille``, ``couette`` (module ``channels``): start-up flows in a channel periodic
   along x between two walls (no ``obstacles``).
+* ``taylor_couette`` (module ``taylor_couette``): circular Couette flow between a rotating
+  inner cylinder (the case's wheel, prescribed ω) and a fixed outer one (no ``obstacles``).
 
 The others accept ``obstacles``: static bodies (boxes or closed meshes) put into the tank;
 fluid within dx/2 of a body is removed.
@@ -988,10 +990,12 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
 from .cavity import lid_driven_cavity  # noqa: E402
 from .vortex import taylor_green  # noqa: E402
 from .channels import couette, poiseuille  # noqa: E402
+from .taylor_couette import taylor_couette  # noqa: E402
 
 BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwheel": waterwheel,
             "custom": custom, "lid_driven_cavity": lid_driven_cavity,
-            "taylor_green": taylor_green, "poiseuille": poiseuille, "couette": couette}
+            "taylor_green": taylor_green, "poiseuille": poiseuille, "couette": couette,
+            "taylor_couette": taylor_couette}
 
 
 def builder_arguments(name: str) -> dict:

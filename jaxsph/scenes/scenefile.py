@@ -82,7 +82,7 @@ SCENE_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
 #: The built-in scenes, in the order ``jaxsph scene`` lists them (the last two: validation
 #: benchmarks, experiments/buchner_wall_pressure.py and experiments/spheric_test2.py).
 BUILTIN = ("dambreak", "waterwheel", "hydrostatic_tank", "custom", "buchner_dambreak",
-           "spheric_test2", "lid_driven_cavity")
+           "spheric_test2", "lid_driven_cavity", "taylor_couette")
 
 
 def _setting(default, help: str, kind: str, *, check: str | None = None):
@@ -192,11 +192,18 @@ KEYS = (
                                               "1; Re = |U|·L/ν)"),
     Key("lattice", "vortex", "str", "Taylor–Green vortex: start lattice, square or hexagonal "
                                     "(default square); Poiseuille/Couette: the same choice "
-                                    "(default hexagonal in 2D)", ("square", "hexagonal")),
+                                    "(default hexagonal in 2D); Taylor–Couette: rings or "
+                                    "jittered (default rings)",
+        ("square", "hexagonal", "rings", "jittered")),
     Key("jitter", "vortex", "float", "Taylor–Green vortex: random start offset per axis, a "
                                      "fraction of dx (default 0.1; 0 keeps the lattice)",
         check=NN),
-    Key("seed", "vortex", "int", "Taylor–Green vortex: seed of the start offsets (default 0)"),
+    Key("seed", "vortex", "int", "Taylor–Green vortex, Taylor–Couette: seed of the start "
+                                 "offsets (default 0)"),
+    Key("inner_radius", "cylinders", "float", "Taylor–Couette: the rotating inner cylinder's "
+                                              "radius R1, m (default 1e-3)", check=P),
+    Key("outer_radius", "cylinders", "float", "Taylor–Couette: the fixed outer cylinder's "
+                                              "radius R2, m (default 2e-3)", check=P),
     Key("length", "channel", "float", "Poiseuille/Couette channel: the period along x, m "
                                       "(default max(width/4, 4·(H + skin)))",
         check=P),
@@ -298,7 +305,10 @@ TABLE_HELP = {
     "vortex": "the Taylor–Green vortex in the periodic box [0, L)², L = size",
     "channel": "plane Poiseuille / Couette start-up: walls at y = 0 and y = width, periodic "
                "along x over [0, length)",
-    "wheel": "the wheel on a fixed axle (waterwheel, custom): paddle wheel or a mesh",
+    "cylinders": "Taylor–Couette: the inner cylinder (the wheel, turning at wheel_omega) "
+                 "and the fixed outer one, about the origin",
+    "wheel": "the wheel on a fixed axle (waterwheel, custom, taylor_couette's inner "
+             "cylinder): paddle wheel or a mesh",
     "params": "physical parameters (differentiable Params)",
     "numerics": "time step, solver, kernel, neighbour search (jaxsph.scenes.numerics.Numerics)",
     "output": "what the run writes",
