@@ -6,9 +6,10 @@ brute force (fluid, moving wheel samples and walls, 2D and 3D), bit-for-bit resu
 against central finite differences (float64), and an ensemble equal to its single runs.
 Overflow recovery per backend is in ``test_neighbours.py`` (parametrised the same way).
 
-'jax-md' (no longer a default anywhere) compiles slowly: its resume test is marked heavy
+'jax-md' (no longer a default anywhere) compiles slowly, and 'kdtree' (a default nowhere
+either) repeats numba's host-side path: their resume tests are marked heavy
 (``pytest -m heavy``); ``JAXSPH_ALL_BACKENDS=1 pytest tests/test_backends.py`` runs every
-test on it (all pass; about 75 s more on one core).
+test on them (all pass; about 75 s more for jax-md, 90 s for kdtree, on one core).
 """
 import os
 
@@ -26,8 +27,10 @@ from jaxsph.neighbours.system import BACKENDS as REGISTRY
 from test_gradients import central_difference
 from test_restart import assert_same_file
 
-#: The backends whose compiles are too slow for every default-suite test (see the doc).
-HEAVY = () if os.environ.get("JAXSPH_ALL_BACKENDS") else ("jax-md",)
+#: The backends left out of the default suite (see the doc): jax-md's compiles are slow;
+#: kdtree (scipy on the host, a default nowhere) repeats numba's host-side path and is
+#: still checked at round-off by test_regression.py, which its data were made with.
+HEAVY = () if os.environ.get("JAXSPH_ALL_BACKENDS") else ("jax-md", "kdtree")
 EVERY_BACKEND = pytest.mark.parametrize("backend", [
     b if b not in HEAVY else pytest.param(b, marks=pytest.mark.skip(
         reason=f"{b}: heavy compile; JAXSPH_ALL_BACKENDS=1 runs it")) for b in REGISTRY])

@@ -191,8 +191,9 @@ def test_sensitivity_loss_check_is_the_loss_s_tangent_and_its_secants(tank):
 
 def test_sensitivity_flags_the_issue_s_rough_window_at_nu_0_01():
     """The issue's case: coarse 2D waterwheel (dx 0.05, float64), ν = 0.01, the impact at
-    step 143. Mean ω over the 20 steps after it: AD −3.62, FD +333 / −121 / +180 at 1e-2…1e-4,
-    once called trusted — now not; over 10 steps AD 100.8 and FD within 5.5 % at 1e-4: trusted."""
+    step 143. Mean ω over the 20 steps after it: AD −2.85 (−3.62 before the wheel's ghost
+    velocity took the body's field), FD +333 / −121 / +181 at 1e-2…1e-4, once called
+    trusted — now not; over 10 steps AD 100.8 and FD within 5.5 % at 1e-4: trusted."""
     case = jaxsph.waterwheel(dim=2, dx=0.05, dtype=jnp.float64)
     p = dataclasses.replace(case.params, viscosity=jnp.asarray(0.01))
     from jaxsph.run.sensitivity import DEFAULT_SECANT_STEPS, horizon_warning
@@ -200,12 +201,12 @@ def test_sensitivity_flags_the_issue_s_rough_window_at_nu_0_01():
     s, text = horizon_warning(case, p, 163, 20, ("viscosity",), loss=loss20,
                               secant_steps=DEFAULT_SECANT_STEPS)
     assert s.reference_step == 143 and s.horizon["viscosity"] is None  # growth: no warning
-    assert s.loss_gradient["viscosity"] / 0.01 == pytest.approx(-3.62, rel=1e-2)
+    assert s.loss_gradient["viscosity"] / 0.01 == pytest.approx(-2.85, rel=1e-2)
     np.testing.assert_allclose(np.asarray(s.loss_secants["viscosity"]) / 0.01,
-                               [333, -121, 180], rtol=1e-2)
+                               [333, -121, 181], rtol=1e-2)
     assert s.loss_trusted is False
     assert text is not None and "does not predict its change over a relative step of 0.0001" in text
-    assert "viscosity: p·∂L/∂p = -0.0362, secant 1.8 (off by 51)" in text
+    assert "viscosity: p·∂L/∂p = -0.0285, secant 1.81 (off by 65)" in text
     assert "6 steps past the trustworthy window" in text  # the rough step, 157
     s10 = jaxsph.sensitivity(case, p, 153, wrt="viscosity",
                              loss=lambda obs: obs.wheel_angular_velocity[-10:].mean())

@@ -290,11 +290,13 @@ def test_wheel_gradients_match_finite_differences(solver):
         x0 = getattr(p, name)
         g = float(getattr(grad, name))
         errors = []
-        for rel in (1e-5, 1e-6, 1e-7):
+        for rel in (1e-5, 1e-6, 1e-7):  # the first step that agrees ends the search
             h = rel * float(x0)
             fd = (f(dataclasses.replace(p, **{name: x0 + h}))
                   - f(dataclasses.replace(p, **{name: x0 - h}))) / (2 * h)
             errors.append(abs(g - float(fd)) / abs(g))
+            if errors[-1] <= 1e-4:
+                break
         assert min(errors) <= 1e-4, (name, g, errors)
         tangent = dataclasses.replace(jax.tree_util.tree_map(jnp.zeros_like, p),
                                       **{name: jnp.ones_like(x0)})

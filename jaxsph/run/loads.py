@@ -14,6 +14,8 @@ configured).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 import jax
@@ -46,10 +48,21 @@ def boundary_loads(case, state=None, params=None, about=None) -> dict:
     state = case.state if state is None else state
     params = case.params if params is None else params
     config, system = case.config, case.neighbour_system
+    x_w, _ = coupling.sample_kinematics(state.wheel_body, state.wheel)
+    nbrs = system.allocate(state.fluid.x, state.boundary.x, x_moving=x_w)
+    if about is None:
+        about = state.wheel_body.axle if state.wheel_body.n_samples else np.zeros(config.dim)
+    sums = _loads(config, system, state, nbrs, params, jnp.asarray(about, state.fluid.x.dtype))
+    return {name: {k: (float(v) if k.startswith("torque") else np.asarray(v))
+                   for k, v in part.items()} for name, part in sums.items()}
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _loads(config, system, state, nbrs, params, about):
+    """The sums of ``boundary_loads`` (one compiled function per config and system)."""
     dim, h, kernel = config.dim, config.support_radius, config.kernel
     fluid, walls, wheel, body = state.fluid, state.boundary, state.wheel, state.wheel_body
     x_w, v_w = coupling.sample_kinematics(body, wheel)
-    nbrs = system.allocate(fluid.x, walls.x, x_moving=x_w)
     rows, nbrs = system.within_support(nbrs, fluid.x, walls.x, x_moving=x_w)
     n_fluid, n_moving = fluid.x.shape[0], body.n_samples
     rho0 = params.rest_density
@@ -75,17 +88,15 @@ def boundary_loads(case, state=None, params=None, about=None) -> dict:
     pr = own * fluid.p / fluid.rho**2
     f_p = mass * pr[:, None, None] * pairs.m_grad_w   # on neighbour j from fluid i
     f_v = -mass * a_visc
-    if about is None:
-        about = body.axle if n_moving else jnp.zeros((dim,), fluid.x.dtype)
     x_j = fluid.x[:, None, :] - pairs.x_ij  # the neighbour's image next to i
-    arm = x_j - jnp.asarray(about, fluid.x.dtype)
+    arm = x_j - about
     out = {}
     for name, lo, hi in (("wheel", n_fluid, n_fluid + n_moving),
                          ("walls", n_fluid + n_moving, n_fluid + n_moving + walls.x.shape[0])):
         on = ((pairs.j >= lo) & (pairs.j < hi))[..., None]
         fp, fv = jnp.where(on, f_p, 0.0), jnp.where(on, f_v, 0.0)
-        tp, tv = float(jnp.sum(cross_z(arm, fp))), float(jnp.sum(cross_z(arm, fv)))
-        out[name] = {"force_pressure": np.asarray(jnp.sum(fp, axis=(0, 1))),
-                     "force_viscous": np.asarray(jnp.sum(fv, axis=(0, 1))),
+        tp, tv = jnp.sum(cross_z(arm, fp)), jnp.sum(cross_z(arm, fv))
+        out[name] = {"force_pressure": jnp.sum(fp, axis=(0, 1)),
+                     "force_viscous": jnp.sum(fv, axis=(0, 1)),
                      "torque_pressure": tp, "torque_viscous": tv, "torque": tp + tv}
     return out
