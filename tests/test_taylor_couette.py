@@ -103,3 +103,35 @@ def test_scene_runs_from_an_empty_folder(tmp_path, monkeypatch):
                  "--lattice", "jittered"]) == 0
     assert (tmp_path / "runs" / "taylor_couette.h5").is_file()
     assert (tmp_path / "runs" / "taylor_couette.png").is_file()
+
+
+def test_torque_gradient_matches_finite_differences_and_resume_is_exact(tmp_path):
+    # Both new rules (the body-field ghost, the isotropic weights) inside the derivative:
+    # d(mean torque over 30 steps)/d(ν, k) by reverse mode against central differences.
+    import jax
+
+    import jaxsph
+    from test_gradients import central_difference
+    from test_restart import assert_same_file
+
+    case = taylor_couette(dx=(R2 - R1) / 6, dtype="float64")
+    assert case.config.viscosity_correction == "isotropic"
+
+    def loss(params):
+        _, obs = rollout(case, params, n_steps=30)
+        return jnp.mean(obs.wheel_torque[-10:])
+
+    grads = jax.grad(loss)(case.params)
+    for name in ("viscosity", "stiffness"):
+        fd = central_difference(loss, case.params, name)
+        ad = float(getattr(grads, name))
+        assert np.isfinite(ad) and ad != 0.0
+        assert abs(ad - fd) <= 1e-5 * abs(fd), (name, ad, fd)
+    # a run resumed from its first frame ends bit for bit where the whole run ends
+    full, part = tmp_path / "full.h5", tmp_path / "part.h5"
+    for out in (full, part):
+        c = taylor_couette(dx=(R2 - R1) / 6, dtype="float64", chunk_length=10)
+        jaxsph.simulate(c, t_end=40 * c.config.dt, out=out, frame_every=20, progress=False)
+    jaxsph.resume(part, frame=1, progress=False, overwrite=True)
+    assert_same_file(part, full)
+    assert jaxsph.load_case(part).config.viscosity_correction == "isotropic"
