@@ -16,6 +16,8 @@ from jaxsph.scenes.numerics import Numerics
 from jaxsph.scenes.scenefile import parse_scene
 from jaxsph.scenes.vortex import energy_decay_rate, taylor_green
 
+from test_gradients import central_difference
+
 #: The fit leaves out the start-up, as experiments/taylor_green.py does.
 FIT_START = 0.2
 T_END = 0.6
@@ -111,12 +113,8 @@ def test_gradient_matches_central_differences():
 
     params = case.params
     grad = jax.grad(loss)(params)
-    for name, rel in (("viscosity", 1e-4), ("stiffness", 1e-4)):
-        p0 = float(getattr(params, name))
-        h = rel * p0
-        up = loss(dataclasses.replace(params, **{name: jnp.asarray(p0 + h)}))
-        down = loss(dataclasses.replace(params, **{name: jnp.asarray(p0 - h)}))
-        fd = float(up - down) / (2 * h)
+    for name in ("viscosity", "stiffness"):
+        fd = central_difference(loss, params, name, rel=1e-4)
         ad = float(getattr(grad, name))
         assert ad != 0.0 and abs(ad - fd) <= 1e-5 * abs(fd), (name, ad, fd)
 

@@ -56,6 +56,17 @@ RIDGE = 1e-6
 
 
 
+def _quartics(x, y, z):
+    """The 9 real harmonic polynomials of degree 4 in 3D (m = ±4 … 0), unscaled."""
+    r2 = x * x + y * y + z * z
+    return [x * y * (x * x - y * y), x**4 - 6 * x * x * y * y + y**4,
+            y * z * (3 * x * x - y * y), x * z * (x * x - 3 * y * y),
+            x * y * (6 * z * z - x * x - y * y), (x * x - y * y) * (6 * z * z - x * x - y * y),
+            y * z * (4 * z * z - 3 * x * x - 3 * y * y),
+            x * z * (4 * z * z - 3 * x * x - 3 * y * y),
+            35 * z**4 - 30 * z * z * r2 + 3 * r2 * r2]
+
+
 def _harmonics(e, dim: int):
     """Real harmonic polynomials of degree 4 of unit vectors ``e`` (..., D), each scaled to
     unit mean square over the circle (2D) or the sphere (3D); (..., 2) or (..., 9)."""
@@ -63,15 +74,7 @@ def _harmonics(e, dim: int):
     if dim == 2:
         return jnp.stack([x**4 - 6 * x * x * y * y + y**4, 4 * x * y * (x * x - y * y)],
                          -1) * math.sqrt(2.0)
-    z = e[..., 2]
-    r2 = x * x + y * y + z * z
-    basis = [x * y * (x * x - y * y), x**4 - 6 * x * x * y * y + y**4,
-             y * z * (3 * x * x - y * y), x * z * (x * x - 3 * y * y),
-             x * y * (6 * z * z - x * x - y * y), (x * x - y * y) * (6 * z * z - x * x - y * y),
-             y * z * (4 * z * z - 3 * x * x - 3 * y * y),
-             x * z * (4 * z * z - 3 * x * x - 3 * y * y),
-             35 * z**4 - 30 * z * z * r2 + 3 * r2 * r2]
-    return jnp.stack(basis, -1) * jnp.asarray(_SCALE_3D, e.dtype)
+    return jnp.stack(_quartics(x, y, e[..., 2]), -1) * jnp.asarray(_SCALE_3D, e.dtype)
 
 
 def _sphere_scales() -> np.ndarray:
@@ -82,15 +85,8 @@ def _sphere_scales() -> np.ndarray:
     z = 1 - 2 * k / n
     phi = math.pi * (1 + 5**0.5) * k
     s = np.sqrt(1 - z * z)
-    x, y = s * np.cos(phi), s * np.sin(phi)
-    r2 = 1.0
-    basis = [x * y * (x * x - y * y), x**4 - 6 * x * x * y * y + y**4,
-             y * z * (3 * x * x - y * y), x * z * (x * x - 3 * y * y),
-             x * y * (6 * z * z - x * x - y * y), (x * x - y * y) * (6 * z * z - x * x - y * y),
-             y * z * (4 * z * z - 3 * x * x - 3 * y * y),
-             x * z * (4 * z * z - 3 * x * x - 3 * y * y),
-             35 * z**4 - 30 * z * z * r2 + 3 * r2 * r2]
-    return np.array([1.0 / np.sqrt(np.mean(b * b)) for b in basis])
+    return np.array([1.0 / np.sqrt(np.mean(b * b))
+                     for b in _quartics(s * np.cos(phi), s * np.sin(phi), z)])
 
 
 _SCALE_3D = _sphere_scales()
