@@ -119,16 +119,9 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         v_all = jnp.concatenate([fluid.v, v_w, walls.v, dummy])
 
         rho = physics.density(pairs, mass, w0)
-        # The viscous term sees walls and wheel through their no-slip ghost velocity (or,
-        # wall_viscosity='sample', their own); the coupling reuses these same c_ij.
-        v_visc = (physics.adami_wall_velocity(pairs, fluid.v, v_all, n_fluid,
-                                              omega=wheel.angular_velocity,
-                                              n_moving=body.n_samples)
-                  if config.wall_viscosity == "adami" else v_all)
-        weights = (isotropy.isotropy_weights(pairs, h, dim, n_fluid)
-                   if config.viscosity_correction == "isotropic" else None)
-        visc = physics.viscosity_coefficients(pairs, fluid.v, v_visc, rho, params.viscosity, h,
-                                              dim, kernel=kernel, weights=weights)
+        # the coupling reuses these same c_ij
+        visc = viscous_coefficients(config, pairs, fluid.v, v_all, rho, params.viscosity,
+                                    wheel.angular_velocity, body.n_samples)
         a_ext = jnp.einsum("nk,nkd->nd", visc, pairs.grad_w) + params.gravity
         if config.transport_velocity:  # static: off, the step has exactly the ops it had
             # Transport velocity (Adami et al. 2013): the particles will move with
@@ -172,6 +165,24 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
     if checkpoint:
         advance = jax.checkpoint(advance)
     return step
+
+
+def viscous_coefficients(config: Config, pairs, v_f, v_all, rho, viscosity, omega,
+                         n_moving: int):
+    """The step's viscous pair factors c_ij (N, K) (``physics.viscosity_coefficients``) under
+    ``config``'s rules: walls and wheel show their no-slip ghost velocity (or, with
+    wall_viscosity='sample', their own; the wheel's ghost about its rotation ``omega``,
+    rad/s, over its ``n_moving`` samples), and the isotropic pair weights when
+    viscosity_correction='isotropic'. ``v_all``: (N + M + 1, D) velocities, m/s."""
+    n_fluid = v_f.shape[0]
+    h, dim = config.support_radius, config.dim
+    v_visc = (physics.adami_wall_velocity(pairs, v_f, v_all, n_fluid, omega=omega,
+                                          n_moving=n_moving)
+              if config.wall_viscosity == "adami" else v_all)
+    weights = (isotropy.isotropy_weights(pairs, h, dim, n_fluid)
+               if config.viscosity_correction == "isotropic" else None)
+    return physics.viscosity_coefficients(pairs, v_f, v_visc, rho, viscosity, h, dim,
+                                          kernel=config.kernel, weights=weights)
 
 
 #: An adaptive step may exceed its dt by this fraction to land on ``t_stop`` (the sum of

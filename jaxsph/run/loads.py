@@ -21,9 +21,10 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from ..core import coupling, isotropy, physics
+from ..core import coupling, physics
 from ..core.pairs import build_pairs
 from ..core.rigid import cross_z
+from ..core.step import viscous_coefficients
 
 __all__ = ["boundary_loads"]
 
@@ -73,16 +74,11 @@ def _loads(config, system, state, nbrs, params, about):
                         dim, rows=rows, period=getattr(system, "period", None))
     dummy = jnp.zeros((1, dim), fluid.v.dtype)
     v_all = jnp.concatenate([fluid.v, v_w, walls.v, dummy])
-    v_visc = (physics.adami_wall_velocity(pairs, fluid.v, v_all, n_fluid,
-                                          omega=wheel.angular_velocity, n_moving=n_moving)
-              if config.wall_viscosity == "adami" else v_all)
-    weights = (isotropy.isotropy_weights(pairs, h, dim, n_fluid)
-               if config.viscosity_correction == "isotropic" else None)
     with jax.ensure_compile_time_eval():
         w0 = float(kernel.value(0.0, h, dim))
     rho = physics.density(pairs, mass, w0)  # as the next step's viscous term sees it
-    c = physics.viscosity_coefficients(pairs, fluid.v, v_visc, rho, params.viscosity, h,
-                                       dim, kernel=kernel, weights=weights)
+    c = viscous_coefficients(config, pairs, fluid.v, v_all, rho, params.viscosity,
+                             wheel.angular_velocity, n_moving)
     a_visc = c[..., None] * pairs.grad_w
     own = 1.0 + physics.BOUNDARY_PRESSURE[config.boundary_pressure]
     pr = own * fluid.p / fluid.rho**2
