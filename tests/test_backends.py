@@ -34,9 +34,24 @@ HEAVY = () if os.environ.get("JAXSPH_ALL_BACKENDS") else ("jax-md", "kdtree")
 EVERY_BACKEND = pytest.mark.parametrize("backend", [
     b if b not in HEAVY else pytest.param(b, marks=pytest.mark.skip(
         reason=f"{b}: heavy compile; JAXSPH_ALL_BACKENDS=1 runs it")) for b in REGISTRY])
-# resume runs on jax-md too, marked heavy (`pytest -m heavy`; ~70 s of CI on 2 cores)
-ALL_BACKENDS = pytest.mark.parametrize("backend", [
-    b if b not in HEAVY else pytest.param(b, marks=pytest.mark.heavy) for b in REGISTRY])
+# Runs of the whole step (gradient, ensemble, resume) repeat on jax-cells, the GPU default,
+# with `pytest -m heavy` only: its list compiles for ~20 s a test on 2 CPU cores, and its
+# rows are checked here pair by pair (test_no_pair_lost_with_a_turning_wheel) and under
+# jit, vmap and grad in test_jax_cells.py. (JAXSPH_ALL_BACKENDS=1 runs them by default.)
+def _step_backend(b, heavy_marks=pytest.mark.heavy):
+    """``b`` as a parameter of a whole-step test: jax-cells heavy (unless
+    JAXSPH_ALL_BACKENDS), the HEAVY ones as ``heavy_marks`` says."""
+    if b in HEAVY:
+        return pytest.param(b, marks=heavy_marks)
+    if b == "jax-cells" and not os.environ.get("JAXSPH_ALL_BACKENDS"):
+        return pytest.param(b, marks=pytest.mark.heavy)
+    return b
+
+
+SKIP_HEAVY = pytest.mark.skip(reason="heavy compile; JAXSPH_ALL_BACKENDS=1 runs it")
+STEP_BACKENDS = pytest.mark.parametrize("backend", [_step_backend(b, SKIP_HEAVY)
+                                                    for b in REGISTRY])
+STEP_BACKENDS_RESUME = pytest.mark.parametrize("backend", [_step_backend(b) for b in REGISTRY])
 
 
 def pairs_of(case, nbrs):
@@ -86,7 +101,7 @@ def test_no_pair_lost_with_a_turning_wheel(backend, dim):
     assert any(case.n_fluid <= j < case.n_fluid + nsys.n_moving for _, j in listed)
 
 
-@ALL_BACKENDS
+@STEP_BACKENDS_RESUME
 def test_resume_is_bit_for_bit(backend, tmp_path):
     def case():
         return jaxsph.waterwheel(dim=2, dx=0.05, chunk_length=10, wheel_omega=4.0,
@@ -102,7 +117,7 @@ def test_resume_is_bit_for_bit(backend, tmp_path):
     assert jaxsph.load_case(part).config.neighbour_backend == backend
 
 
-@EVERY_BACKEND
+@STEP_BACKENDS
 def test_gradient_matches_finite_differences(backend):
     import jax
 
@@ -120,7 +135,7 @@ def test_gradient_matches_finite_differences(backend):
         assert abs(ad - fd) <= 1e-4 * abs(fd), (backend, name, ad, fd)
 
 
-@EVERY_BACKEND
+@STEP_BACKENDS
 def test_ensemble_equals_single_runs(backend):
     """Members that move differently rebuild at different steps: the batched update must
     give each member the rows it would have had alone."""

@@ -17,10 +17,16 @@ from jaxsph.neighbours.system import (BACKENDS as REGISTRY, NEIGHBOUR_BACKENDS, 
 
 # Every pair of brute force, per backend, is in test_backends.py (with a turning wheel).
 # jax-md (a default nowhere) compiles slowly: its overflow recovery is a heavy test
+# jax-cells (the GPU default) compiles its in-XLA cell list for 20–30 s a test on 2 CPU
+# cores: its own overflow, update-under-grad and pair checks stay in the default suite
+# (test_jax_cells.py, test_backends.py::test_no_pair_lost_with_a_turning_wheel); the
+# repeats here of the driver's rules, the same for every backend, are heavy too.
+HEAVY_HERE = ("jax-md", "jax-cells")
 BACKENDS = pytest.mark.parametrize("backend", [
-    pytest.param(b, marks=pytest.mark.heavy) if b == "jax-md" else b for b in REGISTRY])
+    pytest.param(b, marks=pytest.mark.heavy) if b in HEAVY_HERE else b for b in REGISTRY])
 # The driver's side of the regrow rule is the same for every backend: the two defaults.
-DEFAULT_BACKENDS = pytest.mark.parametrize("backend", ["numba", "jax-cells"])
+DEFAULT_BACKENDS = pytest.mark.parametrize("backend", [
+    "numba", pytest.param("jax-cells", marks=pytest.mark.heavy)])
 
 
 def small_dambreak(**kw):
