@@ -41,7 +41,7 @@ def test_hydrostatic_pressure_3d_coarse():
     assert float(np.mean(np.asarray(obs.density_error_mean)[-20:])) <= 0.01
 
 
-@pytest.mark.parametrize("boundary_pressure", ["akinci", "mirror"])
+@pytest.mark.parametrize("boundary_pressure", ["akinci", "mirror", "adami"])
 def test_both_boundary_rules_hold_the_water(boundary_pressure):
     case, x, p, obs, bulk, fill = settle(2, 0.05, 2.0, boundary_pressure=boundary_pressure)
     assert np.all(np.isfinite(x))

@@ -114,7 +114,8 @@ def free_blob_case(dim, body_samples, axle, extent, boundary_pressure="akinci"):
     return case, state, RHO0 * dx**dim
 
 
-@pytest.mark.parametrize("dim, boundary_pressure", [(2, "akinci"), (2, "mirror"), (3, "akinci")])
+@pytest.mark.parametrize("dim, boundary_pressure",
+                         [(2, "akinci"), (2, "mirror"), (2, "adami"), (3, "akinci")])
 def test_momentum_balance_fluid_plus_body(dim, boundary_pressure):
     """Forces and torques are exact reactions: with no gravity and no walls in reach, the
     fluid's linear momentum plus the impulse the axle took, and the angular momentum of

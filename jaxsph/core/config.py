@@ -65,7 +65,10 @@ class Config:
             particle moved more than skin/2.
         capacity_multiplier: neighbour-list headroom over the initial pair count.
         boundary_pressure: 'mirror' (p_b = p_i, ρ_b = ρ_i: boundary term 2p_i/ρ_i², as in
-            the SPH tutorial) or 'akinci' (p_i/ρ_i², energy-consistent; Akinci et al. 2012).
+            the SPH tutorial), 'akinci' (p_i/ρ_i², energy-consistent; Akinci et al. 2012) or
+            'adami' ((p_i + p_b)/ρ_i² with each sample's p_b extrapolated from the fluid
+            around it plus the head (g − a_b)·(x_b − x_f): Adami, Hu & Adams 2012,
+            ``core.wall_pressure``).
             The same rule applies to the walls and the wheel.
         wheel_motion: 'free' (the fluid's torque turns the wheel) or 'prescribed' (ω stays
             at its initial value, e.g. 0 for a wheel held fixed; the torque is still reported).

@@ -9,7 +9,9 @@ Every term through which the body and the fluid act on each other lives here:
   velocity after viscosity, load and (implicit) axle friction;
 - inside the pressure loop: the body's part ``ω·t_w`` of the predicted density and the
   update ``ω += Δt·τ/(I + Δt·c_f)`` from the torque τ of each pressure iterate;
-- after the loop: the pressure force and torque of the pressure that acted.
+- after the loop: the pressure force and torque of the pressure that acted;
+- with ``boundary_pressure='adami'`` (``wall_pressure``), the samples' own extrapolated
+  pressure: its head part once per step (in ω*), its part linear in p in each iterate.
 
 The body obeys ``I ω̇ = τ − c_f ω − τ_load`` (Params); forces on the samples are minus
 what they do to the fluid, so fluid + body conserve momentum to round-off.
@@ -26,6 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from . import physics, rigid
+from . import wall_pressure as wall_pressure_
 from .pairs import Pairs
 from .periodic import minimum_image
 from .pytree import pytree_dataclass, static_field
@@ -78,6 +81,11 @@ class RigidCoupling:
         free: True if ω follows the torque ('free' wheel motion with samples); False for a
             'prescribed' wheel and for the empty body (static).
         n_samples: M_w, the body's sample count; 0 for the empty body (static).
+        sample_force, sample_torque: (M_w, D), N/Pa, and (M_w,), N·m/Pa: each sample's
+            force and torque per unit of its own pressure (``wall_pressure.sample_moments``);
+            None unless the samples carry an extrapolated pressure ('adami').
+        head_force, head_torque: (D,), N, and scalar, N·m: those of the samples' head
+            (``WallPressure.head``), already in ``omega_star``; None unless 'adami'.
     """
 
     g_w: jax.Array
@@ -91,6 +99,17 @@ class RigidCoupling:
     own: float = static_field()
     free: bool = static_field()
     n_samples: int = static_field()
+    sample_force: jax.Array | None = None
+    sample_torque: jax.Array | None = None
+    head_force: jax.Array | None = None
+    head_torque: jax.Array | None = None
+
+    def _own_pressure(self, p_samples):
+        """The body's samples' slice of ``p_samples`` (N + M + 1,), Pa, or None."""
+        if self.sample_torque is None or p_samples is None:
+            return None
+        n_fluid = self.t_w.shape[0]
+        return p_samples[n_fluid:n_fluid + self.n_samples]
 
     def divergence(self, div_walls, omega):
         """Σ_b Ψ_b v_b·∇W_ib of walls and body, (N,): ``div_walls`` plus the body's ω·t_w."""
@@ -98,16 +117,23 @@ class RigidCoupling:
             return div_walls
         return div_walls + omega * self.t_w
 
-    def update_omega(self, omega, p, rho):
+    def update_omega(self, omega, p, rho, p_samples=None):
         """ω + Δt·τ/(I + Δt·c_f) for the pressure torque τ = m(1+e) Σ_i p_i/ρ_i² t_w,i of
-        pressure ``p`` (N,), Pa, at density ``rho`` (N,); ω itself if the body is held."""
+        pressure ``p`` (N,), Pa, at density ``rho`` (N,), plus Σ_b p_b T_b of the samples'
+        own pressure ``p_samples`` ((N + M + 1,) by list index; 'adami' only); ω itself if
+        the body is held."""
         if not self.free:
             return omega
         torque = self.mass * self.own * jnp.sum(p / rho**2 * self.t_w)
+        own = self._own_pressure(p_samples)
+        if own is not None:
+            torque = torque + jnp.sum(own * self.sample_torque)
         return omega + self.dt * torque / self.inertia_friction
 
-    def pressure_force_torque(self, p, rho):
-        """Force (D,), N, and torque about the axle, N·m, of pressure ``p`` (N,) on the body.
+    def pressure_force_torque(self, p, rho, p_samples=None):
+        """Force (D,), N, and torque about the axle, N·m, of pressure ``p`` (N,) on the body
+        (with 'adami', also of the samples' pressure: ``p_samples``, the part linear in
+        ``p``, and the head).
 
         a_p is linear in p for this step's ρ_i, so the summed pressure of an iterative
         solve gives the step's pressure force and torque exactly."""
@@ -116,6 +142,10 @@ class RigidCoupling:
         pr = p / rho**2
         force = self.mass * self.own * jnp.sum(pr[:, None] * self.g_w, axis=0)
         torque = self.mass * self.own * jnp.sum(pr * self.t_w)
+        own = self._own_pressure(p_samples)
+        if own is not None:
+            force = force + jnp.sum(own[:, None] * self.sample_force, axis=0) + self.head_force
+            torque = torque + jnp.sum(own * self.sample_torque) + self.head_torque
         return force, torque
 
     def advance(self, wheel: rigid.WheelState, omega) -> rigid.WheelState:
@@ -128,7 +158,7 @@ class RigidCoupling:
 
 def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x_f, mass,
            params, dt, boundary_pressure: str, wheel_motion: str,
-           period=None) -> RigidCoupling:
+           period=None, wall=None, rho=None) -> RigidCoupling:
     """The ``RigidCoupling`` of one step.
 
     Args:
@@ -146,6 +176,9 @@ def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x
         boundary_pressure: 'akinci' or 'mirror' (see ``Config``).
         wheel_motion: 'free' or 'prescribed' (ω held).
         period: the static period (``core.periodic``), None without periodic axes.
+        wall, rho: with 'adami', the step's ``wall_pressure.WallPressure`` and its fluid
+            density (N,), kg/m^D: the samples' head acts on the body in ω*, and the
+            coupling keeps the per-sample moments of their pressure.
     """
     n_fluid, n_samples = x_f.shape[0], body.n_samples
     own = 1.0 + physics.BOUNDARY_PRESSURE[boundary_pressure]
@@ -162,11 +195,21 @@ def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x
     force_visc = jnp.sum(f_visc, axis=(0, 1))
     torque_visc = jnp.sum(rigid.cross_z(arm, f_visc))
     free = wheel_motion == "free"
+    extra = {}
+    torque_fluid = torque_visc  # the fluid's torque known before the pressure loop
+    if wall is not None:
+        g_s, t_s = wall_pressure_.sample_moments(pairs, rho, mass, x_f, body.axle, n_fluid,
+                                                 n_fluid + n_samples, period)
+        head = wall.head[n_fluid:n_fluid + n_samples]
+        torque_head = jnp.sum(head * t_s)
+        torque_fluid = torque_visc + torque_head
+        extra = dict(sample_force=g_s, sample_torque=t_s,
+                     head_force=jnp.sum(head[:, None] * g_s, axis=0), head_torque=torque_head)
     inertia = params.wheel_inertia
     # Axle friction is taken implicitly (at the new ω): stable for any c_f·dt/I.
     denom = inertia + dt * params.wheel_friction
-    omega_star = ((inertia * omega_n + dt * (torque_visc - params.wheel_load)) / denom
+    omega_star = ((inertia * omega_n + dt * (torque_fluid - params.wheel_load)) / denom
                   if free else omega_n)
     return RigidCoupling(g_w=g_w, t_w=t_w, omega_star=omega_star, inertia_friction=denom,
                          mass=mass, force_visc=force_visc, torque_visc=torque_visc, dt=dt,
-                         own=own, free=free, n_samples=n_samples)
+                         own=own, free=free, n_samples=n_samples, **extra)

@@ -14,8 +14,12 @@ from .kernels import viscous_response
 from .pairs import Pairs
 
 #: Extra own-pressure weight of a boundary neighbour, by boundary pressure rule:
-#: "mirror" (p_b = p_i, ρ_b = ρ_i → 2p_i/ρ_i²) or "akinci" (p_i/ρ_i², Akinci et al. 2012).
-BOUNDARY_PRESSURE = {"mirror": 1.0, "akinci": 0.0}
+#: "mirror" (p_b = p_i, ρ_b = ρ_i → 2p_i/ρ_i²), "akinci" (p_i/ρ_i², Akinci et al. 2012) or
+#: "adami" (p_i/ρ_i² + p_b/ρ_i², the sample's own pressure p_b extrapolated from the fluid
+#: by ``wall_pressure``, Adami, Hu & Adams 2012).
+BOUNDARY_PRESSURE = {"mirror": 1.0, "akinci": 0.0, "adami": 0.0}
+#: The rules whose samples carry a pressure of their own (``core.wall_pressure``).
+EXTRAPOLATED_PRESSURE = ("adami",)
 
 
 def sender_weights(n_fluid, mass, boundary_volume, rest_density):

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from . import adjoint as adjoint_, physics
+from . import wall_pressure as wall_pressure_
 from .coupling import RigidCoupling
 from .pairs import Pairs
 from .pytree import pytree_dataclass, static_field
@@ -39,7 +40,7 @@ class PressureProblem:
         stiffness: k, Pa (scalar). rest_density: ρ0, kg/m^D (scalar).
         body: the ``RigidCoupling`` of the step (the empty body without a wheel).
         dt: time step, s (a float, or a traced scalar with an adaptive time step).
-        boundary_pressure: 'akinci' or 'mirror' (static; see ``Config``).
+        boundary_pressure: 'akinci', 'mirror' or 'adami' (static; see ``Config``).
         pressure_clamp, clamp_width: the state equation's p ≥ 0 rule, 'hard', 'smooth' or 'none',
             and the smooth one's width ε (static; see ``physics.state_equation``). The step
             builds the problem with the defaults; a solver sets its own with
@@ -47,6 +48,9 @@ class PressureProblem:
         adjoint: 'custom' or 'autodiff' (static): how reverse mode transposes the
             fluid–fluid pair sums of ``predicted_density`` and ``pressure_acceleration``
             (``core.adjoint``); values are the same either way. Set by ``Solver.bind``.
+        wall: with boundary_pressure='adami', the step's ``wall_pressure.WallPressure``: each
+            pressure also acts through the samples' pressure extrapolated from it (the
+            head acted already, in v*); None otherwise.
     """
 
     pairs: Pairs
@@ -61,6 +65,7 @@ class PressureProblem:
     pressure_clamp: str = static_field(default="hard")
     clamp_width: float = static_field(default=physics.DEFAULT_CLAMP_WIDTH)
     adjoint: str = static_field(default="autodiff")
+    wall: wall_pressure_.WallPressure | None = None
 
     def predicted_density(self, v, omega):
         """ρ* = ρ + Δt Σ_j m_j (v_i − v_j)·∇W_ij, kg/m^D, (N,), for fluid velocities ``v``
@@ -75,16 +80,27 @@ class PressureProblem:
         return physics.state_equation(rho_star, self.stiffness, self.rest_density,
                                       self.pressure_clamp, self.clamp_width)
 
-    def pressure_acceleration(self, p):
-        """a_p (N, D), m/s², of pressure ``p`` (N,) at this step's density."""
+    def sample_pressure(self, p):
+        """(N + M + 1,) the boundary samples' pressure of fluid pressure ``p`` (N,), Pa,
+        by list index ('adami': the part linear in p; None for the other rules)."""
+        return None if self.wall is None else self.wall.sample_pressure(self.pairs, p)
+
+    def pressure_acceleration(self, p, p_samples=None):
+        """a_p (N, D), m/s², of pressure ``p`` (N,) at this step's density (with 'adami'
+        through the samples' ``p_samples`` too, computed from ``p`` if not given)."""
         accel = (adjoint_.pressure_acceleration if self.adjoint == "custom"
                  else physics.pressure_acceleration)
-        return accel(self.pairs, p, self.rho, self.boundary_pressure)
+        a = accel(self.pairs, p, self.rho, self.boundary_pressure)
+        if self.wall is None:
+            return a
+        p_samples = self.sample_pressure(p) if p_samples is None else p_samples
+        return a + wall_pressure_.pair_acceleration(self.pairs, p_samples, self.rho)
 
     def apply_pressure(self, v, omega, p):
         """Fluid velocity v + Δt a_p(p) and body ω after pressure ``p`` acted for Δt."""
-        return v + self.dt * self.pressure_acceleration(p), self.body.update_omega(omega, p,
-                                                                                   self.rho)
+        p_samples = self.sample_pressure(p)
+        return (v + self.dt * self.pressure_acceleration(p, p_samples),
+                self.body.update_omega(omega, p, self.rho, p_samples))
 
     def correct(self, v, omega, rho_star):
         """One SESPH correction from density ``rho_star``: (v, ω, the pressure p used)."""

@@ -14,6 +14,7 @@ import numpy as np
 from jax import lax
 
 from . import coupling, isotropy, physics, probes as probes_, rigid, shifting, transport
+from . import wall_pressure as wall_pressure_
 from .config import Config, adaptive_dt
 from .pairs import build_pairs
 from .periodic import wrap_positions
@@ -129,16 +130,25 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
             dv_transport, a_transport = transport.transport_correction(
                 pairs, fluid.v, rho, config.transport_velocity * params.stiffness, dt)
             a_ext = a_ext + a_transport
+        wall = None
+        if config.boundary_pressure in physics.EXTRAPOLATED_PRESSURE:  # static
+            # The samples' pressure (Adami et al. 2012): its head acts once, here, beside
+            # gravity; its part linear in p acts with each pressure iterate (the solver).
+            accel = wall_pressure_.sample_accelerations(n_fluid, x_w, body.axle,
+                                                        wheel.angular_velocity, walls.x.shape[0])
+            wall = wall_pressure_.wall_pressure(pairs, rho, params.gravity, accel)
+            a_ext = a_ext + wall_pressure_.pair_acceleration(pairs, wall.head, rho)
         rigid_body = coupling.couple(body, wheel, pairs, visc, fluid.x, mass, params, dt,
                                      config.boundary_pressure, config.wheel_motion,
-                                     period=period)
+                                     period=period, wall=wall, rho=rho)
         # The wheel's sample velocities enter the divergence through ω·t_w (the body
         # updates ω inside the pressure loop), the walls' through their own velocity.
         v_walls = jnp.concatenate([fluid.v, jnp.zeros_like(v_w), walls.v, dummy])
         problem = PressureProblem(
             pairs=pairs, rho=rho, v_star=fluid.v + dt * a_ext,
             div_walls=physics.boundary_divergence(pairs, v_walls), stiffness=params.stiffness,
-            rest_density=rho0, body=rigid_body, dt=dt, boundary_pressure=config.boundary_pressure)
+            rest_density=rho0, body=rigid_body, dt=dt, boundary_pressure=config.boundary_pressure,
+            wall=wall)
         result = solver.solve(problem)
 
         x_moved, v_new = fluid.x + dt * result.v, result.v
@@ -151,7 +161,7 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         x_new = wrap_positions(x_moved, neighbours.origin, period)
         new_wheel = rigid_body.advance(wheel, result.omega)
         obs = _observables(result, rigid_body, rho, x_new, state.time, new_wheel, mass, rho0,
-                           new_nbrs, rebuilt, box_lo, box_hi)
+                           new_nbrs, rebuilt, box_lo, box_hi, problem.sample_pressure(result.p))
         new_fluid = dataclasses.replace(fluid, x=x_new, v=result.v, rho=rho, p=result.p)
         new_state = dataclasses.replace(state, fluid=new_fluid, step=state.step + 1,
                                         wheel=new_wheel)
@@ -255,10 +265,12 @@ def _forward_only_jvp(primals, tangents):
 
 
 def _observables(result: PressureResult, body: coupling.RigidCoupling, rho, x_new, t_new,
-                 wheel, mass, rho0, nbrs, rebuilt, box_lo, box_hi) -> Observables:
-    """The per-step ``Observables`` of a finished step (see there for units)."""
+                 wheel, mass, rho0, nbrs, rebuilt, box_lo, box_hi,
+                 p_samples=None) -> Observables:
+    """The per-step ``Observables`` of a finished step (see there for units);
+    ``p_samples``: the samples' pressure of the summed p ('adami'), else None."""
     v_new = result.v
-    force_p, torque_p = body.pressure_force_torque(result.p, rho)
+    force_p, torque_p = body.pressure_force_torque(result.p, rho, p_samples)
     err = result.rho / rho0 - 1.0
     speed2 = jnp.sum(v_new * v_new, -1)
     return Observables(

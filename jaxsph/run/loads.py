@@ -6,7 +6,8 @@ step (they cost a scatter over every pair and nobody differentiates them), so th
 re-evaluates them from a saved state, e.g. the outer cylinder of ``taylor_couette`` (whose
 torque must be equal and opposite to the inner one's in a steady flow), or a tank wall's
 net force. The forces are the reactions of the same pair terms the step uses: pressure
-m_i(1 + e)(p_i/ρ_i²)Ψ_b∇W_ib (e of ``physics.BOUNDARY_PRESSURE``) with the state's ρ and p
+m_i((1 + e)p_i + p_b)/ρ_i² Ψ_b∇W_ib (e of ``physics.BOUNDARY_PRESSURE``; p_b the sample's
+own pressure with 'adami', ``core.wall_pressure``, else 0) with the state's ρ and p
 (those that acted in the step that produced it), at the state's positions; viscosity
 −m_i a_ib exactly as the next step applies it (the state's positions and velocities, the
 density summed there) (c_ib∇W_ib of ``physics.viscosity_coefficients``, ghost velocities as
@@ -21,7 +22,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from ..core import coupling, physics
+from ..core import coupling, physics, wall_pressure
 from ..core.pairs import build_pairs
 from ..core.rigid import cross_z
 from ..core.step import viscous_coefficients
@@ -83,6 +84,13 @@ def _loads(config, system, state, nbrs, params, about):
     own = 1.0 + physics.BOUNDARY_PRESSURE[config.boundary_pressure]
     pr = own * fluid.p / fluid.rho**2
     f_p = mass * pr[:, None, None] * pairs.m_grad_w   # on neighbour j from fluid i
+    if config.boundary_pressure in physics.EXTRAPOLATED_PRESSURE:
+        # the samples' own pressure, of the state's p with its head (as the step takes it)
+        accel = wall_pressure.sample_accelerations(n_fluid, x_w, body.axle,
+                                                   wheel.angular_velocity, walls.x.shape[0])
+        wall = wall_pressure.wall_pressure(pairs, fluid.rho, params.gravity, accel)
+        p_b = wall.sample_pressure(pairs, fluid.p) + wall.head
+        f_p = f_p + (mass * p_b[pairs.j] / fluid.rho[:, None] ** 2)[..., None] * pairs.m_grad_w
     f_v = -mass * a_visc
     x_j = fluid.x[:, None, :] - pairs.x_ij  # the neighbour's image next to i
     arm = x_j - about

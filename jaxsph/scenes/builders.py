@@ -729,7 +729,7 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
             sound speed 10× the Ritter front speed 2√(g·height)), solver ('sesph' with
             ``iterations`` fixed iterations and optional ``tolerance``, 'basic', or a Solver),
             kernel ('cubic', 'wendland'), support_radius (m, default 2·dx), chunk_length,
-            boundary_pressure ('akinci' default, energy-consistent; or 'mirror'), skin (m,
+            boundary_pressure ('akinci' default, energy-consistent; 'mirror'; 'adami'), skin (m,
             default dx/2), capacity_multiplier, neighbour_backend ('auto', 'kdtree',
             'jax-md'), v_ref (m/s), check_dt (default True), dtype (state dtype, default
             JAX's default float; float64 needs x64 enabled).

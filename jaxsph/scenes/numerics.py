@@ -121,8 +121,10 @@ class Numerics:
     chunk_length: int = _setting(50, "steps per jitted chunk (frames go between chunks)",
                                  "int", check="positive")
     boundary_pressure: str = _setting(
-        "akinci", "pressure at the boundary: akinci (energy-consistent, Akinci et al. 2012) "
-        "or mirror (p_b = p_i, the course project's rule)", "str", choices=("akinci", "mirror"))
+        "akinci", "pressure at the boundary: akinci (energy-consistent, Akinci et al. 2012), "
+        "mirror (p_b = p_i, the course project's rule) or adami (p_b extrapolated from the "
+        "fluid with the hydrostatic head, Adami, Hu & Adams 2012)", "str",
+        choices=("akinci", "mirror", "adami"))
     skin: float | None = _setting(
         None, "neighbour-list skin, m (default dx/2): rebuilt once a particle moved skin/2",
         "float", check="nonnegative")
