@@ -161,7 +161,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         x_new = wrap_positions(x_moved, neighbours.origin, period)
         new_wheel = rigid_body.advance(wheel, result.omega)
         obs = _observables(result, rigid_body, rho, x_new, state.time, new_wheel, mass, rho0,
-                           new_nbrs, rebuilt, box_lo, box_hi, problem.sample_pressure(result.p))
+                           new_nbrs, rebuilt, box_lo, box_hi,
+                           problem.sample_pressure(result.p) if body.n_samples else None)
         new_fluid = dataclasses.replace(fluid, x=x_new, v=result.v, rho=rho, p=result.p)
         new_state = dataclasses.replace(state, fluid=new_fluid, step=state.step + 1,
                                         wheel=new_wheel)
