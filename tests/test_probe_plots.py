@@ -33,6 +33,7 @@ fill = 0.5
 viscosity = 0.01
 [numerics]
 chunk_length = 10
+boundary_pressure = "adami"  # the rule for wall loads (akinci: a warning)
 [output]
 t_end = 0.2
 frame_every = 10
@@ -102,6 +103,18 @@ def test_wall_probe_key_is_placed_like_wall_probe_and_recorded(run, tmp_path):
     with h5py.File(flagged, "r") as f:
         np.testing.assert_allclose(f["observables/probes/pressure/position"][()], [want[1]],
                                    atol=1e-12)
+
+
+def test_wall_probes_with_the_default_rule_warn_and_name_adami():
+    """Akinci's one-sided wall term leaves the first layer, which a wall probe reads,
+    ~+40 % over hydrostatic at rest (adami: ~+1 %): a scene with wall probes and the
+    default rule says so, and names the rule that reads wall loads."""
+    text = SCENE.replace('boundary_pressure = "adami"', "")
+    scene = scenefile.parse_scene(text, "tank.toml")
+    with pytest.warns(UserWarning, match=r"tank\.toml: wall_pressure probes .*akinci.* "
+                                         r"boundary_pressure = \"adami\""):
+        case = scene.build()
+    assert case.config.boundary_pressure == "akinci"
 
 
 @pytest.mark.parametrize("value, message", [

@@ -629,6 +629,14 @@ class Scene:
                                  f"{[round(c, 12) for c in pt]}, outside the tank "
                                  f"{lo.tolist()}–{hi.tolist()} m: give a point on a wall face "
                                  "of the tank and the normal pointing into the fluid")
+        if case.config.boundary_pressure == "akinci":
+            # measured: experiments/wall_pressure.py, the README's probe paragraph
+            warnings.warn(
+                f"{self.source}: wall_pressure probes read the first fluid layer, which "
+                "boundary_pressure='akinci' (the default: its one-sided wall term does no "
+                "work) leaves about +40 % over the hydrostatic pressure at rest; for wall "
+                "loads set boundary_pressure = \"adami\" ([numerics], or --boundary-pressure "
+                "adami: +1 % at rest)", UserWarning, stacklevel=3)
 
 
 def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scene") -> Scene:
