@@ -11,14 +11,18 @@ three pressure probes at P1's height, all placed from the built tank's wall face
 * ``bulk`` — one support radius H_k = 2·dx inside, beyond the first layers.
 
     python experiments/buchner_wall_pressure.py                    # dx = 0.02, 0.01 m
-    python experiments/buchner_wall_pressure.py --dx 0.005 --boundary-pressure akinci
+    python experiments/buchner_wall_pressure.py --dx 0.005 --boundary-pressure mirror
+
+The scene's boundary pressure is Adami et al.'s extrapolated wall pressure (``adami``);
+``--boundary-pressure mirror|akinci`` compares the other rules.
 
 Scaling: T = t√(g/H), P = p/(ρ0 g H). SPH pressure noise is removed with a centred moving
 average over ΔT = ``--window`` (default 0.1, i.e. 25 ms; the noise is step-to-step, ~30
 steps per window at dx = 0.01). Printed per dx: particles, steps, wall time, the impact
 time (the first T at which the filtered P1 reaches ``--threshold`` = 0.1, the experiment's
-own crossing interpolated the same way) and the mean |ΔP| over 2 ≤ T ≤ 7 at the
-experiment's samples. Writes ``experiments/figures/buchner_p1.png`` and
+own crossing interpolated the same way) and three mean |ΔP| (``compare``): the plain mean
+at the experiment's samples over 2 ≤ T ≤ 7, the time mean over the same window, and the
+plain mean over the first impact 2.3 ≤ T ≤ 3 (the three metrics of Marrone et al. 2011). Writes ``experiments/figures/buchner_p1.png`` and
 ``experiments/out/buchner_p1.csv``.
 """
 from __future__ import annotations
@@ -70,7 +74,9 @@ def run(dx: float, boundary_pressure: str, viscosity: float | None, t_end_T: flo
         iterations: int | None = None):
     """One run of the built-in scene: (case, T (S,), {placement: P (S,)}, wall seconds,
     the run's summary)."""
-    overrides = {"dx": dx, "boundary_pressure": boundary_pressure}
+    overrides = {"dx": dx}
+    if boundary_pressure is not None:
+        overrides["boundary_pressure"] = boundary_pressure
     if viscosity is not None:
         overrides["viscosity"] = viscosity
     if iterations is not None:
@@ -88,13 +94,32 @@ def run(dx: float, boundary_pressure: str, viscosity: float | None, t_end_T: flo
     return case, T, {k: p[:, i] for i, k in enumerate(PLACEMENTS)}, wall, result.summary
 
 
+#: The windows of the |ΔP| metrics, in T: the whole record compared (2 ≤ T ≤ 7) and the
+#: first impact (2.3 ≤ T ≤ 3), as Marrone et al. (2011) report them.
+WINDOW = (2.0, 7.0)
+IMPACT_WINDOW = (2.3, 3.0)
+
+
 def compare(T, P, ref, window, threshold):
-    """(impact T, mean |ΔP| over 2 ≤ T ≤ 7, filtered P) of one probe series."""
+    """(impact T, |ΔP| metrics, filtered P) of one probe series.
+
+    The metrics (a dict): ``plain`` the mean |ΔP| at the experiment's samples in 2 ≤ T ≤ 7
+    (the digitised samples crowd at the impact, so this weights it more); ``time`` the time
+    mean ∫|ΔP| dT / 5 over the same window (trapezoids between the samples); ``impact``
+    the plain mean over the first impact, 2.3 ≤ T ≤ 3."""
     smooth = moving_average(T, P, window)
     t_impact = first_crossing(T, smooth, threshold, after=1.0)  # P1 is dry before T = 1
-    sel = (ref[:, 0] >= 2.0) & (ref[:, 0] <= 7.0)
-    dp = float(np.mean(np.abs(np.interp(ref[sel, 0], T, smooth) - ref[sel, 1])))
-    return t_impact, dp, smooth
+    err = np.abs(np.interp(ref[:, 0], T, smooth) - ref[:, 1])
+
+    def within(lo, hi):
+        return (ref[:, 0] >= lo) & (ref[:, 0] <= hi)
+
+    sel = within(*WINDOW)
+    t, e = ref[sel, 0], err[sel]
+    metrics = {"plain": float(np.mean(e)),
+               "time": float(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(t)) / (t[-1] - t[0])),
+               "impact": float(np.mean(err[within(*IMPACT_WINDOW)]))}
+    return t_impact, metrics, smooth
 
 
 def main():
@@ -102,7 +127,9 @@ def main():
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dx", type=float, nargs="+", default=[0.02, 0.01],
                     help="particle spacings, m (0.02, 0.01, 0.005 keep the tank at 3.22 m)")
-    ap.add_argument("--boundary-pressure", default="mirror", choices=("mirror", "akinci"))
+    ap.add_argument("--boundary-pressure", default=None,
+                    choices=("mirror", "akinci", "adami"),
+                    help="default: the scene's (jaxsph/data/scenes/buchner_dambreak.toml)")
     ap.add_argument("--viscosity", type=float, default=None,
                     help="m²/s (default: the scene's, 1e-6)")
     ap.add_argument("--iterations", type=int, default=None,
@@ -126,30 +153,31 @@ def main():
     rows = []
     print(f"experiment: impact T = {ref_impact:.3f} (P ≥ {args.threshold}), "
           f"{len(ref_sel)} samples in 2 ≤ T ≤ 7")
-    print(f"boundary pressure {args.boundary_pressure}; filter: centred moving average, "
-          f"ΔT = {args.window}")
+    rule = args.boundary_pressure or "the scene's"
+    print(f"boundary pressure {rule}; filter: centred moving average, ΔT = {args.window}")
     print(f"{'dx':>7} {'fluid':>6} {'bound':>6} {'steps':>6} {'wall s':>7} {'probe':>5} "
-          f"{'T_imp':>6} {'ΔT_imp':>7} {'mean|ΔP|':>9}")
+          f"{'T_imp':>6} {'ΔT_imp':>7} {'|ΔP|':>6} {'time':>6} {'impact':>6}")
     for dx in args.dx:
         case, T, series, wall, summary = run(dx, args.boundary_pressure, args.viscosity,
                                              args.t_end, args.iterations)
+        rule = case.config.boundary_pressure
         for name in PLACEMENTS:
             t_imp, dp, smooth = compare(T, series[name], ref, args.window, args.threshold)
             print(f"{dx:7.4f} {case.n_fluid:6d} {case.n_boundary:6d} {len(T):6d} {wall:7.1f} "
-                  f"{name:>5} {t_imp:6.3f} {(t_imp - ref_impact) / ref_impact:+7.1%} {dp:9.3f}")
-            rows += [(dx, args.boundary_pressure, name, t, p, s)
-                     for t, p, s in zip(T, series[name], smooth)]
+                  f"{name:>5} {t_imp:6.3f} {(t_imp - ref_impact) / ref_impact:+7.1%} "
+                  f"{dp['plain']:6.3f} {dp['time']:6.3f} {dp['impact']:6.3f}", flush=True)
+            rows += [(dx, rule, name, t, p, s) for t, p, s in zip(T, series[name], smooth)]
             if name == "wall":
                 line, = ax.plot(T, smooth, lw=1.2,
                                 label=f"jaxsph dx = {dx:g} m ({case.n_fluid} particles): "
-                                      f"mean |ΔP| {dp:.3f}")
+                                      f"mean |ΔP| {dp['plain']:.3f}")
                 ax.plot(T, series[name], lw=0.3, alpha=0.35, color=line.get_color())
     ax.axvspan(2.0, 7.0, color="0.9", zorder=0)
     ax.set_xlim(0, args.t_end)
     ax.set_ylim(-0.2, 1.6)
     ax.set_xlabel("T = t √(g/H)")
     ax.set_ylabel("P = p / (ρ g H)")
-    ax.set_title(f"dam break, P1 at y = 0.2H on the downstream wall ({args.boundary_pressure} "
+    ax.set_title(f"dam break, P1 at y = 0.2H on the downstream wall ({rule} "
                  f"boundary pressure;\nthin: raw probe, thick: moving average ΔT = {args.window})",
                  fontsize=9)
     ax.grid(alpha=0.3)

@@ -21,7 +21,7 @@ def test_buchner_scene_holds_the_benchmark():
     assert scene.builder == "dambreak" and v["dim"] == 2
     assert (v["width"], v["height"]) == (2 * H, H)
     assert v["tank_length"] == pytest.approx(5.366 * H) and v["tank_height"] == pytest.approx(3 * H)
-    assert v["boundary_pressure"] == "mirror"
+    assert v["boundary_pressure"] == "adami"
     assert scene.output().t_end == pytest.approx(7.5 / math.sqrt(G / H), rel=1e-3)
     # P1: on the downstream wall at y = 0.2H, dx/2 inside the fluid at the file's dx
     (p1,) = scene.probes().pressure
