@@ -19,11 +19,11 @@ from .core.solvers import (BasicSESPH, IterativeSESPH, PressureProblem, Pressure
                            get_solver)
 from .core.state import BoundaryState, FluidState, Observables, Params, ProbeObservables, State
 # scenes: cases, builders, scene files
-from .scenes.builders import (Case, custom, dambreak, hydrostatic_tank, make_case, rebuild_case,
-                              waterwheel)
+from .scenes.builders import Case, custom, dambreak, hydrostatic_tank, make_case, waterwheel
 from .scenes.cavity import lid_driven_cavity
 from .scenes.channels import couette, poiseuille
 from .scenes.numerics import Numerics
+from .scenes.registry import rebuild_case
 from .scenes.vortex import taylor_green
 from .scenes.scenefile import load_scene
 from .scenes.wheel_design import check_wheel_design, wheel_design, wheel_design_value_and_grad

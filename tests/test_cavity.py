@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxsph.run.rollout import rollout
-from jaxsph.scenes import builders, scenefile
+from jaxsph.scenes import registry, scenefile
 from jaxsph.scenes.cavity import lid_driven_cavity, lid_samples
 from jaxsph.scenes.geometry import tank_walls
 
@@ -52,14 +52,14 @@ def test_geometry_and_lid():
 
 
 def test_scene_file_and_rebuild_give_the_same_case():
-    assert builders.BUILDERS["lid_driven_cavity"] is lid_driven_cavity
+    assert registry.BUILDERS["lid_driven_cavity"] is lid_driven_cavity
     text = ("[scene]\nbuilder = 'lid_driven_cavity'\ndx = 0.1\n[cavity]\nsize = 1.0\n"
             "lid_velocity = 0.5\n[params]\nviscosity = 0.005\n")
     got = scenefile.parse_scene(text).build()
     want = lid_driven_cavity(dx=0.1, lid_velocity=0.5, viscosity=0.005)
     assert got.config == want.config and got.scenario == want.scenario
     np.testing.assert_array_equal(got.state.boundary.v, want.state.boundary.v)
-    again = builders.rebuild_case(want.scenario, want.config.to_dict(),
+    again = registry.rebuild_case(want.scenario, want.config.to_dict(),
                                   {k: np.asarray(v).tolist() for k, v in vars(want.params).items()})
     assert again.config == want.config
     np.testing.assert_array_equal(again.state.boundary.v, want.state.boundary.v)

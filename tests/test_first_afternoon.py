@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph.scenes.builders import BUILDERS
+from jaxsph.scenes.registry import BUILDERS
 from jaxsph.scenes.numerics import X64_LINE, Numerics
 
 FIX = 'jax.config.update("jax_enable_x64", True)'

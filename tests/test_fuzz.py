@@ -56,7 +56,7 @@ import jaxsph  # noqa: E402
 from jaxsph.cli import main  # noqa: E402
 from jaxsph.scenes import scenefile  # noqa: E402
 from jaxsph.neighbours.system import BACKENDS  # noqa: E402
-from jaxsph.scenes.builders import builder_arguments  # noqa: E402
+from jaxsph.scenes.registry import builder_arguments  # noqa: E402
 
 EXAMPLES = int(os.environ.get("JAXSPH_FUZZ_EXAMPLES", "0") or 0)
 SEED = os.environ.get("JAXSPH_FUZZ_SEED")

@@ -11,7 +11,7 @@ import pytest
 import jaxsph
 from jaxsph import cli
 from jaxsph.core.config import check_time_step, floor_digits, max_stable_dt
-from jaxsph.scenes import builders
+from jaxsph.scenes import registry, sizing
 from jaxsph.scenes.geometry import fluid_block, tank_walls
 from jaxsph.scenes.scenefile import load_scene
 
@@ -37,14 +37,14 @@ def test_estimate_counts_particles_without_building():
     est = load_scene("dambreak").with_overrides({"dx": 0.0005}).estimate()
     assert est["n_fluid"] == 2000 * 4000 and est["n_wheel"] == 0
     assert est["n_boundary"] > 0 and est["bytes"] > 40 * 2**30
-    small = builders.estimate("waterwheel", dim=2, dx=0.1)
+    small = registry.estimate("waterwheel", dim=2, dx=0.1)
     case = jaxsph.waterwheel(dim=2, dx=0.1)
     assert (small["n_fluid"], small["n_boundary"]) == (case.n_fluid, case.n_boundary)
     assert small["n_wheel"] >= case.state.wheel_body.samples.shape[0] > 0
 
 
 def test_dx_0_0005_is_refused_before_building(capsys, monkeypatch):
-    monkeypatch.setattr(builders, "available_memory", lambda: 8 * 2**30)
+    monkeypatch.setattr(sizing, "available_memory", lambda: 8 * 2**30)
     err = _cli_error(capsys, "dambreak", "--dx", "0.0005", "--t-end", "0.02")
     assert "8,000,000 fluid" in err and "GiB needed, 8.0 GiB available" in err
     assert "raise --dx or pass --force" in err
@@ -53,7 +53,7 @@ def test_dx_0_0005_is_refused_before_building(capsys, monkeypatch):
 
 
 def test_force_builds_past_the_guard(monkeypatch):
-    monkeypatch.setattr(builders, "available_memory", lambda: 2**20)
+    monkeypatch.setattr(sizing, "available_memory", lambda: 2**20)
     with pytest.raises(ValueError, match="available on this machine"):
         jaxsph.dambreak(dim=2, dx=0.1)
     assert jaxsph.dambreak(dim=2, dx=0.1, force=True).n_fluid == 200
@@ -262,13 +262,13 @@ def test_fit_and_rollout_arguments(small):
 def test_every_numeric_argument_raises_a_value_error(builder, value):
     """Each numeric argument of the builders, set to a hostile value, builds or raises a
     ValueError (never another exception, a NaN case or a hang)."""
-    names = [n for n, d in builders.builder_arguments(builder).items()
+    names = [n for n, d in registry.builder_arguments(builder).items()
              if isinstance(d, float) and not isinstance(d, bool)
              or n in ("dx", "dt", "stiffness", "support_radius", "v_ref", "skin", "tolerance",
                       "paddles", "hub_radius", "paddle_length", "paddle_thickness",
                       "wheel_density", "wheel_inertia", "tank_length", "tank_height", "layers",
                       "iterations", "chunk_length")]
-    names = [n for n in names if n in builders.builder_arguments(builder)]
+    names = [n for n in names if n in registry.builder_arguments(builder)]
     for name in names:
         args = {"dim": 2, "dx": 0.1, name: value}
         try:

@@ -12,7 +12,7 @@ import pytest
 
 import jaxsph
 from jaxsph.cli import main
-from jaxsph.scenes import builders, scenefile
+from jaxsph.scenes import registry, scenefile
 from jaxsph.scenes.numerics import Numerics
 
 FAST = ["--dx", "0.1", "--chunk-length", "10", "--t-end", "0.04", "--no-plot", "--quiet"]
@@ -47,8 +47,8 @@ def test_every_builder_argument_is_a_scene_key_and_a_flag(capsys):
     with pytest.raises(SystemExit):
         main(["run", "--help"])
     flags = set(re.findall(r"--[a-z][a-z-]*", capsys.readouterr().out))
-    for name in builders.BUILDERS:
-        for arg in builders.builder_arguments(name):
+    for name in registry.BUILDERS:
+        for arg in registry.builder_arguments(name):
             assert arg in scenefile.BY_NAME, (name, arg)
             key = scenefile.BY_NAME[arg]
             assert key.kind == "entries" or key.flag in flags, (name, arg)
@@ -79,7 +79,7 @@ def test_shipped_scene_lists_every_key_of_its_builder(name):
         if m and table:
             tables.setdefault(table, set()).add(m.group(1))
     builder = scenefile.load_scene(name).builder
-    for arg in builders.builder_arguments(builder):
+    for arg in registry.builder_arguments(builder):
         key = scenefile.BY_NAME[arg]
         if key.kind == "entries":
             assert key.table in tables, (name, key.table)
@@ -263,6 +263,6 @@ def test_bad_flags_and_scenes_from_the_command_line(tmp_path, capsys):
 
 def test_builder_signatures_have_no_hand_written_numerics():
     """The numerics arguments are collected once (Numerics), not repeated per builder."""
-    for builder in builders.BUILDERS.values():
+    for builder in registry.BUILDERS.values():
         params = inspect.signature(builder).parameters
         assert not set(params) & set(Numerics.names()), builder.__name__

@@ -2,9 +2,10 @@
 
 Every builder takes its scene's geometry, the physical parameters and the shared numerics
 settings (``numerics.Numerics``: as ``numerics=Numerics(...)`` or as keyword arguments of the
-same names), and records its own arguments in ``case.scenario``, so that ``rebuild_case`` can
-re-create any case from the metadata a trajectory stores. A scene file (``scenefile``) names
-one of these builders and gives its arguments.
+same names), and records its own arguments in ``case.scenario``, so that
+``registry.rebuild_case`` can re-create any case from the metadata a trajectory stores. A
+scene file (``scenefile``) names one of the builders of ``registry.BUILDERS`` and gives its
+arguments. The checks every builder shares are in ``checks``, the size guard in ``sizing``.
 
 * ``dambreak``: a water column at the back wall of a closed tank.
 * ``waterwheel``: the dam break driving a wheel on a fixed axle (paddle wheel or a mesh).
@@ -24,26 +25,24 @@ fluid within dx/2 of a body is removed.
 """
 from __future__ import annotations
 
-import contextvars
-import inspect
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
-from ..core.config import Config, finite_float, floor_digits, positive_float, positive_int
+from ..core.config import finite_float, floor_digits, positive_float, positive_int
 from ..core.state import Params
 from .case import Case, make_case
+from .checks import (MAX_LAYERS, MIN_CELLS, check_dim, gravity_magnitude, layer_count,
+                     physical_values, snapper, whole_cells)
 from .geometry import (fluid_block, paddle_wheel_inertia, paddle_wheel_samples, remove_overlap,
                        tank_walls)
-from .importers import boundary_from_mesh, fluid_from_mesh, load_mesh
+from .importers import boundary_from_mesh, fluid_from_mesh
 from .numerics import BASIC_MACH_FACTOR, DEFAULT_GAIN, Numerics
+from .sizing import box_cells, placed_mesh, size_guard
 
-__all__ = ["BASIC_MACH_FACTOR", "BODY_KEYS", "BUILDERS", "Case", "DEFAULT_GAIN", "FLUID_KEYS",
-           "MIN_CELLS", "Numerics", "available_memory", "builder_arguments", "custom", "dambreak",
-           "estimate", "hydrostatic_tank",
-           "make_case", "rebuild_case", "waterwheel"]
+__all__ = ["BASIC_MACH_FACTOR", "BODY_KEYS", "Case", "DEFAULT_GAIN", "FLUID_KEYS", "MIN_CELLS",
+           "Numerics", "custom", "dambreak", "hydrostatic_tank", "make_case", "waterwheel"]
 
 #: Keys of one static body (an ``obstacles`` entry, a scene file's ``[[obstacle]]``):
 #: key → (kind, help). A body is a box (lower, upper) or a closed mesh (mesh, scale, translate).
@@ -73,81 +72,15 @@ PADDLE_ARGS = ("paddles", "hub_radius", "paddle_length", "paddle_thickness", "wh
 MESH_ARGS = ("wheel_mesh_scale", "wheel_mesh_translate")
 
 
-#: Fewest particles across every dimension of a water column, fluid block and tank: a dx
-#: coarser than that would change the geometry (the column rounded to a cell or two).
-MIN_CELLS = 4
-#: Most boundary sample layers per wall or body (3 cover the cubic spline's support).
-MAX_LAYERS = 50
 #: Most paddles of the built-in wheel (before the overlap check, which is stricter).
 MAX_PADDLES = 10_000
-
-
-def _gravity(gravity, dim) -> float:
-    """|g| of a magnitude or a (dim,) vector, m/s², checked finite."""
-    try:
-        g = np.asarray(gravity, float)
-    except (TypeError, ValueError):
-        g = None
-    if g is None or g.ndim > 1 or (g.ndim == 1 and g.shape != (dim,)):
-        raise ValueError(f"gravity={gravity!r} must be a magnitude (m/s², along −y) or {dim} "
-                         "numbers (a vector)")
-    if not np.all(np.isfinite(g)):
-        raise ValueError(f"gravity={np.asarray(g).tolist()!r} must be finite (m/s², e.g. 9.81)")
-    g = np.abs(np.atleast_1d(g))
-    top = float(g.max())
-    return top * float(np.linalg.norm(g / top)) if top > 0 else 0.0
-
-
-def _physics(dim, viscosity, rest_density, gravity) -> tuple[float, float]:
-    """Checked rest density and |g| (viscosity checked too), before anything derives from them."""
-    try:
-        nu = float(viscosity)
-    except (TypeError, ValueError):
-        nu = math.nan
-    if not (math.isfinite(nu) and nu >= 0):
-        raise ValueError(f"viscosity={viscosity!r} must be a finite number >= 0 (kinematic, "
-                         "m²/s, e.g. 1e-6)")
-    rho = positive_float("rest_density", rest_density, "the rest density, e.g. 1000 kg/m^dim")
-    return rho, _gravity(gravity, dim)
-
-
-def _snapper(dx):
-    """v ↦ v rounded to whole cells of dx (at least one), so walls and fluid share a lattice."""
-    def snap(v):
-        return max(int(round(v / dx)), 1) * dx
-    return snap
-
-
-def _cells(name, value, dx) -> int:
-    """``value`` (m) in whole cells of dx, at least MIN_CELLS of them, else ValueError."""
-    ratio = value / dx
-    if not ratio < 1e9:
-        raise ValueError(f"{name}={value:g} m is {ratio:.3g}·dx at dx={dx:g} m: far too many "
-                         "particles; raise dx")
-    n = int(round(ratio))
-    if n < MIN_CELLS:
-        raise ValueError(
-            f"{name}={value:g} m is only {ratio:.3g}·dx at dx={dx:g} m: at least {MIN_CELLS} "
-            f"particles are needed across it, so lower dx to ≤ {floor_digits(value / MIN_CELLS)} m "
-            f"or enlarge {name}")
-    return n
-
-
-def _layers(layers) -> int:
-    return positive_int("layers", layers, "boundary sample layers per wall (default 3)",
-                        MAX_LAYERS)
-
-
-def _check_dim(dim):
-    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim not in (2, 3):
-        raise ValueError(f"dim={dim!r} is not supported: use 2 or 3")
 
 
 def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density) -> dict:
     """Validated dam-break geometry (column a × 2a at the back wall of a closed tank),
     snapped to whole cells of dx so walls and fluid share one lattice (at least MIN_CELLS
     across every dimension)."""
-    _check_dim(dim)
+    check_dim(dim)
     width = positive_float("width", width, "the column width in metres")
     height = positive_float("height", height, "the column height in metres")
     if dx is None:
@@ -163,10 +96,10 @@ def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_densit
         "tank_length", tank_length, "the inner tank length in metres")
     tank_height = 1.25 * height if tank_height is None else positive_float(
         "tank_height", tank_height, "the inner tank height in metres")
-    snap = _snapper(dx)
-    z = [_cells("depth", depth, dx) * dx] if dim == 3 else []
-    col = [_cells("width", width, dx), _cells("height", height, dx)]
-    tank = [_cells("tank_length", tank_length, dx), _cells("tank_height", tank_height, dx)]
+    snap = snapper(dx)
+    z = [whole_cells("depth", depth, dx) * dx] if dim == 3 else []
+    col = [whole_cells("width", width, dx), whole_cells("height", height, dx)]
+    tank = [whole_cells("tank_length", tank_length, dx), whole_cells("tank_height", tank_height, dx)]
     for (what, size, n_col), (tank_name, tank_size, n_tank) in zip(
             [("width", width, col[0]), ("height", height, col[1])],
             [("tank_length", tank_length, tank[0]), ("tank_height", tank_height, tank[1])]):
@@ -176,9 +109,9 @@ def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_densit
                              f"{tank_name} or shrink the column")
     return {"dx": dx, "width": width, "height": height, "depth": depth,
             "tank_length": tank_length, "tank_height": tank_height, "snap": snap,
-            "col_hi": [_cells("width", width, dx) * dx, _cells("height", height, dx) * dx] + z,
-            "tank_hi": [_cells("tank_length", tank_length, dx) * dx,
-                        _cells("tank_height", tank_height, dx) * dx] + z}
+            "col_hi": [whole_cells("width", width, dx) * dx, whole_cells("height", height, dx) * dx] + z,
+            "tank_hi": [whole_cells("tank_length", tank_length, dx) * dx,
+                        whole_cells("tank_height", tank_height, dx) * dx] + z}
 
 
 # --------------------------------------------------------------------------- bodies and fluid
@@ -248,16 +181,6 @@ def _entries(specs, keys, what, dim) -> list:
     return [_entry(s, keys, what, i, dim, arg) for i, s in enumerate(specs)]
 
 
-def _placed_mesh(entry):
-    """The trimesh of a mesh entry, scaled then translated."""
-    mesh = load_mesh(entry["mesh"])
-    if entry.get("scale", 1.0) != 1.0:
-        mesh.apply_scale(float(entry["scale"]))
-    if entry.get("translate") is not None:
-        mesh.apply_translation(np.asarray(entry["translate"], float))
-    return mesh
-
-
 def _body_samples(body, dim, dx, layers) -> np.ndarray:
     """Layered boundary samples (M, dim) inside a box or mesh body, m."""
     layers = body.get("layers", layers)
@@ -285,7 +208,7 @@ def _clear_of(fluid_x, body, dim, dx) -> np.ndarray:
         return fluid_x[outside >= margin]
     import trimesh
 
-    mesh = _placed_mesh(body)
+    mesh = placed_mesh(body)
     lo, hi = mesh.bounds[0][:dim] - dx, mesh.bounds[1][:dim] + dx
     near = np.all((fluid_x >= lo) & (fluid_x <= hi), axis=1)  # exact distances only near it
     pts = fluid_x[near] if dim == 3 else np.column_stack([fluid_x[near], np.zeros(near.sum())])
@@ -355,7 +278,7 @@ def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
         entry = _entry({"mesh": wheel_mesh, "scale": 1.0 if wheel_mesh_scale is None
                         else wheel_mesh_scale, "translate": wheel_mesh_translate},
                        BODY_KEYS, "wheel_mesh", 0, dim)
-        bounds = np.asarray(_placed_mesh(entry).bounds, float)
+        bounds = np.asarray(placed_mesh(entry).bounds, float)
         from_mesh = axle is None
         if from_mesh:  # the centre of the mesh's bounding box (z too: the body's middle)
             axle = bounds.mean(axis=0)[:dim]
@@ -380,7 +303,7 @@ def _wheel(dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
         scenario = {"wheel_mesh": entry["mesh"], "wheel_mesh_scale": entry["scale"],
                     "wheel_mesh_translate": entry.get("translate"), "axle": axle}
         extent = (bounds[1, :dim] - bounds[0, :dim]) / dx + 1
-        return {"count": _box_cells(extent), "radius": radius, "axle": axle,
+        return {"count": box_cells(extent), "radius": radius, "axle": axle,
                 "geometry": geometry, "scenario": scenario, "build": build, "default_axle": False,
                 "mesh": entry, "mesh_bounds": bounds, "axle_from_mesh": from_mesh}
 
@@ -544,127 +467,6 @@ def _check_wheel_clear_of_bodies(samples, axle, solid_bodies, dx):
                          f"about its axle {list(axle)}: move the obstacle or the axle")
 
 
-# --------------------------------------------------------------------------- size guard
-#: Peak memory of building and running a case (kdtree backend, CPU), measured with
-#: ``resource.getrusage`` for the dam break (2D dx 0.02/0.01/0.005: 7.3k/24.5k/89k particles,
-#: 524/614/956 MiB; 3D dx 0.1/0.06: 17k/48.5k particles, 553/758 MiB) and fitted, rounded
-#: up: a fixed part (Python, JAX, compiled programs) plus bytes per particle.
-MEMORY_BASE = 500 * 2**20
-BYTES_PER_FLUID = {2: 6_000, 3: 18_000}
-BYTES_PER_SOLID = {2: 1_000, 3: 3_500}
-_ESTIMATING = contextvars.ContextVar("jaxsph_estimating", default=False)
-
-
-class _Estimated(Exception):
-    """Carries ``estimate``'s result out of a builder before it samples anything."""
-
-    def __init__(self, result):
-        super().__init__("estimate")
-        self.result = result
-
-
-def available_memory() -> int:
-    """Bytes of memory available on this machine: /proc/meminfo's MemAvailable, else
-    ``os.sysconf`` (available pages × page size)."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, ValueError, OSError):
-        return 2**63 - 1
-
-
-def _box_cells(extent) -> int:
-    """Lattice cells of a box ``extent`` (cells per axis, floats), as a Python int."""
-    return int(np.prod([max(int(round(float(e))), 0) for e in extent], dtype=object))
-
-
-def _shell_cells(cells, layers) -> int:
-    """Samples in the outer ``layers`` of a box of ``cells`` per axis (a body's samples)."""
-    inner = [max(c - 2 * layers, 0) for c in cells]
-    return _box_cells(cells) - _box_cells(inner)
-
-
-def _solid_count(bodies, dim, dx, layers) -> int:
-    n = 0
-    for body in bodies:
-        if "mesh" in body:
-            b = np.asarray(_placed_mesh(body).bounds, float)[:, :dim]
-        else:
-            b = np.asarray([body["lower"], body["upper"]], float)
-        n += _shell_cells(list((b[1] - b[0]) / dx + ("mesh" in body)), body.get("layers", layers))
-    return n
-
-
-def _fluid_count(entries, dim, dx) -> int:
-    n = 0
-    for e in entries:
-        if "mesh" in e:
-            b = np.asarray(_placed_mesh(e).bounds, float)[:, :dim]
-            n += _box_cells((b[1] - b[0]) / dx + 1)
-        else:
-            n += _box_cells((np.asarray(e["upper"]) - np.asarray(e["lower"])) / dx)
-    return n
-
-
-def _size_guard(dim, dx, numerics: Numerics, *, force, tank_hi, layers, fluid=(), bodies=(),
-                wheel=None, n_fluid=None):
-    """Estimate particles and peak memory before sampling anything; refuse (ValueError)
-    beyond the memory available unless ``force``. Under ``estimate`` it returns the
-    estimate to it instead of building."""
-    tank = [int(round(t / dx)) for t in tank_hi]
-    n_fluid = _fluid_count(fluid, dim, dx) if n_fluid is None else int(n_fluid)
-    n_boundary = _box_cells([t + 2 * layers for t in tank]) - _box_cells(tank)
-    n_boundary += _solid_count(bodies, dim, dx, layers)
-    n_wheel = 0 if wheel is None else int(wheel["count"])
-    # Neighbour lists grow as ((H + skin)/dx)^dim and with the headroom factor; a probe
-    # Config checks H, skin and the headroom (bounded multiples of dx) first.
-    probe = Config(dim=dim, dx=dx, dt=1.0, support_radius=numerics.support_radius,
-                   kernel=numerics.kernel, skin=numerics.skin,
-                   capacity_multiplier=numerics.capacity_multiplier)
-    scale = max(1.0, ((probe.support_radius + probe.skin) / dx / 2.5) ** dim
-                * probe.capacity_multiplier / 1.25)
-    need = MEMORY_BASE + scale * (BYTES_PER_FLUID[dim] * n_fluid
-                                  + BYTES_PER_SOLID[dim] * (n_boundary + 2 * n_wheel))
-    have = available_memory()
-    result = {"n_fluid": n_fluid, "n_boundary": n_boundary, "n_wheel": n_wheel,
-              "n_total": n_fluid + n_boundary + n_wheel, "bytes": int(need),
-              "available_bytes": int(have), "dim": dim, "dx": dx}
-    if _ESTIMATING.get():
-        raise _Estimated(result)
-    if need > have and not force:
-        raise ValueError(
-            f"{result['n_total']:,} particles ({n_fluid:,} fluid, {n_boundary:,} boundary, "
-            f"{n_wheel:,} wheel) at dx={dx:g} m: ~{need / 2**30:.1f} GiB needed, "
-            f"{have / 2**30:.1f} GiB available on this machine: raise --dx or pass --force "
-            "(force=True in Python)")
-    return result
-
-
-def estimate(name: str, **kwargs) -> dict:
-    """Particle counts and peak memory of building and running builder ``name`` with these
-    arguments, without building it: n_fluid, n_boundary, n_wheel, n_total, bytes (the peak
-    estimate: ``MEMORY_BASE`` plus ``BYTES_PER_FLUID``/``BYTES_PER_SOLID`` per particle),
-    available_bytes. The arguments are checked as the builder checks them. Meshes count as
-    the cells of their bounding boxes (an upper bound)."""
-    if name not in BUILDERS:
-        raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
-    kwargs.pop("force", None)
-    token = _ESTIMATING.set(True)
-    try:
-        BUILDERS[name](**kwargs)
-    except _Estimated as e:
-        return e.result
-    finally:
-        _ESTIMATING.reset(token)
-    raise AssertionError("the builder returned without reaching its size guard")  # pragma: no cover
-
-
 # --------------------------------------------------------------------------- assembly
 def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, physical: dict,
               scenario: dict, geometry: dict, bodies=(), wheel: dict | None = None,
@@ -682,7 +484,7 @@ def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, phys
     config, k = numerics.resolve(dim, dx, v_ref, rest_density=physical["rest_density"],
                                  wheel_motion=wheel_motion,
                                  viscosity=float(physical["viscosity"]),
-                                 gravity=_gravity(physical["gravity"], dim))
+                                 gravity=gravity_magnitude(physical["gravity"], dim))
     dtype = numerics.state_dtype
     params = Params.create(dim, stiffness=k, dtype=dtype, **physical)
     lower = [0.0] * dim
@@ -745,10 +547,10 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
     dx, width, height, depth, tank_length, tank_height = (
         g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
     col_hi, tank_hi = g["col_hi"], g["tank_hi"]
-    _, g_abs = _physics(dim, viscosity, rest_density, gravity)
-    layers = _layers(layers)
+    _, g_abs = physical_values(dim, viscosity, rest_density, gravity)
+    layers = layer_count(layers)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
-    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
+    size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
                 fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
     v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
     scenario = {"name": "dambreak", "dim": dim, "dx": dx, "width": width, "height": height,
@@ -773,18 +575,18 @@ def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
     height, √(2·g·fill).
     """
     numerics = Numerics.collect(numerics, settings, caller="hydrostatic_tank()")
-    _check_dim(dim)
+    check_dim(dim)
     dx = positive_float("dx", dx, "the particle spacing in metres")
     width = positive_float("width", width, "the water's (and the tank's) width in metres")
     fill = positive_float("fill", fill, "the water height in metres")
-    _, g_abs = _physics(dim, viscosity, rest_density, gravity)
-    layers = _layers(layers)
-    snap = _snapper(dx)
-    w, f = _cells("width", width, dx) * dx, _cells("fill", fill, dx) * dx
+    _, g_abs = physical_values(dim, viscosity, rest_density, gravity)
+    layers = layer_count(layers)
+    snap = snapper(dx)
+    w, f = whole_cells("width", width, dx) * dx, whole_cells("fill", fill, dx) * dx
     col_hi = [w, f] + ([w] if dim == 3 else [])
     tank_hi = [w, snap(1.5 * fill)] + ([w] if dim == 3 else [])
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
-    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
+    size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
                 fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
     v_ref = numerics.speed(math.sqrt(2.0 * g_abs * fill))
     scenario = {"name": "hydrostatic_tank", "dim": dim, "dx": dx, "width": width,
@@ -846,8 +648,8 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
     dx, width, height, depth, tank_length, tank_height = (
         g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])
     col_hi, tank_hi = g["col_hi"], g["tank_hi"]
-    rest_density, g_abs = _physics(dim, viscosity, rest_density, gravity)
-    layers = _layers(layers)
+    rest_density, g_abs = physical_values(dim, viscosity, rest_density, gravity)
+    layers = layer_count(layers)
     wheel_omega = finite_float("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
     wheel_angle = finite_float("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
@@ -863,7 +665,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
         wheel_mesh_translate=wheel_mesh_translate, wheel_density=wheel_density,
         wheel_inertia=wheel_inertia, sized_by_width=True)
     _check_wheel_fits(wheel, tank_hi, dx)
-    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
+    size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers,
                 fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, wheel=wheel)
     samples, inertia = wheel["build"]()
     v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
@@ -913,7 +715,7 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
             fluid particle, h its height above the floor. force: as in ``dambreak``.
     """
     numerics = Numerics.collect(numerics, settings, caller="custom()")
-    _check_dim(dim)
+    check_dim(dim)
     if dx is None:
         raise ValueError("a custom scene needs dx, the particle spacing in metres")
     dx = positive_float("dx", dx, "the particle spacing in metres")
@@ -923,14 +725,14 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
     if (dim == 3) != (depth is not None):
         raise ValueError("depth (m) is the tank's extent along z: give it for dim=3, and only "
                          "then")
-    rest_density, g_abs = _physics(dim, viscosity, rest_density, gravity)
-    layers = _layers(layers)
+    rest_density, g_abs = physical_values(dim, viscosity, rest_density, gravity)
+    layers = layer_count(layers)
     wheel_omega = finite_float("wheel_omega", wheel_omega, "the wheel's initial (or held) ω, rad/s")
     wheel_angle = finite_float("wheel_angle", wheel_angle, "the wheel's initial angle, rad")
-    snap = _snapper(dx)
+    snap = snapper(dx)
     sizes = [("tank_length", tank_length), ("tank_height", tank_height)] + (
         [("depth", depth)] if dim == 3 else [])
-    tank_hi = [_cells(n, positive_float(n, v, "the tank's inner size in metres"), dx) * dx
+    tank_hi = [whole_cells(n, positive_float(n, v, "the tank's inner size in metres"), dx) * dx
                for n, v in sizes]
     entries = _entries(fluid, FLUID_KEYS, "fluid", dim)
     if not entries:
@@ -970,7 +772,7 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
                              "its axle (built-in paddle wheel) or wheel_mesh")
         if wheel_inertia is not None:  # e.g. a stored run's params: harmless without a wheel
             physical["wheel_inertia"] = wheel_inertia
-    _size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers, fluid=entries,
+    size_guard(dim, dx, numerics, force=force, tank_hi=tank_hi, layers=layers, fluid=entries,
                 bodies=bodies, wheel=spec)
     fluid_x = _fluid(entries, dim, dx)
     h = float(np.max(fluid_x[:, 1])) + 0.5 * dx
@@ -984,53 +786,3 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
                      wheel_omega=wheel_omega)
     return _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics, physical, scenario,
                      geometry, bodies, wheel=wheel, wheel_motion=wheel_motion)
-
-
-# Builders in their own modules use the helpers above, so they are imported here, after them.
-from .cavity import lid_driven_cavity  # noqa: E402
-from .vortex import taylor_green  # noqa: E402
-from .channels import couette, poiseuille  # noqa: E402
-from .taylor_couette import taylor_couette  # noqa: E402
-
-BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwheel": waterwheel,
-            "custom": custom, "lid_driven_cavity": lid_driven_cavity,
-            "taylor_green": taylor_green, "poiseuille": poiseuille, "couette": couette,
-            "taylor_couette": taylor_couette}
-
-
-def builder_arguments(name: str) -> dict:
-    """The keyword arguments builder ``name`` takes: name → default (``inspect.Parameter.empty``
-    if required), its own ones plus every ``Numerics`` field."""
-    if name not in BUILDERS:
-        raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
-    own = {p.name: p.default for p in inspect.signature(BUILDERS[name]).parameters.values()
-           if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)
-           and p.name not in ("numerics", "force")}
-    defaults = Numerics()
-    return {**own, **{n: getattr(defaults, n) for n in Numerics.names()}}
-
-
-def rebuild_case(scenario: dict, config: dict, params: dict) -> Case:
-    """Re-create a Case from the metadata a trajectory stores (``Trajectory.scenario`` etc.).
-
-    Works for every builder (and so for every scene file): the builder named in the scenario
-    gets back its recorded arguments, the numerics that reproduce ``config`` exactly and each
-    stored parameter or config value it takes by name (e.g. wheel_inertia, wheel_motion), so
-    the stored values win over the builder's defaults.
-
-    Args:
-        scenario: builder name and geometry arguments (``case.scenario``).
-        config: ``Config.to_dict()``; params: the run's parameters (SI, as stored).
-    """
-    args = dict(scenario)
-    name = args.pop("name", None)
-    if name not in BUILDERS:
-        raise ValueError(f"cannot rebuild scenario {name!r}: known builders are {sorted(BUILDERS)}")
-    cfg = Config.from_dict(config)
-    # check_dt off: the stored dt already ran (or was deliberately unchecked).
-    numerics = Numerics.from_config(cfg, stiffness=params["stiffness"], check_dt=False)
-    takes = builder_arguments(name)
-    stored = {**{k: v for k, v in params.items() if k != "stiffness"},
-              **{k: v for k, v in cfg.to_dict().items() if k not in Numerics.names()}}
-    extra = {k: v for k, v in stored.items() if k in takes and k not in args}
-    return BUILDERS[name](**args, **extra, numerics=numerics)

@@ -16,10 +16,11 @@ import numpy as np
 
 from ..core.config import finite_float, positive_float
 from ..core.state import Params
-from .builders import _cells, _check_dim, _layers, _physics, _size_guard
+from .checks import check_dim, layer_count, physical_values, whole_cells
 from .case import Case, make_case
 from .geometry import fluid_block, tank_walls
 from .numerics import Numerics
+from .sizing import size_guard
 
 __all__ = ["DEFAULT_CELLS", "lid_driven_cavity", "lid_samples"]
 
@@ -59,14 +60,14 @@ def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.
         numerics: as in ``builders.dambreak``; the expected speed ``v_ref`` defaults to
             |U_lid|. ``pressure_clamp`` defaults to 'none' here (no free surface) unless
             given as a keyword or by a ``numerics`` object, whose value is then used as is.
-        force: build even above the estimated memory (see ``builders.estimate``).
+        force: build even above the estimated memory (see ``registry.estimate``).
 
     ``case.geometry`` records the cavity size, U_lid, Re and the number of lid samples.
     """
     if numerics is None and "pressure_clamp" not in settings:
         settings = {**settings, "pressure_clamp": "none"}
     numerics = Numerics.collect(numerics, settings, caller="lid_driven_cavity()")
-    _check_dim(dim)
+    check_dim(dim)
     size = positive_float("size", size, "the cavity's side length in metres")
     dx = size / DEFAULT_CELLS if dx is None else positive_float(
         "dx", dx, "the particle spacing in metres")
@@ -74,11 +75,11 @@ def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.
     if lid_velocity == 0:
         raise ValueError("lid_velocity=0 leaves the cavity at rest: give the lid's speed along "
                          "x in m/s (e.g. 1.0; negative moves it along −x)")
-    rest_density, _ = _physics(dim, viscosity, rest_density, gravity)
-    layers = _layers(layers)
-    side = _cells("size", size, dx) * dx
+    rest_density, _ = physical_values(dim, viscosity, rest_density, gravity)
+    layers = layer_count(layers)
+    side = whole_cells("size", size, dx) * dx
     upper = [side] * dim
-    _size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=layers,
+    size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=layers,
                 fluid=[{"lower": [0.0] * dim, "upper": upper}])
     v_ref = numerics.speed(abs(lid_velocity))
     config, k = numerics.resolve(dim, dx, v_ref, rest_density=rest_density,

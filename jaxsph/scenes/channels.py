@@ -34,9 +34,10 @@ import numpy as np
 
 from ..core.config import Config, finite_float, positive_float
 from ..core.state import Params
-from .builders import _check_dim, _layers, _physics, _size_guard
+from .checks import check_dim, layer_count, physical_values
 from .case import Case, make_case
 from .numerics import BASIC_MACH_FACTOR, Numerics
+from .sizing import size_guard
 
 __all__ = ["LATTICES", "channel_lattice", "couette", "couette_profile", "poiseuille",
            "poiseuille_profile"]
@@ -125,7 +126,7 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
     if numerics is None and "pressure_clamp" not in settings:
         settings = {**settings, "pressure_clamp": "none"}
     numerics = Numerics.collect(numerics, settings, caller=caller)
-    _check_dim(dim)
+    check_dim(dim)
     width = positive_float("width", width, "the channel's width L between the walls, m")
     dx = width / DEFAULT_ROWS if dx is None else positive_float(
         "dx", dx, "the particle spacing in metres")
@@ -137,9 +138,9 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
         raise ValueError(f"lattice={lattice!r}: choose one of {list(LATTICES)}")
     if lattice == "hexagonal" and dim != 2:
         raise ValueError("lattice='hexagonal' is a 2D lattice: use lattice='square' in 3D")
-    rest_density, _ = _physics(dim, viscosity, rest_density, 0.0)
+    rest_density, _ = physical_values(dim, viscosity, rest_density, 0.0)
     if layers is not None:
-        layers = _layers(layers)
+        layers = layer_count(layers)
     probe = Config(dim=dim, dx=dx, dt=1.0, support_radius=numerics.support_radius,
                    kernel=numerics.kernel, skin=numerics.skin)
     support, skin = probe.support_radius, probe.skin
@@ -155,7 +156,7 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
             raise ValueError(f"{name}={value:g} m is shorter than 2·(H + skin) = "
                              f"{shortest:.3g} m: a periodic axis must hold two supports")
     n_rows = width / dx
-    _size_guard(dim, dx, numerics, force=force,
+    size_guard(dim, dx, numerics, force=force,
                 tank_hi=[length, width] + ([depth] if dim == 3 else []), layers=layers or 4,
                 n_fluid=int(n_rows * length / dx * ((depth / dx) if dim == 3 else 1)))
     fluid, lower, upper, dx_eff, length, depth, layers = channel_lattice(

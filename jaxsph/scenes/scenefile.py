@@ -1,6 +1,6 @@
 """Scene files (TOML): a scenario builder, its arguments, numerics, parameters and outputs.
 
-A scene file names one builder of ``builders.BUILDERS`` and gives its keyword arguments,
+A scene file names one builder of ``registry.BUILDERS`` and gives its keyword arguments,
 grouped into tables for reading; ``jaxsph run FILE.toml`` builds and runs it, and the
 built-in scenarios are such files shipped in ``jaxsph/data/scenes`` (``jaxsph scene NAME``
 prints one to start from)::
@@ -73,9 +73,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core.probes import GAUGE_MODES, Probes, wall_probes, with_probes
-from .builders import BODY_KEYS, BUILDERS, FLUID_KEYS, builder_arguments, estimate
+from .builders import BODY_KEYS, FLUID_KEYS
 from .case import Case
 from .numerics import Numerics
+from .registry import BUILDERS, builder_arguments, estimate
 
 #: Where the built-in scene files live (package data).
 SCENE_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
@@ -588,7 +589,7 @@ class Scene:
 
     def estimate(self) -> dict:
         """Particle counts and peak memory of building and running this scene, without
-        building it (``builders.estimate``): n_fluid, n_boundary, n_wheel, n_total, bytes
+        building it (``registry.estimate``): n_fluid, n_boundary, n_wheel, n_total, bytes
         (peak estimate), available_bytes. A bad argument raises as ``build`` does."""
         try:
             return estimate(self.builder, **self.builder_kwargs())

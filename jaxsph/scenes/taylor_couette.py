@@ -28,9 +28,10 @@ import numpy as np
 
 from ..core.config import Config, finite_float, positive_float
 from ..core.state import Params
-from .builders import _layers, _physics, _size_guard
+from .checks import layer_count, physical_values
 from .case import Case, make_case
 from .numerics import BASIC_MACH_FACTOR, Numerics
+from .sizing import size_guard
 
 __all__ = ["TC_LATTICES", "taylor_couette", "taylor_couette_profile", "taylor_couette_torque"]
 
@@ -137,7 +138,7 @@ def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float
                          f"give at least 4 rings across it (dx ≤ {gap / 4:g} m)")
     if lattice not in TC_LATTICES:
         raise ValueError(f"lattice={lattice!r}: choose one of {list(TC_LATTICES)}")
-    rest_density, _ = _physics(dim, viscosity, rest_density, 0.0)
+    rest_density, _ = physical_values(dim, viscosity, rest_density, 0.0)
     nu = float(viscosity)
     if not nu > 0:
         raise ValueError(f"viscosity={viscosity!r}: circular Couette flow needs ν > 0 (m²/s)")
@@ -145,12 +146,12 @@ def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float
     probe = Config(dim=dim, dx=step, dt=1.0, support_radius=numerics.support_radius,
                    kernel=numerics.kernel, skin=numerics.skin)
     layers = (max(int(math.ceil(probe.support_radius / step - 1e-9)), 1) if layers is None
-              else _layers(layers))
+              else layer_count(layers))
     if r1 - layers * step <= 0:
         raise ValueError(f"inner_radius={r1:g} m holds fewer than {layers} sample rings at "
                          f"dx={step:.3g} m: enlarge it or refine dx")
     r_out = r2 + layers * step
-    _size_guard(dim, step, numerics, force=force, tank_hi=[2 * r_out, 2 * r_out],
+    size_guard(dim, step, numerics, force=force, tank_hi=[2 * r_out, 2 * r_out],
                 layers=layers, n_fluid=int(math.pi * (r2**2 - r1**2) / step**2))
     fluid = _rings(r1 + 0.5 * step, n_rings, step, step)
     if lattice == "jittered":

@@ -20,10 +20,11 @@ import numpy as np
 
 from ..core.config import finite_float, positive_float
 from ..core.state import Params
-from .builders import _cells, _physics, _size_guard
+from .checks import physical_values, whole_cells
 from .case import Case, make_case
 from .geometry import fluid_block
 from .numerics import Numerics
+from .sizing import size_guard
 
 __all__ = ["DEFAULT_CELLS", "DEFAULT_JITTER", "DEFAULT_SHIFTING", "LATTICES", "energy_decay_rate",
            "taylor_green", "taylor_green_fields"]
@@ -140,7 +141,7 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
         raise ValueError(f"lattice={lattice!r}: choose one of {list(LATTICES)}")
     dx = size / DEFAULT_CELLS if dx is None else positive_float(
         "dx", dx, "the particle spacing in metres")
-    n = _cells("vortex_size", size, dx)
+    n = whole_cells("vortex_size", size, dx)
     dx = size / n
     if lattice == "square":
         x = fluid_block([0.0, 0.0], [size, size], dx)
@@ -154,9 +155,9 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
     if jitter:
         rng = np.random.default_rng(seed)
         x = np.mod(x + rng.uniform(-jitter, jitter, x.shape) * dx, size)
-    rest_density, _ = _physics(dim, viscosity, rest_density, 0.0)
+    rest_density, _ = physical_values(dim, viscosity, rest_density, 0.0)
     upper = [size, size]
-    _size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=0, n_fluid=len(x))
+    size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=0, n_fluid=len(x))
     v_ref = numerics.speed(abs(speed))
     config, k = numerics.resolve(dim, dx, v_ref, rest_density=rest_density,
                                  viscosity=float(viscosity))
