@@ -7,6 +7,9 @@
     layer rule keeps them out indirectly).
 (c) Code outside the package (tests/, experiments/, the notebooks' code cells) uses only public
     names of jaxsph modules: no ``from jaxsph.m import _x``, no ``m._x`` on a jaxsph module.
+(d) No import cycle between modules, inside a layer too (``from .x import y`` is an edge to
+    module x; ``from . import x`` to x when x is a module): each module can be read, and
+    imported, after the ones it uses.
 
 Each violation is reported as ``file:line: the import``.
 """
@@ -247,6 +250,54 @@ def private_violations(files, package_root: Path = ROOT):
     return found
 
 
+def import_graph(files, root: Path = ROOT) -> dict:
+    """jaxsph module → the jaxsph modules it imports (every import, as in (a))."""
+    graph = {}
+    for path in files:
+        name = module_name(path, root)
+        edges = set()
+        for _, module, names, _ in imports(ast.parse(path.read_text()), name, is_package(path)):
+            if module.split(".")[0] != "jaxsph":
+                continue
+            subs = [f"{module}.{n}" for n in (names or ()) if is_module(f"{module}.{n}", root)]
+            edges.update(t for t in (subs or [module]) if t != name)
+        graph[name] = edges
+    return graph
+
+
+def import_cycles(graph: dict) -> list:
+    """The strongly connected sets of more than one module (Tarjan), each sorted."""
+    index, low, stack, on, found = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in graph:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            part = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                part.append(w)
+                if w == v:
+                    break
+            if len(part) > 1:
+                found.append(sorted(part))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(found)
+
+
 def report(violations, what):
     return f"{len(violations)} {what}:\n" + "\n".join(violations)
 
@@ -273,6 +324,12 @@ def test_third_party_limits():
 def test_no_private_names_outside_the_package():
     violations = private_violations(outside_files())
     assert not violations, report(violations, "uses of private jaxsph names outside the package")
+
+
+def test_no_import_cycle():
+    cycles = import_cycles(import_graph(package_files()))
+    assert not cycles, "modules importing each other (in a circle): " + "; ".join(
+        " ↔ ".join(c) for c in cycles)
 
 
 # ----------------------------------------------------------------------------- the checker itself
@@ -327,6 +384,27 @@ def test_the_checks_find_violations(tmp_path):
         f"{tmp_path}/tests/test_x.py:11: monkeypatch.setattr(kernels, '_f', None)",
         f"{tmp_path}/tests/test_x.py:12: 'jaxsph.core._m'",
         f"{tmp_path}/nb.ipynb:cell 2:3: jaxsph.core.step._g"], found
+
+
+def test_the_cycle_check_finds_a_circle_through_a_late_import(tmp_path):
+    """builders → cavity → builders (cavity imports builders' helpers, builders imports
+    cavity's builder back at its end) is found; the same modules with the helpers in a
+    module of their own are not."""
+    pkg = tmp_path / "jaxsph" / "scenes"
+    pkg.mkdir(parents=True)
+    (pkg.parent / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "builders.py").write_text("def _check():\n    pass\n\n\nfrom .cavity import cav\n")
+    (pkg / "cavity.py").write_text("from .builders import _check\n\n\ndef cav():\n    pass\n")
+    files = sorted((tmp_path / "jaxsph").rglob("*.py"))
+    assert import_cycles(import_graph(files, tmp_path)) == [
+        ["jaxsph.scenes.builders", "jaxsph.scenes.cavity"]]
+    (pkg / "checks.py").write_text("def check():\n    pass\n")
+    (pkg / "builders.py").write_text("from . import checks\n")
+    (pkg / "cavity.py").write_text("from .checks import check\n")
+    (pkg / "registry.py").write_text("from .builders import x\nfrom . import cavity\n")
+    files = sorted((tmp_path / "jaxsph").rglob("*.py"))
+    assert import_cycles(import_graph(files, tmp_path)) == []
 
 
 @pytest.mark.parametrize("name, package, source, expect", [
