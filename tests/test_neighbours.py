@@ -1,5 +1,6 @@
 """Neighbour lists: no pair lost (vs brute force), overflow recovery, skin-based rebuilds."""
 import dataclasses
+import os
 import re
 
 import jax
@@ -157,6 +158,8 @@ def test_backend_registry():
     for name in REGISTRY:
         cls = backend_class(name)
         assert issubclass(cls, NeighbourSystem) and cls.name == name
+        if name == "jax-md" and not os.environ.get("JAXSPH_ALL_BACKENDS"):
+            continue  # its cell list compiles for ~9 s: JAXSPH_ALL_BACKENDS=1 allocates it too
         nsys = make_neighbour_system(x, walls, 0.1, 0.02, 1.2, backend=name)
         assert isinstance(nsys, cls)
         nbrs = nsys.allocate(x, walls, x_moving=np.zeros((0, 2)))  # (0, D): no moving samples
