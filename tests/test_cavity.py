@@ -1,4 +1,4 @@
-"""Lid-driven cavity (issue 15 part 5): the builder's geometry and moving lid, the scene-file
+"""Lid-driven cavity: the builder's geometry and moving lid, the scene-file
 and rebuild routes, the lid driving the flow the right way (and nothing else driving it),
 and the coarse centreline shape against Ghia et al. (1982) at a stated loose tolerance."""
 import dataclasses

@@ -1,4 +1,4 @@
-"""Issue 12 (helper B): every bad input to the library — Config, Params, the builders,
+"""Every bad input to the library — Config, Params, the builders,
 make_case, rollout/sweep/ensemble/fit — fails early with a one-line ValueError naming the
 value; the size guard refuses cases beyond the machine's memory before building them."""
 import dataclasses

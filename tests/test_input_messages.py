@@ -1,6 +1,6 @@
-"""Round-2 input defects: each test types what the user typed (the Python call as the issue
-writes it, or ``jaxsph run …`` in a scratch folder) and expects a one-line message that names
-the bad value and what to do."""
+"""Bad inputs as typed in Python and on the command line: each test types what the user
+typed (the Python call as the issue writes it, or ``jaxsph run …`` in a scratch folder) and
+expects a one-line message that names the bad value and what to do."""
 from __future__ import annotations
 
 import warnings

@@ -1,4 +1,4 @@
-"""Issue 12, the post-processing commands and argument parsing: each test types what the
+"""The post-processing commands and argument parsing: each test types what the
 user typed (the CLI's defaults included) and expects a result or exit 2 with a one-line
 message that names the bad value — never a traceback, never an error after the work."""
 import time

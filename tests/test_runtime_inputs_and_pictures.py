@@ -1,4 +1,4 @@
-"""Round 2, the runtime's inputs and pictures (what the user typed): a Taylor–Green file
+"""The runtime's inputs and pictures (what the user typed): a Taylor–Green file
 (no walls) plots and renders (M1); a case and params/state of different float dtypes (M3),
 a state of another particle count or params as a dict (M4) get a one-line message or run;
 a file without observables says so in its diagnostics picture; ``render`` does not

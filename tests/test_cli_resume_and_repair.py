@@ -1,5 +1,5 @@
-"""Round-2 sweep, the command line: each test types what the user typed (defaults
-included) and expects a result, or exit 2 with one line that says what is wrong."""
+"""The command line's resume, repair and file checks: each test types what the user typed
+(defaults included) and expects a result, or exit 2 with one line that says what is wrong."""
 import subprocess
 import sys
 

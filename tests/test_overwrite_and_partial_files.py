@@ -1,8 +1,8 @@
-"""Output safety, round 2 (in-process, what the user types): ``--overwrite`` never deletes
-a ``<stem>.partial.h5`` a message pointed to and a resumed one lands on ``<stem>.h5``
-(DL1); ``blender-script --out`` (and ``render --out``) refuse an existing file (DL2); a
-full disk at frame 0 advises nothing that does not exist (M6); the adaptive run's progress
-bar stays within its total (M13).
+"""Output safety of overwrites and partial files (in-process, what the user types):
+``--overwrite`` never deletes a ``<stem>.partial.h5`` a message pointed to and a resumed
+one lands on ``<stem>.h5`` (DL1); ``blender-script --out`` (and ``render --out``) refuse an
+existing file (DL2); a full disk at frame 0 advises nothing that does not exist (M6); the
+adaptive run's progress bar stays within its total (M13).
 
 (The same with real processes — kill -9, a file-size limit — is in tests/test_faults.py.)
 """
