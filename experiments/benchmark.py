@@ -36,6 +36,8 @@ from jaxsph.core.rigid import moving_positions
 from jaxsph.run.rollout import compiled_rollout
 from jaxsph.core.step import make_step
 
+from timing import timed  # experiments/timing.py, beside this file
+
 # name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
 CASES = {
     "2d-5k": dict(builder="dambreak", dim=2, dx=0.02),               # 5 000 fluid, a = 1 m
@@ -64,18 +66,6 @@ GPU_CASES = ("3d-100k", "3d-1m")
 #: Peers' numbers on this machine kind (issue 6): wall seconds per simulated second.
 PEERS = {"jaxsph-db": ("JAX-SPH", 123.0), "sph-3d": ("SPlisHSPlasH PCISPH", 4.1),
          "sph-3d-tol": ("SPlisHSPlasH PCISPH", 4.1)}
-
-
-def timed(fn, *args, repeats=5):
-    out = fn(*args)
-    jax.block_until_ready(out)
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn(*args)
-        jax.block_until_ready(out)
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts), out
 
 
 def _chunk_without_neighbour_update(case, steps):

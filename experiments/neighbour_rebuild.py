@@ -37,6 +37,7 @@ from jaxsph.core.rigid import moving_positions
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import CASES  # noqa: E402  (the same case definitions as the benchmark)
+from timing import timed  # noqa: E402
 
 
 def build(name: str, backend: str, skin=None):
@@ -46,17 +47,6 @@ def build(name: str, backend: str, skin=None):
     if skin is not None:
         spec["skin"] = skin * spec["dx"]
     return getattr(jaxsph, builder)(dtype=jnp.float32, neighbour_backend=backend, **spec)
-
-
-def timed(fn, *args, repeats: int):
-    """(median s, fastest s) of ``repeats`` calls after one warm-up call."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), min(times)
 
 
 def rebuild_row(name: str, backend: str, repeats: int) -> dict:
