@@ -94,11 +94,13 @@ def test_wall_probe_key_is_placed_like_wall_probe_and_recorded(run, tmp_path):
                                    atol=1e-12)
     # the floor probe under 0.45 m of water reads about ρ g · 0.45 once the tank settles a bit
     assert 0.3 * 1000 * 9.81 * 0.45 < p[-5:, 2].mean() < 2.0 * 1000 * 9.81 * 0.45, p[-5:, 2]
-    # the same probe from the flag, as a user types `jaxsph run`
+    # the same probe from the flag, as a user types `jaxsph run` (the default akinci rule:
+    # the run warns that wall probes want boundary_pressure = "adami")
     flagged = tmp_path / "flag.h5"
-    rc, _, err = quiet_main(["run", "hydrostatic_tank", "--dx", "0.1", "--width", "0.5",
-                             "--fill", "0.5", "--probe-wall-pressure", "0.5", "0.2", "-1", "0",
-                             "--t-end", "0.01", "--no-plot", "--out", str(flagged)])
+    with pytest.warns(UserWarning, match=r"wall_pressure probes .* boundary_pressure = \"adami\""):
+        rc, _, err = quiet_main(["run", "hydrostatic_tank", "--dx", "0.1", "--width", "0.5",
+                                 "--fill", "0.5", "--probe-wall-pressure", "0.5", "0.2", "-1",
+                                 "0", "--t-end", "0.01", "--no-plot", "--out", str(flagged)])
     assert rc == 0, err
     with h5py.File(flagged, "r") as f:
         np.testing.assert_allclose(f["observables/probes/pressure/position"][()], [want[1]],
