@@ -36,6 +36,7 @@ from ..core.config import Config, finite_float, positive_float
 from ..core.state import Params
 from .checks import check_dim, layer_count, physical_values
 from .case import Case, make_case
+from .geometry import HEXAGONAL_ROW, hexagonal_lattice
 from .numerics import BASIC_MACH_FACTOR, Numerics
 from .sizing import size_guard
 
@@ -87,7 +88,7 @@ def channel_lattice(dim: int, dx: float, width: float, length: float, depth: flo
     ``layers`` None: enough rows to cover it.
     """
     if lattice == "hexagonal":
-        rows = max(int(round(width / (dx * math.sqrt(math.sqrt(3.0) / 2.0)))), 1)
+        rows = max(int(round(width / (dx * HEXAGONAL_ROW))), 1)
         b = width / rows
         cols = max(int(round(length / (2.0 * b / math.sqrt(3.0)))), 1)
         a = length / cols
@@ -102,12 +103,11 @@ def channel_lattice(dim: int, dx: float, width: float, length: float, depth: flo
     if layers is None:
         h = support(dx_eff) if callable(support) else support
         layers = max(int(math.ceil(h / b - 1e-9)), 1)
-    j = np.arange(-layers, rows + layers)
-    i = np.arange(cols)
-    I, J = np.meshgrid(i, j, indexing="ij")
-    shift = 0.5 * (J % 2) if lattice == "hexagonal" else 0.0
-    xy = np.stack([((I + 0.25 + shift) * a if lattice == "hexagonal" else (I + 0.5) * a),
-                   (J + 0.5) * b], -1).reshape(-1, 2)
+    if lattice == "hexagonal":
+        xy = hexagonal_lattice(cols, rows + 2 * layers, a, b, first_row=-layers)
+    else:
+        I, J = np.meshgrid(np.arange(cols), np.arange(-layers, rows + layers), indexing="ij")
+        xy = np.stack([(I + 0.5) * a, (J + 0.5) * b], -1).reshape(-1, 2)
     if dim == 3:
         depth_cells = max(int(round(depth / b)), 1)
         depth = depth_cells * b

@@ -48,6 +48,20 @@ def tank_walls(lower, upper, dx, layers=3, lid=True):
     return lower + (grid[outside] + 0.5) * dx
 
 
+#: Row spacing of a hexagonal lattice of area dx² per point, over dx: rows √3/2 of the
+#: column spacing apart, so b = dx·(√3/2)^½ and a = dx²/b.
+HEXAGONAL_ROW = (3.0 ** 0.5 / 2.0) ** 0.5
+
+
+def hexagonal_lattice(cols: int, rows: int, a: float, b: float, first_row: int = 0):
+    """Points (cols·rows, 2), m, of a hexagonal lattice: row j at y = (j + ½)b, its points
+    at x = (i + ¼ + ½(j mod 2))a for i < ``cols`` (odd rows shifted by half a column);
+    rows ``first_row`` … ``first_row + rows − 1`` (negative rows continue the lattice below
+    y = 0, e.g. a wall's samples). Ordered column by column."""
+    i, j = np.meshgrid(np.arange(cols), np.arange(first_row, first_row + rows), indexing="ij")
+    return np.stack([((i + 0.25 + 0.5 * (j % 2)) * a).ravel(), ((j + 0.5) * b).ravel()], -1)
+
+
 def akinci_volumes(x_boundary, kernel, h, dim):
     """V_b = 1 / Σ_k W_bk over the samples of one body (b included), m^D; Ψ_b = ρ0·V_b.
 

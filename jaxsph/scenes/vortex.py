@@ -22,7 +22,7 @@ from ..core.config import finite_float, positive_float
 from ..core.state import Params
 from .checks import physical_values, whole_cells
 from .case import Case, make_case
-from .geometry import fluid_block
+from .geometry import HEXAGONAL_ROW, fluid_block, hexagonal_lattice
 from .numerics import Numerics
 from .sizing import size_guard
 
@@ -68,12 +68,10 @@ def _hexagonal(size: float, dx: float):
     √3/2 apart (an even number of them, so the offset rows match across the period),
     columns 1 apart, in units of the spacing. Returns (points (N, 2), the spacing
     √(size²/N) whose square is each particle's area)."""
-    b = dx * math.sqrt(math.sqrt(3.0) / 2.0)  # row spacing; column spacing a = dx²/b
+    b = dx * HEXAGONAL_ROW  # row spacing; column spacing a = dx²/b
     nx = int(round(size / (dx * dx / b)))
     ny = 2 * max(1, int(round(size / b / 2.0)))
-    a, b = size / nx, size / ny
-    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-    x = np.stack([((i + 0.25 + 0.5 * (j % 2)) * a).ravel(), ((j + 0.5) * b).ravel()], -1)
+    x = hexagonal_lattice(nx, ny, size / nx, size / ny)
     return x, math.sqrt(size * size / (nx * ny))
 
 
