@@ -31,7 +31,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core.config import finite_float, floor_digits, positive_float, positive_int
-from ..core.state import Params
 from .case import Case, make_case
 from .checks import (MAX_LAYERS, MIN_CELLS, check_dim, gravity_magnitude, layer_count,
                      physical_values, snapper, whole_cells)
@@ -481,12 +480,9 @@ def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, phys
         raise ValueError(f"gravity={physical['gravity']!r} gives no flow speed to expect (the "
                          "default speed scale is √(g·height)): give v_ref (m/s), the largest "
                          "speed expected, for the CFL check and the default dt")
-    config, k = numerics.resolve(dim, dx, v_ref, rest_density=physical["rest_density"],
-                                 wheel_motion=wheel_motion,
-                                 viscosity=float(physical["viscosity"]),
-                                 gravity=gravity_magnitude(physical["gravity"], dim))
-    dtype = numerics.state_dtype
-    params = Params.create(dim, stiffness=k, dtype=dtype, **physical)
+    config, params, _ = numerics.setup(dim, dx, v_ref, physical, wheel_motion=wheel_motion,
+                                       viscosity=float(physical["viscosity"]),
+                                       gravity=gravity_magnitude(physical["gravity"], dim))
     lower = [0.0] * dim
     walls = tank_walls(lower, tank_hi, dx, layers=layers)
     fluid_x, solid = _place_bodies(fluid_x, walls, list(bodies), dim, dx, layers, tank_hi)
@@ -496,8 +492,8 @@ def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, phys
             _check_wheel_clear_of_bodies(wheel["wheel_samples"], wheel["axle"], solid[len(walls):],
                                          dx)
     return make_case(fluid_x, solid, config, params, tank_lower=lower, tank_upper=tank_hi,
-                     v_ref=v_ref, scenario=scenario, check_dt=numerics.check_dt, dtype=dtype,
-                     extra_geometry=geometry, **(wheel or {}))
+                     v_ref=v_ref, scenario=scenario, extra_geometry=geometry, **(wheel or {}),
+                     **numerics.case_options())
 
 
 # --------------------------------------------------------------------------- builders

@@ -15,7 +15,6 @@ import math
 import numpy as np
 
 from ..core.config import finite_float, positive_float
-from ..core.state import Params
 from .checks import check_dim, layer_count, physical_values, whole_cells
 from .case import Case, make_case
 from .geometry import fluid_block, tank_walls
@@ -82,11 +81,9 @@ def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.
     size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=layers,
                 fluid=[{"lower": [0.0] * dim, "upper": upper}])
     v_ref = numerics.speed(abs(lid_velocity))
-    config, k = numerics.resolve(dim, dx, v_ref, rest_density=rest_density,
-                                 viscosity=float(viscosity))
-    dtype = numerics.state_dtype
-    params = Params.create(dim, viscosity=viscosity, stiffness=k, rest_density=rest_density,
-                           gravity=gravity, dtype=dtype)
+    config, params, _ = numerics.setup(
+        dim, dx, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
+        viscosity=float(viscosity))
     walls = tank_walls([0.0] * dim, upper, dx, layers=layers)
     lid = lid_samples(walls, side)
     wall_v = np.zeros_like(walls)
@@ -99,5 +96,5 @@ def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.
                 "reynolds_number": abs(lid_velocity) * side / nu if nu > 0 else math.inf}
     return make_case(fluid_block([0.0] * dim, upper, dx), walls, config, params,
                      tank_lower=[0.0] * dim, tank_upper=upper, v_ref=v_ref, scenario=scenario,
-                     check_dt=numerics.check_dt, dtype=dtype, extra_geometry=geometry,
+                     extra_geometry=geometry, **numerics.case_options(),
                      boundary_v=wall_v)

@@ -33,7 +33,6 @@ import math
 import numpy as np
 
 from ..core.config import Config, finite_float, positive_float
-from ..core.state import Params
 from .checks import check_dim, layer_count, physical_values
 from .case import Case, make_case
 from .geometry import HEXAGONAL_ROW, hexagonal_lattice
@@ -179,12 +178,11 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
         # the module note on why not the iterative solver's stiff default).
         numerics = dataclasses.replace(
             numerics, stiffness=rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2)
-    config, k = numerics.resolve(dim, dx_eff, v_ref, rest_density=rest_density, viscosity=nu)
-    dtype = numerics.state_dtype
     gravity = np.zeros(dim)
     gravity[0] = body_force
-    params = Params.create(dim, viscosity=viscosity, stiffness=k, rest_density=rest_density,
-                           gravity=gravity, dtype=dtype)
+    config, params, _ = numerics.setup(
+        dim, dx_eff, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
+        viscosity=nu)
     scenario = {"name": flow, "dim": dim, "dx": dx, "width": width, "length": length,
                 "lattice": lattice, "layers": layers, "viscosity": nu,
                 "rest_density": rest_density}
@@ -208,8 +206,8 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
     periodic = (True, False) + ((True,) if dim == 3 else ())
     return make_case(fluid, walls, config, params, tank_lower=lower_box,
                      tank_upper=upper_box, v_ref=v_ref, scenario=scenario,
-                     check_dt=numerics.check_dt, dtype=dtype, extra_geometry=geometry,
-                     boundary_v=wall_v, periodic=periodic)
+                     extra_geometry=geometry, boundary_v=wall_v, periodic=periodic,
+                     **numerics.case_options())
 
 
 def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,

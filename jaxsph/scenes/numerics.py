@@ -31,6 +31,7 @@ from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, TIME_ST
                            viscous_dt)
 from ..core.physics import DEFAULT_CLAMP_WIDTH, PRESSURE_CLAMPS
 from ..core.solvers import BasicSESPH, check_clamp, get_solver
+from ..core.state import Params
 
 #: Pressure gain (see ``config.pressure_gain``) used to pick a default stiffness for the
 #: iterative solver from dt: each iteration removes about this fraction of the error.
@@ -321,6 +322,23 @@ class Numerics:
         requested = self._requested_dtype()
         return np.dtype(jax.dtypes.canonicalize_dtype(
             jnp.result_type(float) if requested is None else requested))
+
+    def setup(self, dim: int, dx: float, v_ref: float, physical: dict, **resolve_kwargs):
+        """The builders' one funnel from these numerics to a case's ``(Config, Params, k)``:
+        ``resolve`` (its keywords ``wheel_motion``, ``viscosity`` and ``gravity`` (|g|) in
+        ``resolve_kwargs``; the rest density from ``physical``), then ``Params.create`` of
+        ``physical`` (viscosity, rest_density, gravity, wheel terms …) with the stiffness
+        k (Pa, returned as the float ``resolve`` chose) in the state dtype. The case itself
+        is ``make_case(…, **numerics.case_options())``."""
+        config, k = self.resolve(dim, dx, v_ref, rest_density=physical["rest_density"],
+                                 **resolve_kwargs)
+        params = Params.create(dim, stiffness=k, dtype=self.state_dtype, **physical)
+        return config, params, k
+
+    def case_options(self) -> dict:
+        """The ``make_case`` keywords these numerics decide: ``check_dt`` and the state's
+        ``dtype``."""
+        return {"check_dt": self.check_dt, "dtype": self.state_dtype}
 
     def resolve(self, dim: int, dx: float, v_ref: float, rest_density: float,
                 wheel_motion: str = "free", viscosity: float = 0.0,

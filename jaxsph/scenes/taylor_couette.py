@@ -27,7 +27,6 @@ import math
 import numpy as np
 
 from ..core.config import Config, finite_float, positive_float
-from ..core.state import Params
 from .checks import layer_count, physical_values
 from .case import Case, make_case
 from .numerics import BASIC_MACH_FACTOR, Numerics
@@ -166,11 +165,9 @@ def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float
             numerics, stiffness=rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2)
     # The disk's mean area per particle sets the Config's dx (mass ρ0·dx²).
     dx_eff = math.sqrt(math.pi * (r2**2 - r1**2) / len(fluid))
-    config, k = numerics.resolve(dim, dx_eff, v_ref, rest_density=rest_density, viscosity=nu,
-                                 wheel_motion="prescribed")
-    dtype = numerics.state_dtype
-    params = Params.create(dim, viscosity=nu, stiffness=k, rest_density=rest_density,
-                           gravity=np.zeros(dim), dtype=dtype)
+    config, params, _ = numerics.setup(
+        dim, dx_eff, v_ref, dict(viscosity=nu, rest_density=rest_density, gravity=np.zeros(dim)),
+        viscosity=nu, wheel_motion="prescribed")
     scenario = {"name": "taylor_couette", "dim": dim, "dx": dx, "inner_radius": r1,
                 "outer_radius": r2, "wheel_omega": omega, "viscosity": nu,
                 "rest_density": rest_density, "lattice": lattice, "seed": int(seed),
@@ -185,5 +182,5 @@ def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float
     box = r_out + step
     return make_case(fluid, outer, config, params, tank_lower=[-box, -box],
                      tank_upper=[box, box], v_ref=v_ref, scenario=scenario,
-                     check_dt=numerics.check_dt, dtype=dtype, extra_geometry=geometry,
-                     wheel_samples=inner, axle=[0.0, 0.0], wheel_omega=omega)
+                     extra_geometry=geometry, wheel_samples=inner, axle=[0.0, 0.0],
+                     wheel_omega=omega, **numerics.case_options())

@@ -19,7 +19,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import finite_float, positive_float
-from ..core.state import Params
 from .checks import physical_values, whole_cells
 from .case import Case, make_case
 from .geometry import HEXAGONAL_ROW, fluid_block, hexagonal_lattice
@@ -157,12 +156,10 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
     upper = [size, size]
     size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=0, n_fluid=len(x))
     v_ref = numerics.speed(abs(speed))
-    config, k = numerics.resolve(dim, dx, v_ref, rest_density=rest_density,
-                                 viscosity=float(viscosity))
+    config, params, k = numerics.setup(
+        dim, dx, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=0.0),
+        viscosity=float(viscosity))
     config = dataclasses.replace(config, periodic=(True, True))
-    dtype = numerics.state_dtype
-    params = Params.create(dim, viscosity=viscosity, stiffness=k, rest_density=rest_density,
-                           gravity=0.0, dtype=dtype)
     amplitude = 0.25 * rest_density * speed**2
     if k > 0:  # compress the lattice to the vortex's pressure (ξ above; wrapped by make_case)
         x = x - amplitude / (4.0 * math.pi / size * k) * np.sin(4.0 * math.pi / size * x)
@@ -176,7 +173,7 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
                 "energy_decay_rate": energy_decay_rate(nu, size)}
     case = make_case(x, np.zeros((0, dim)), config, params, tank_lower=[0.0, 0.0],
                      tank_upper=upper, v_ref=v_ref, scenario=scenario,
-                     check_dt=numerics.check_dt, dtype=dtype, extra_geometry=geometry)
+                     extra_geometry=geometry, **numerics.case_options())
     fluid = case.state.fluid
     rho = rest_density * (1.0 + p / k) if k > 0 else np.full(len(p), rest_density)
     fluid = dataclasses.replace(fluid, v=jnp.asarray(v, fluid.v.dtype),
