@@ -13,7 +13,7 @@ from .errors import NeighbourOverflowError, SimulationError
 # core: the physics
 from .core.config import Config, check_time_step, max_stable_dt, pressure_gain
 from .core.kernels import CubicSpline, Kernel, WendlandC2, get_kernel
-from .core.probes import Probes, wall_probe, with_probes
+from .core.probes import Probes, wall_probe
 from .core.rigid import RigidBody, WheelState
 from .core.solvers import (BasicSESPH, IterativeSESPH, PressureProblem, PressureResult, Solver,
                            get_solver)
@@ -23,6 +23,7 @@ from .scenes.builders import Case, custom, dambreak, hydrostatic_tank, make_case
 from .scenes.cavity import lid_driven_cavity
 from .scenes.channels import couette, poiseuille
 from .scenes.numerics import Numerics
+from .scenes.probing import with_probes
 from .scenes.registry import rebuild_case
 from .scenes.vortex import taylor_green
 from .scenes.scenefile import load_scene

@@ -26,8 +26,9 @@ A wall probe (Buchner's P1 on a tank wall) sits on the fluid side of the wall fa
 face the Shepard sum sees only half a kernel of fluid but normalises it, so the reading is
 that of the first fluid layer; ``wall_probe(point, normal, dx)`` puts a probe half a
 particle spacing inside the fluid, where the first layer's centres lie (a scene file's
-``[probes] wall_pressure = [[x, y, nx, ny]]``: ``wall_probes``). ``with_probes`` warns
-(UserWarning) about a plain pressure probe placed exactly on a wall face it knows of.
+``[probes] wall_pressure = [[x, y, nx, ny]]``: ``wall_probes``). ``with_probes`` (which
+puts probes on a Case: ``scenes.probing``) warns (UserWarning) about a plain pressure probe
+placed exactly on a wall face it knows of.
 
 All readings are evaluated from the state at the end of a step (the positions,
 velocities, densities and pressures a trajectory frame of that step stores), inside the
@@ -319,103 +320,6 @@ def wall_probes(entries, dx: float | None, dim: int | None = None,
     if dx is None:
         return ()
     return tuple(tuple(wall_probe(point, normal, dx)) for point, normal in out)
-
-
-def wall_faces(case) -> list:
-    """The flat wall faces a probe of ``case`` may touch: (axis, coordinate, lower, upper,
-    side) each, m — the face is ``x[axis] = coordinate`` over the box ``lower``–``upper``
-    (D,), the fluid on its ``side`` (+1: towards larger x[axis], −1: smaller).
-
-    Known faces: the tank's (``geometry`` 'tank_lower'/'tank_upper', none along a periodic
-    axis; a Poiseuille/Couette channel's walls at y = 0 and y = 'channel_width') and the box
-    obstacles' (``scenario['obstacles']`` with lower and upper). Mesh bodies and the wheel
-    are not flat faces one types coordinates for: not listed.
-    """
-    dim = case.config.dim
-    lo = np.asarray(case.geometry["tank_lower"], float)
-    hi = np.asarray(case.geometry["tank_upper"], float)
-    periodic = tuple(case.config.periodic or (False,) * dim)
-    faces = []
-    for a in range(dim):
-        if periodic[a]:
-            continue
-        low, high = lo[a], hi[a]
-        if a == VERTICAL_AXIS and "channel_width" in case.geometry:
-            # the channel's tank box reaches past its walls by the lattice's margin
-            low, high = 0.0, float(case.geometry["channel_width"])
-        faces += [(a, float(low), lo, hi, +1), (a, float(high), lo, hi, -1)]
-    for body in (case.scenario or {}).get("obstacles", ()):
-        if isinstance(body, dict) and "lower" in body and "upper" in body:
-            b_lo = np.asarray(body["lower"], float)
-            b_hi = np.asarray(body["upper"], float)
-            if b_lo.shape == b_hi.shape == (dim,):
-                faces += [f for a in range(dim)
-                          for f in ((a, float(b_lo[a]), b_lo, b_hi, -1),
-                                    (a, float(b_hi[a]), b_lo, b_hi, +1))]
-    return faces
-
-
-def _warn_on_faces(case, pressure) -> None:
-    """UserWarning for each pressure probe exactly on a wall face (``wall_faces``): the
-    Shepard sum there sees half a kernel of fluid; the message gives the wall probe to use."""
-    dx = float(case.config.dx)
-    tol = ON_FACE_TOLERANCE * dx
-    faces = wall_faces(case)
-    for k, pt in enumerate(pressure):
-        x = np.asarray(pt, float)
-        for axis, coord, lower, upper, side in faces:
-            others = [a for a in range(len(x)) if a != axis]
-            if (abs(x[axis] - coord) <= tol
-                    and np.all(x[others] >= lower[others] - tol)
-                    and np.all(x[others] <= upper[others] + tol)):
-                normal = [0.0] * len(x)
-                normal[axis] = float(side)
-                point = [float(c) for c in pt]
-                moved = [round(c, 12) for c in wall_probe(point, normal, dx)]
-                warnings.warn(
-                    f"probes: pressure[{k}]={point} lies exactly on the wall face "
-                    f"{'xyz'[axis]} = {coord:g} m, where the Shepard sum sees only half a "
-                    f"kernel of fluid: place it dx/2 inside the fluid with "
-                    f"jaxsph.wall_probe({point}, {normal}, dx) = {moved} (in a scene file: "
-                    f"[probes] wall_pressure = [{point + normal}]; on the command line: "
-                    f"--probe-wall-pressure {' '.join(f'{c:g}' for c in point + normal)})",
-                    UserWarning, stacklevel=3)
-                break
-
-
-def with_probes(case, probes):
-    """``case`` with ``probes`` recorded every step (a new Case; ``case`` is unchanged).
-
-    Gauge lines left without ``gauge_floor``/``gauge_top`` run from the tank's floor to its
-    lid (``case.geometry`` 'tank_lower'/'tank_upper'). Every probe and gauge must lie inside
-    the tank (a point outside would read 0 for ever: a typo, most likely). A pressure probe
-    exactly on a wall face (``wall_faces``, within ``ON_FACE_TOLERANCE``·dx) gets a
-    UserWarning naming the ``wall_probe`` to use instead. ``probes=None`` (or an empty set)
-    removes them. The neighbour system and list are shared: probes change no particle.
-    """
-    cfg = case.config
-    dim = cfg.dim
-    probes = as_probes(probes, dim, need_range=False)
-    if probes is not None:
-        lo = np.asarray(case.geometry["tank_lower"], float)
-        hi = np.asarray(case.geometry["tank_upper"], float)
-        tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
-        lateral = [a for a in range(dim) if a != VERTICAL_AXIS]
-        named = (("pressure", probes.pressure, list(range(dim))),
-                 ("velocity", probes.velocity, list(range(dim))),
-                 ("gauge", probes.gauge, lateral))
-        for name, points, axes in named:
-            for k, pt in enumerate(points):
-                if np.any(np.asarray(pt) < lo[axes] - tol) or np.any(np.asarray(pt) > hi[axes] + tol):
-                    raise ValueError(f"probes: {name}[{k}]={list(pt)} lies outside the tank "
-                                     f"{lo[axes].tolist()}–{hi[axes].tolist()} m (axes "
-                                     f"{['xyz'[a] for a in axes]}): move it inside")
-        _warn_on_faces(case, probes.pressure)
-        probes = dataclasses.replace(
-            probes,
-            gauge_floor=float(lo[VERTICAL_AXIS]) if probes.gauge_floor is None else probes.gauge_floor,
-            gauge_top=float(hi[VERTICAL_AXIS]) if probes.gauge_top is None else probes.gauge_top)
-    return dataclasses.replace(case, config=dataclasses.replace(cfg, probes=probes))
 
 
 def probe_points(probes: Probes, dim: int, dx: float, dtype) -> tuple:

@@ -72,10 +72,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.probes import GAUGE_MODES, Probes, wall_probes, with_probes
+from ..core.probes import GAUGE_MODES, Probes, wall_probes
 from .builders import BODY_KEYS, FLUID_KEYS
 from .case import Case
 from .numerics import Numerics
+from .probing import with_probes
 from .registry import BUILDERS, builder_arguments, estimate
 
 #: Where the built-in scene files live (package data).
@@ -601,7 +602,7 @@ class Scene:
 
         Refused (ValueError "… ~X GiB needed, Y GiB available on this machine: raise --dx or
         pass --force") when ``estimate()`` exceeds the memory available, unless ``force``.
-        The ``[probes]`` are attached to the built case (``core.probes.with_probes``).
+        The ``[probes]`` are attached to the built case (``scenes.probing.with_probes``).
         """
         try:
             case = BUILDERS[self.builder](**self.builder_kwargs(), force=bool(force))
