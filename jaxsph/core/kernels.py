@@ -9,8 +9,11 @@ tutorial of Koschier et al. (2019); Wendland (1995) C2.
 """
 from __future__ import annotations
 
+import abc
+import dataclasses
 import functools
 import math
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -24,21 +27,29 @@ def safe_norm(x, axis=-1):
     return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, r2, 1.0)), 0.0)
 
 
-class Kernel:
-    """Base class: subclasses define ``sigma``, ``_shape`` and ``_dshape`` of q = r/H."""
+@dataclasses.dataclass(frozen=True)
+class Kernel(abc.ABC):
+    """Base class of the smoothing kernels: frozen, field-less dataclasses (like the
+    solvers), so a kernel is a value — equal to and hashed like any other instance of its
+    class, a valid part of the static ``Config`` — with ``sigma``, ``_shape`` and
+    ``_dshape`` of q = r/H defined by each subclass (decorate it the same way)."""
 
-    name: str = "kernel"
+    #: Its name in configs and files (class attribute, not a field).
+    name: ClassVar[str] = "kernel"
     #: Default support radius in units of the particle spacing (H = factor · dx).
-    support_factor: float = 2.0
+    support_factor: ClassVar[float] = 2.0
 
+    @abc.abstractmethod
     def sigma(self, h, dim: int):
-        raise NotImplementedError
+        """The normalisation σ of W in ``dim`` dimensions for support ``h``."""
 
+    @abc.abstractmethod
     def _shape(self, q):
-        raise NotImplementedError
+        """W/σ as a function of q = r/H ∈ [0, 1]."""
 
+    @abc.abstractmethod
     def _dshape(self, q):
-        raise NotImplementedError
+        """d(W/σ)/dq."""
 
     def value(self, r, h, dim: int):
         """W(r): kernel value, shape of ``r``."""
@@ -58,17 +69,8 @@ class Kernel:
         factor = jnp.where(r > 0, self.derivative(r, h, dim) / r_safe, 0.0)
         return factor[..., None] * x
 
-    # Kernels are stateless: equal and hashable by type so Config stays a valid static arg.
-    def __eq__(self, other):
-        return type(self) is type(other)
 
-    def __hash__(self):
-        return hash(type(self).__name__)
-
-    def __repr__(self):
-        return f"{type(self).__name__}()"
-
-
+@dataclasses.dataclass(frozen=True)
 class CubicSpline(Kernel):
     """Cubic B-spline: σ(6q³−6q²+1) for q ≤ ½, 2σ(1−q)³ for ½ < q ≤ 1."""
 
@@ -88,6 +90,7 @@ class CubicSpline(Kernel):
         return jnp.where(q <= 0.5, 18.0 * q**2 - 12.0 * q, -6.0 * (1.0 - q) ** 2)
 
 
+@dataclasses.dataclass(frozen=True)
 class WendlandC2(Kernel):
     """Wendland C2: σ(1−q)⁴(1+4q)."""
 
