@@ -16,11 +16,11 @@ Every term through which the body and the fluid act on each other lives here:
 The body obeys ``I ω̇ = τ − c_f ω − τ_load`` (Params); forces on the samples are minus
 what they do to the fluid, so fluid + body conserve momentum to round-off.
 
-A case without a wheel carries the *empty* body (``RigidBody.empty``, no samples). Its
-``RigidCoupling`` is decided statically from the sample count: every term above is left
-out of the computation (not multiplied by zero), so such a case runs exactly the
-floating-point operations it ran before bodies became always present, and the body never
-moves, whatever ``wheel_load`` or ``wheel_motion`` say.
+A case without a wheel carries the *empty* body (``RigidBody.empty``, no samples). It gets
+an ``EmptyCoupling``, decided statically from the sample count, whose methods do nothing:
+every term above is left out of the computation (not multiplied by zero), so such a case
+runs exactly the floating-point operations it ran before bodies became always present,
+and the body never moves, whatever ``wheel_load`` or ``wheel_motion`` say.
 """
 from __future__ import annotations
 
@@ -78,9 +78,10 @@ class RigidCoupling:
         dt: time step, s (a float, or a traced scalar with an adaptive time step).
         own: 1 + e, the boundary-pressure weight of the pressure force ('akinci': 1,
             'mirror': 2) (static).
-        free: True if ω follows the torque ('free' wheel motion with samples); False for a
-            'prescribed' wheel and for the empty body (static).
-        n_samples: M_w, the body's sample count; 0 for the empty body (static).
+        free: True if ω follows the torque ('free' wheel motion); False for a
+            'prescribed' wheel (static).
+        n_samples: M_w ≥ 1, the body's sample count (static; a body without samples gets
+            ``EmptyCoupling``).
         sample_force, sample_torque: (M_w, D), N/Pa, and (M_w,), N·m/Pa: each sample's
             force and torque per unit of its own pressure (``wall_pressure.sample_moments``);
             None unless the samples carry an extrapolated pressure ('adami').
@@ -113,8 +114,6 @@ class RigidCoupling:
 
     def divergence(self, div_walls, omega):
         """Σ_b Ψ_b v_b·∇W_ib of walls and body, (N,): ``div_walls`` plus the body's ω·t_w."""
-        if not self.n_samples:
-            return div_walls
         return div_walls + omega * self.t_w
 
     def update_omega(self, omega, p, rho, p_samples=None):
@@ -137,8 +136,6 @@ class RigidCoupling:
 
         a_p is linear in p for this step's ρ_i, so the summed pressure of an iterative
         solve gives the step's pressure force and torque exactly."""
-        if not self.n_samples:
-            return jnp.zeros_like(self.force_visc), jnp.zeros_like(self.torque_visc)
         pr = p / rho**2
         force = self.mass * self.own * jnp.sum(pr[:, None] * self.g_w, axis=0)
         torque = self.mass * self.own * jnp.sum(pr * self.t_w)
@@ -150,16 +147,48 @@ class RigidCoupling:
 
     def advance(self, wheel: rigid.WheelState, omega) -> rigid.WheelState:
         """The wheel after the step: ω_{n+1} = ``omega``, θ_{n+1} = θ_n + Δt ω_{n+1}
-        (semi-implicit Euler); the empty body keeps its state."""
-        if not self.n_samples:
-            return wheel
+        (semi-implicit Euler)."""
         return rigid.WheelState(angle=wheel.angle + self.dt * omega, angular_velocity=omega)
+
+
+@pytree_dataclass
+class EmptyCoupling:
+    """The coupling of a case without a wheel (the empty body, no samples): the same
+    methods as ``RigidCoupling``, each doing nothing — the body adds nothing to the
+    divergence, ω stays, it feels no force and keeps its state — so a case without a
+    wheel runs exactly the floating-point operations it ran before bodies existed.
+
+    Attributes:
+        omega_star: the body's ω (never changed), rad/s (scalar).
+        force_visc: (D,) zeros, N. torque_visc: scalar zero, N·m.
+    """
+
+    omega_star: jax.Array
+    force_visc: jax.Array
+    torque_visc: jax.Array
+    n_samples = 0
+
+    def divergence(self, div_walls, omega):
+        """``div_walls``: there is no body velocity to add."""
+        return div_walls
+
+    def update_omega(self, omega, p, rho, p_samples=None):
+        """``omega``: nothing turns."""
+        return omega
+
+    def pressure_force_torque(self, p, rho, p_samples=None):
+        """Zero force (D,) and torque."""
+        return jnp.zeros_like(self.force_visc), jnp.zeros_like(self.torque_visc)
+
+    def advance(self, wheel: rigid.WheelState, omega) -> rigid.WheelState:
+        """``wheel`` as it was."""
+        return wheel
 
 
 def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x_f, mass,
            params, dt, boundary_pressure: str, wheel_motion: str,
-           period=None, wall=None, rho=None) -> RigidCoupling:
-    """The ``RigidCoupling`` of one step.
+           period=None, wall=None, rho=None) -> RigidCoupling | EmptyCoupling:
+    """The ``RigidCoupling`` of one step (``EmptyCoupling`` for a body without samples).
 
     Args:
         body, wheel: the body's samples and its (θ, ω).
@@ -185,11 +214,9 @@ def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x
     omega_n = wheel.angular_velocity
     if not n_samples:
         # Nothing to couple: no moments to sum, and a body without samples must not move.
-        zero = jnp.zeros((), x_f.dtype)
-        return RigidCoupling(g_w=jnp.zeros_like(x_f), t_w=jnp.zeros((n_fluid,), x_f.dtype),
-                             omega_star=omega_n, inertia_friction=params.wheel_inertia,
-                             mass=mass, force_visc=jnp.zeros((x_f.shape[1],), x_f.dtype),
-                             torque_visc=zero, dt=dt, own=own, free=False, n_samples=0)
+        return EmptyCoupling(omega_star=omega_n,
+                             force_visc=jnp.zeros((x_f.shape[1],), x_f.dtype),
+                             torque_visc=jnp.zeros((), x_f.dtype))
     on_wheel, arm, g_w, t_w = wheel_moments(pairs, x_f, body.axle, n_fluid, n_samples, period)
     f_visc = -mass * jnp.where(on_wheel[..., None], visc[..., None] * pairs.grad_w, 0.0)
     force_visc = jnp.sum(f_visc, axis=(0, 1))

@@ -18,7 +18,7 @@ from jax import lax
 
 from . import adjoint as adjoint_, physics
 from . import wall_pressure as wall_pressure_
-from .coupling import RigidCoupling
+from .coupling import EmptyCoupling, RigidCoupling
 from .pairs import Pairs
 from .pytree import pytree_dataclass, static_field
 
@@ -38,7 +38,7 @@ class PressureProblem:
         div_walls: (N,) Σ_b Ψ_b v_b·∇W_ib of the walls (the body's part is ω·t_w, added by
             ``body.divergence``), kg/(m^D s).
         stiffness: k, Pa (scalar). rest_density: ρ0, kg/m^D (scalar).
-        body: the ``RigidCoupling`` of the step (the empty body without a wheel).
+        body: the ``RigidCoupling`` of the step (``EmptyCoupling`` without a wheel).
         dt: time step, s (a float, or a traced scalar with an adaptive time step).
         boundary_pressure: 'akinci', 'mirror' or 'adami' (static; see ``Config``).
         pressure_clamp, clamp_width: the state equation's p ≥ 0 rule, 'hard', 'smooth' or 'none',
@@ -59,7 +59,7 @@ class PressureProblem:
     div_walls: jax.Array
     stiffness: jax.Array
     rest_density: jax.Array
-    body: RigidCoupling
+    body: RigidCoupling | EmptyCoupling
     dt: jax.Array
     boundary_pressure: str = static_field()
     pressure_clamp: str = static_field(default="hard")

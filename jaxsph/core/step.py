@@ -265,11 +265,12 @@ def _forward_only_jvp(primals, tangents):
         "time_step='fixed'))")
 
 
-def _observables(result: PressureResult, body: coupling.RigidCoupling, rho, x_new, t_new,
+def _observables(result: PressureResult, body, rho, x_new, t_new,
                  wheel, mass, rho0, nbrs, rebuilt, box_lo, box_hi,
                  p_samples=None) -> Observables:
-    """The per-step ``Observables`` of a finished step (see there for units);
-    ``p_samples``: the samples' pressure of the summed p ('adami'), else None."""
+    """The per-step ``Observables`` of a finished step (see there for units); ``body``: the
+    step's ``coupling.RigidCoupling`` or ``EmptyCoupling``; ``p_samples``: the samples'
+    pressure of the summed p ('adami'), else None."""
     v_new = result.v
     force_p, torque_p = body.pressure_force_torque(result.p, rho, p_samples)
     err = result.rho / rho0 - 1.0
