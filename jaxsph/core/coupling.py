@@ -225,8 +225,8 @@ def couple(body: rigid.RigidBody, wheel: rigid.WheelState, pairs: Pairs, visc, x
     extra = {}
     torque_fluid = torque_visc  # the fluid's torque known before the pressure loop
     if wall is not None:
-        g_s, t_s = wall_pressure_.sample_moments(pairs, rho, mass, x_f, body.axle, n_fluid,
-                                                 n_fluid + n_samples, period)
+        g_s, t_s = wall_pressure_.sample_moments(pairs, rho, mass, on_wheel, arm, n_fluid,
+                                                 n_samples)
         head = wall.head[n_fluid:n_fluid + n_samples]
         torque_head = jnp.sum(head * t_s)
         torque_fluid = torque_visc + torque_head

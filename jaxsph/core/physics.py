@@ -88,6 +88,16 @@ def viscous_calibration(kernel, dim) -> float:
     return viscous_response(kernel, int(dim), VISCOSITY_REGULARISER)
 
 
+def sample_shepard(pairs: Pairs, n_all: int):
+    """The fluid around each boundary sample, read from the fluid's rows: ``w`` (N, K), the
+    pairs' W_ib on boundary neighbours only (0 for fluid neighbours and padding), and
+    ``den`` (N + M + 1,), Σ_f W_bf per list index (0 on fluid rows and lone samples) — the
+    Shepard denominator of a sample's mean of the fluid (``adami_wall_velocity``,
+    ``wall_pressure``)."""
+    w = jnp.where(pairs.fluid_j, 0.0, pairs.w)  # padding has w = 0
+    return w, jax.ops.segment_sum(w.reshape(-1), pairs.j.reshape(-1), n_all)
+
+
 def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int, omega=None,
                         n_moving: int = 0):
     """``v_all`` (N+M+1, D) with each boundary sample's row replaced by its no-slip ghost
@@ -114,10 +124,9 @@ def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int, omega=None,
     Used by the viscous term only; the divergence keeps the samples' own velocity.
     """
     n_all, dim = v_all.shape
-    w = jnp.where(pairs.fluid_j, 0.0, pairs.w)  # boundary neighbours (padding has w = 0)
+    w, den = sample_shepard(pairs, n_all)
     seg = pairs.j.reshape(-1)
     num = jax.ops.segment_sum((w[..., None] * v_f[:, None, :]).reshape(-1, dim), seg, n_all)
-    den = jax.ops.segment_sum(w.reshape(-1), seg, n_all)
     seen = den > 0
     safe = jnp.where(seen, den, 1.0)[:, None]
     v_tilde = jnp.where(seen[:, None], num / safe, v_all)

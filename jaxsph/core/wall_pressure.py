@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from .pairs import Pairs
-from .periodic import minimum_image
+from .physics import sample_shepard
 from .pytree import pytree_dataclass, static_field
 from .rigid import cross_z
 
@@ -79,9 +79,8 @@ def wall_pressure(pairs: Pairs, rho_f, gravity, accel_all) -> WallPressure:
     """
     n_all = accel_all.shape[0]
     dim = accel_all.shape[1]
+    w, den = sample_shepard(pairs, n_all)
     seg = pairs.j.reshape(-1)
-    w = jnp.where(pairs.fluid_j, 0.0, pairs.w)  # boundary neighbours (padding has w = 0)
-    den = jax.ops.segment_sum(w.reshape(-1), seg, n_all)
     safe = jnp.where(den > 0, den, 1.0)
     # x_b − x_f = −x_ij on the row of fluid i (the minimum image if periodic)
     moment = jax.ops.segment_sum((-(rho_f[:, None] * w)[..., None] * pairs.x_ij)
@@ -96,18 +95,18 @@ def pair_acceleration(pairs: Pairs, p_all, rho_f):
     return -jnp.einsum("nk,nkd->nd", p_all[pairs.j], pairs.m_grad_w) / rho_f[:, None] ** 2
 
 
-def sample_moments(pairs: Pairs, rho_f, mass, x_f, axle, lo: int, hi: int, period=None):
-    """Per sample of list indices lo … hi − 1 (the wheel's), the force per unit of its
-    pressure, G_b = Σ_i (m/ρ_i²) Ψ_b ∇W_ib, (hi − lo, D), N/Pa (per unit depth in 2D), and
-    its moment about ``axle`` (D,), T_b = ((x_b − c) × G_b)_z, N·m/Pa: a pressure p_b on
-    the samples pushes the body with Σ_b p_b G_b and turns it with Σ_b p_b T_b."""
-    on = ((pairs.j >= lo) & (pairs.j < hi))[..., None]
+def sample_moments(pairs: Pairs, rho_f, mass, on_wheel, arm, lo: int, n: int):
+    """Per wheel sample (list indices lo … lo + n − 1), the force per unit of its
+    pressure, G_b = Σ_i (m/ρ_i²) Ψ_b ∇W_ib, (n, D), N/Pa (per unit depth in 2D), and its
+    moment about the axle, T_b = ((x_b − c) × G_b)_z, (n,), N·m/Pa: a pressure p_b on the
+    samples pushes the body with Σ_b p_b G_b and turns it with Σ_b p_b T_b. ``on_wheel``
+    (N, K) and ``arm`` (N, K, D) = x_b − c are ``coupling.wheel_moments``'."""
+    on = on_wheel[..., None]
     per_pair = jnp.where(on, (mass / rho_f[:, None, None] ** 2) * pairs.m_grad_w, 0.0)
-    seg = jnp.where(on[..., 0], pairs.j - lo, hi - lo).reshape(-1)  # others → a spare row
+    seg = jnp.where(on_wheel, pairs.j - lo, n).reshape(-1)  # others → a spare row
     dim = per_pair.shape[-1]
-    g = jax.ops.segment_sum(per_pair.reshape(-1, dim), seg, hi - lo + 1)[:-1]
-    arm = minimum_image(x_f[:, None, :] - pairs.x_ij - axle, period)
-    t = jax.ops.segment_sum(cross_z(arm, per_pair).reshape(-1), seg, hi - lo + 1)[:-1]
+    g = jax.ops.segment_sum(per_pair.reshape(-1, dim), seg, n + 1)[:-1]
+    t = jax.ops.segment_sum(cross_z(arm, per_pair).reshape(-1), seg, n + 1)[:-1]
     return g, t
 
 
