@@ -49,6 +49,20 @@ def test_both_boundary_rules_hold_the_water(boundary_pressure):
     assert float(np.mean(np.asarray(obs.density_error_mean)[-20:])) <= 0.01
 
 
+def closed_box_kinetic_energy(solver="basic", boundary_pressure="akinci"):
+    """Kinetic energy per step, J/m, of water filling a closed 1 m box for 2000 steps of
+    5e-4 s: no gravity, ν = 1e-6 m²/s, k = 2e5 Pa."""
+    from jaxsph.scenes.geometry import fluid_block, tank_walls
+
+    cfg = jaxsph.Config(dim=2, dx=0.05, dt=5e-4, solver=solver,
+                        boundary_pressure=boundary_pressure)
+    params = jaxsph.Params.create(2, viscosity=1e-6, stiffness=2e5, gravity=0.0)
+    case = jaxsph.make_case(fluid_block([0, 0], [1, 1], 0.05), tank_walls([0, 0], [1, 1], 0.05),
+                            cfg, params, tank_lower=[0, 0], tank_upper=[1, 1], v_ref=1.0)
+    _, obs = jaxsph.rollout(case, n_steps=2000, checkpoint=False)
+    return np.asarray(obs.kinetic_energy)
+
+
 def test_closed_box_without_gravity_does_not_gain_energy():
     """Walls must do no net work: water filling a closed box, no gravity, nearly inviscid.
 
@@ -56,15 +70,6 @@ def test_closed_box_without_gravity_does_not_gain_energy():
     layer 3 % over-dense), so some kinetic energy appears at once; it must not grow after.
     With pressure mirroring (2 p_i/ρ_i²) the same run pumps energy in without bound.
     """
-    cfg = jaxsph.Config(dim=2, dx=0.05, dt=5e-4, solver="basic")
-    params = jaxsph.Params.create(2, viscosity=1e-6, stiffness=2e5, gravity=0.0)
-    from jaxsph.scenes.geometry import fluid_block, tank_walls
-
-    fluid = fluid_block([0, 0], [1, 1], 0.05)
-    walls = tank_walls([0, 0], [1, 1], 0.05)
-    case = jaxsph.make_case(fluid, walls, cfg, params, tank_lower=[0, 0], tank_upper=[1, 1],
-                            v_ref=1.0)
-    _, obs = jaxsph.rollout(case, n_steps=2000)
-    ke = np.asarray(obs.kinetic_energy)
+    ke = closed_box_kinetic_energy("basic", "akinci")
     early = ke[100:400].max()
     assert ke[-500:].max() < 3.0 * early, (early, ke[-500:].max())

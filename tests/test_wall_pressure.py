@@ -117,14 +117,9 @@ def test_closed_box_does_not_gain_energy_with_the_iterative_solver():
     lasting work either (late/early peak kinetic energy 1.8, Akinci 1.9). With the basic
     solver it does (8×, mirroring 69×; experiments/wall_pressure.py): a reason it is not
     the default rule."""
-    from jaxsph.scenes.geometry import fluid_block, tank_walls
+    from test_hydrostatic import closed_box_kinetic_energy
 
-    cfg = jaxsph.Config(dim=2, dx=0.05, dt=5e-4, solver="sesph", boundary_pressure="adami")
-    params = jaxsph.Params.create(2, viscosity=1e-6, stiffness=2e5, gravity=0.0)
-    case = jaxsph.make_case(fluid_block([0, 0], [1, 1], 0.05), tank_walls([0, 0], [1, 1], 0.05),
-                            cfg, params, tank_lower=[0, 0], tank_upper=[1, 1], v_ref=1.0)
-    _, obs = jaxsph.rollout(case, n_steps=2000, checkpoint=False)
-    ke = np.asarray(obs.kinetic_energy)
+    ke = closed_box_kinetic_energy("sesph", "adami")
     assert ke[-500:].max() < 3.0 * ke[100:400].max()
 
 
