@@ -291,17 +291,23 @@ class Config:
 MAX_SHIFTING = 0.2
 
 
+def off_or_up_to(name: str, value, upper: float, what: str) -> float:
+    """``value`` as a float; ValueError naming ``name``, its range 0 (off, the default) …
+    ``upper`` and ``what`` it is, unless it is a number in that range (bools refused)."""
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        f = math.nan
+    if isinstance(value, bool) or not 0.0 <= f <= upper:
+        raise ValueError(f"{name}={value!r} must be a number from 0 (off, the default) to "
+                         f"{upper:g}: {what}")
+    return f
+
+
 def shifting_coefficient(value) -> float:
     """The particle-shifting coefficient as a float; ValueError unless 0 ≤ value ≤ MAX_SHIFTING."""
-    try:
-        a = float(value)
-    except (TypeError, ValueError):
-        a = math.nan
-    if isinstance(value, bool) or not 0.0 <= a <= MAX_SHIFTING:
-        raise ValueError(f"shifting={value!r} must be a number from 0 (off, the default) to "
-                         f"{MAX_SHIFTING:g}: the coefficient A of the shift −A·H²·∇C per step "
-                         "(e.g. 0.03 for a Taylor–Green vortex)")
-    return a
+    return off_or_up_to("shifting", value, MAX_SHIFTING, "the coefficient A of the shift "
+                        "−A·H²·∇C per step (e.g. 0.03 for a Taylor–Green vortex)")
 
 
 #: Upper bound of ``Config.transport_velocity`` (p_b/k). The background pressure moves a
@@ -319,16 +325,10 @@ MAX_TRANSPORT_VELOCITY = 1.0
 def transport_velocity_factor(value) -> float:
     """p_b/k of the transport velocity as a float; ValueError unless it is a number from 0
     to MAX_TRANSPORT_VELOCITY."""
-    try:
-        f = float(value)
-    except (TypeError, ValueError):
-        f = math.nan
-    if isinstance(value, bool) or not 0.0 <= f <= MAX_TRANSPORT_VELOCITY:
-        raise ValueError(f"transport_velocity={value!r} must be a number from 0 (off, the "
-                         f"default) to {MAX_TRANSPORT_VELOCITY:g}: the background pressure of "
-                         "the transport-velocity formulation as a multiple of the stiffness, "
-                         "p_b = value·k (e.g. 0.1 for a Taylor–Green vortex)")
-    return f
+    return off_or_up_to("transport_velocity", value, MAX_TRANSPORT_VELOCITY,
+                        "the background pressure of the transport-velocity formulation as a "
+                        "multiple of the stiffness, p_b = value·k (e.g. 0.1 for a Taylor–Green "
+                        "vortex)")
 
 
 def capacity_multiplier(value) -> float:
