@@ -264,7 +264,9 @@ class TrajectoryWriter:
         ``source`` itself (replaced atomically once the copy is complete).
 
         Args:
-            source, out: trajectory files. frame: index of the last frame kept.
+            source: the trajectory file to copy.
+            out: the trajectory file written (may be ``source``).
+            frame: index of the last frame kept.
             extra: new ``/parameters`` 'extra' metadata (e.g. a later t_end).
             staging: where the copy is made before it is moved onto ``out`` (default
                 ``<stem>.partial.h5`` next to ``out``; ``out`` itself: no move).

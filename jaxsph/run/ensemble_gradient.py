@@ -162,7 +162,8 @@ def ensemble_gradient(case, loss, params=None, n_steps: int = 100, wrt=("viscosi
         seed: the random members' seed (the same seed gives the same members).
         check: also run the members at p(1 ± ``check_step``) (forward only, 2 × members
             runs) and report the ensemble secant that the gradient should predict.
-        state, neighbours: start state and list (default the case's).
+        state: the start state (default the case's).
+        neighbours: the start neighbour list (default the case's).
 
     Returns:
         an ``EnsembleGradient``.

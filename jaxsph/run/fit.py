@@ -268,12 +268,13 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         method: 'adam' (the default for targets) or 'gauss-newton' (Levenberg–Marquardt on
             the residuals with a forward-mode Jacobian, steps at most a factor e; the
             default for references, and only there).
-        iterations, learning_rate: optimiser steps (default 100 for Adam, 30 for
-            Gauss–Newton, which stops earlier once no log-parameter moves by more than
-            1e-6 or no damped step lowers the loss; ``FitResult.stop_reason`` and
-            ``stop_message`` say which stop ended the fit). Adam's initial rate (in log space:
-            0.2 ≈ 20 % per step) is decayed to 2 % of it over the iterations by a cosine
-            schedule (a constant rate keeps circling the minimum of these rough losses).
+        iterations: optimiser steps (default 100 for Adam, 30 for Gauss–Newton, which stops
+            earlier once no log-parameter moves by more than 1e-6 or no damped step lowers
+            the loss; ``FitResult.stop_reason`` and ``stop_message`` say which stop ended
+            the fit).
+        learning_rate: Adam's initial rate (in log space: 0.2 ≈ 20 % per step), decayed to
+            2 % of it over the iterations by a cosine schedule (a constant rate keeps
+            circling the minimum of these rough losses).
         optimizer: an optax ``GradientTransformation`` instead of Adam.
         weights: targets: name → weight of that target (default 1); for a reference give
             the weights in ``quantities``.

@@ -372,7 +372,8 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
             (``Sensitivity.loss_trusted``). This is the check that sees a window whose
             derivative cancels (mean ω over steps where ω's tangent changes sign), which no
             per-step measure can.
-        state, neighbours: start state and list (default the case's).
+        state: the start state (default the case's).
+        neighbours: the start neighbour list (default the case's).
 
     Returns:
         a ``Sensitivity``.

@@ -511,26 +511,24 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
     Args:
         dim: 2 or 3.
         dx: particle spacing, m (default width/50 in 2D, width/12 in 3D).
-        width, height: water column a × 2a (Martin & Moyce 1952 use height = 2·width).
+        width: the water column's width a, m.
+        height: the column's height, m (Martin & Moyce 1952 use height = 2·width).
         depth: 3D only, tank and column depth (default = width).
-        tank_length: default 5·width (the front can run 4a before the far wall);
-            tank_height: default 1.25·height; both rounded to whole dx.
+        tank_length: default 5·width (the front can run 4a before the far wall); rounded to
+            whole dx.
+        tank_height: default 1.25·height; rounded to whole dx.
         layers: boundary sample layers per wall (default 3).
         obstacles: static bodies, each a dict: a box ``{"lower": [..], "upper": [..]}`` (m)
             or a closed mesh ``{"mesh": path, "scale": 1.0, "translate": [x, y, z]}``, and
             optionally ``"layers"`` (see ``BODY_KEYS``); fluid within dx/2 of one is removed.
-        viscosity (m²/s), rest_density (kg/m^dim), gravity (m/s², a magnitude along −y or a
-            vector): physical parameters.
+        viscosity: kinematic viscosity, m²/s.
+        rest_density: kg/m^dim.
+        gravity: m/s², a magnitude along −y or a vector.
         numerics: a ``Numerics``; any of its fields may also be given as keyword arguments
-            (``settings``), which win: dt (s, default the largest stable one), stiffness (Pa,
-            None → chosen from dt: iterative SESPH pressure gain 0.5 per iteration; basic:
-            sound speed 10× the Ritter front speed 2√(g·height)), solver ('sesph' with
-            ``iterations`` fixed iterations and optional ``tolerance``, 'basic', or a Solver),
-            kernel ('cubic', 'wendland'), support_radius (m, default 2·dx), chunk_length,
-            boundary_pressure ('akinci' default, energy-consistent; 'mirror'; 'adami'), skin (m,
-            default dx/2), capacity_multiplier, neighbour_backend ('auto', 'kdtree',
-            'jax-md'), v_ref (m/s), check_dt (default True), dtype (state dtype, default
-            JAX's default float; float64 needs x64 enabled).
+            (``settings``), which win. Each field's meaning and default is in ``Numerics``
+            (dt defaults to the largest stable one; stiffness None → chosen from dt:
+            iterative SESPH pressure gain 0.5 per iteration, basic: sound speed 10× the
+            Ritter front speed 2√(g·height); float64 ``dtype`` needs x64 enabled).
         force: build even when the estimated peak memory (``estimate``) exceeds the memory
             available on this machine (otherwise a ValueError says so before sampling).
 
@@ -695,20 +693,27 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
 
     Args:
         dx: particle spacing, m (required); the tank is rounded to whole dx.
-        tank_length, tank_height (required), depth (3D only, required there): the tank's
-            inner size, m. layers: boundary sample layers per wall and body (default 3).
+        tank_length: the tank's inner length, m (required).
+        tank_height: the tank's inner height, m (required).
+        depth: the tank's inner depth, m (3D only, required there).
+        layers: boundary sample layers per wall and body (default 3).
         fluid: at least one entry, each a dict: a box ``{"lower": [..], "upper": [..]}``
             filled on the dx lattice, or a closed mesh ``{"mesh": path, "scale", "translate",
             "clearance"}`` filled by ``importers.fluid_from_mesh`` (see ``FLUID_KEYS``).
         obstacles: static bodies as in ``dambreak``.
-        axle / wheel_mesh: give either to add a wheel — the built-in paddle wheel about
+        axle: give it (or ``wheel_mesh``) to add a wheel: the built-in paddle wheel about
             ``axle`` (its arguments as in ``waterwheel``; hub_radius default 0.1 m,
-            paddle_length 0.4 m) or a mesh. Wheel physics (wheel_density, wheel_inertia,
+            paddle_length 0.4 m). Wheel physics (wheel_density, wheel_inertia,
             wheel_friction, wheel_load, wheel_motion, wheel_omega, wheel_angle) as in
             ``waterwheel``.
-        viscosity, rest_density, gravity, numerics: as in ``dambreak``; the expected flow
-            speed (``v_ref``) defaults to the dam-break front speed 2√(g·h) of the highest
-            fluid particle, h its height above the floor. force: as in ``dambreak``.
+        wheel_mesh: a closed mesh for the wheel instead of the paddle wheel.
+        viscosity: as in ``dambreak``.
+        rest_density: as in ``dambreak``.
+        gravity: as in ``dambreak``.
+        numerics: as in ``dambreak``; the expected flow speed (``v_ref``) defaults to the
+            dam-break front speed 2√(g·h) of the highest fluid particle, h its height above
+            the floor.
+        force: as in ``dambreak``.
     """
     numerics = Numerics.collect(numerics, settings, caller="custom()")
     check_dim(dim)

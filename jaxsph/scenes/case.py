@@ -26,7 +26,8 @@ class Case:
         params: default ``Params``.
         config: static ``Config``.
         geometry: plain description (tank bounds, column size, particle counts, v_ref …).
-        neighbour_system: the jax-md neighbour machinery for this particle set.
+        neighbour_system: the neighbour search for this particle set (a backend of
+            ``jaxsph.neighbours``: numba, jax-cells, kdtree or jax-md).
         neighbours: a neighbour list allocated for ``state`` (the drivers grow a copy when
             it overflows and return that; this one is never changed by them).
         scenario: builder name and arguments, enough to rebuild the case.
@@ -59,17 +60,20 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     Args:
         fluid_x: (N, D) fluid particle positions, m.
         boundary_x: (M, D) boundary samples of one static body (the tank), m.
-        config, params: settings; ``config.dt`` is checked against the CFL limit for
+        config: the static settings; ``config.dt`` is checked against the CFL limit for
             ``v_ref`` and the sound-speed limit of ``params.stiffness`` unless ``check_dt``
             is False (then you own stability).
-        tank_lower, tank_upper: inner faces of the tank, m; fluid must lie inside.
+        params: the physical parameters (``Params.create(dim)``).
+        tank_lower: (D,) the tank's lower inner faces, m; fluid must lie inside.
+        tank_upper: (D,) the tank's upper inner faces, m.
         v_ref: the largest flow speed expected, m/s (for the CFL check).
         dtype: float dtype of the state (default: JAX's default float).
         wheel_samples: optional (M_w, D) body-frame samples of a rigid body turning about a
             fixed axle through ``axle`` (D,) (parallel to z in 3D): any shape, e.g. from
             ``geometry.paddle_wheel_samples`` or sampled from a mesh. Its swept circle must
             stay inside the tank and it must not overlap the fluid at the start.
-        wheel_angle, wheel_omega: initial θ (rad) and ω (rad/s) of the wheel; with
+        wheel_angle: initial θ of the wheel, rad.
+        wheel_omega: initial ω of the wheel, rad/s; with
             ``config.wheel_motion='prescribed'`` ω stays at ``wheel_omega``.
         boundary_v: optional (M, D) prescribed velocity of each boundary sample, m/s
             (default 0: no-slip walls at rest). The samples stay where they are but carry

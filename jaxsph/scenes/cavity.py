@@ -52,10 +52,13 @@ def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.
     Args:
         dim: 2 (square cavity) or 3 (cube; the lid moves along x, z is spanwise).
         dx: particle spacing, m (default size/50); the cavity is rounded to whole dx.
-        size: side length L, m. lid_velocity: U_lid, m/s (≠ 0; negative moves along −x).
+        size: side length L, m.
+        lid_velocity: U_lid, m/s (≠ 0; negative moves along −x).
         layers: wall sample layers (default 3).
-        viscosity (m²/s), rest_density (kg/m^dim), gravity (m/s², default 0; a magnitude
-            along −y or a vector: in a closed box it only adds a hydrostatic pressure).
+        viscosity: kinematic viscosity, m²/s.
+        rest_density: kg/m^dim.
+        gravity: m/s², default 0; a magnitude along −y or a vector (in a closed box it only
+            adds a hydrostatic pressure).
         numerics: as in ``builders.dambreak``; the expected speed ``v_ref`` defaults to
             |U_lid|. ``pressure_clamp`` defaults to 'none' here (no free surface) unless
             given as a keyword or by a ``numerics`` object, whose value is then used as is.

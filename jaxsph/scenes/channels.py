@@ -229,11 +229,13 @@ def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
             number across the width, the period to whole columns; ``case.config.dx`` is
             the lattice's √(area per particle), within a few % of dx.
         width: L, the distance between the walls' inner faces, m.
-        length: the period along x, m (default max(L/4, 4·(H + skin))); depth: along z (3D,
-            default ``length``).
+        length: the period along x, m (default max(L/4, 4·(H + skin))).
+        depth: along z (3D, default ``length``).
         lattice: 'hexagonal' (2D default) or 'square' (3D default; see the module note).
         layers: wall sample rows beyond each face (default: enough to cover H).
-        viscosity (m²/s), rest_density (kg/m^dim), body_force: F along +x, m/s².
+        viscosity: kinematic viscosity, m²/s.
+        rest_density: kg/m^dim.
+        body_force: F along +x, m/s².
         numerics: as in ``builders.dambreak``; ``v_ref`` defaults to u_max and
             ``pressure_clamp`` to 'none' (unless given).
         force: build even above the estimated memory.

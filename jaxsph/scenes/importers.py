@@ -260,7 +260,8 @@ def boundary_from_mesh(mesh_or_path, dx: float, *, layers: int = 3, dim: int = 3
         dx: sample spacing, m (the fluid's particle spacing).
         layers: number of sample layers (≥ 1).
         dim: 3, or 2 for the cross-section z = 0.
-        scale, translate: applied to the mesh first (e.g. mm → m: scale=1e-3).
+        scale: applied to the mesh first (e.g. mm → m: scale=1e-3).
+        translate: (3,) added to the mesh after scaling, m.
     """
     if int(layers) != layers or layers < 1:
         raise ValueError(f"layers={layers!r} must be a whole number >= 1")

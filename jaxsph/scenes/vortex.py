@@ -115,10 +115,15 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
     Args:
         dim: 2 (the vortex is two-dimensional; 3 raises ValueError).
         dx: particle spacing, m (default L/50); rounded so that L is a whole number of dx.
-        vortex_size (m), vortex_velocity (m/s, ≠ 0), lattice ('square' or 'hexagonal'),
-        jitter (a fraction of dx in [0, 0.4]), seed (an integer),
-        viscosity (m²/s), rest_density (kg/m²), numerics, force: as in
-        ``builders.dambreak``.
+        vortex_size: L, the period of the box, m.
+        vortex_velocity: U, the vortex's peak speed, m/s (≠ 0).
+        lattice: 'square' or 'hexagonal'.
+        jitter: random displacement of the start positions, a fraction of dx in [0, 0.4].
+        seed: the jitter's random seed (an integer).
+        viscosity: kinematic viscosity, m²/s.
+        rest_density: kg/m².
+        numerics: as in ``builders.dambreak``.
+        force: as in ``builders.dambreak``.
 
     ``case.geometry`` records L, U, Re, the lattice and the theoretical energy decay rate
     (``energy_decay_rate``, 1/s).

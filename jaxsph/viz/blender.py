@@ -202,8 +202,9 @@ def blender_script(inputs: str | Path | Sequence[str | Path], out_py: str | Path
             ``'particles'`` (a sphere on every vertex) or ``'auto'`` (mesh if the first frame has
             faces or edges, else particles).
         render_dir: where ``frame_{step:08d}.png`` go (default: ``render/`` next to ``out_py``).
-        resolution, samples, engine: image size in pixels, Cycles samples, render
-            engine (``CYCLES``, ``BLENDER_EEVEE``, ``BLENDER_WORKBENCH``).
+        resolution: image size (width, height) in pixels.
+        samples: Cycles samples per pixel.
+        engine: render engine (``CYCLES``, ``BLENDER_EEVEE``, ``BLENDER_WORKBENCH``).
         device: Cycles device, ``'CPU'`` (default) or ``'GPU'``: the script looks, inside
             Blender, for OptiX, CUDA, HIP, Metal and oneAPI devices in that order and uses the
             first back end that has one; with none it prints so and renders on the CPU.
