@@ -47,7 +47,9 @@ class _ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _parser():
+def build_parser():
+    """The `jaxsph` argument parser (argparse): every subcommand with its flags; the docs
+    site generates its command-line reference from it."""
     p = _ArgumentParser(prog="jaxsph", description="Differentiable SPH in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser(
@@ -600,7 +602,7 @@ def main(argv=None) -> int:
     # a renamed flag or scene key (--gauge, gauges) warns: Python hides DeprecationWarnings
     # outside __main__, so the command line shows jaxsph's own
     warnings.filterwarnings("default", category=DeprecationWarning, module="jaxsph")
-    parser = _parser()
+    parser = build_parser()
     args = parser.parse_args(argv)
     from .errors import NeighbourOverflowError, SimulationError
 

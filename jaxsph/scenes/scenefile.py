@@ -6,7 +6,7 @@ built-in scenarios are such files shipped in ``jaxsph/data/scenes`` (``jaxsph sc
 prints one to start from)::
 
     [scene]
-    builder = "waterwheel"      # dambreak | waterwheel | hydrostatic_tank | custom
+    builder = "waterwheel"      # any name of registry.BUILDERS (jaxsph scene lists them)
     dim = 2
     dx = 0.05                   # m
 
@@ -325,6 +325,11 @@ _KIND_WORDS = {"int": "a whole number", "float": "a number", "str": "a string",
                "floats": "a list of numbers, e.g. [1.6, 0.6]",
                "points": "a list of points, e.g. [[1.6, 0.6], [2.0, 0.1]] (gauge: [1.0, 2.5])",
                "number_or_floats": "a number or a list of numbers"}
+
+
+def kind_words(kind: str) -> str:
+    """What a value of this schema ``kind`` looks like, in words ('a number', …)."""
+    return _KIND_WORDS.get(kind, kind)
 
 
 class UnknownSceneKey(KeyError, ValueError):
