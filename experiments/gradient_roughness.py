@@ -40,6 +40,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402
+from results import write_result  # noqa: E402  (experiments/results.py)
 
 OUT = Path("experiments/out")
 NUS = (1e-6, 0.002, 0.01, 0.02)
@@ -244,7 +245,7 @@ def main():
         if part == "ensemble" and (args.spread != 0.02 or args.members != 32):
             tag += f"_m{args.members}_s{args.spread:g}"
         (OUT / f"gradient_roughness{tag}.json").write_text(json.dumps(rows, indent=1))
-        (OUT / f"gradient_roughness{tag}.md").write_text(markdown(rows) + "\n")
+        write_result(f"gradient_roughness{tag}", markdown(rows))  # docs/results/, for the docs
     print(markdown(rows))
 
 

@@ -20,7 +20,8 @@ start-up mode has decayed to e^(−π²) = 5e-5) and reports, over the last tent
   the particles' own noise).
 
 Writes ``experiments/figures/taylor_couette.png`` (profile and torque history of the first
-run) and ``experiments/out/taylor_couette.json`` / ``.md``.
+run), ``experiments/out/taylor_couette.json`` and the table ``docs/results/taylor_couette.md``
+(the docs include it).
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ from jaxsph.run.loads import boundary_loads  # noqa: E402
 from jaxsph.run.rollout import rollout  # noqa: E402
 from jaxsph.scenes.numerics import Numerics  # noqa: E402
 from jaxsph.scenes.taylor_couette import taylor_couette, taylor_couette_profile  # noqa: E402
+from results import write_result  # noqa: E402  (experiments/results.py)
 
 HERE = Path(__file__).resolve().parent
 #: ν of each Reynolds number at the default ω R1 (R2 − R1) = 5e-6 m²/s.
@@ -197,7 +199,7 @@ def main(argv=None):
     out.parent.mkdir(parents=True, exist_ok=True)
     slim = [{k: v for k, v in r.items() if k not in ("r", "u")} for r in results]
     out.with_suffix(".json").write_text(json.dumps(slim, indent=1))
-    out.with_suffix(".md").write_text(table(results) + "\n")
+    write_result(out.stem, table(results))  # docs/results/<stem>.md, for the docs
 
 
 if __name__ == "__main__":

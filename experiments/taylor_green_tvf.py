@@ -14,11 +14,10 @@ the basic solver with Wendland C2 gains energy with or without TVF) × {plain (s
 fitted to log E over FIT_START ≤ t ≤ t_end (as in experiments/taylor_green.py); the column
 "0.1–0.5" is the fit over 0.1 ≤ t ≤ 0.5 s (tests/test_taylor_green.py's window).
 
-Prints the table and writes it to experiments/out/taylor_green_tvf.md.
+Prints the table and writes it to docs/results/taylor_green_tvf.md (the docs include it).
 """
 import sys
 import time
-from pathlib import Path
 
 import jax
 
@@ -27,12 +26,12 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402
+from results import write_result  # noqa: E402  (experiments/results.py)
 from jaxsph.core.transport import DEFAULT_TRANSPORT_VELOCITY  # noqa: E402
 from jaxsph.scenes.vortex import DEFAULT_SHIFTING, energy_decay_rate, taylor_green  # noqa: E402
 
 #: The fit leaves out the start-up (the jittered start settles within ~0.2 s).
 FIT_START = 0.2
-OUT = Path(__file__).resolve().parent / "out" / "taylor_green_tvf.md"
 SOLVERS = (("cubic", "sesph (10 it.)", {}),
            ("cubic", "sesph (3 it.)", {"iterations": 3}),
            ("cubic", "basic", {"solver": "basic"}),
@@ -88,10 +87,7 @@ def main():
                    f"| {r['density_error']:.2%} | {r['wall']:.1f} |")
             lines.append(row)
             print(row, flush=True)
-    lines += ["", "Written by experiments/taylor_green_tvf.py."]
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"wrote {OUT}")
+    print(f"wrote {write_result('taylor_green_tvf', chr(10).join(lines))}")
 
 
 if __name__ == "__main__":

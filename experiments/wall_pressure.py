@@ -17,16 +17,16 @@ For each rule (2D, float32 unless --x64):
 
     python experiments/wall_pressure.py [--dx 0.05 0.025] [--x64]
 
-Writes experiments/out/wall_pressure.md (the table) and prints it.
+Writes docs/results/wall_pressure.md (the table the docs include) and prints it.
 """
 from __future__ import annotations
 
 import argparse
 import statistics
 import time
-from pathlib import Path
-
 import numpy as np
+
+from results import write_result  # experiments/results.py
 
 RULES = ("akinci", "mirror", "adami")
 G, RHO0 = 9.81, 1000.0
@@ -101,7 +101,8 @@ def main():
     ap.add_argument("--dx", type=float, nargs="+", default=[0.05, 0.025])
     ap.add_argument("--settle", type=float, default=2.0, help="s before the averages")
     ap.add_argument("--x64", action="store_true", help="float64")
-    ap.add_argument("--out", default="experiments/out/wall_pressure.md")
+    ap.add_argument("--out", default="wall_pressure",
+                    help="name of the table under docs/results/ (NAME.md)")
     args = ap.parse_args()
     if args.x64:
         import jax
@@ -124,9 +125,7 @@ def main():
               "runs: " + ", ".join(f"{r} {1e3 * t:.1f} ms/step" for r, t in per_step.items())
               + f"; adami/akinci {ratio:.3f}"]
     print(lines[-1], flush=True)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
+    print(f"wrote {write_result(args.out, chr(10).join(lines))}")
 
 
 if __name__ == "__main__":
