@@ -194,19 +194,18 @@ def test_density_error_line_says_whether_it_is_acceptable(tmp_path, capsys):
     assert "density error mean" in text and "target" in text
 
 
-# --------------------------------------------------------------------------- README example
+# --------------------------------------------------------------------------- the docs' example
 @pytest.mark.heavy  # ~2 min: a reverse-mode gradient, a 2-parameter sensitivity, 32 members
-def test_readme_first_gradient_example_runs_as_written(tmp_path):
-    """The README's first gradient example, exactly as written there, in a fresh Python:
-    float64 with the x64 line, the loss inside the window after the impact, and its own
-    check says the gradient can be trusted (the example followed none of the README's
-    advice before: the last 100 of 400 steps, the wheel first turning at step 373, float32)."""
+def test_docs_first_gradient_example_runs_as_written(tmp_path):
+    """The gradient guide's first example (docs/how-to/gradients.md: its first three Python
+    blocks, at full size), in a fresh Python: float64 with the x64 line, the loss inside the
+    window after the impact, and its own check says the gradient can be trusted (the
+    example followed none of this advice before: the last 100 of 400 steps, the wheel first
+    turning at step 373, float32). tests/test_docs.py runs it by default with 4 members."""
     import re
     from pathlib import Path
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = readme[readme.index("## Gradients, fitting, ensembles"):]
-    block = re.search(r"```python\n(.*?)```", section, re.S).group(1)
-    code = block[:block.index("# fit ν and k")]
+    page = (Path(__file__).resolve().parents[1] / "docs" / "how-to" / "gradients.md").read_text()
+    code = "\n".join(re.findall(r"```python\n(.*?)```", page, re.S)[:3])
     assert 'jax.config.update("jax_enable_x64", True)' in code and "loss=omega20" in code
     r = fresh_python(code + "\nassert hit == 140, hit\nassert sens.loss_trusted, sens\n"
                      "print('ok', float(g.viscosity), eg.gradient['viscosity'])\n", tmp_path,

@@ -1,0 +1,129 @@
+"""The documentation: the site builds with warnings as errors (the tutorials executed), every
+Python and shell code block in README.md and docs/ runs, and the README stays a front door.
+
+Each page's blocks run in order in a fresh empty folder, the Python ones in one namespace
+(a later block may use an earlier one's names), the shell ones with ``bash -euo pipefail``
+and this environment's ``jaxsph`` first on PATH. A block that cannot run here is preceded by
+``<!-- skip: next "the reason" -->`` (Sybil's skip directive; a reason is required); a
+block too slow for CI at the size a reader should use is preceded by
+``<!-- ci-size: "members=32" -> "members=4" -->``: CI runs it with those replacements (the
+page shows the real call, the test says what it shrank).
+"""
+import os
+import re
+import shutil
+import subprocess
+import sys
+import unittest
+from pathlib import Path
+
+import jax
+import pytest
+from sybil import Sybil
+from sybil.parsers.markdown import CodeBlockParser, PythonCodeBlockParser, SkipParser
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md"] + sorted((ROOT / "docs").rglob("*.md"))
+RUN_LANGUAGES = ("python", "bash", "sh", "shell", "console")
+FENCE = re.compile(r"^ {0,3}```(\S*)", re.M)
+CI_SIZE = re.compile(r"<!-- ci-size: (.*?) -->\n(```\w*\n.*?^```)", re.S | re.M)
+PAIR = re.compile(r'"([^"]*)" -> "([^"]*)"')
+
+
+def ci_sized(text: str) -> str:
+    """The page with each ``ci-size`` directive's replacements made in the block after it
+    (line count unchanged, so failures point at the page's own lines)."""
+    def shrink(match):
+        block = match.group(2)
+        pairs = PAIR.findall(match.group(1))
+        assert pairs, f"ci-size without replacements: {match.group(0)[:80]!r}"
+        for old, new in pairs:
+            assert old in block, f"ci-size: {old!r} is not in the block it precedes"
+            block = block.replace(old, new)
+        return match.group(0).replace(match.group(2), block)
+    return CI_SIZE.sub(shrink, text)
+
+
+def _shell(example):
+    """Sybil evaluator: one shell block, in the page's folder; a failure message or None."""
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+               MPLBACKEND="Agg")
+    done = subprocess.run(["bash", "-euo", "pipefail", "-c", example.parsed],
+                          cwd=example.namespace["folder"], env=env, capture_output=True,
+                          text=True, timeout=900)
+    if done.returncode:
+        return (f"exit {done.returncode}\n--- stdout\n{done.stdout[-3000:]}\n--- stderr\n"
+                f"{done.stderr[-3000:]}")
+    return None
+
+
+SYBIL = Sybil(parsers=[PythonCodeBlockParser(), CodeBlockParser("bash", _shell),
+                       CodeBlockParser("sh", _shell), SkipParser()])
+
+
+def _name(path: Path) -> str:
+    return str(path.relative_to(ROOT))
+
+
+@pytest.mark.parametrize("page", PAGES, ids=_name)
+def test_every_code_block_runs(page, tmp_path, monkeypatch):
+    text = page.read_text()
+    for fence in FENCE.findall(text)[::2]:  # opening fences (each block has two)
+        assert fence, f"{_name(page)}: a code block without a language (```python, ```bash, " \
+                      "```text, ```toml …)"
+        assert fence not in ("shell", "console"), f"{_name(page)}: write ```bash, not ```{fence}"
+    bare_skips = re.findall(r"<!-- skip: (?:next|start) -->", text)
+    assert not bare_skips, f"{_name(page)}: every skip needs a reason: <!-- skip: next \"why\" -->"
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    x64 = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", False)  # as a user's session starts (conftest sets it)
+    sized = tmp_path / ".page" / page.name
+    sized.parent.mkdir()
+    sized.write_text(ci_sized(text))
+    document = SYBIL.parse(sized)
+    document.namespace["folder"] = tmp_path
+    ran, skipped = 0, []
+    try:
+        for example in document:
+            try:
+                example.evaluate()
+            except unittest.SkipTest as why:
+                skipped.append(f"line {example.line}: {why}")
+            else:
+                ran += example.region.evaluator is not SYBIL.parsers[-1].skipper
+    finally:
+        jax.config.update("jax_enable_x64", x64)
+        import matplotlib.pyplot as plt
+        plt.close("all")
+    if skipped:
+        print(f"{_name(page)}: {ran} blocks ran, skipped: " + "; ".join(skipped))
+
+
+def test_docs_build_strictly_with_the_tutorials_executed(tmp_path):
+    """``mkdocs build --strict`` on a copy (the notebooks write their files next to
+    themselves): any warning — a broken link, a docstring that does not parse, a notebook
+    cell that raises — fails it."""
+    pytest.importorskip("mkdocs")
+    site = tmp_path / "src"
+    site.mkdir()
+    shutil.copy(ROOT / "mkdocs.yml", site)
+    shutil.copytree(ROOT / "docs", site / "docs", symlinks=False)
+    (site / "jaxsph").symlink_to(ROOT / "jaxsph")  # mkdocstrings reads the source next to it
+    env = dict(os.environ, JAXSPH_DOCS_EXECUTE="true", NO_MKDOCS_2_WARNING="1",
+               MPLBACKEND="Agg")
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-d",
+                           str(tmp_path / "site")], cwd=site, env=env, capture_output=True,
+                          text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-6000:]
+    for page in ("index.html", "reference/cli/index.html", "reference/scene-keys/index.html",
+                 "reference/api/index.html", "tutorials/waterwheel/index.html"):
+        assert (tmp_path / "site" / page).stat().st_size > 2000, page
+    cli = (tmp_path / "site" / "reference/cli/index.html").read_text()
+    assert "--tank-length" in cli and "jaxsph export" in cli  # generated, not empty
+
+
+def test_readme_is_a_front_door():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 200, f"README.md has {len(lines)} lines; the manual is docs/"
