@@ -121,6 +121,8 @@ def test_fit_rejects_bad_input(small):
         jaxsph.fit(small, {"kinetic_energy": np.zeros(50)}, 10)
 
 
+@pytest.mark.heavy  # 17 s: the regrow rule under vmap; the rule itself
+# and the ensemble = single runs check run by default
 def test_ensemble_regrows_when_a_later_member_overflows():
     """Member 0 stays at rest (no gravity), member 1 collapses and outgrows a tight
     neighbour list: the list must grow for member 1's overflow and both results must

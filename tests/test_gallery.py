@@ -19,6 +19,10 @@ import pytest
 
 from conftest import once_for_all_workers
 
+# 50 s of setup: the whole gallery script at toy sizes, every part of which (run, render,
+# plot, export, surface, OVITO, Blender) is tested on its own in the default suite.
+pytestmark = pytest.mark.heavy
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "experiments" / "gallery.py"
 FILES = ("waterwheel_2d.gif", "waterwheel_2d_wheel.png", "waterwheel_3d_ovito.png",

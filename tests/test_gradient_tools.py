@@ -143,6 +143,8 @@ def test_sensitivity_growth_rate_and_horizon_past_the_impact(wheel):
         math.log(norm[ref + h] / norm[ref]), rel=0.5)
 
 
+@pytest.mark.heavy  # 33 s: fit's own check; the warning text it prints is
+# horizon_warning's, checked by default in test_sensitivity_flags_the_issue_s_rough_window_at_nu_0_01
 def test_fit_warns_past_the_trustworthy_horizon(wheel):
     case, n, s = wheel
     omega = s.wheel_omega[-10:]

@@ -172,6 +172,8 @@ def test_gradient_through_a_periodic_rollout(flow):
         assert abs(ad - fd) <= 1e-5 * abs(fd), (name, ad, fd)
 
 
+@pytest.mark.heavy  # 7 s: ensembles = single runs is checked by default
+# on the waterwheel; here the periodic repeat
 def test_periodic_ensemble_equals_single_runs(flow):
     nus = [1e-3, 5e-2]
     final, obs = jaxsph.ensemble(flow, jaxsph.sweep(flow.params, viscosity=nus), 12)

@@ -242,6 +242,8 @@ def test_gauge_modes_on_particles(case, blocks, top, wetted):
             assert abs(lift - (1.15 if mode == "top" else 0.0)) < 0.05, (case, mode, lift)
 
 
+@pytest.mark.heavy  # 19 s: probes are observables like the wheel's ω,
+# whose AD = FD runs by default; the probes' values are checked by default above
 def test_grad_of_probe_series_matches_finite_differences():
     case = jaxsph.dambreak(dim=2, dx=0.1, viscosity=1e-3)
     probed = jaxsph.with_probes(case, jaxsph.Probes(pressure=[(0.5, 0.3)],

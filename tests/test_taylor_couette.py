@@ -105,6 +105,8 @@ def test_scene_runs_from_an_empty_folder(tmp_path, monkeypatch):
     assert (tmp_path / "runs" / "taylor_couette.png").is_file()
 
 
+@pytest.mark.heavy  # 32 s: the torque's AD = FD; by default the steady
+# torque and profile, the loads and the rigid rotation (the wheel's AD: test_waterwheel_gradients)
 def test_torque_gradient_matches_finite_differences_and_resume_is_exact(tmp_path):
     # Both new rules (the body-field ghost, the isotropic weights) inside the derivative:
     # d(mean torque over 30 steps)/d(ν, k) by reverse mode against central differences.

@@ -100,6 +100,8 @@ def test_default_off_runs_the_old_operations(monkeypatch):
     assert np.max(np.abs(np.asarray(s3.fluid.x) - np.asarray(s1.fluid.x))) > 1e-6
 
 
+@pytest.mark.heavy  # 10 s: AD = FD with the transport velocity on; its
+# momentum balance and decay run by default
 def test_gradient_matches_central_differences():
     """float64 (tests/conftest.py), 3 steps of a 10 × 10 vortex with TVF: AD of a loss of
     positions and energy w.r.t. viscosity and stiffness (p_b = 0.1·k follows k) against

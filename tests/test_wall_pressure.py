@@ -183,6 +183,8 @@ def test_fluid_and_body_momentum_balance_with_gravity():
     assert np.max(np.abs(p1 + impulse - p0 - gained)) < 1e-11 * np.max(np.abs(p0))
 
 
+@pytest.mark.heavy  # 38 s: adami's AD = FD and resume; by default its
+# physics (the paper's sum, rest, momentum, the closed box) and test_backends' resume
 def test_derivatives_match_central_differences_and_resume_is_exact(tmp_path):
     """d(mean ω over steps 10–20)/d(ν, k) of the free wheel in a current, reverse mode
     against central differences (float64), with the extrapolated wall pressure in every
