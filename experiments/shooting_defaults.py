@@ -6,7 +6,7 @@
 
 Writes the reference with ``jaxsph.simulate(case, t_end, out)`` and nothing else (frames every
 chunk_length = 50 steps for runs under ~3 750 steps), then fits (ν, k) from 3ν*, 0.5k* with
-every default of ``jaxsph.fit(case, reference=...)``. ``--frame-every F`` writes the
+every default of ``jaxsph.fit_reference(case, ...)``. ``--frame-every F`` writes the
 reference with frames every F steps instead (chunks of F steps) and fits the same way. Prints the segments chosen, the
 iterations, the relative errors and the wall time.
 """
@@ -59,7 +59,7 @@ def main():
     names = ("viscosity", "stiffness")
     init = dataclasses.replace(true, viscosity=true.viscosity * 3, stiffness=true.stiffness * 0.5)
     t0 = time.perf_counter()
-    res = jaxsph.fit(case, reference=ref, names=names, init=init, progress=args.progress,
+    res = jaxsph.fit_reference(case, ref, names=names, init=init, progress=args.progress,
                      iterations=args.iterations, segment_steps=args.segment_steps,
                      quantities=args.quantities)
     wall = time.perf_counter() - t0

@@ -8,7 +8,7 @@ For each ν* (default 0.002 and 0.02 m²/s, the original project's study values)
 default stiffness k* and a wheel friction c_f* (``--friction``, default 10 N·m·s per m: the
 builder's default is 0, which a fit of c_f could not see): write a reference with
 ``jaxsph.simulate`` (frames every ``--frame-every`` steps, each with its restart record),
-then two fits with ``jaxsph.fit(case, reference=...)``:
+then two fits with ``jaxsph.fit_reference(case, ...)``:
 
 1. (ν, k) from 3 ν*, 0.5 k*, c_f held at its truth, with every default: the segment length
    measured by ``jaxsph.sensitivity`` at the start values (``shooting.default_segment_steps``:
@@ -61,7 +61,7 @@ def twin(nu, args):
         init = dataclasses.replace(true, **{n: getattr(true, n) * start[n] for n in names})
         t0 = time.perf_counter()
         # the first fit measures the default segment length; the second reuses it
-        res = jaxsph.fit(case, reference=ref, names=names, init=init, progress=args.progress,
+        res = jaxsph.fit_reference(case, ref, names=names, init=init, progress=args.progress,
                          iterations=args.iterations, segment_steps=k)
         measured = k is None
         if measured:

@@ -36,7 +36,7 @@ from .run.analysis import martin_moyce, surge_front
 from .run.design import design_neighbours
 from .run.ensemble import ensemble, stack_params, sweep
 from .run.ensemble_gradient import EnsembleGradient, ensemble_gradient
-from .run.fit import FitResult, fit
+from .run.fit import FitResult, fit, fit_reference
 from .run.rollout import rollout
 from .run.sensitivity import Sensitivity, sensitivity
 from .run.simulate import RunResult, resume, simulate
@@ -48,10 +48,10 @@ __all__ = [
     "ProbeObservables", "Probes", "RigidBody", "RunResult", "Sensitivity", "SimulationError",
     "Solver", "State", "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState",
     "__version__", "check_time_step", "check_wheel_design", "couette", "custom", "dambreak",
-    "design_neighbours", "ensemble", "ensemble_gradient", "fit", "get_kernel", "get_solver",
-    "hydrostatic_tank", "lid_driven_cavity", "load_case", "load_scene", "make_case",
-    "martin_moyce", "max_stable_dt", "poiseuille", "pressure_gain", "read_trajectory",
-    "rebuild_case", "resume", "rollout", "sensitivity", "simulate", "stack_params",
-    "surge_front", "sweep", "taylor_green", "wall_probe", "waterwheel", "wheel_design",
-    "wheel_design_value_and_grad", "with_probes",
+    "design_neighbours", "ensemble", "ensemble_gradient", "fit", "fit_reference", "get_kernel",
+    "get_solver", "hydrostatic_tank", "lid_driven_cavity", "load_case", "load_scene",
+    "make_case", "martin_moyce", "max_stable_dt", "poiseuille", "pressure_gain",
+    "read_trajectory", "rebuild_case", "resume", "rollout", "sensitivity", "simulate",
+    "stack_params", "surge_front", "sweep", "taylor_green", "wall_probe", "waterwheel",
+    "wheel_design", "wheel_design_value_and_grad", "with_probes",
 ]

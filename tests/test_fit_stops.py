@@ -38,7 +38,7 @@ def last_line(capsys):
 def test_gauss_newton_says_it_converged(twin, capsys):
     case, path = twin
     init = dataclasses.replace(case.params, viscosity=case.params.viscosity * 3)
-    res = jaxsph.fit(case, reference=path, init=init, names=("viscosity",), segment_steps=K,
+    res = jaxsph.fit_reference(case, path, init=init, names=("viscosity",), segment_steps=K,
                      start_frames=TURNING, check_horizon=False)
     out = capsys.readouterr().out
     assert res.stop_reason == "converged" and res.stop_reason in STOP_REASONS
@@ -55,7 +55,7 @@ def test_gauss_newton_says_it_converged(twin, capsys):
 def test_one_iteration_stops_on_the_budget(twin, capsys):
     case, path = twin
     init = dataclasses.replace(case.params, viscosity=case.params.viscosity * 3)
-    res = jaxsph.fit(case, reference=path, init=init, names=("viscosity",), segment_steps=K,
+    res = jaxsph.fit_reference(case, path, init=init, names=("viscosity",), segment_steps=K,
                      start_frames=TURNING, check_horizon=False, iterations=1)
     assert res.stop_reason == "iterations" and len(res.loss) == 2
     assert res.stop_message.startswith("iterations exhausted: 1 Gauss–Newton step "
@@ -93,7 +93,7 @@ def test_no_damped_step_when_the_residuals_ignore_the_parameter(twin, capsys):
     segments, which the fit refuses to score."""
     case, path = twin
     init = dataclasses.replace(case.params, wheel_friction=case.params.wheel_friction * 2)
-    res = jaxsph.fit(case, reference=path, init=init, names=("wheel_friction",),
+    res = jaxsph.fit_reference(case, path, init=init, names=("wheel_friction",),
                      quantities=["velocity"], segment_steps=K, start_frames=AT_REST,
                      check_horizon=False)
     assert res.stop_reason == "no_damped_step"

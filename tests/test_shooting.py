@@ -1,4 +1,4 @@
-"""Multiple-shooting fits from a reference trajectory (``jaxsph.fit(case, reference=...)``).
+"""Multiple-shooting fits from a reference trajectory (``jaxsph.fit_reference(case, ...)``).
 
 One tiny twin (coarse 2D waterwheel, 200 fluid particles, float64) shared by most tests: a
 reference written by ``simulate`` with ν*, the default k* and a wheel friction c_f* (the
@@ -42,7 +42,7 @@ def test_shooting_fit_recovers_viscosity_stiffness_and_friction(twin):
                                wheel_friction=true.wheel_friction * 2)
     # check_horizon=False: the segments are given, skip the sensitivity probe (its warning
     # is the default-frames test's business)
-    res = jaxsph.fit(case, reference=path, init=init, names=NAMES, segment_steps=K,
+    res = jaxsph.fit_reference(case, path, init=init, names=NAMES, segment_steps=K,
                      start_frames=START, progress=False, check_horizon=False)
     assert res.method == "gauss-newton" and res.segments.n_segments == len(START)
     assert res.loss[res.best_iteration] < 1e-6 * res.loss[0]
@@ -131,30 +131,32 @@ def test_bad_references_and_segments_are_named(twin):
     case, path = twin
     traj = jaxsph.read_trajectory(path)
     with pytest.raises(ValueError, match="'dambreak' run but the case is a 'waterwheel'"):
-        jaxsph.fit(case, reference=dataclasses.replace(
+        jaxsph.fit_reference(case, dataclasses.replace(
             traj, scenario={**traj.scenario, "name": "dambreak"}))
     with pytest.raises(ValueError, match=f"holds 150 fluid particles.*case {case.n_fluid}"):
-        jaxsph.fit(case, reference=dataclasses.replace(traj, n_fluid=150))
+        jaxsph.fit_reference(case, dataclasses.replace(traj, n_fluid=150))
     with pytest.raises(ValueError, match="dt=0.001 s.*build the case with dt=0.001"):
-        jaxsph.fit(case, reference=dataclasses.replace(traj, config={**traj.config, "dt": 1e-3}))
+        jaxsph.fit_reference(case, dataclasses.replace(traj, config={**traj.config, "dt": 1e-3}))
     length = int(traj.steps[-1] // K * K)
     with pytest.raises(ValueError, match=f"segment_steps=500 is longer than the reference.*"
                                          f"at most {length}"):
-        jaxsph.fit(case, reference=path, segment_steps=500)
+        jaxsph.fit_reference(case, path, segment_steps=500)
     with pytest.raises(ValueError, match="segment_steps=15 is not a multiple.*use 10 or 20"):
-        jaxsph.fit(case, reference=path, segment_steps=15)
+        jaxsph.fit_reference(case, path, segment_steps=15)
     last = traj.n_frames - 1
     with pytest.raises(ValueError, match=f"start_frames \\[{last}\\]"):
-        jaxsph.fit(case, reference=path, segment_steps=K, start_frames=[3, last])
+        jaxsph.fit_reference(case, path, segment_steps=K, start_frames=[3, last])
     with pytest.raises(ValueError, match="quantity 'omega' is not"):
-        jaxsph.fit(case, reference=path, segment_steps=K, quantities=["omega"])
+        jaxsph.fit_reference(case, path, segment_steps=K, quantities=["omega"])
     with pytest.raises(ValueError, match="'wheel_angular_velocity' is zero over every segment"):
-        jaxsph.fit(case, reference=path, segment_steps=K, start_frames=[0, 1],
-                   quantities=["wheel_angular_velocity"])
-    with pytest.raises(ValueError, match="not both"):
+        jaxsph.fit_reference(case, path, segment_steps=K, start_frames=[0, 1],
+                             quantities=["wheel_angular_velocity"])
+    # the old spelling still reaches fit_reference, and says so
+    with pytest.raises(ValueError, match="not both"), \
+            pytest.warns(DeprecationWarning, match="jaxsph.fit_reference"):
         jaxsph.fit(case, {"kinetic_energy": np.ones(5)}, 10, reference=path)
     with pytest.raises(ValueError, match="H5MD trajectory file"):
-        jaxsph.fit(case, reference=42)
+        jaxsph.fit_reference(case, 42)
     with pytest.raises(ValueError, match="gauss-newton.*reference"):
         jaxsph.fit(case, {"kinetic_energy": np.ones(5)}, 10, method="gauss-newton")
 
@@ -172,7 +174,7 @@ def test_fit_from_a_reference_with_default_frames(tmp_path):
     assert list(traj.steps[:3]) == [0, 50, 100]  # the default frame interval: one chunk
     true = case.params
     init = dataclasses.replace(true, viscosity=true.viscosity * 3, stiffness=true.stiffness * 0.5)
-    res = jaxsph.fit(case, reference=path, init=init, names=("viscosity", "stiffness"),
+    res = jaxsph.fit_reference(case, path, init=init, names=("viscosity", "stiffness"),
                      progress=False)
     seg = res.segments
     assert seg.steps < seg.frame_interval == 50

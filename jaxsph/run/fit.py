@@ -209,69 +209,26 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         weights: dict | None = None, checkpoint=True, progress: bool = True,
         tolerance: float | None = None, neighbours=None,
         check_horizon: bool | None = None) -> FitResult:
-    """Recover ``names`` of ``Params`` so the run matches ``targets`` — or, with
-    ``reference=``, a reference trajectory by multiple shooting.
+    """Recover ``names`` of ``Params`` so that a rollout's observables match ``targets``.
 
-    **Targets** (``fit(case, targets, n_steps)``): the loss is Σ_name w · mean((obs[-W:] − target)²) / mean(target²) over the last W steps
+    The loss is Σ_name w · mean((obs[-W:] − target)²) / mean(target²) over the last W steps
     of a ``rollout`` of ``n_steps`` (W = the target's length), e.g. the wheel's ω(t) over an
-    interval: ``targets={"wheel_angular_velocity": omega_star[-50:]}``.
-
-    **Reference** (``fit(case, reference="ref.h5")``; see ``run.shooting``): the
-    reference (an H5MD file written by ``simulate``, with frames every F steps, or its
-    ``Trajectory``) is cut into segments of ``segment_steps`` steps; each starts from the
-    reference's stored state at its start frame (fluid x, v; wheel θ, ω) and is scored on
-    the reference's following steps and frames: Σ_q w_q · mean((pred − ref)²)/s_q² over
-    ``quantities`` (observables every step, particle ``position``/``velocity`` at the
-    frames; s_q² = mean(ref²), for positions the mean squared displacement since the
-    segment's start). All segments run as one vmapped batch. Every gradient then spans
-    one segment only — inside the trustworthy horizon — while the fit still sees the
-    whole event.
+    interval: ``targets={"wheel_angular_velocity": omega_star[-50:]}``. Adam (optax) on
+    the log-parameters. To fit a reference *trajectory* over a whole event, use
+    ``fit_reference`` (multiple shooting); ``fit(case, reference=...)`` still calls it,
+    with a DeprecationWarning.
 
     Args:
-        case: the scenario (config, start state, neighbour system); with ``reference``,
-            one built like the reference (same scenario, particles, walls, wheel, dt).
+        case: the scenario (config, start state, neighbour system).
         targets: ``Observables`` field name → (W,) target series (the last W steps), or
             (W, P) probe series such as ``probe_pressure`` or ``probe_gauge`` of a case
             built with ``with_probes``.
         n_steps: rollout length (static).
         names: the ``Params`` fields to fit (positive ones: optimised as logarithms).
         init: start ``Params`` (default ``case.params``); other fields stay fixed.
-        reference: an H5MD trajectory path or ``Trajectory`` to fit by multiple shooting
-            (then leave ``targets`` and ``n_steps`` out).
-        quantities: reference fits: what segments are scored on, name → weight (or a
-            list of names, weight 1): observables the file stores (``wheel_angular_velocity``,
-            ``wheel_torque``, ``kinetic_energy``, probe readings …) and ``position``,
-            ``velocity`` (every fluid particle at the frames). Default
-            ``shooting.DEFAULT_QUANTITIES`` (ω and velocities; without a wheel the
-            velocities; the impact's spiky torque makes the loss rough).
-        segment_steps: reference fits: steps per segment, a multiple of the frame interval
-            F or fewer than F steps. Default (``shooting.default_segment_steps``): the
-            steps h after the surge hits the wheel until the state's derivative has grown
-            2× (``shooting.DEFAULT_SEGMENT_GROWTH``), measured with ``jaxsph.sensitivity``
-            at ``init`` from the frame before the wheel first turns (one forward-mode pass
-            per name), at most ``shooting.MAX_DEFAULT_SEGMENT_STEPS``; rounded down to
-            whole frames when h ≥ F, else F while the derivative grows at most 10× in F
-            steps (a frame inside: the velocities are compared), else h. Not the 1e3×
-            horizon where gradients stop matching finite differences, nor 10×: Gauss–Newton
-            needs the residuals nearly linear in log p over its steps, and on the dx 0.04
-            waterwheel segments of the 10× length (46 steps) stalled where 19 fit. When the
-            frames are sparser than that (``simulate``'s default: a frame every chunk, 50
-            steps), one segment of h steps starts at each frame and is scored on the
-            per-step observables (the wheel's ω) only: no frame lies inside it for the
-            particle velocities. Where nothing per-step is left to score (no wheel), the fit
-            refuses before iterating, naming the frame interval needed and the ``simulate``
-            call that writes it. With ``progress`` the segments and why they are that long
-            are printed first; given segments longer than the default draw a warning.
-        start_frames: reference fits: the frames segments start from (default every
-            segment_steps/F-th frame from frame 0: consecutive segments over the whole
-            reference).
-        method: 'adam' (the default for targets) or 'gauss-newton' (Levenberg–Marquardt on
-            the residuals with a forward-mode Jacobian, steps at most a factor e; the
-            default for references, and only there).
-        iterations: optimiser steps (default 100 for Adam, 30 for Gauss–Newton, which stops
-            earlier once no log-parameter moves by more than 1e-6 or no damped step lowers
-            the loss; ``FitResult.stop_reason`` and ``stop_message`` say which stop ended
-            the fit).
+        method: 'adam' (the only one for targets; Gauss–Newton is ``fit_reference``'s).
+        iterations: optimiser steps (default 100; ``FitResult.stop_reason`` and
+            ``stop_message`` say which stop ended the fit).
         learning_rate: Adam's initial rate (in log space: 0.2 ≈ 20 % per step), decayed to
             2 % of it over the iterations by a cosine schedule (a constant rate keeps
             circling the minimum of these rough losses).
@@ -279,10 +236,8 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         weights: targets: name → weight of that target (default 1); for a reference give
             the weights in ``quantities``.
         checkpoint: as in ``rollout``.
-        progress: show a tqdm progress bar (reference fits print the segments and why they
-            are that long first) and end with one line: why the fit stopped
-            (``FitResult.stop_message``), its wall time and, when Gauss–Newton rejected
-            trial steps, the time they took.
+        progress: show a tqdm progress bar and end with one line: why the fit stopped
+            (``FitResult.stop_message``) and its wall time.
         tolerance: stop once the loss is at or below this (stop_reason 'tolerance').
         neighbours: the neighbour list to start from (default ``case.neighbours``).
             When it overflows, it is grown and the iteration redone (the one regrow rule,
@@ -293,14 +248,19 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
             (``RuntimeWarning``, with the growth and the horizon) when ``n_steps`` runs
             past the trustworthy horizon — there the gradient describes the chaos of the
             impact more than the parameters, and the fit may stall or wander. The
-            ``Sensitivity`` is kept as ``FitResult.sensitivity``. Reference fits: the
-            default (None) measures it whether or not ``segment_steps`` is given, and warns
-            when given segments are longer than the default length; False skips that
-            measurement (and the warning) when ``segment_steps`` is given.
+            ``Sensitivity`` is kept as ``FitResult.sensitivity``.
+        reference: deprecated: ``fit_reference(case, reference, ...)``, which takes
+            ``quantities``, ``segment_steps`` and ``start_frames`` too.
+        quantities: deprecated, with ``reference``.
+        segment_steps: deprecated, with ``reference``.
+        start_frames: deprecated, with ``reference``.
     """
     if method is not None and method not in METHODS:
         raise ValueError(f"method={method!r}: choose one of {list(METHODS)}")
     if reference is not None:
+        warnings.warn("fit(case, reference=...) is jaxsph.fit_reference(case, reference, ...) "
+                      "now: call that (the same arguments, reference second)",
+                      DeprecationWarning, stacklevel=2)
         if targets is not None or n_steps is not None:
             raise ValueError("give either targets and n_steps (fit to target series) or "
                              "reference=... (multiple shooting from a trajectory), not both")
@@ -323,14 +283,15 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
     for arg, value in (("quantities", quantities), ("segment_steps", segment_steps),
                        ("start_frames", start_frames)):
         if value is not None:
-            raise ValueError(f"{arg} is for reference fits: pass reference=... (an H5MD "
-                             "trajectory), or leave it out")
+            raise ValueError(f"{arg} is for reference fits: call jaxsph.fit_reference(case, "
+                             "reference, ...) with an H5MD trajectory, or leave it out")
     if targets is None or n_steps is None:
         raise ValueError("fit needs targets and n_steps (fit(case, {'wheel_angular_velocity': "
-                         "omega[-50:]}, n_steps)) or reference=... (an H5MD trajectory)")
+                         "omega[-50:]}, n_steps)); a reference trajectory is "
+                         "jaxsph.fit_reference(case, 'ref.h5')")
     if method == "gauss-newton":
         raise ValueError("method='gauss-newton' is offered for reference fits "
-                         "(fit(case, reference=...)); fit targets with method='adam'")
+                         "(jaxsph.fit_reference); fit targets with method='adam'")
     iterations = 100 if iterations is None else iterations
     n_steps = check_steps(n_steps)
     iterations = positive_int("iterations", iterations, "the number of optimiser steps", 10**7)
@@ -423,10 +384,87 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
     return result
 
 
+def fit_reference(case, reference, *, quantities=None, segment_steps: int | None = None,
+                  start_frames=None, method: str = "gauss-newton",
+                  names=("viscosity", "stiffness"), init=None, iterations: int | None = None,
+                  learning_rate: float = 0.2, optimizer=None, progress: bool = True,
+                  tolerance: float | None = None,
+                  check_horizon: bool | None = None) -> FitResult:
+    """Recover ``names`` of ``Params`` from a reference trajectory by multiple shooting.
+
+    The reference (an H5MD file written by ``simulate``, with frames every F steps, or its
+    ``Trajectory``) is cut into segments of ``segment_steps`` steps; each starts from the
+    reference's stored state at its start frame (fluid x, v; wheel θ, ω) and is scored on
+    the reference's following steps and frames: Σ_q w_q · mean((pred − ref)²)/s_q² over
+    ``quantities`` (observables every step, particle ``position``/``velocity`` at the
+    frames; s_q² = mean(ref²), for positions the mean squared displacement since the
+    segment's start). All segments run as one vmapped batch (see ``run.shooting``). Every
+    gradient then spans one segment only — inside the trustworthy horizon — while the fit
+    still sees the whole event.
+
+    Args:
+        case: a case built like the reference (same scenario, particles, walls, wheel, dt).
+        reference: an H5MD trajectory path or ``Trajectory``.
+        quantities: what segments are scored on, name → weight (or a
+            list of names, weight 1): observables the file stores (``wheel_angular_velocity``,
+            ``wheel_torque``, ``kinetic_energy``, probe readings …) and ``position``,
+            ``velocity`` (every fluid particle at the frames). Default
+            ``shooting.DEFAULT_QUANTITIES`` (ω and velocities; without a wheel the
+            velocities; the impact's spiky torque makes the loss rough).
+        segment_steps: steps per segment, a multiple of the frame interval
+            F or fewer than F steps. Default (``shooting.default_segment_steps``): the
+            steps h after the surge hits the wheel until the state's derivative has grown
+            2× (``shooting.DEFAULT_SEGMENT_GROWTH``), measured with ``jaxsph.sensitivity``
+            at ``init`` from the frame before the wheel first turns (one forward-mode pass
+            per name), at most ``shooting.MAX_DEFAULT_SEGMENT_STEPS``; rounded down to
+            whole frames when h ≥ F, else F while the derivative grows at most 10× in F
+            steps (a frame inside: the velocities are compared), else h. Not the 1e3×
+            horizon where gradients stop matching finite differences, nor 10×: Gauss–Newton
+            needs the residuals nearly linear in log p over its steps, and on the dx 0.04
+            waterwheel segments of the 10× length (46 steps) stalled where 19 fit. When the
+            frames are sparser than that (``simulate``'s default: a frame every chunk, 50
+            steps), one segment of h steps starts at each frame and is scored on the
+            per-step observables (the wheel's ω) only: no frame lies inside it for the
+            particle velocities. Where nothing per-step is left to score (no wheel), the fit
+            refuses before iterating, naming the frame interval needed and the ``simulate``
+            call that writes it. With ``progress`` the segments and why they are that long
+            are printed first; given segments longer than the default draw a warning.
+        start_frames: the frames segments start from (default every
+            segment_steps/F-th frame from frame 0: consecutive segments over the whole
+            reference).
+        method: 'gauss-newton' (the default: Levenberg–Marquardt on the residuals with a
+            forward-mode Jacobian, steps at most a factor e) or 'adam'.
+        names: the ``Params`` fields to fit (positive ones: optimised as logarithms).
+        init: start ``Params`` (default ``case.params``); other fields stay fixed.
+        iterations: optimiser steps (default 30 for Gauss–Newton, which stops earlier once
+            no log-parameter moves by more than 1e-6 or no damped step lowers the loss; 100
+            for Adam); ``FitResult.stop_reason`` says which stop ended the fit.
+        learning_rate: Adam's initial rate in log space (as in ``fit``).
+        optimizer: an optax ``GradientTransformation`` instead of Adam (method='adam').
+        progress: print the segments and why they are that long, show a progress bar and
+            end with one line: why the fit stopped, its wall time and, when Gauss–Newton
+            rejected trial steps, the time they took.
+        tolerance: stop once the loss is at or below this (stop_reason 'tolerance').
+        check_horizon: the default (None) measures the default segment length whether or
+            not ``segment_steps`` is given, and warns when given segments are longer;
+            False skips that measurement (and the warning) when ``segment_steps`` is given.
+
+    Returns:
+        a ``FitResult`` (``segments`` holds the shooting segments).
+    """
+    if method not in METHODS:
+        raise ValueError(f"method={method!r}: choose one of {list(METHODS)}")
+    return _fit_reference(case, reference, quantities=quantities,
+                          segment_steps=segment_steps, start_frames=start_frames,
+                          method=method, names=names, init=init, iterations=iterations,
+                          learning_rate=learning_rate, optimizer=optimizer,
+                          progress=progress, tolerance=tolerance, check_horizon=check_horizon)
+
+
 def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, method, names,
                    init, iterations, learning_rate, optimizer, progress, tolerance,
                    check_horizon) -> FitResult:
-    """``fit(case, reference=...)``: multiple shooting (see ``fit`` and ``run.shooting``)."""
+    """``fit_reference``'s work (``fit(case, reference=...)`` comes here too)."""
     if iterations is None:
         iterations = 100 if method == "adam" else 30
     iterations = positive_int("iterations", iterations, "the number of optimiser steps", 10**7)

@@ -571,6 +571,6 @@ def horizon_warning(case, params, n_steps: int, window_steps: int, names, *,
     if not texts:
         return sens, None
     return sens, "; ".join(texts) + (
-        ". Shorten the run, fit segments (multiple shooting: fit(case, reference=...)), use "
+        ". Shorten the run, fit segments (multiple shooting: fit_reference(case, reference)), use "
         "rollout(..., gradient_horizon=K), or a smoothed ensemble gradient "
         "(jaxsph.ensemble_gradient)")
