@@ -349,8 +349,16 @@ class NeighbourSystem(abc.ABC):
         with skin 0: ``within_support`` then hands over the merged rows)."""
         if self.skin == 0:
             return k
-        x_all = self.all_positions(jnp.asarray(x_fluid), x_moving, jnp.asarray(x_boundary))
-        within = np.asarray(self._support_mask(merged, jnp.asarray(x_fluid), x_all))
+        # On the host in numpy: an allocation happens outside jit, and the same mask as
+        # eager jnp ops would compile a dozen small XLA programs for every new particle count
+        xf = np.asarray(x_fluid)
+        parts = [xf] + ([np.asarray(x_moving, xf.dtype)] if self.n_moving else [])
+        x_all = np.concatenate(parts + [np.asarray(x_boundary, xf.dtype),
+                                        np.full((1, xf.shape[1]), 1e30, xf.dtype)])
+        rows = np.asarray(merged)
+        with np.errstate(over="ignore"):  # the padding's far-away dummy: inf, not in support
+            d2 = np.sum(minimum_image(xf[:, None, :] - x_all[rows], self.period) ** 2, -1)
+        within = (rows < self.n_total) & (d2 < self.cutoff**2)
         k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2,
                   minimum, 1)
         return min(k_h, k)

@@ -62,6 +62,17 @@ def hexagonal_lattice(cols: int, rows: int, a: float, b: float, first_row: int =
     return np.stack([((i + 0.25 + 0.5 * (j % 2)) * a).ravel(), ((j + 0.5) * b).ravel()], -1)
 
 
+def bucketed(fn, r, *args):
+    """``fn(r, *args)`` of an elementwise ``fn`` over a 1-D array, evaluated on ``r`` padded
+    with zeros to the next power of two and cut back: each element's value is what ``fn``
+    gives it alone, but eager JAX compiles one program per array length, and so a builder
+    now compiles one per power of two instead of one per geometry (seconds per case)."""
+    n = r.shape[0]
+    padded = np.zeros(1 << max(n - 1, 0).bit_length(), r.dtype)
+    padded[:n] = r
+    return np.asarray(fn(padded, *args))[:n]
+
+
 def akinci_volumes(x_boundary, kernel, h, dim):
     """V_b = 1 / Σ_k W_bk over the samples of one body (b included), m^D; Ψ_b = ρ0·V_b.
 
@@ -72,7 +83,7 @@ def akinci_volumes(x_boundary, kernel, h, dim):
     pairs = cKDTree(x).query_pairs(h, output_type="ndarray")
     if pairs.size:
         r = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
-        w = np.asarray(kernel.value(r, h, dim))
+        w = bucketed(kernel.value, r, h, dim)
         np.add.at(total, pairs[:, 0], w)
         np.add.at(total, pairs[:, 1], w)
     return 1.0 / total
