@@ -41,7 +41,7 @@ def parse_error(capsys, argv):
 
 
 # --------------------------------------------------------------------------- D4 export
-def test_d4_export_default_particles_work_on_a_dambreak_file(run_h5, tmp_path, capsys):
+def test_export_default_particles_work_on_a_dambreak_file(run_h5, tmp_path, capsys):
     assert main(["export", str(run_h5), "--format", "xyz", "--out", str(tmp_path / "ex")]) == 0
     files = sorted((tmp_path / "ex").glob("frame_*.xyz"))
     assert files
@@ -76,14 +76,14 @@ def test_export_bad_outputs_and_frames(run_h5, tmp_path, capsys):
 # --------------------------------------------------------------------------- D5 surface (2D)
 @pytest.mark.parametrize("option", [["--iso", "0.6"], ["--particle-radius", "0.05"],
                                     ["--smoothing-length", "2"], ["--cube-size", "0.5"]])
-def test_d5_surface_options_work_in_2d(run_h5, tmp_path, capsys, option):
+def test_surface_options_work_in_2d(run_h5, tmp_path, capsys, option):
     out = tmp_path / "s"
     assert main(["surface", str(run_h5), "--out", str(out), *option, "--quiet"]) == 0
     assert "Traceback" not in capsys.readouterr().err
     assert sorted(out.glob("surface_*.obj"))
 
 
-def test_d5_surface_options_mean_in_2d_what_they_mean_in_3d(run_h5, tmp_path):
+def test_surface_options_mean_in_2d_what_they_mean_in_3d(run_h5, tmp_path):
     def vertices(**options):
         (f,) = reconstruct_surfaces(run_h5, tmp_path / str(len(options)) / str(options),
                                     frames="0", progress=False, **options)
@@ -114,7 +114,7 @@ def test_d5_surface_options_mean_in_2d_what_they_mean_in_3d(run_h5, tmp_path):
     # too fine a grid / too wide a kernel: refused at once, not a hang or bad_alloc
     ("--cube-size", "1e-9", "--cube-size"), ("--smoothing-length", "1e9", "--smoothing-length"),
 ])
-def test_d5_surface_bad_values(run_h5, tmp_path, capsys, option, value, message):
+def test_surface_bad_values(run_h5, tmp_path, capsys, option, value, message):
     assert main(["surface", str(run_h5), "--out", str(tmp_path / "s"), option, value,
                  "--quiet"]) == 2
     assert message in error_line(capsys)
@@ -128,7 +128,7 @@ def test_d5_surface_bad_values(run_h5, tmp_path, capsys, option, value, message)
     (["--color-by", "vorticity"], "color_by='vorticity'"),
     (["--frames", "7"], "frame 7 out of range"),
 ])
-def test_d11_render_checks_before_drawing(run_h5, tmp_path, capsys, monkeypatch, argv, message):
+def test_render_checks_before_drawing(run_h5, tmp_path, capsys, monkeypatch, argv, message):
     drawn = []
     monkeypatch.setattr(plotting, "draw_frame", lambda *a, **k: drawn.append(a))
     out = tmp_path / "m.gif"
@@ -137,7 +137,7 @@ def test_d11_render_checks_before_drawing(run_h5, tmp_path, capsys, monkeypatch,
     assert not drawn and not out.exists()
 
 
-def test_d11_animate_validates_for_python_users(run_h5, tmp_path):
+def test_animate_validates_for_python_users(run_h5, tmp_path):
     traj = jaxsph.read_trajectory(run_h5)
     for fps in (0, -5, float("nan"), float("inf"), "fast", None):
         with pytest.raises(ValueError, match="fps="):
@@ -158,7 +158,7 @@ def test_d11_animate_validates_for_python_users(run_h5, tmp_path):
     (["--movie", "/proc/jaxsph/x.gif"], "cannot write"),
     (["--out", "/proc/jaxsph/run.h5"], "--out /proc/jaxsph/run.h5: cannot write"),
 ])
-def test_d21_outputs_are_checked_before_the_run(tmp_path, capsys, monkeypatch, bad, message):
+def test_outputs_are_checked_before_the_run(tmp_path, capsys, monkeypatch, bad, message):
     import jaxsph.run.simulate as sim
 
     monkeypatch.chdir(tmp_path)
@@ -171,7 +171,7 @@ def test_d21_outputs_are_checked_before_the_run(tmp_path, capsys, monkeypatch, b
     assert not (tmp_path / "run.h5").exists()
 
 
-def test_d21_out_that_is_a_folder(tmp_path, capsys, monkeypatch):
+def test_out_that_is_a_folder(tmp_path, capsys, monkeypatch):
     import jaxsph.run.simulate as sim
 
     monkeypatch.setattr(sim, "simulate", lambda *a, **k: pytest.fail("the run started"))
@@ -185,7 +185,7 @@ def test_d21_out_that_is_a_folder(tmp_path, capsys, monkeypatch):
     (["--viscosity", "-inf"], ("--viscosity", "viscosity=-inf")),
     (["--dx", "-1E-2"], ("--dx", "dx=-0.01", "positive")),
 ])
-def test_d24_negative_numbers_are_values(tmp_path, capsys, argv, messages):
+def test_negative_numbers_are_values(tmp_path, capsys, argv, messages):
     assert main(["run", "dambreak", *argv, "--out", str(tmp_path / "r.h5"), "--no-plot"]) == 2
     err = error_line(capsys)
     assert "expected one argument" not in err
@@ -193,7 +193,7 @@ def test_d24_negative_numbers_are_values(tmp_path, capsys, argv, messages):
         assert m in err
 
 
-def test_d24_negative_vector_components_and_one_line_parse_errors(tmp_path, capsys):
+def test_negative_vector_components_and_one_line_parse_errors(tmp_path, capsys):
     out = tmp_path / "g.h5"
     assert main(["run", "dambreak", "--dx", "0.1", "--t-end", "0.02", "--gravity", "0", "-9.81e0",
                  "--out", str(out), "--no-plot", "--quiet"]) == 0
@@ -205,20 +205,20 @@ def test_d24_negative_vector_components_and_one_line_parse_errors(tmp_path, caps
 
 
 # --------------------------------------------------------------------------- D10, D8 (with scenes)
-def test_d10_huge_iterations_is_a_message(tmp_path, capsys):
+def test_huge_iterations_is_a_message(tmp_path, capsys):
     assert main(["run", "dambreak", "--dx", "0.1", "--t-end", "0.02", "--iterations",
                  "100000000000", "--out", str(tmp_path / "r.h5"), "--no-plot", "--quiet"]) == 2
     assert "iterations" in error_line(capsys)
 
 
-def test_d8_particle_count_and_memory_estimate_first(tmp_path, capsys):
+def test_particle_count_and_memory_estimate_first(tmp_path, capsys):
     assert main(["run", "dambreak", "--dx", "0.1", "--t-end", "0.02", "--out",
                  str(tmp_path / "r.h5"), "--no-plot", "--quiet"]) == 0
     first = capsys.readouterr().out.splitlines()[0]
     assert "200 fluid + 486 boundary particles" in first and "memory" in first
 
 
-def test_d8_too_big_is_refused_before_building(tmp_path, capsys):
+def test_too_big_is_refused_before_building(tmp_path, capsys):
     # The contract with the scenes layer: Scene.estimate() is cheap; build() refuses.
     assert hasattr(Scene, "estimate"), "Scene.estimate (the memory estimate) is missing"
     start = time.perf_counter()

@@ -15,6 +15,8 @@ def wheel_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.heavy  # the docs' exports guide runs this path (run, export,
+# surface, render, blender-script) by default in tests/test_docs.py
 def test_run_to_ovito_surface_movie_and_blender(wheel_run, tmp_path, capsys):
     traj = jaxsph.read_trajectory(wheel_run)
     assert main(["info", str(wheel_run)]) == 0

@@ -187,6 +187,8 @@ def test_periodic_ensemble_equals_single_runs(flow):
                                       np.asarray(single.neighbour_rebuilt))
 
 
+@pytest.mark.heavy  # 10 s: resume bit for bit runs by default for every
+# backend (test_backends) and for the cavity's moving lid; here the periodic repeat
 def test_periodic_resume_is_bit_for_bit(tmp_path):
     import h5py
 

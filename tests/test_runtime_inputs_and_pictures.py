@@ -54,14 +54,14 @@ def tg(tmp_path_factory):
     return work, rc
 
 
-def test_m1_taylor_green_run_makes_its_pictures(tg, capsys):
+def test_taylor_green_run_makes_its_pictures(tg, capsys):
     work, rc = tg
     assert rc == 0
     h5 = next(work.rglob("*.h5"))
     assert h5.with_suffix(".gif").stat().st_size > 0 and h5.with_suffix(".png").exists()
 
 
-def test_m1_plot_and_render_a_file_without_walls(tg, capsys, monkeypatch):
+def test_plot_and_render_a_file_without_walls(tg, capsys, monkeypatch):
     work, _ = tg
     monkeypatch.chdir(work)
     h5 = next(work.rglob("*.h5"))
@@ -110,7 +110,7 @@ def c64():
     return jaxsph.dambreak(dim=2, dx=0.2, dtype="float64")
 
 
-def test_m3_rollout_with_params_of_another_dtype(c32, c64):
+def test_rollout_with_params_of_another_dtype(c32, c64):
     with pytest.raises(TypeError) as e:  # also a ValueError (the CLI's one-line errors)
         jaxsph.rollout(c32, c64.params, 2)
     text = one_line(e)
@@ -124,7 +124,7 @@ def test_m3_rollout_with_params_of_another_dtype(c32, c64):
         jaxsph.rollout(c32, p, 2)
 
 
-def test_m3_simulate_ensemble_and_state_of_another_dtype(c32, c64):
+def test_simulate_ensemble_and_state_of_another_dtype(c32, c64):
     with pytest.raises(DtypeMismatchError, match="float64.*float32") as e:
         jaxsph.simulate(c32, t_end=2 * c32.config.dt, params=c64.params, progress=False)
     one_line(e)
@@ -141,7 +141,7 @@ def test_m3_simulate_ensemble_and_state_of_another_dtype(c32, c64):
                         state=c64.state)
 
 
-def test_m3_weak_types_still_run_and_grad_still_works(c32):
+def test_weak_types_still_run_and_grad_still_works(c32):
     _, ref = jaxsph.rollout(c32, n_steps=2, checkpoint=False)
     for nu in (1e-6, jnp.asarray(1e-6)):  # a Python float, a weakly typed jnp scalar
         _, obs = jaxsph.rollout(c32, dataclasses.replace(c32.params, viscosity=nu), 2,
@@ -159,7 +159,7 @@ def test_m3_weak_types_still_run_and_grad_still_works(c32):
 
 
 # ----------------------------------------------------------------------- M4 counts, dicts
-def test_m4_state_of_another_particle_count(c32):
+def test_state_of_another_particle_count(c32):
     other = jaxsph.dambreak(dim=2, dx=0.1, dtype="float32")
     with pytest.raises(ValueError) as e:
         jaxsph.rollout(c32, state=other.state, n_steps=2)
@@ -171,7 +171,7 @@ def test_m4_state_of_another_particle_count(c32):
         jaxsph.rollout(c32, n_steps=2, neighbours=other.neighbours)
 
 
-def test_m4_params_as_a_dict(c32):
+def test_params_as_a_dict(c32):
     _, obs = jaxsph.rollout(c32, params={"viscosity": 1e-3}, n_steps=2, checkpoint=False)
     _, ref = jaxsph.rollout(c32, dataclasses.replace(c32.params, viscosity=1e-3), 2,
                             checkpoint=False)
@@ -197,7 +197,7 @@ def small_h5(tmp_path_factory):
     return out
 
 
-def test_dl2_render_does_not_replace_an_existing_movie(small_h5, tmp_path, capsys,
+def test_render_does_not_replace_an_existing_movie(small_h5, tmp_path, capsys,
                                                        monkeypatch):
     monkeypatch.chdir(tmp_path)
     Path("movie.gif").write_bytes(b"GIF89a mine")
@@ -209,7 +209,7 @@ def test_dl2_render_does_not_replace_an_existing_movie(small_h5, tmp_path, capsy
     assert Path("movie.gif").read_bytes() == b"GIF89a mine" and not read  # nothing read
 
 
-def test_dl2_animate_overwrite(small_h5, tmp_path):
+def test_animate_overwrite(small_h5, tmp_path):
     traj = jaxsph.read_trajectory(small_h5)
     out = tmp_path / "m.gif"
     out.write_bytes(b"GIF89a mine")
@@ -223,15 +223,15 @@ def test_dl2_animate_overwrite(small_h5, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.gif"]  # nothing left aside
 
 
-def test_dl2_render_overwrite_flag(small_h5, tmp_path, capsys, monkeypatch):
+def test_render_overwrite_flag(small_h5, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     Path("movie.gif").write_bytes(b"GIF89a mine")
     assert main(["render", str(small_h5), "--out", "movie.gif", "--overwrite", "--quiet"]) == 0
     assert Path("movie.gif").stat().st_size > 100
 
 
-def test_dl2_run_replaces_its_own_pictures_with_overwrite(tmp_path, capsys, monkeypatch):
-    """``jaxsph run`` writes ``<stem>.gif``: a second run with --overwrite replaces it,
+def test_run_replaces_its_own_pictures_with_overwrite(tmp_path, capsys, monkeypatch):
+    """DL2: DL2: DL2: DL2: M4: M4: M3: M3: M3: M1: M1: ``jaxsph run`` writes ``<stem>.gif``: a second run with --overwrite replaces it,
     one without is refused before it runs."""
     monkeypatch.chdir(tmp_path)
     argv = ["run", "dambreak", "--dx", "0.2", "--t-end", "0.01", "--out", "r.h5", "--quiet"]

@@ -395,6 +395,8 @@ def test_default_waterwheel_run(tmp_path):
     assert angle[-1] > math.pi / 2  # it visibly turns: more than a quarter turn
 
 
+@pytest.mark.heavy  # the Quick start and the README's CLI block (run by
+# tests/test_docs.py) write a waterwheel's trajectory, pictures and movie by default
 def test_cli_waterwheel_writes_trajectory_pictures_and_movie(tmp_path, capsys):
     out = tmp_path / "ww.h5"
     assert cli.main(["run", "waterwheel", "--dx", "0.1", "--t-end", "0.5", "--out", str(out),
