@@ -10,10 +10,10 @@ import numpy as np
 
 from ..core.config import Config, check_representable, check_time_step, finite_float
 from ..core.periodic import check_period, check_periodic
-from .geometry import akinci_volumes, min_distance, rigid_body
+from .geometry import akinci_volumes, bucketed, min_distance, rigid_body
 from .numerics import float_dtype
 from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
-from ..core.rigid import RigidBody, WheelState, moving_positions, rotate
+from ..core.rigid import RigidBody, WheelState, rotate
 from ..core.state import BoundaryState, FluidState, Params, State, validate_params
 
 
@@ -199,8 +199,11 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
                                  config.capacity_multiplier, x_moving=wheel_x,
                                  backend=config.neighbour_backend, periodic=config.periodic,
                                  period_bounds=(lo, hi))
+    # moving_positions(state), row by row the same, compiled once per size class
+    x_moving = bucketed(lambda s: body.axle + rotate(jnp.asarray(s, dtype), wheel.angle),
+                        body.samples)
     nbrs = nsys.allocate(fluid.x, boundary.x, multiplier=config.capacity_multiplier,
-                         x_moving=moving_positions(state))
+                         x_moving=jnp.asarray(x_moving, dtype))
     geometry = {
         "tank_lower": lo.tolist(), "tank_upper": hi.tolist(), "v_ref": float(v_ref),
         "n_fluid": int(fluid_x.shape[0]), "n_boundary": int(boundary_x.shape[0]),
@@ -326,7 +329,7 @@ def _check_wheel(samples, axle, angle, fluid_x, lo, hi, dx, dim):
             raise ValueError(
                 f"the wheel spans z = {z.min() - 0.5 * dx:.4g}…{z.max() + 0.5 * dx:.4g} m, outside "
                 f"the channel depth {lo[2]:.4g}…{hi[2]:.4g} m: narrow the wheel or centre it")
-    world = c + np.asarray(rotate(jnp.asarray(samples), float(angle)))
+    world = c + bucketed(lambda s: rotate(jnp.asarray(s), float(angle)), samples)
     gap = min_distance(fluid_x, world)
     if gap < 0.5 * dx - 1e-9:
         raise ValueError(

@@ -63,12 +63,14 @@ def hexagonal_lattice(cols: int, rows: int, a: float, b: float, first_row: int =
 
 
 def bucketed(fn, r, *args):
-    """``fn(r, *args)`` of an elementwise ``fn`` over a 1-D array, evaluated on ``r`` padded
-    with zeros to the next power of two and cut back: each element's value is what ``fn``
-    gives it alone, but eager JAX compiles one program per array length, and so a builder
-    now compiles one per power of two instead of one per geometry (seconds per case)."""
+    """``fn(r, *args)`` of a row-wise ``fn`` (each row of the result depends on that row of
+    ``r`` only), evaluated on ``r`` padded with zero rows to the next power of two and cut
+    back: each row is what ``fn`` gives it alone, but eager JAX compiles one program per
+    array shape, and so a builder compiles one per power of two instead of one per geometry
+    (seconds per case in the test suite). Returns a numpy array."""
+    r = np.asarray(r)
     n = r.shape[0]
-    padded = np.zeros(1 << max(n - 1, 0).bit_length(), r.dtype)
+    padded = np.zeros((1 << max(n - 1, 0).bit_length(),) + r.shape[1:], r.dtype)
     padded[:n] = r
     return np.asarray(fn(padded, *args))[:n]
 
