@@ -301,16 +301,20 @@ class NeighbourSystem(abc.ABC):
 
     def all_positions(self, x_fluid, x_moving, x_boundary):
         """(N + M_w + M + 1, D) world positions in particle order, a far-away dummy last
-        (what the padding index N + M_w + M points to)."""
+        (what the padding index N + M_w + M points to). numpy in (``x_fluid``), numpy out."""
+        xp = np if isinstance(x_fluid, np.ndarray) else jnp
         parts = [x_fluid]
         if self.n_moving:
-            parts.append(jnp.asarray(x_moving, x_fluid.dtype))
-        parts += [jnp.asarray(x_boundary, x_fluid.dtype),
-                  jnp.full((1, x_fluid.shape[1]), 1e30, x_fluid.dtype)]
-        return jnp.concatenate(parts)
+            parts.append(xp.asarray(x_moving, x_fluid.dtype))
+        parts += [xp.asarray(x_boundary, x_fluid.dtype),
+                  xp.full((1, x_fluid.shape[1]), 1e30, x_fluid.dtype)]
+        return xp.concatenate(parts)
 
     def _support_mask(self, rows, x_fluid, x_all):
-        d2 = jnp.sum(minimum_image(x_fluid[:, None, :] - x_all[rows], self.period) ** 2, -1)
+        """(N, K) True where row entry is a particle within H; numpy or jax, as given."""
+        xp = np if isinstance(x_fluid, np.ndarray) else jnp
+        with np.errstate(over="ignore"):  # numpy: the far-away dummy squares to inf
+            d2 = xp.sum(minimum_image(x_fluid[:, None, :] - x_all[rows], self.period) ** 2, -1)
         return (rows < self.n_total) & (d2 < self.cutoff**2)
 
     def within_support(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None):
@@ -352,13 +356,8 @@ class NeighbourSystem(abc.ABC):
         # On the host in numpy: an allocation happens outside jit, and the same mask as
         # eager jnp ops would compile a dozen small XLA programs for every new particle count
         xf = np.asarray(x_fluid)
-        parts = [xf] + ([np.asarray(x_moving, xf.dtype)] if self.n_moving else [])
-        x_all = np.concatenate(parts + [np.asarray(x_boundary, xf.dtype),
-                                        np.full((1, xf.shape[1]), 1e30, xf.dtype)])
-        rows = np.asarray(merged)
-        with np.errstate(over="ignore"):  # the padding's far-away dummy: inf, not in support
-            d2 = np.sum(minimum_image(xf[:, None, :] - x_all[rows], self.period) ** 2, -1)
-        within = (rows < self.n_total) & (d2 < self.cutoff**2)
+        x_all = self.all_positions(xf, x_moving, x_boundary)
+        within = self._support_mask(np.asarray(merged), xf, x_all)
         k_h = max(int(math.ceil(int(within.sum(1).max(initial=0)) * multiplier)) + 2,
                   minimum, 1)
         return min(k_h, k)
