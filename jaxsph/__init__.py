@@ -37,16 +37,18 @@ from .run.design import design_neighbours
 from .run.ensemble import ensemble, stack_params, sweep
 from .run.ensemble_gradient import EnsembleGradient, ensemble_gradient
 from .run.fit import FitResult, fit, fit_reference
-from .run.rollout import rollout
+from .run.rollout import (AutoCheckpoint, CheckpointScheme, NestedCheckpoint, NoCheckpoint,
+                          StepCheckpoint, rollout)
 from .run.sensitivity import Sensitivity, sensitivity
 from .run.simulate import RunResult, resume, simulate
 
 __all__ = [
-    "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "EnsembleGradient",
-    "FitResult", "FluidState", "IterativeSESPH", "Kernel", "NeighbourOverflowError",
-    "Numerics", "Observables", "Params", "PressureProblem", "PressureResult",
-    "ProbeObservables", "Probes", "RigidBody", "RunResult", "Sensitivity", "SimulationError",
-    "Solver", "State", "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState",
+    "AutoCheckpoint", "BasicSESPH", "BoundaryState", "Case", "CheckpointScheme", "Config",
+    "CubicSpline", "EnsembleGradient", "FitResult", "FluidState", "IterativeSESPH", "Kernel",
+    "NeighbourOverflowError", "NestedCheckpoint", "NoCheckpoint", "Numerics", "Observables",
+    "Params", "PressureProblem", "PressureResult", "ProbeObservables", "Probes", "RigidBody",
+    "RunResult", "Sensitivity", "SimulationError", "Solver", "State", "StepCheckpoint",
+    "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState",
     "__version__", "check_time_step", "check_wheel_design", "couette", "custom", "dambreak",
     "design_neighbours", "ensemble", "ensemble_gradient", "fit", "fit_reference", "get_kernel",
     "get_solver", "hydrostatic_tank", "lid_driven_cavity", "load_case", "load_scene",

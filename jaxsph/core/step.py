@@ -15,6 +15,7 @@ from jax import lax
 
 from . import coupling, isotropy, physics, probes as probes_, rigid, shifting, transport
 from . import wall_pressure as wall_pressure_
+from .checkpoints import checkpoint_scheme
 from .config import Config, adaptive_dt
 from .pairs import build_pairs
 from .periodic import wrap_positions
@@ -23,15 +24,16 @@ from .state import Observables, Params, State, observables_class
 
 
 def make_step(config: Config, neighbours, update_neighbours: bool = True,
-              checkpoint: bool = False):
+              checkpoint=False):
     """Return ``step(state, nbrs, params, t_stop=None) -> (state, nbrs, Observables)``,
     pure and jit-able.
 
     ``update_neighbours=False`` keeps the given list as is (for profiling the neighbour
     search share only: results are wrong once particles move past the skin).
-    ``checkpoint=True`` rematerialises the physics of the step in reverse mode but not
-    the neighbour update: the list is integer data the backward pass only reads, and
-    rebuilding it again would cost about half a step.
+    ``checkpoint``: a ``core.checkpoints`` scheme (or True/False, or 'step'/'nested'); any
+    but ``NoCheckpoint()`` (False) rematerialises the physics of the step in reverse mode
+    but not the neighbour update: the list is integer data the backward pass only reads,
+    and rebuilding it again would cost about half a step.
 
     With ``config.time_step='adaptive'`` each step takes ``config.adaptive_dt`` of the
     state at its start (deterministic: a resumed run repeats it bit for bit), the time
@@ -173,7 +175,7 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
                                               rho, result.p, mass, period=period)
         return new_state, obs, readings
 
-    if checkpoint:
+    if checkpoint_scheme(checkpoint).rematerialises_step:
         advance = jax.checkpoint(advance)
     return step
 

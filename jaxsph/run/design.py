@@ -5,7 +5,7 @@ import dataclasses
 
 from ..scenes.case import Case
 from ..scenes.wheel_design import wheel_design
-from .rollout import rollout
+from .rollout import NoCheckpoint, rollout
 
 
 def design_neighbours(case: Case, designs, n_steps: int):
@@ -21,5 +21,6 @@ def design_neighbours(case: Case, designs, n_steps: int):
     nbrs = case.neighbours
     for design in designs:
         c = wheel_design(dataclasses.replace(case, neighbours=nbrs), **design)
-        _, _, nbrs = rollout(c, n_steps=n_steps, checkpoint=False, return_neighbours=True)
+        _, _, nbrs = rollout(c, n_steps=n_steps, checkpoint=NoCheckpoint(),
+                             return_neighbours=True)
     return nbrs

@@ -21,7 +21,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from ..core.state import validate_batch
 from ..neighbours.system import run_with_regrow
 from .checks import check_neighbours, check_params, check_state
-from .rollout import check_steps, checkpoint_mode, compiled_rollout
+from .rollout import NoCheckpoint, check_steps, checkpoint_scheme, compiled_rollout
 
 
 def stack_params(params_list):
@@ -59,7 +59,7 @@ def sweep(params, **values):
     return batch
 
 
-def compiled_ensemble(config, neighbour_system, n_steps: int, checkpoint=False):
+def compiled_ensemble(config, neighbour_system, n_steps: int, checkpoint=NoCheckpoint()):
     """The jitted ``run(state, nbrs, params) -> (state, nbrs, obs)`` over a batch of params.
 
     ``params`` carries a leading axis B; ``state`` and ``nbrs`` are shared by all members,
@@ -67,8 +67,9 @@ def compiled_ensemble(config, neighbour_system, n_steps: int, checkpoint=False):
     system, n_steps, checkpoint scheme), cached: it compiles once per batch and list shape
     (new parameter values reuse the program). ``checkpoint`` as in ``rollout``.
     """
-    return _ensemble_fn(config, neighbour_system, int(n_steps),
-                        checkpoint_mode(checkpoint, int(n_steps)))
+    n_steps = int(n_steps)
+    return _ensemble_fn(config, neighbour_system, n_steps,
+                        checkpoint_scheme(checkpoint).for_steps(n_steps))
 
 
 @functools.lru_cache(maxsize=32)
@@ -78,7 +79,8 @@ def _ensemble_fn(config, neighbour_system, n_steps: int, checkpoint):
     return jax.jit(jax.vmap(run, in_axes=(None, None, 0)))
 
 
-def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpoint=False,
+def ensemble(case, params, n_steps: int, *, state=None, neighbours=None,
+             checkpoint=NoCheckpoint(),
              devices=None, return_neighbours: bool = False):
     """Run ``n_steps`` for every member of a batched ``params`` in one compiled call.
 
@@ -91,7 +93,8 @@ def ensemble(case, params, n_steps: int, *, state=None, neighbours=None, checkpo
             members.
         neighbours: the neighbour list to start from (default ``case.neighbours``), e.g.
             one an earlier call grew (``return_neighbours=True``).
-        checkpoint: as in ``rollout`` (False for forward sweeps; True to differentiate).
+        checkpoint: as in ``rollout`` (``NoCheckpoint()``, the default, for forward
+            sweeps; ``AutoCheckpoint()`` to differentiate).
         devices: devices to shard the batch over (default ``jax.devices()``); the batch is
             sharded when there are several and B is a multiple of their number.
         return_neighbours: also return the list the run started from (grown if needed).

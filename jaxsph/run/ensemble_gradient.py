@@ -41,7 +41,7 @@ import numpy as np
 from ..core.config import positive_float, positive_int
 from ..neighbours.system import run_with_regrow
 from .checks import check_neighbours, check_state, check_wrt
-from .rollout import check_steps, compiled_rollout
+from .rollout import NoCheckpoint, check_steps, compiled_rollout
 
 __all__ = ["EnsembleGradient", "ensemble_gradient"]
 
@@ -115,7 +115,7 @@ def _members_fn(config, neighbour_system, n_steps: int, names: tuple, loss, tang
     """jit(vmap(member)): member(theta (P,) log params, x0, base, nbrs) -> ((L, ∂L/∂θ (P,)),
     overflow) by forward mode (``jacfwd`` over P log-parameters; zeros without
     ``tangents``: the check's forward-only runs), one compile per loss."""
-    run = compiled_rollout(config, neighbour_system, n_steps, False)
+    run = compiled_rollout(config, neighbour_system, n_steps, NoCheckpoint())
 
     def member(theta, x0, base, state, nbrs):
         def f(th):

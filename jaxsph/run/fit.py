@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 from ..core.config import positive_float, positive_int
 from ..core.state import observable_name, observables_class, validate_params
 from ..neighbours.system import run_with_regrow
-from .rollout import check_steps, compiled_rollout
+from .rollout import AutoCheckpoint, check_steps, checkpoint_scheme, compiled_rollout
 from . import shooting
 from .sensitivity import horizon_warning
 
@@ -206,7 +206,7 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         quantities=None, segment_steps: int | None = None, start_frames=None,
         method: str | None = None, names=("viscosity", "stiffness"), init=None,
         iterations: int | None = None, learning_rate: float = 0.2, optimizer=None,
-        weights: dict | None = None, checkpoint=True, progress: bool = True,
+        weights: dict | None = None, checkpoint=AutoCheckpoint(), progress: bool = True,
         tolerance: float | None = None, neighbours=None,
         check_horizon: bool | None = None) -> FitResult:
     """Recover ``names`` of ``Params`` so that a rollout's observables match ``targets``.
@@ -235,7 +235,7 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         optimizer: an optax ``GradientTransformation`` instead of Adam.
         weights: targets: name → weight of that target (default 1); for a reference give
             the weights in ``quantities``.
-        checkpoint: as in ``rollout``.
+        checkpoint: as in ``rollout`` (default ``AutoCheckpoint()``; True).
         progress: show a tqdm progress bar and end with one line: why the fit stopped
             (``FitResult.stop_message``) and its wall time.
         tolerance: stop once the loss is at or below this (stop_reason 'tolerance').
@@ -271,7 +271,7 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
         if neighbours is not None:
             raise ValueError("neighbours is for target fits: each shooting segment gets its "
                              "own list from its start frame")
-        if checkpoint is not True:
+        if checkpoint_scheme(checkpoint) != AutoCheckpoint():
             raise ValueError("checkpoint is for target fits: segments are short, Adam "
                              "checkpoints each step and Gauss–Newton runs forward mode")
         return _fit_reference(case, reference, quantities=quantities,
@@ -341,8 +341,8 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
 
     weight_items = tuple((k, float(weights[k])) for k in sorted(tgt))
     value_and_grad, traces = _loss_and_grad(
-        case.config, case.neighbour_system, int(n_steps), checkpoint, tuple(names),
-        weight_items)
+        case.config, case.neighbour_system, int(n_steps), checkpoint_scheme(checkpoint),
+        tuple(names), weight_items)
     traces_before = traces[0]
     state, nbrs = case.state, case.neighbours if neighbours is None else neighbours
     sens = None

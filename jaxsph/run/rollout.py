@@ -4,38 +4,37 @@ from __future__ import annotations
 import dataclasses
 
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ..core.checkpoints import (NESTED_MIN_STEPS, AutoCheckpoint, CheckpointScheme,
+                                NestedCheckpoint, NoCheckpoint, StepCheckpoint,
+                                checkpoint_scheme)
 from ..core.config import INT32_MAX, positive_int
 from ..core.state import validate_params
 from ..core.step import make_step
 from ..neighbours.system import MAX_REALLOCATIONS, run_with_regrow
 from .checks import check_neighbours, run_inputs
 
-__all__ = ["CHECKPOINT_MODES", "MAX_REALLOCATIONS", "NESTED_MIN_STEPS", "checkpoint_mode",
-           "compiled_rollout", "rollout"]
+__all__ = ["AutoCheckpoint", "CHECKPOINT_MODES", "CheckpointScheme", "MAX_REALLOCATIONS",
+           "NESTED_MIN_STEPS", "NestedCheckpoint", "NoCheckpoint", "StepCheckpoint",
+           "checkpoint_mode", "checkpoint_scheme", "compiled_rollout", "rollout"]
 
-#: From this many steps on, ``checkpoint=True`` nests the checkpoints (see ``compiled_rollout``).
-NESTED_MIN_STEPS = 256
+#: The older spellings of the schemes, still accepted (``checkpoint_scheme`` maps them).
 CHECKPOINT_MODES = (False, True, "step", "nested")
 
 
 def checkpoint_mode(checkpoint, n_steps: int):
-    """The checkpointing scheme ``checkpoint`` (one of ``CHECKPOINT_MODES``) means for a run
-    of ``n_steps``: False, 'step' or 'nested' (True picks by length)."""
-    if checkpoint not in CHECKPOINT_MODES:
-        raise ValueError(f"checkpoint={checkpoint!r}: use True (automatic), False, 'step' or "
-                         "'nested'")
-    if checkpoint is True:
-        return "nested" if n_steps >= NESTED_MIN_STEPS else "step"
-    return checkpoint
+    """The older spelling of the scheme ``checkpoint`` means for a run of ``n_steps``:
+    False, 'step' or 'nested' (``checkpoint_scheme(checkpoint).for_steps(n_steps)`` is the
+    value itself)."""
+    scheme = checkpoint_scheme(checkpoint).for_steps(int(n_steps))
+    return {NoCheckpoint: False, StepCheckpoint: "step"}.get(type(scheme), "nested")
 
 
-def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False,
+def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=NoCheckpoint(),
                      gradient_horizon: int | None = None):
     """The jitted ``run(state, nbrs, params) -> (state, nbrs, obs)`` of ``n_steps`` steps.
 
@@ -47,12 +46,14 @@ def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False,
         config: the case's static ``Config``.
         neighbour_system: the case's ``NeighbourSystem``.
         n_steps: steps per call (static).
-        checkpoint: as in ``rollout``: False (store everything: forward runs), 'step'
-            (rematerialise each step: reverse mode keeps one state + list per step),
-            'nested' (also segments of ~√n steps: memory O(√n) states for one more
-            forward pass) or True (by length).
+        checkpoint: a ``CheckpointScheme`` (``core.checkpoints``: its memory/compute
+            trade-off), or an older spelling: ``NoCheckpoint()`` (False, the default: store
+            everything, for forward runs), ``StepCheckpoint()`` ('step': reverse mode keeps
+            one state + list per step), ``NestedCheckpoint()`` ('nested': also segments of
+            ~√n steps, memory O(√n) states for one more forward pass) or
+            ``AutoCheckpoint()`` (True: by length).
         gradient_horizon: None, or K: the derivative is cut at every K-th step (see
-            ``rollout``); with 'nested' checkpointing the blocks of K steps are the
+            ``rollout``); with nested checkpointing the blocks of K steps are the
             rematerialised segments.
 
     Returns:
@@ -61,10 +62,15 @@ def compiled_rollout(config, neighbour_system, n_steps: int, checkpoint=False,
         ``run(state, nbrs, params, t_stop)`` lands exactly on ``t_stop`` and does nothing
         in the steps after it (``obs.time_step`` 0; see ``core.step.make_step``).
     """
+    n_steps = int(n_steps)
     horizon = check_horizon(gradient_horizon, n_steps)
-    return _scan_fn(config, neighbour_system, int(n_steps), checkpoint_mode(checkpoint,
-                                                                            int(n_steps)),
-                    horizon)
+    scheme = checkpoint_scheme(checkpoint)
+    if (horizon is not None and isinstance(scheme, NestedCheckpoint)
+            and scheme.segment is not None and scheme.segment != horizon):
+        raise ValueError(f"checkpoint={scheme!r} with gradient_horizon={horizon}: the "
+                         f"segments are the horizon's blocks of {horizon} steps; use "
+                         "NestedCheckpoint()")
+    return _scan_fn(config, neighbour_system, n_steps, scheme.for_steps(n_steps), horizon)
 
 
 def check_horizon(gradient_horizon, n_steps: int) -> int | None:
@@ -78,10 +84,12 @@ def check_horizon(gradient_horizon, n_steps: int) -> int | None:
 
 
 @functools.lru_cache(maxsize=64)
-def _scan_fn(config, neighbour_system, n_steps: int, checkpoint, horizon=None):
+def _scan_fn(config, neighbour_system, n_steps: int, scheme: CheckpointScheme, horizon=None):
+    """The jitted scan of ``compiled_rollout``; ``scheme`` is resolved (``for_steps``)."""
     # With checkpointing each step's physics is recomputed in the backward pass: reverse
     # mode holds one state per step instead of every intermediate of every iteration.
-    step = make_step(config, neighbour_system, checkpoint=bool(checkpoint))
+    step = make_step(config, neighbour_system, checkpoint=scheme)
+    nested = isinstance(scheme, NestedCheckpoint)
 
     def run(state, nbrs, params, t_stop=None):
         def body(carry, _):
@@ -90,11 +98,11 @@ def _scan_fn(config, neighbour_system, n_steps: int, checkpoint, horizon=None):
             return (s, nb), obs
 
         if horizon is not None:
-            return _truncated(body, state, nbrs, n_steps, horizon, checkpoint == "nested")
-        if checkpoint != "nested":
+            return _truncated(body, state, nbrs, n_steps, horizon, nested)
+        if not nested:
             (state, nbrs), obs = lax.scan(body, (state, nbrs), None, length=n_steps)
             return state, nbrs, obs
-        inner = max(1, math.isqrt(n_steps))
+        inner = scheme.segment
         outer, rest = divmod(n_steps, inner)
 
         @jax.checkpoint
@@ -157,7 +165,7 @@ def _concrete(x) -> bool:
 
 
 def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=None,
-            checkpoint: bool = True, return_neighbours: bool = False,
+            checkpoint=AutoCheckpoint(), return_neighbours: bool = False,
             gradient_horizon: int | None = None):
     """Advance ``n_steps`` steps: ``final_state, obs = rollout(case, params, n_steps)``.
 
@@ -178,10 +186,13 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
         neighbours: the neighbour list to start from (default ``case.neighbours``), e.g.
             one a previous call grew (``return_neighbours=True``), so that this call need
             not grow it again.
-        checkpoint: bounded reverse-mode memory. True (default): rematerialise each step,
-            and from ``NESTED_MIN_STEPS`` steps on also segments of ~√n steps, so memory
-            grows as √n; 'step' or 'nested' force one scheme; False stores every
-            intermediate (fastest forward, for runs you do not differentiate).
+        checkpoint: bounded reverse-mode memory, a ``CheckpointScheme``
+            (``core.checkpoints``, with the memory/compute table). ``AutoCheckpoint()``
+            (default; True): rematerialise each step, and from ``NESTED_MIN_STEPS`` steps
+            on also segments of ~√n steps, so memory grows as √n; ``StepCheckpoint()``
+            ('step') or ``NestedCheckpoint(segment=None)`` ('nested') force one scheme;
+            ``NoCheckpoint()`` (False) stores every intermediate (fastest forward, for runs
+            you do not differentiate).
         return_neighbours: also return the list the run started from (grown if needed).
         gradient_horizon: None (default: exact derivatives), or K ≥ 1: truncated-horizon
             derivatives for long losses. The run is cut into blocks of K steps (steps

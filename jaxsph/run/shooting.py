@@ -48,7 +48,7 @@ from ..core.state import FluidState
 from ..io.h5md import Trajectory, observables_of, read_trajectory
 from ..neighbours.system import Capacities, MAX_REALLOCATIONS, Overflow
 from ..errors import NeighbourOverflowError
-from .rollout import compiled_rollout
+from .rollout import NoCheckpoint, StepCheckpoint, compiled_rollout
 from .sensitivity import DEFAULT_GROWTH_FACTOR, _horizon, sensitivity
 
 __all__ = ["DEFAULT_QUANTITIES", "DEFAULT_SEGMENT_GROWTH", "FRAME_SEGMENT_GROWTH",
@@ -517,7 +517,8 @@ def loss_functions(config, neighbour_system, k: int, f: int, quantities: tuple, 
     """
     traces = [0]
     if method == "gauss-newton":
-        residuals = _residuals(config, neighbour_system, k, f, quantities, names, False)
+        residuals = _residuals(config, neighbour_system, k, f, quantities, names,
+                               NoCheckpoint())
 
         def fn(theta, *args):
             traces[0] += 1  # Python side effect: once per trace
@@ -529,7 +530,8 @@ def loss_functions(config, neighbour_system, k: int, f: int, quantities: tuple, 
             jac, (r, overflow) = jax.jacfwd(with_value, has_aux=True)(theta)
             return (r, jac), overflow
     else:
-        residuals = _residuals(config, neighbour_system, k, f, quantities, names, "step")
+        residuals = _residuals(config, neighbour_system, k, f, quantities, names,
+                               StepCheckpoint())
 
         def loss(theta, *args):
             traces[0] += 1
@@ -568,7 +570,7 @@ def segment_predictions(case, params, segments: Segments, *, batched: bool = Tru
 
 @functools.lru_cache(maxsize=16)
 def _prediction_fn(config, neighbour_system, k, f, observed, particles, batched):
-    seg = _segment_fn(config, neighbour_system, k, f, observed, particles, False)
+    seg = _segment_fn(config, neighbour_system, k, f, observed, particles, NoCheckpoint())
     return jax.jit(jax.vmap(seg, in_axes=(0, 0, None)) if batched else seg)
 
 
