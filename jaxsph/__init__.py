@@ -26,6 +26,7 @@ from .scenes.numerics import Numerics
 from .scenes.probing import with_probes
 from .scenes.registry import rebuild_case
 from .scenes.vortex import taylor_green
+from .scenes.wheels import MeshWheel, PaddleWheel
 from .scenes.scenefile import load_scene
 from .scenes.wheel_design import check_wheel_design, wheel_design, wheel_design_value_and_grad
 # io: trajectories and restart
@@ -43,8 +44,8 @@ from .run.simulate import RunResult, resume, simulate
 
 __all__ = [
     "BasicSESPH", "BoundaryState", "Case", "Config", "CubicSpline", "EnsembleGradient",
-    "FitResult", "FluidState", "IterativeSESPH", "Kernel", "NeighbourOverflowError",
-    "Numerics", "Observables", "Params", "PressureProblem", "PressureResult",
+    "FitResult", "FluidState", "IterativeSESPH", "Kernel", "MeshWheel", "NeighbourOverflowError",
+    "Numerics", "Observables", "PaddleWheel", "Params", "PressureProblem", "PressureResult",
     "ProbeObservables", "Probes", "RigidBody", "RunResult", "Sensitivity", "SimulationError",
     "Solver", "State", "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState",
     "__version__", "check_time_step", "check_wheel_design", "couette", "custom", "dambreak",

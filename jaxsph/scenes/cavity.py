@@ -16,10 +16,11 @@ import numpy as np
 
 from ..core.config import finite_float, positive_float
 from .checks import check_dim, layer_count, physical_values, whole_cells
-from .case import Case, make_case
+from .case import make_case
 from .geometry import fluid_block, tank_walls
 from .numerics import Numerics
-from .sizing import size_guard
+from .plan import Plan, scene_builder
+from .sizing import scene_size
 
 __all__ = ["DEFAULT_CELLS", "lid_driven_cavity", "lid_samples"]
 
@@ -36,11 +37,11 @@ def lid_samples(boundary_x, size: float) -> np.ndarray:
     return (x[:, 1] > size) & np.all((others > 0.0) & (others < size), axis=1)
 
 
+@scene_builder
 def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.0,
                       lid_velocity: float = 1.0, layers: int = 3, viscosity: float = 0.01,
                       rest_density: float = 1000.0, gravity=0.0,
-                      numerics: Numerics | None = None, force: bool = False,
-                      **settings) -> Case:
+                      numerics: Numerics | None = None, **settings) -> Plan:
     """Lid-driven cavity: fluid filling [0, size]^dim, the lid (the wall above y = size)
     sliding along x at ``lid_velocity``; Reynolds number Re = |U_lid|·size/ν.
 
@@ -81,23 +82,27 @@ def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.
     layers = layer_count(layers)
     side = whole_cells("size", size, dx) * dx
     upper = [side] * dim
-    size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=layers,
-                fluid=[{"lower": [0.0] * dim, "upper": upper}])
-    v_ref = numerics.speed(abs(lid_velocity))
-    config, params, _ = numerics.setup(
-        dim, dx, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
-        viscosity=float(viscosity))
-    walls = tank_walls([0.0] * dim, upper, dx, layers=layers)
-    lid = lid_samples(walls, side)
-    wall_v = np.zeros_like(walls)
-    wall_v[lid, 0] = lid_velocity
-    scenario = {"name": "lid_driven_cavity", "dim": dim, "dx": dx, "size": size,
-                "lid_velocity": lid_velocity, "layers": layers}
-    nu = float(viscosity)
-    geometry = {"cavity_size": side, "lid_velocity": lid_velocity, "layers": layers,
-                "n_lid_samples": int(lid.sum()),
-                "reynolds_number": abs(lid_velocity) * side / nu if nu > 0 else math.inf}
-    return make_case(fluid_block([0.0] * dim, upper, dx), walls, config, params,
-                     tank_lower=[0.0] * dim, tank_upper=upper, v_ref=v_ref, scenario=scenario,
-                     extra_geometry=geometry, **numerics.case_options(),
-                     boundary_v=wall_v)
+    counts = scene_size(dim, dx, numerics, tank_hi=upper, layers=layers,
+                        fluid=[{"lower": [0.0] * dim, "upper": upper}])
+
+    def make():
+        v_ref = numerics.speed(abs(lid_velocity))
+        config, params, _ = numerics.setup(
+            dim, dx, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
+            viscosity=float(viscosity))
+        walls = tank_walls([0.0] * dim, upper, dx, layers=layers)
+        lid = lid_samples(walls, side)
+        wall_v = np.zeros_like(walls)
+        wall_v[lid, 0] = lid_velocity
+        scenario = {"name": "lid_driven_cavity", "dim": dim, "dx": dx, "size": size,
+                    "lid_velocity": lid_velocity, "layers": layers}
+        nu = float(viscosity)
+        geometry = {"cavity_size": side, "lid_velocity": lid_velocity, "layers": layers,
+                    "n_lid_samples": int(lid.sum()),
+                    "reynolds_number": abs(lid_velocity) * side / nu if nu > 0 else math.inf}
+        return make_case(fluid_block([0.0] * dim, upper, dx), walls, config, params,
+                         tank_lower=[0.0] * dim, tank_upper=upper, v_ref=v_ref, scenario=scenario,
+                         extra_geometry=geometry, **numerics.case_options(),
+                         boundary_v=wall_v)
+
+    return Plan(counts, make)

@@ -34,10 +34,11 @@ import numpy as np
 
 from ..core.config import Config, finite_float, positive_float
 from .checks import check_dim, layer_count, physical_values
-from .case import Case, make_case
+from .case import make_case
 from .geometry import HEXAGONAL_ROW, hexagonal_lattice
 from .numerics import BASIC_MACH_FACTOR, Numerics
-from .sizing import size_guard
+from .plan import Plan, scene_builder
+from .sizing import scene_size
 
 __all__ = ["LATTICES", "channel_lattice", "couette", "couette_profile", "poiseuille",
            "poiseuille_profile"]
@@ -119,8 +120,8 @@ def channel_lattice(dim: int, dx: float, width: float, length: float, depth: flo
 
 
 def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosity,
-             rest_density, body_force, wall_velocity, numerics, force, settings) -> Case:
-    """The shared builder of ``poiseuille`` (flow='poiseuille') and ``couette``."""
+             rest_density, body_force, wall_velocity, numerics, settings) -> Plan:
+    """The shared plan of ``poiseuille`` (flow='poiseuille') and ``couette``."""
     caller = f"{flow}()"
     if numerics is None and "pressure_clamp" not in settings:
         settings = {**settings, "pressure_clamp": "none"}
@@ -155,67 +156,76 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
             raise ValueError(f"{name}={value:g} m is shorter than 2·(H + skin) = "
                              f"{shortest:.3g} m: a periodic axis must hold two supports")
     n_rows = width / dx
-    size_guard(dim, dx, numerics, force=force,
-                tank_hi=[length, width] + ([depth] if dim == 3 else []), layers=layers or 4,
-                n_fluid=int(n_rows * length / dx * ((depth / dx) if dim == 3 else 1)))
-    fluid, lower, upper, dx_eff, length, depth, layers = channel_lattice(
-        dim, dx, width, length, depth, lattice,
-        numerics.support_radius or (lambda d: probe.kernel.support_factor * d), layers)
-    walls = np.concatenate([lower, upper])
-    wall_v = np.zeros_like(walls)
-    wall_v[len(lower):, 0] = wall_velocity
-    nu = float(viscosity)
-    if flow == "poiseuille":
-        speed = abs(body_force) * width**2 / (8.0 * nu) if nu > 0 else math.inf
-        if not math.isfinite(speed) or speed == 0:
-            raise ValueError(f"body_force={body_force!r} with viscosity={viscosity!r} gives "
-                             "no steady speed u_max = F·L²/(8ν): give both > 0")
-    else:
-        speed = abs(wall_velocity)
-    v_ref = numerics.speed(speed)
-    if numerics.stiffness is None:
-        # Weakly compressible, for both solvers: sound speed BASIC_MACH_FACTOR × v_ref (see
-        # the module note on why not the iterative solver's stiff default).
-        numerics = dataclasses.replace(
-            numerics, stiffness=rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2)
-    gravity = np.zeros(dim)
-    gravity[0] = body_force
-    config, params, _ = numerics.setup(
-        dim, dx_eff, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
-        viscosity=nu)
-    scenario = {"name": flow, "dim": dim, "dx": dx, "width": width, "length": length,
-                "lattice": lattice, "layers": layers, "viscosity": nu,
-                "rest_density": rest_density}
-    if dim == 3:
-        scenario["depth"] = depth
-    if flow == "poiseuille":
-        scenario["body_force"] = float(body_force)
-    else:
-        scenario["wall_velocity"] = float(wall_velocity)
-    geometry = {"channel_width": width, "channel_length": length, "lattice": lattice,
-                "layers": layers, "steady_speed": speed, "n_lower_wall": int(len(lower)),
-                "n_upper_wall": int(len(upper)),
-                "reynolds_number": speed * width / nu if nu > 0 else math.inf,
-                "viscous_time": width**2 / nu if nu > 0 else math.inf}
-    # make_case wants fluid centres dx/2 inside the tank faces; a hexagonal row sits
-    # b/2 = 0.465·dx from the wall face, so the case's tank box reaches that much further
-    # (the walls' samples, not the box, are what the fluid feels).
-    margin = max(0.0, 0.5 * config.dx - float(fluid[:, 1].min())) * (1 + 1e-6)
-    lower_box = [0.0, -margin] + ([0.0] if dim == 3 else [])
-    upper_box = [length, width + margin] + ([depth] if dim == 3 else [])
-    periodic = (True, False) + ((True,) if dim == 3 else ())
-    return make_case(fluid, walls, config, params, tank_lower=lower_box,
-                     tank_upper=upper_box, v_ref=v_ref, scenario=scenario,
-                     extra_geometry=geometry, boundary_v=wall_v, periodic=periodic,
-                     **numerics.case_options())
+    counts = scene_size(dim, dx, numerics,
+                        tank_hi=[length, width] + ([depth] if dim == 3 else []),
+                        layers=layers or 4,
+                        n_fluid=int(n_rows * length / dx * ((depth / dx) if dim == 3 else 1)))
+
+    def make():
+        # the lattice rounds the period (length, depth) and picks the wall layers
+        nonlocal length, depth, layers, numerics
+        fluid, lower, upper, dx_eff, length, depth, layers = channel_lattice(
+            dim, dx, width, length, depth, lattice,
+            numerics.support_radius or (lambda d: probe.kernel.support_factor * d), layers)
+        walls = np.concatenate([lower, upper])
+        wall_v = np.zeros_like(walls)
+        wall_v[len(lower):, 0] = wall_velocity
+        nu = float(viscosity)
+        if flow == "poiseuille":
+            speed = abs(body_force) * width**2 / (8.0 * nu) if nu > 0 else math.inf
+            if not math.isfinite(speed) or speed == 0:
+                raise ValueError(f"body_force={body_force!r} with viscosity={viscosity!r} gives "
+                                 "no steady speed u_max = F·L²/(8ν): give both > 0")
+        else:
+            speed = abs(wall_velocity)
+        v_ref = numerics.speed(speed)
+        if numerics.stiffness is None:
+            # Weakly compressible, for both solvers: sound speed BASIC_MACH_FACTOR × v_ref (see
+            # the module note on why not the iterative solver's stiff default).
+            numerics = dataclasses.replace(
+                numerics, stiffness=rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2)
+        gravity = np.zeros(dim)
+        gravity[0] = body_force
+        config, params, _ = numerics.setup(
+            dim, dx_eff, v_ref,
+            dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity),
+            viscosity=nu)
+        scenario = {"name": flow, "dim": dim, "dx": dx, "width": width, "length": length,
+                    "lattice": lattice, "layers": layers, "viscosity": nu,
+                    "rest_density": rest_density}
+        if dim == 3:
+            scenario["depth"] = depth
+        if flow == "poiseuille":
+            scenario["body_force"] = float(body_force)
+        else:
+            scenario["wall_velocity"] = float(wall_velocity)
+        geometry = {"channel_width": width, "channel_length": length, "lattice": lattice,
+                    "layers": layers, "steady_speed": speed, "n_lower_wall": int(len(lower)),
+                    "n_upper_wall": int(len(upper)),
+                    "reynolds_number": speed * width / nu if nu > 0 else math.inf,
+                    "viscous_time": width**2 / nu if nu > 0 else math.inf}
+        # make_case wants fluid centres dx/2 inside the tank faces; a hexagonal row sits
+        # b/2 = 0.465·dx from the wall face, so the case's tank box reaches that much further
+        # (the walls' samples, not the box, are what the fluid feels).
+        margin = max(0.0, 0.5 * config.dx - float(fluid[:, 1].min())) * (1 + 1e-6)
+        lower_box = [0.0, -margin] + ([0.0] if dim == 3 else [])
+        upper_box = [length, width + margin] + ([depth] if dim == 3 else [])
+        periodic = (True, False) + ((True,) if dim == 3 else ())
+        return make_case(fluid, walls, config, params, tank_lower=lower_box,
+                         tank_upper=upper_box, v_ref=v_ref, scenario=scenario,
+                         extra_geometry=geometry, boundary_v=wall_v, periodic=periodic,
+                         **numerics.case_options())
+
+    return Plan(counts, make)
 
 
+@scene_builder
 def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
                length: float | None = None, depth: float | None = None,
                lattice: str | None = None, layers: int | None = None,
                viscosity: float = 1e-6, rest_density: float = 1000.0,
                body_force: float = 2e-4, numerics: Numerics | None = None,
-               force: bool = False, **settings) -> Case:
+               **settings) -> Plan:
     """Start-up of plane Poiseuille flow: fluid at rest between two walls at rest (inner
     faces y = 0 and y = width), driven along x by a uniform body force from t = 0.
 
@@ -245,15 +255,16 @@ def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
     """
     body_force = finite_float("body_force", body_force, "the driving force along x, m/s²")
     return _channel("poiseuille", dim, dx, width, length, depth, lattice, layers, viscosity,
-                    rest_density, body_force, 0.0, numerics, force, settings)
+                    rest_density, body_force, 0.0, numerics, settings)
 
 
+@scene_builder
 def couette(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
             length: float | None = None, depth: float | None = None,
             lattice: str | None = None, layers: int | None = None,
             viscosity: float = 1e-6, rest_density: float = 1000.0,
             wall_velocity: float = 2.5e-5, numerics: Numerics | None = None,
-            force: bool = False, **settings) -> Case:
+            **settings) -> Plan:
     """Start-up of plane Couette flow: fluid at rest between two walls (inner faces y = 0
     and y = width); from t = 0 the upper wall's samples move along x at ``wall_velocity``
     (``make_case(boundary_v=...)``), the lower ones stay at rest.
@@ -269,4 +280,4 @@ def couette(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
         raise ValueError("wall_velocity=0 leaves the channel at rest: give the upper wall's "
                          "speed along x in m/s (e.g. 2.5e-5)")
     return _channel("couette", dim, dx, width, length, depth, lattice, layers, viscosity,
-                    rest_density, 0.0, wall_velocity, numerics, force, settings)
+                    rest_density, 0.0, wall_velocity, numerics, settings)

@@ -16,9 +16,9 @@ from .case import Case
 from .cavity import lid_driven_cavity
 from .channels import couette, poiseuille
 from .numerics import Numerics
-from .sizing import estimate_of
 from .taylor_couette import taylor_couette
 from .vortex import taylor_green
+from .wheels import WHEEL_KEYWORDS
 
 __all__ = ["BUILDERS", "builder_arguments", "estimate", "rebuild_case"]
 
@@ -30,12 +30,18 @@ BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwh
 
 def builder_arguments(name: str) -> dict:
     """The keyword arguments builder ``name`` takes: name → default (``inspect.Parameter.empty``
-    if required), its own ones plus every ``Numerics`` field."""
+    if required), its own ones plus every ``Numerics`` field; a builder taking a ``wheel``
+    lists the flat wheel keywords (``wheels.WHEEL_KEYWORDS``) in its place, as scene files
+    and the CLI give them."""
     if name not in BUILDERS:
         raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
-    own = {p.name: p.default for p in inspect.signature(BUILDERS[name]).parameters.values()
-           if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)
-           and p.name not in ("numerics", "force")}
+    own = {}
+    for p in inspect.signature(BUILDERS[name]).parameters.values():
+        if p.name == "wheel":
+            own.update(WHEEL_KEYWORDS)
+        elif (p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)
+              and p.name not in ("numerics", "force")):
+            own[p.name] = p.default
     defaults = Numerics()
     return {**own, **{n: getattr(defaults, n) for n in Numerics.names()}}
 
@@ -70,9 +76,11 @@ def estimate(name: str, **kwargs) -> dict:
     """Particle counts and peak memory of building and running builder ``name`` with these
     arguments, without building it: n_fluid, n_boundary, n_wheel, n_total, bytes (the peak
     estimate: ``MEMORY_BASE`` plus ``BYTES_PER_FLUID``/``BYTES_PER_SOLID`` per particle),
-    available_bytes. The arguments are checked as the builder checks them. Meshes count as
-    the cells of their bounding boxes (an upper bound)."""
+    available_bytes. The arguments are checked as the builder checks them: only the
+    builder's plan runs (``BUILDERS[name].plan``, ``plan.Plan.size``), nothing is sampled
+    but a paddle wheel's own samples (a few thousand points, so its count is exact).
+    Meshes count as the cells of their bounding boxes (an upper bound)."""
     if name not in BUILDERS:
         raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
     kwargs.pop("force", None)
-    return estimate_of(lambda: BUILDERS[name](**kwargs))
+    return BUILDERS[name].plan(**kwargs).size

@@ -1,13 +1,12 @@
 """How big a scene will be before it is built: particle counts and peak memory from the
-scene's boxes and meshes, the guard that refuses a case beyond the memory available, and
-``estimate_of``, which runs a builder only as far as that guard to return the counts.
+scene's boxes and meshes (``scene_size``), and the check that refuses a case beyond the
+memory available (``check_memory``).
 
-A builder calls ``size_guard`` after checking its arguments and before sampling anything;
-under ``estimate_of`` the guard hands its counts back instead of letting the builder go on.
+A builder's plan (``plan.Plan``) calls ``scene_size`` after checking its arguments and
+before sampling anything; ``Plan.build`` calls ``check_memory`` before it samples.
 """
 from __future__ import annotations
 
-import contextvars
 import os
 
 import numpy as np
@@ -17,7 +16,7 @@ from .importers import load_mesh
 from .numerics import Numerics
 
 __all__ = ["BYTES_PER_FLUID", "BYTES_PER_SOLID", "MEMORY_BASE", "available_memory",
-           "box_cells", "estimate_of", "placed_mesh", "size_guard"]
+           "box_cells", "check_memory", "placed_mesh", "scene_size"]
 
 
 def placed_mesh(entry):
@@ -37,15 +36,6 @@ def placed_mesh(entry):
 MEMORY_BASE = 500 * 2**20
 BYTES_PER_FLUID = {2: 6_000, 3: 18_000}
 BYTES_PER_SOLID = {2: 1_000, 3: 3_500}
-_ESTIMATING = contextvars.ContextVar("jaxsph_estimating", default=False)
-
-
-class Estimated(Exception):
-    """Carries ``estimate``'s result out of a builder before it samples anything."""
-
-    def __init__(self, result):
-        super().__init__("estimate")
-        self.result = result
 
 
 def available_memory() -> int:
@@ -97,11 +87,13 @@ def _fluid_count(entries, dim, dx) -> int:
     return n
 
 
-def size_guard(dim, dx, numerics: Numerics, *, force, tank_hi, layers, fluid=(), bodies=(),
-                wheel=None, n_fluid=None):
-    """Estimate particles and peak memory before sampling anything; refuse (ValueError)
-    beyond the memory available unless ``force``. Under ``estimate`` it returns the
-    estimate to it instead of building."""
+def scene_size(dim, dx, numerics: Numerics, *, tank_hi, layers, fluid=(), bodies=(),
+               wheel=None, n_fluid=None) -> dict:
+    """Particles and peak memory of a scene, from its boxes and meshes, before sampling
+    anything: n_fluid, n_boundary, n_wheel, n_total, bytes (the peak estimate),
+    available_bytes, dim, dx. ``tank_hi``: the tank's inner upper corner (m, lower corner
+    0) walled by ``layers`` sample layers; ``fluid``/``bodies``: checked entries;
+    ``wheel``: a wheel plan (its ``count``); ``n_fluid`` replaces the entries' count."""
     tank = [int(round(t / dx)) for t in tank_hi]
     n_fluid = _fluid_count(fluid, dim, dx) if n_fluid is None else int(n_fluid)
     n_boundary = box_cells([t + 2 * layers for t in tank]) - box_cells(tank)
@@ -116,29 +108,18 @@ def size_guard(dim, dx, numerics: Numerics, *, force, tank_hi, layers, fluid=(),
                 * probe.capacity_multiplier / 1.25)
     need = MEMORY_BASE + scale * (BYTES_PER_FLUID[dim] * n_fluid
                                   + BYTES_PER_SOLID[dim] * (n_boundary + 2 * n_wheel))
-    have = available_memory()
-    result = {"n_fluid": n_fluid, "n_boundary": n_boundary, "n_wheel": n_wheel,
-              "n_total": n_fluid + n_boundary + n_wheel, "bytes": int(need),
-              "available_bytes": int(have), "dim": dim, "dx": dx}
-    if _ESTIMATING.get():
-        raise Estimated(result)
+    return {"n_fluid": n_fluid, "n_boundary": n_boundary, "n_wheel": n_wheel,
+            "n_total": n_fluid + n_boundary + n_wheel, "bytes": int(need),
+            "available_bytes": int(available_memory()), "dim": dim, "dx": dx}
+
+
+def check_memory(size: dict, force: bool = False) -> None:
+    """Refuse (ValueError) a scene whose ``scene_size`` exceeds the memory available,
+    unless ``force``."""
+    need, have = size["bytes"], size["available_bytes"]
     if need > have and not force:
         raise ValueError(
-            f"{result['n_total']:,} particles ({n_fluid:,} fluid, {n_boundary:,} boundary, "
-            f"{n_wheel:,} wheel) at dx={dx:g} m: ~{need / 2**30:.1f} GiB needed, "
-            f"{have / 2**30:.1f} GiB available on this machine: raise --dx or pass --force "
-            "(force=True in Python)")
-    return result
-
-
-def estimate_of(build) -> dict:
-    """The counts ``size_guard`` makes when ``build()`` (a builder call, arguments bound)
-    reaches it, without building: the builder stops there."""
-    token = _ESTIMATING.set(True)
-    try:
-        build()
-    except Estimated as e:
-        return e.result
-    finally:
-        _ESTIMATING.reset(token)
-    raise AssertionError("the builder returned without reaching its size guard")  # pragma: no cover
+            f"{size['n_total']:,} particles ({size['n_fluid']:,} fluid, "
+            f"{size['n_boundary']:,} boundary, {size['n_wheel']:,} wheel) at dx={size['dx']:g} "
+            f"m: ~{need / 2**30:.1f} GiB needed, {have / 2**30:.1f} GiB available on this "
+            "machine: raise --dx or pass --force (force=True in Python)")

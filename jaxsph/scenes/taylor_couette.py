@@ -28,9 +28,10 @@ import numpy as np
 
 from ..core.config import Config, finite_float, positive_float
 from .checks import layer_count, physical_values
-from .case import Case, make_case
+from .case import make_case
 from .numerics import BASIC_MACH_FACTOR, Numerics
-from .sizing import size_guard
+from .plan import Plan, scene_builder
+from .sizing import scene_size
 
 __all__ = ["TC_LATTICES", "taylor_couette", "taylor_couette_profile", "taylor_couette_torque"]
 
@@ -75,11 +76,12 @@ def _rings(r_lo: float, count: int, dx: float, step: float) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 2))
 
 
+@scene_builder
 def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float = 1e-3,
                    outer_radius: float = 2e-3, wheel_omega: float = 5.0, viscosity: float = 1e-5,
                    rest_density: float = 1000.0, lattice: str = "rings", seed: int = 0,
                    layers: int | None = None, numerics: Numerics | None = None,
-                   force: bool = False, **settings) -> Case:
+                   **settings) -> Plan:
     """Circular Couette flow between an inner cylinder (radius R1) turning at ``wheel_omega`` and
     a fixed outer cylinder (R2), fluid at rest at t = 0, no gravity.
 
@@ -150,37 +152,43 @@ def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float
         raise ValueError(f"inner_radius={r1:g} m holds fewer than {layers} sample rings at "
                          f"dx={step:.3g} m: enlarge it or refine dx")
     r_out = r2 + layers * step
-    size_guard(dim, step, numerics, force=force, tank_hi=[2 * r_out, 2 * r_out],
-                layers=layers, n_fluid=int(math.pi * (r2**2 - r1**2) / step**2))
-    fluid = _rings(r1 + 0.5 * step, n_rings, step, step)
-    if lattice == "jittered":
-        rng = np.random.default_rng(seed)
-        fluid = fluid + rng.uniform(-JITTER, JITTER, fluid.shape) * step
-    inner = _rings(r1 - (layers - 0.5) * step, layers, step, step)
-    outer = _rings(r2 + 0.5 * step, layers, step, step)
-    speed = abs(omega) * r1
-    v_ref = numerics.speed(speed)
-    if numerics.stiffness is None:
-        numerics = dataclasses.replace(
-            numerics, stiffness=rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2)
-    # The disk's mean area per particle sets the Config's dx (mass ρ0·dx²).
-    dx_eff = math.sqrt(math.pi * (r2**2 - r1**2) / len(fluid))
-    config, params, _ = numerics.setup(
-        dim, dx_eff, v_ref, dict(viscosity=nu, rest_density=rest_density, gravity=np.zeros(dim)),
-        viscosity=nu, wheel_motion="prescribed")
-    scenario = {"name": "taylor_couette", "dim": dim, "dx": dx, "inner_radius": r1,
-                "outer_radius": r2, "wheel_omega": omega, "viscosity": nu,
-                "rest_density": rest_density, "lattice": lattice, "seed": int(seed),
-                "layers": layers}
-    torque = taylor_couette_torque(r1, r2, omega, nu, rest_density)
-    geometry = {"inner_radius": r1, "outer_radius": r2, "wheel_omega": omega,
-                "lattice": lattice,
-                "layers": layers, "rings": n_rings, "ring_spacing": step,
-                "steady_speed": speed, "reynolds_number": speed * gap / nu,
-                "viscous_time": gap**2 / nu, "torque_analytic": torque,
-                "n_inner_samples": int(len(inner)), "n_outer_samples": int(len(outer))}
-    box = r_out + step
-    return make_case(fluid, outer, config, params, tank_lower=[-box, -box],
-                     tank_upper=[box, box], v_ref=v_ref, scenario=scenario,
-                     extra_geometry=geometry, wheel_samples=inner, axle=[0.0, 0.0],
-                     wheel_omega=omega, **numerics.case_options())
+    counts = scene_size(dim, step, numerics, tank_hi=[2 * r_out, 2 * r_out],
+                        layers=layers, n_fluid=int(math.pi * (r2**2 - r1**2) / step**2))
+
+    def make():
+        fluid = _rings(r1 + 0.5 * step, n_rings, step, step)
+        if lattice == "jittered":
+            rng = np.random.default_rng(seed)
+            fluid = fluid + rng.uniform(-JITTER, JITTER, fluid.shape) * step
+        inner = _rings(r1 - (layers - 0.5) * step, layers, step, step)
+        outer = _rings(r2 + 0.5 * step, layers, step, step)
+        speed = abs(omega) * r1
+        v_ref = numerics.speed(speed)
+        chosen = numerics  # with the weakly compressible stiffness when none was given
+        if chosen.stiffness is None:
+            chosen = dataclasses.replace(
+                chosen, stiffness=rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2)
+        # The disk's mean area per particle sets the Config's dx (mass ρ0·dx²).
+        dx_eff = math.sqrt(math.pi * (r2**2 - r1**2) / len(fluid))
+        config, params, _ = chosen.setup(
+            dim, dx_eff, v_ref,
+            dict(viscosity=nu, rest_density=rest_density, gravity=np.zeros(dim)),
+            viscosity=nu, wheel_motion="prescribed")
+        scenario = {"name": "taylor_couette", "dim": dim, "dx": dx, "inner_radius": r1,
+                    "outer_radius": r2, "wheel_omega": omega, "viscosity": nu,
+                    "rest_density": rest_density, "lattice": lattice, "seed": int(seed),
+                    "layers": layers}
+        torque = taylor_couette_torque(r1, r2, omega, nu, rest_density)
+        geometry = {"inner_radius": r1, "outer_radius": r2, "wheel_omega": omega,
+                    "lattice": lattice,
+                    "layers": layers, "rings": n_rings, "ring_spacing": step,
+                    "steady_speed": speed, "reynolds_number": speed * gap / nu,
+                    "viscous_time": gap**2 / nu, "torque_analytic": torque,
+                    "n_inner_samples": int(len(inner)), "n_outer_samples": int(len(outer))}
+        box = r_out + step
+        return make_case(fluid, outer, config, params, tank_lower=[-box, -box],
+                         tank_upper=[box, box], v_ref=v_ref, scenario=scenario,
+                         extra_geometry=geometry, wheel_samples=inner, axle=[0.0, 0.0],
+                         wheel_omega=omega, **chosen.case_options())
+
+    return Plan(counts, make)

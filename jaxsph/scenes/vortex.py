@@ -20,10 +20,11 @@ import numpy as np
 
 from ..core.config import finite_float, positive_float
 from .checks import physical_values, whole_cells
-from .case import Case, make_case
+from .case import make_case
 from .geometry import HEXAGONAL_ROW, fluid_block, hexagonal_lattice
 from .numerics import Numerics
-from .sizing import size_guard
+from .plan import Plan, scene_builder
+from .sizing import scene_size
 
 __all__ = ["DEFAULT_CELLS", "DEFAULT_JITTER", "DEFAULT_SHIFTING", "LATTICES", "energy_decay_rate",
            "taylor_green", "taylor_green_fields"]
@@ -62,16 +63,16 @@ def taylor_green_fields(x, size: float = 1.0, velocity: float = 1.0,
     return v, p
 
 
-def _hexagonal(size: float, dx: float):
-    """A hexagonal lattice filling the periodic square [0, size)² at about ``dx``: rows
+def _hexagonal(size: float, dx: float) -> tuple[int, int]:
+    """The hexagonal lattice filling the periodic square [0, size)² at about ``dx``: rows
     √3/2 apart (an even number of them, so the offset rows match across the period),
-    columns 1 apart, in units of the spacing. Returns (points (N, 2), the spacing
-    √(size²/N) whose square is each particle's area)."""
+    columns 1 apart, in units of the spacing. Returns its columns and rows (nx, ny); its
+    points are ``hexagonal_lattice(nx, ny, size / nx, size / ny)`` and its spacing
+    √(size²/(nx·ny)), whose square is each particle's area."""
     b = dx * HEXAGONAL_ROW  # row spacing; column spacing a = dx²/b
     nx = int(round(size / (dx * dx / b)))
     ny = 2 * max(1, int(round(size / b / 2.0)))
-    x = hexagonal_lattice(nx, ny, size / nx, size / ny)
-    return x, math.sqrt(size * size / (nx * ny))
+    return nx, ny
 
 
 def _seed(seed) -> int:
@@ -89,11 +90,12 @@ def _seed(seed) -> int:
     return int(seed)
 
 
+@scene_builder
 def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 1.0,
                  vortex_velocity: float = 1.0, lattice: str = "square",
                  jitter: float = DEFAULT_JITTER, seed: int = 0,
                  viscosity: float = 0.01, rest_density: float = 1000.0,
-                 numerics: Numerics | None = None, force: bool = False, **settings) -> Case:
+                 numerics: Numerics | None = None, **settings) -> Plan:
     """The Taylor–Green vortex in the periodic box [0, L)², L = ``vortex_size``, peak speed
     U = ``vortex_velocity``; Re = UL/ν (the defaults: the classic Re = 100 with L = 1 m,
     U = 1 m/s, ν = 0.01 m²/s).
@@ -146,42 +148,52 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
     n = whole_cells("vortex_size", size, dx)
     dx = size / n
     if lattice == "square":
-        x = fluid_block([0.0, 0.0], [size, size], dx)
+        n_fluid = n * n
     else:
-        x, dx = _hexagonal(size, dx)
+        nx, ny = _hexagonal(size, dx)
+        n_fluid, dx = nx * ny, math.sqrt(size * size / (nx * ny))
     jitter = finite_float("jitter", jitter, "the start offset as a fraction of dx, e.g. 0.1")
     if not 0.0 <= jitter <= 0.4:
         raise ValueError(f"jitter={jitter!r} must lie in [0, 0.4] (a fraction of dx): larger "
                          "offsets let particles start closer than dx/5")
     seed = _seed(seed)
-    if jitter:
-        rng = np.random.default_rng(seed)
-        x = np.mod(x + rng.uniform(-jitter, jitter, x.shape) * dx, size)
     rest_density, _ = physical_values(dim, viscosity, rest_density, 0.0)
     upper = [size, size]
-    size_guard(dim, dx, numerics, force=force, tank_hi=upper, layers=0, n_fluid=len(x))
-    v_ref = numerics.speed(abs(speed))
-    config, params, k = numerics.setup(
-        dim, dx, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=0.0),
-        viscosity=float(viscosity))
-    config = dataclasses.replace(config, periodic=(True, True))
-    amplitude = 0.25 * rest_density * speed**2
-    if k > 0:  # compress the lattice to the vortex's pressure (ξ above; wrapped by make_case)
-        x = x - amplitude / (4.0 * math.pi / size * k) * np.sin(4.0 * math.pi / size * x)
-        x = np.mod(x, size)
-    v, p = taylor_green_fields(x, size, speed, rest_density)
-    nu = float(viscosity)
-    scenario = {"name": "taylor_green", "dim": dim, "dx": dx, "vortex_size": size,
-                "vortex_velocity": speed, "lattice": lattice, "jitter": jitter, "seed": int(seed)}
-    geometry = {"vortex_size": size, "vortex_velocity": speed, "lattice": lattice,
-                "reynolds_number": abs(speed) * size / nu if nu > 0 else math.inf,
-                "energy_decay_rate": energy_decay_rate(nu, size)}
-    case = make_case(x, np.zeros((0, dim)), config, params, tank_lower=[0.0, 0.0],
-                     tank_upper=upper, v_ref=v_ref, scenario=scenario,
-                     extra_geometry=geometry, **numerics.case_options())
-    fluid = case.state.fluid
-    rho = rest_density * (1.0 + p / k) if k > 0 else np.full(len(p), rest_density)
-    fluid = dataclasses.replace(fluid, v=jnp.asarray(v, fluid.v.dtype),
-                                p=jnp.asarray(p, fluid.p.dtype),
-                                rho=jnp.asarray(rho, fluid.rho.dtype))
-    return dataclasses.replace(case, state=dataclasses.replace(case.state, fluid=fluid))
+    counts = scene_size(dim, dx, numerics, tank_hi=upper, layers=0, n_fluid=n_fluid)
+
+    def make():
+        if lattice == "square":
+            x = fluid_block([0.0, 0.0], [size, size], dx)
+        else:
+            x = hexagonal_lattice(nx, ny, size / nx, size / ny)
+        if jitter:
+            rng = np.random.default_rng(seed)
+            x = np.mod(x + rng.uniform(-jitter, jitter, x.shape) * dx, size)
+        v_ref = numerics.speed(abs(speed))
+        config, params, k = numerics.setup(
+            dim, dx, v_ref, dict(viscosity=viscosity, rest_density=rest_density, gravity=0.0),
+            viscosity=float(viscosity))
+        config = dataclasses.replace(config, periodic=(True, True))
+        amplitude = 0.25 * rest_density * speed**2
+        if k > 0:  # compress the lattice to the vortex's pressure (ξ above; wrapped by make_case)
+            x = x - amplitude / (4.0 * math.pi / size * k) * np.sin(4.0 * math.pi / size * x)
+            x = np.mod(x, size)
+        v, p = taylor_green_fields(x, size, speed, rest_density)
+        nu = float(viscosity)
+        scenario = {"name": "taylor_green", "dim": dim, "dx": dx, "vortex_size": size,
+                    "vortex_velocity": speed, "lattice": lattice, "jitter": jitter,
+                    "seed": int(seed)}
+        geometry = {"vortex_size": size, "vortex_velocity": speed, "lattice": lattice,
+                    "reynolds_number": abs(speed) * size / nu if nu > 0 else math.inf,
+                    "energy_decay_rate": energy_decay_rate(nu, size)}
+        case = make_case(x, np.zeros((0, dim)), config, params, tank_lower=[0.0, 0.0],
+                         tank_upper=upper, v_ref=v_ref, scenario=scenario,
+                         extra_geometry=geometry, **numerics.case_options())
+        fluid = case.state.fluid
+        rho = rest_density * (1.0 + p / k) if k > 0 else np.full(len(p), rest_density)
+        fluid = dataclasses.replace(fluid, v=jnp.asarray(v, fluid.v.dtype),
+                                    p=jnp.asarray(p, fluid.p.dtype),
+                                    rho=jnp.asarray(rho, fluid.rho.dtype))
+        return dataclasses.replace(case, state=dataclasses.replace(case.state, fluid=fluid))
+
+    return Plan(counts, make)
