@@ -42,8 +42,9 @@ GRIDS = {"pitch": np.radians(np.arange(-40.0, 40.1, 10.0)),
 def impact_setup(dx: float, load: float, lead: int, clamp: str = "hard"):
     """(baseline case, its state ``lead`` steps before the surge first touches the wheel,
     the neighbour list there, the step of first contact)."""
-    case = jaxsph.waterwheel(dim=2, dx=dx, viscosity=1e-3, dtype=jnp.float64, wheel_load=load,
-                             paddle_thickness=2 * dx, pressure_clamp=clamp)
+    case = jaxsph.waterwheel(dim=2, dx=dx, viscosity=1e-3, dtype=jnp.float64,
+                             wheel=jaxsph.PaddleWheel(paddle_thickness=2 * dx, load=load),
+                             pressure_clamp=clamp)
     probe = dataclasses.replace(case, params=dataclasses.replace(case.params,
                                                                  wheel_load=jnp.asarray(0.0)))
     _, obs = jaxsph.rollout(probe, n_steps=int(1.2 / case.config.dt), checkpoint=False)

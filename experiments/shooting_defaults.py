@@ -40,7 +40,7 @@ def main():
     ap.add_argument("--progress", action="store_true")
     args = ap.parse_args()
     case = jaxsph.waterwheel(dim=2, dx=args.dx, viscosity=args.viscosity,
-                             wheel_friction=args.friction)
+                             wheel=jaxsph.PaddleWheel(friction=args.friction))
     true = case.params
     OUT.mkdir(parents=True, exist_ok=True)
     ref = OUT / f"shooting_defaults_dx{args.dx:g}_nu{args.viscosity:g}_f{args.frame_every}.h5"

@@ -39,7 +39,8 @@ OUT = Path("experiments/out")
 
 
 def twin(nu, args):
-    case = jaxsph.waterwheel(dim=2, dx=args.dx, viscosity=nu, wheel_friction=args.friction,
+    case = jaxsph.waterwheel(dim=2, dx=args.dx, viscosity=nu,
+                             wheel=jaxsph.PaddleWheel(friction=args.friction),
                              chunk_length=args.frame_every)
     true = case.params
     ref = OUT / f"twin_reference_nu{nu:g}.h5"
