@@ -184,10 +184,12 @@ def test_estimating_samples_nothing(monkeypatch):
         jaxsph.dambreak(dim=2, dx=0.1)
 
 
-def test_building_refuses_beyond_memory_and_force_is_the_builders():
+def test_building_refuses_beyond_memory_unless_forced():
     for name, build in registry.BUILDERS.items():
-        params = inspect.signature(build).parameters
-        assert params["force"].default is False, name
-        assert "force" not in inspect.signature(build.plan).parameters, name
+        assert inspect.signature(build).parameters["force"].default is False, name
+        assert inspect.signature(build) == inspect.signature(build.plan).replace(
+            return_annotation="Case"), name
     with pytest.raises(ValueError, match="GiB needed"):
         jaxsph.dambreak(dim=2, dx=0.0001)
+    plan = jaxsph.dambreak.plan(dim=2, dx=0.0001, force=True)
+    assert plan.force and plan.size["n_fluid"] == 10_000 * 20_000  # (built, it would run)

@@ -128,7 +128,7 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
              depth: float | None = None, tank_length: float | None = None,
              tank_height: float | None = None, layers: int = 3, obstacles=(),
              viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
-             numerics: Numerics | None = None, **settings) -> Plan:
+             numerics: Numerics | None = None, force: bool = False, **settings):
     """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
 
     Coordinates: the back wall's inner face is x = 0, the floor y = 0; in 3D the column spans
@@ -187,14 +187,14 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
             {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers}, bodies)
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)
 
 
 @scene_builder
 def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
                      fill: float = 1.0, layers: int = 3, obstacles=(), viscosity: float = 1e-6,
                      rest_density: float = 1000.0, gravity=9.81,
-                     numerics: Numerics | None = None, **settings) -> Plan:
+                     numerics: Numerics | None = None, force: bool = False, **settings):
     """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
 
     The analytic pressure is p = ρ0·g·(fill − y). The lid sits at 1.5·fill, above the water,
@@ -226,7 +226,7 @@ def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
             {"fill_height": f, "layers": layers}, bodies)
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)
 
 
 @scene_builder
@@ -235,7 +235,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
                tank_length: float | None = None, tank_height: float | None = None,
                layers: int = 3, obstacles=(), wheel: PaddleWheel | MeshWheel | None = None,
                viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
-               numerics: Numerics | None = None, **settings) -> Plan:
+               numerics: Numerics | None = None, force: bool = False, **settings):
     """Waterwheel: a dam-break column (a × 2a) at the back wall surges into a wheel.
 
     The closed channel and the column are those of ``dambreak`` (same arguments and
@@ -252,9 +252,10 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
             bounding box). The wheel's settings may instead be given as the flat keywords
             of a scene file's ``[wheel]`` (``paddles=8``, ``wheel_friction=0.1``, …: see
             ``wheels.WHEEL_KEYWORDS``), not both.
-        Everything else (the column, obstacles, physics, numerics, force) as in
-        ``dambreak``. Adjacent paddles must stand at least dx apart at their tips
-        (2·R·sin(π/N) − thickness ≥ dx).
+
+    Everything else (the column, obstacles, physics, numerics, force) as in ``dambreak``.
+    Adjacent paddles must stand at least dx apart at their tips (2·R·sin(π/N) − thickness
+    ≥ dx).
     """
     wheel, settings = take_wheel(wheel, settings, optional=False, caller="waterwheel()")
     numerics = Numerics.collect(numerics, settings, caller="waterwheel()")
@@ -292,7 +293,7 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
                        "wheel": spec["geometry"]}, bodies,
             wheel=case_wheel, wheel_motion=wheel.motion)
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)
 
 
 @scene_builder
@@ -300,7 +301,7 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
            tank_height: float | None = None, depth: float | None = None, layers: int = 3,
            fluid=(), obstacles=(), wheel: PaddleWheel | MeshWheel | None = None,
            viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
-           numerics: Numerics | None = None, **settings) -> Plan:
+           numerics: Numerics | None = None, force: bool = False, **settings):
     """Your own scene: fluid boxes and meshes, static bodies and an optional wheel in a
     closed tank [0, tank_length] × [0, tank_height] (× [0, depth] in 3D), lengths in m.
 
@@ -382,4 +383,4 @@ def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None =
                          geometry, bodies, wheel=case_wheel,
                          wheel_motion="free" if wheel is None else wheel.motion)
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)

@@ -41,7 +41,7 @@ def lid_samples(boundary_x, size: float) -> np.ndarray:
 def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.0,
                       lid_velocity: float = 1.0, layers: int = 3, viscosity: float = 0.01,
                       rest_density: float = 1000.0, gravity=0.0,
-                      numerics: Numerics | None = None, **settings) -> Plan:
+                      numerics: Numerics | None = None, force: bool = False, **settings):
     """Lid-driven cavity: fluid filling [0, size]^dim, the lid (the wall above y = size)
     sliding along x at ``lid_velocity``; Reynolds number Re = |U_lid|·size/ν.
 
@@ -105,4 +105,4 @@ def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.
                          extra_geometry=geometry, **numerics.case_options(),
                          boundary_v=wall_v)
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)

@@ -120,7 +120,8 @@ def channel_lattice(dim: int, dx: float, width: float, length: float, depth: flo
 
 
 def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosity,
-             rest_density, body_force, wall_velocity, numerics, settings) -> Plan:
+             rest_density, body_force, wall_velocity, numerics, force,
+             settings) -> Plan:
     """The shared plan of ``poiseuille`` (flow='poiseuille') and ``couette``."""
     caller = f"{flow}()"
     if numerics is None and "pressure_clamp" not in settings:
@@ -216,7 +217,7 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
                          extra_geometry=geometry, boundary_v=wall_v, periodic=periodic,
                          **numerics.case_options())
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)
 
 
 @scene_builder
@@ -225,7 +226,7 @@ def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
                lattice: str | None = None, layers: int | None = None,
                viscosity: float = 1e-6, rest_density: float = 1000.0,
                body_force: float = 2e-4, numerics: Numerics | None = None,
-               **settings) -> Plan:
+               force: bool = False, **settings):
     """Start-up of plane Poiseuille flow: fluid at rest between two walls at rest (inner
     faces y = 0 and y = width), driven along x by a uniform body force from t = 0.
 
@@ -255,7 +256,7 @@ def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
     """
     body_force = finite_float("body_force", body_force, "the driving force along x, m/s²")
     return _channel("poiseuille", dim, dx, width, length, depth, lattice, layers, viscosity,
-                    rest_density, body_force, 0.0, numerics, settings)
+                    rest_density, body_force, 0.0, numerics, force, settings)
 
 
 @scene_builder
@@ -264,7 +265,7 @@ def couette(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
             lattice: str | None = None, layers: int | None = None,
             viscosity: float = 1e-6, rest_density: float = 1000.0,
             wall_velocity: float = 2.5e-5, numerics: Numerics | None = None,
-            **settings) -> Plan:
+            force: bool = False, **settings):
     """Start-up of plane Couette flow: fluid at rest between two walls (inner faces y = 0
     and y = width); from t = 0 the upper wall's samples move along x at ``wall_velocity``
     (``make_case(boundary_v=...)``), the lower ones stay at rest.
@@ -280,4 +281,4 @@ def couette(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
         raise ValueError("wall_velocity=0 leaves the channel at rest: give the upper wall's "
                          "speed along x in m/s (e.g. 2.5e-5)")
     return _channel("couette", dim, dx, width, length, depth, lattice, layers, viscosity,
-                    rest_density, 0.0, wall_velocity, numerics, settings)
+                    rest_density, 0.0, wall_velocity, numerics, force, settings)

@@ -5,6 +5,9 @@ Each builder is written as its planning function, ``plan_fn(**arguments) -> Plan
 ``scene_builder`` turns that into the builder users call: ``dambreak(dx=0.02)`` plans and
 builds (refusing beyond the memory available unless ``force``), ``dambreak.plan(dx=0.02)``
 only plans — what ``registry.estimate`` returns (``Plan.size``) costs no sampling.
+
+The planning functions carry no return annotation: the documentation (read from the
+source) shows them as the builders they become, which return a ``Case``.
 """
 from __future__ import annotations
 
@@ -27,32 +30,28 @@ class Plan:
         size: ``sizing.scene_size``'s dict (n_fluid, n_boundary, n_wheel, n_total, bytes,
             available_bytes, dim, dx).
         make: samples the particles and assembles the case, no arguments → ``Case``.
+        force: build even when ``size`` exceeds the memory available.
     """
 
     size: dict
     make: Callable[[], Case]
+    force: bool = False
 
-    def build(self, force: bool = False) -> Case:
+    def build(self) -> Case:
         """The case; ValueError (naming the particles and GiB) when ``size`` exceeds the
         memory available, unless ``force``."""
-        check_memory(self.size, force)
+        check_memory(self.size, self.force)
         return self.make()
 
 
 def scene_builder(plan_fn):
-    """The builder of planning function ``plan_fn``: same arguments plus ``force``, returns
-    ``plan_fn(...).build(force)``; ``builder.plan`` is ``plan_fn``. Its signature (what
-    ``registry.builder_arguments`` and ``help`` read) is ``plan_fn``'s with ``force``."""
+    """The builder of planning function ``plan_fn``: same arguments, returns
+    ``plan_fn(...).build()``, a ``Case``; ``builder.plan`` is ``plan_fn``."""
     @functools.wraps(plan_fn)
-    def build(*args, force: bool = False, **kwargs) -> Case:
-        return plan_fn(*args, **kwargs).build(force=force)
+    def build(*args, **kwargs) -> Case:
+        return plan_fn(*args, **kwargs).build()
 
-    sig = inspect.signature(plan_fn)
-    params = list(sig.parameters.values())
-    at = next((i for i, p in enumerate(params) if p.kind is p.VAR_KEYWORD), len(params))
-    force = inspect.Parameter("force", inspect.Parameter.KEYWORD_ONLY, default=False,
-                              annotation="bool")
-    build.__signature__ = sig.replace(parameters=params[:at] + [force] + params[at:],
-                                      return_annotation="Case")
+    # help() and inspect: plan_fn's arguments, returning a Case
+    build.__signature__ = inspect.signature(plan_fn).replace(return_annotation="Case")
     build.plan = plan_fn
     return build

@@ -81,7 +81,7 @@ def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float
                    outer_radius: float = 2e-3, wheel_omega: float = 5.0, viscosity: float = 1e-5,
                    rest_density: float = 1000.0, lattice: str = "rings", seed: int = 0,
                    layers: int | None = None, numerics: Numerics | None = None,
-                   **settings) -> Plan:
+                   force: bool = False, **settings):
     """Circular Couette flow between an inner cylinder (radius R1) turning at ``wheel_omega`` and
     a fixed outer cylinder (R2), fluid at rest at t = 0, no gravity.
 
@@ -191,4 +191,4 @@ def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float
                          extra_geometry=geometry, wheel_samples=inner, axle=[0.0, 0.0],
                          wheel_omega=omega, **chosen.case_options())
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)

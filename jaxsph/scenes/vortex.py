@@ -95,7 +95,7 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
                  vortex_velocity: float = 1.0, lattice: str = "square",
                  jitter: float = DEFAULT_JITTER, seed: int = 0,
                  viscosity: float = 0.01, rest_density: float = 1000.0,
-                 numerics: Numerics | None = None, **settings) -> Plan:
+                 numerics: Numerics | None = None, force: bool = False, **settings):
     """The Taylor–Green vortex in the periodic box [0, L)², L = ``vortex_size``, peak speed
     U = ``vortex_velocity``; Re = UL/ν (the defaults: the classic Re = 100 with L = 1 m,
     U = 1 m/s, ν = 0.01 m²/s).
@@ -196,4 +196,4 @@ def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 
                                     rho=jnp.asarray(rho, fluid.rho.dtype))
         return dataclasses.replace(case, state=dataclasses.replace(case.state, fluid=fluid))
 
-    return Plan(counts, make)
+    return Plan(counts, make, force)
