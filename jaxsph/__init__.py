@@ -26,6 +26,7 @@ from .scenes.numerics import Numerics
 from .scenes.probing import with_probes
 from .scenes.registry import rebuild_case
 from .scenes.vortex import taylor_green
+from .scenes.wheels import MeshWheel, PaddleWheel
 from .scenes.scenefile import load_scene
 from .scenes.wheel_design import check_wheel_design, wheel_design, wheel_design_value_and_grad
 # io: trajectories and restart
@@ -45,10 +46,11 @@ from .run.simulate import RunResult, resume, simulate
 __all__ = [
     "AutoCheckpoint", "BasicSESPH", "BoundaryState", "Case", "CheckpointScheme", "Config",
     "CubicSpline", "EnsembleGradient", "FitResult", "FluidState", "IterativeSESPH", "Kernel",
-    "NeighbourOverflowError", "NestedCheckpoint", "NoCheckpoint", "Numerics", "Observables",
-    "Params", "PressureProblem", "PressureResult", "ProbeObservables", "Probes", "RigidBody",
-    "RunResult", "Sensitivity", "SimulationError", "Solver", "State", "StepCheckpoint",
-    "Trajectory", "TrajectoryWriter", "WendlandC2", "WheelState",
+    "MeshWheel", "NeighbourOverflowError", "NestedCheckpoint", "NoCheckpoint", "Numerics",
+    "Observables", "PaddleWheel", "Params", "PressureProblem", "PressureResult",
+    "ProbeObservables", "Probes", "RigidBody", "RunResult", "Sensitivity", "SimulationError",
+    "Solver", "State", "StepCheckpoint", "Trajectory", "TrajectoryWriter", "WendlandC2",
+    "WheelState",
     "__version__", "check_time_step", "check_wheel_design", "couette", "custom", "dambreak",
     "design_neighbours", "ensemble", "ensemble_gradient", "fit", "fit_reference", "get_kernel",
     "get_solver", "hydrostatic_tank", "lid_driven_cavity", "load_case", "load_scene",
