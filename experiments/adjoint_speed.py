@@ -29,8 +29,7 @@ import jaxsph
 
 
 def with_adjoint(case, adjoint):
-    solver = dataclasses.replace(case.config.solver, adjoint=adjoint)
-    return dataclasses.replace(case, config=dataclasses.replace(case.config, solver=solver))
+    return dataclasses.replace(case, config=dataclasses.replace(case.config, adjoint=adjoint))
 
 
 def measure(steps: int, repeats: int) -> dict:

@@ -10,6 +10,7 @@ import pytest
 import jaxsph
 from jaxsph.core import adjoint, physics, solvers
 from jaxsph.core.step import make_step
+from jaxsph.scenes.numerics import Numerics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,8 +83,9 @@ def test_custom_adjoint_equals_autodiff(problems, name, clamp, which):
     w = jax.random.normal(jax.random.PRNGKey(2), (n, 3))
 
     def loss(prob, adj):
-        solver = solvers.get_solver(name, adjoint=adj, pressure_clamp=clamp, clamp_width=1e-2)
-        r = solver.solve(prob)
+        # the clamp and the adjoint reach the solver in the problem (from the Config)
+        prob = dataclasses.replace(prob, adjoint=adj, pressure_clamp=clamp, clamp_width=1e-2)
+        r = solvers.get_solver(name).solve(prob)
         return (jnp.sum(w[:, :2] * r.v) + jnp.sum(w[:, 2] * r.p) / prob.stiffness
                 + jnp.sum(w[:, 2] * r.rho) / prob.rest_density + 10.0 * r.omega)
 
@@ -129,8 +131,7 @@ def test_rollout_gradient_custom_equals_autodiff():
     case = jaxsph.waterwheel(dim=2, dx=0.1)
     grads = {}
     for adj in ("autodiff", "custom"):
-        c = dataclasses.replace(case, config=dataclasses.replace(
-            case.config, solver=dataclasses.replace(case.config.solver, adjoint=adj)))
+        c = dataclasses.replace(case, config=dataclasses.replace(case.config, adjoint=adj))
 
         def loss(p, c=c):
             _, obs = jaxsph.rollout(c, p, 3)
@@ -143,9 +144,23 @@ def test_rollout_gradient_custom_equals_autodiff():
 
 def test_bad_adjoint_is_refused():
     with pytest.raises(ValueError, match="adjoint='fast'"):
-        solvers.IterativeSESPH(adjoint="fast")
+        jaxsph.Config(dim=2, dx=0.1, dt=1e-3, adjoint="fast")
     with pytest.raises(ValueError, match="autodiff"):
-        solvers.BasicSESPH(adjoint=None)
+        Numerics(adjoint=None)
+
+
+def test_adjoint_is_a_setting_of_the_config_and_its_files():
+    """``adjoint`` reaches the pressure loop from the Config (one field, shared with
+    Numerics), is written to the file only when not the default, and a file written when it
+    was the solver's field still reads back."""
+    config, _ = Numerics(adjoint="Custom").resolve(2, 0.1, 6.0, rest_density=1000.0)
+    assert config.adjoint == "custom" and "adjoint" not in config.solver.to_dict()
+    assert jaxsph.Config.from_dict(config.to_dict()) == config
+    old = {**config.to_dict(), "solver": {"name": "sesph", "iterations": 10,
+                                          "tolerance": None, "adjoint": "custom"}}
+    del old["adjoint"]
+    assert jaxsph.Config.from_dict(old) == config
+    assert "adjoint" not in jaxsph.Config(dim=2, dx=0.1, dt=1e-3).to_dict()
 
 
 def test_second_derivatives_raise_with_the_custom_adjoint(problems):
@@ -157,8 +172,8 @@ def test_second_derivatives_raise_with_the_custom_adjoint(problems):
     def mean_p(scale, adj):  # M scaled by ``scale``: the loss depends on M
         pairs = dataclasses.replace(problem.pairs,
                                     m_grad_w_fluid=scale * problem.pairs.m_grad_w_fluid)
-        solver = solvers.get_solver("sesph", adjoint=adj)
-        return jnp.mean(solver.solve(dataclasses.replace(problem, pairs=pairs)).p)
+        solver = solvers.get_solver("sesph")
+        return jnp.mean(solver.solve(dataclasses.replace(problem, pairs=pairs, adjoint=adj)).p)
 
     one = jnp.asarray(1.0)
     assert np.isfinite(float(jax.grad(jax.grad(lambda q: mean_p(q, "autodiff")))(one)))

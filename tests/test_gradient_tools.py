@@ -48,11 +48,10 @@ def test_no_clamp_is_the_linear_state_equation_with_tension():
         physics.state_equation(rho, K, RHO0, "negative")
 
 
-def test_pressure_clamp_setting_reaches_config_solver_and_files():
+def test_pressure_clamp_setting_reaches_config_step_and_files():
     config, _ = Numerics(pressure_clamp="Smooth", pressure_clamp_width=2e-3).resolve(
         2, 0.1, 6.0, rest_density=1000.0)
-    assert config.pressure_clamp == "smooth" and config.solver.pressure_clamp == "smooth"
-    assert config.solver.clamp_width == 2e-3
+    assert config.pressure_clamp == "smooth" and config.pressure_clamp_width == 2e-3
     again = jaxsph.Config.from_dict(config.to_dict())
     assert again == config and again.solver == config.solver
     hard = jaxsph.Config(dim=2, dx=0.1, dt=1e-3)

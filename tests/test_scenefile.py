@@ -1,6 +1,7 @@
 """Scene files (TOML) and the command line generated from their schema: the built-in scenes
 are the Python builders, a printed scene runs as the built-in one, mesh obstacles keep the
 fluid out, a scene-file run can be rebuilt, and bad files get messages naming file and key."""
+import dataclasses
 import inspect
 import re
 import subprocess
@@ -104,7 +105,7 @@ def test_numerics_as_object_or_keywords():
     b = jaxsph.dambreak(dim=2, dx=0.1, numerics=Numerics(solver="basic", chunk_length=10,
                                                          boundary_pressure="mirror"))
     assert a.config == b.config and float(a.params.stiffness) == float(b.params.stiffness)
-    with pytest.raises(TypeError, match="unexpected keyword argument.*'dtt'.*dt, stiffness"):
+    with pytest.raises(TypeError, match="unexpected keyword argument.*'dtt'.*dt, solver.*stiffness"):
         jaxsph.dambreak(dim=2, dx=0.1, dtt=1e-3)
     # resolve() is the builders' defaults logic: dt and stiffness consistent with the limits
     config, k = Numerics().resolve(2, 0.1, 6.0, rest_density=1000.0)
@@ -266,3 +267,27 @@ def test_builder_signatures_have_no_hand_written_numerics():
     for builder in registry.BUILDERS.values():
         params = inspect.signature(builder).parameters
         assert not set(params) & set(Numerics.names()), builder.__name__
+
+
+def test_each_setting_is_declared_once():
+    """Config and Numerics share their settings through ``SchemeSettings`` (one field, one
+    ``validate``, one help text each): apart from those, no name is a field of both, and
+    each shared field carries its check and help."""
+    from jaxsph.core.settings import SchemeSettings
+
+    def own(cls):
+        return {f.name for f in dataclasses.fields(cls)} - set(SchemeSettings.shared_names())
+
+    assert not own(jaxsph.Config) & own(Numerics)
+    assert issubclass(jaxsph.Config, SchemeSettings) and issubclass(Numerics, SchemeSettings)
+    for f in dataclasses.fields(SchemeSettings):
+        assert f.metadata["help"] and callable(f.metadata["validate"]), f.name
+    # the same rule on both sides: a Numerics refuses what a Config refuses
+    for bad in ({"kernel": "gaussian"}, {"time_step": "sometimes"}, {"skin": -1.0},
+                {"boundary_pressure": "sticky"}, {"adjoint": "fast"}, {"chunk_length": 0}):
+        with pytest.raises(ValueError) as from_config:
+            jaxsph.Config(dim=2, dx=0.1, dt=1e-3, **bad)
+        with pytest.raises(ValueError) as from_numerics:
+            Numerics(**bad)
+        head = " ".join(str(from_config.value).split()[:2])  # e.g. "skin=-1.0 must"
+        assert str(from_numerics.value).startswith(head), (head, str(from_numerics.value))

@@ -19,7 +19,7 @@ instead of scattering over the rows that hold j then gives
 
 the same gathers as the forward maps (the SPH duality of divergence and gradient). The
 functions below compute the maps exactly as ``physics`` does (same operations, same
-values) and carry these transposes; with ``adjoint='custom'`` (``Solver``) the pressure
+values) and carry these transposes; with ``adjoint='custom'`` (``Config.adjoint``) the pressure
 loop uses them, and reverse mode of the whole step goes through them by JAX's own
 differentiation of everything else.
 
@@ -42,17 +42,19 @@ from jax import lax
 from .physics import BOUNDARY_PRESSURE, pad
 from .pairs import Pairs
 
-#: How reverse mode goes through the pressure loop (``Solver.adjoint``): 'custom' (the
+#: How reverse mode goes through the pressure loop (``Config.adjoint``): 'custom' (the
 #: transposes above: gathers, no scatter-adds) or 'autodiff' (JAX's own transposes).
 ADJOINTS = ("custom", "autodiff")
 
 
-def check_adjoint(adjoint) -> None:
-    """ValueError unless ``adjoint`` is one of ``ADJOINTS``."""
-    if not isinstance(adjoint, str) or adjoint not in ADJOINTS:
+def checked_adjoint(adjoint) -> str:
+    """``adjoint`` (one of ``ADJOINTS``, compared without case), else ValueError."""
+    v = adjoint.lower() if isinstance(adjoint, str) else adjoint
+    if not isinstance(v, str) or v not in ADJOINTS:
         raise ValueError(f"adjoint={adjoint!r}: choose 'autodiff' (JAX's own transposes, "
                          "the default) or 'custom' (gather transposes of the pressure loop's "
                          "pair sums: first derivatives only)")
+    return v
 
 
 def _div(m, jf, u):

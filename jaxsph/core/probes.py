@@ -60,6 +60,7 @@ import numpy as np
 
 from .kernels import safe_norm
 from .periodic import minimum_image
+from .settings import replace_fields
 
 #: The vertical axis (y): the builders' gravity points along −y.
 VERTICAL_AXIS = 1
@@ -156,10 +157,9 @@ class Probes:
     gauge_mode: str = GAUGE_MODES[0]
 
     def __post_init__(self):
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("pressure", _points("pressure", self.pressure, None, "x y [z]"))
-        set_("velocity", _points("velocity", self.velocity, None, "x y [z]"))
-        set_("gauge", _points("gauge", self.gauge, None, "x in 2D, x z in 3D"))
+        replace_fields(self, pressure=_points("pressure", self.pressure, None, "x y [z]"),
+                       velocity=_points("velocity", self.velocity, None, "x y [z]"),
+                       gauge=_points("gauge", self.gauge, None, "x in 2D, x z in 3D"))
         if not isinstance(self.gauge_mode, str) or self.gauge_mode not in GAUGE_MODES:
             raise ValueError(f"gauge_mode={self.gauge_mode!r}: choose one of "
                              f"{', '.join(GAUGE_MODES)} (the wetted length of the gauge line, "
@@ -174,7 +174,7 @@ class Probes:
                 if not math.isfinite(v):
                     raise ValueError(f"{name}={getattr(self, name)!r} must be a finite height, "
                                      "m (or None: the tank's)")
-                set_(name, v)
+                replace_fields(self, **{name: v})
         if (self.gauge_floor is not None and self.gauge_top is not None
                 and not self.gauge_top > self.gauge_floor):
             raise ValueError(f"gauge_top={self.gauge_top:g} m must lie above gauge_floor="

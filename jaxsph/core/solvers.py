@@ -42,12 +42,11 @@ class PressureProblem:
         dt: time step, s (a float, or a traced scalar with an adaptive time step).
         boundary_pressure: 'akinci', 'mirror' or 'adami' (static; see ``Config``).
         pressure_clamp, clamp_width: the state equation's p ≥ 0 rule, 'hard', 'smooth' or 'none',
-            and the smooth one's width ε (static; see ``physics.state_equation``). The step
-            builds the problem with the defaults; a solver sets its own with
-            ``Solver.bind`` (``Config.pressure_clamp`` reaches the step through the solver).
+            and the smooth one's width ε (static; see ``physics.state_equation``): the
+            step sets them from ``Config.pressure_clamp`` and ``Config.pressure_clamp_width``.
         adjoint: 'custom' or 'autodiff' (static): how reverse mode transposes the
             fluid–fluid pair sums of ``predicted_density`` and ``pressure_acceleration``
-            (``core.adjoint``); values are the same either way. Set by ``Solver.bind``.
+            (``core.adjoint``); values are the same either way. From ``Config.adjoint``.
         wall: with boundary_pressure='adami', the step's ``wall_pressure.WallPressure``: each
             pressure also acts through the samples' pressure extrapolated from it (the
             head acted already, in v*); None otherwise.
@@ -134,52 +133,41 @@ class PressureResult:
     iterations: jax.Array
 
 
+#: Pressure gain (see ``config.pressure_gain``) the iterative solver's default stiffness is
+#: chosen for: each iteration removes about this fraction of the density error.
+DEFAULT_GAIN = 0.5
+#: Default sound speed of the basic solver as a multiple of the expected flow speed
+#: (weakly compressible rule of thumb: density error ~ (v/c)² ≈ 1 %).
+BASIC_MACH_FACTOR = 10.0
+
+
 class Solver(abc.ABC):
     """Base class of the pressure solvers: frozen, hashable dataclasses (``Config`` is a
     jit static argument) with a ``solve`` method and a ``name``.
 
-    A solver that declares the dataclass fields ``pressure_clamp`` and ``clamp_width`` (as
-    both built-in ones do) takes ``Config.pressure_clamp``: ``Config`` sets them through
-    ``with_pressure_clamp``, and ``solve`` applies them with ``bind``. One without them
-    keeps the hard clamp (and ``Config`` refuses a smooth one for it).
-
-    Likewise a solver with an ``adjoint`` field ('autodiff', the built-in solvers' default,
-    or 'custom') hands it to the problem in ``bind``: it picks how reverse mode goes
-    through the pressure loop (``core.adjoint``), never the values. One without it gets
-    JAX's own transposes.
+    The problem a solver gets carries the configuration's state-equation clamp and adjoint
+    (``PressureProblem.pressure_clamp``, ``.adjoint``): its methods apply them, so a
+    solver need not know either. A solver also says which stiffness it wants when none is
+    given (``default_stiffness``): the default is the iterative rule, a pressure gain of
+    ``DEFAULT_GAIN`` per correction at the run's time step.
     """
 
     name = "solver"
-    pressure_clamp = "hard"
-    clamp_width = physics.DEFAULT_CLAMP_WIDTH
-    adjoint = "autodiff"
-
-    def bind(self, problem: PressureProblem) -> PressureProblem:
-        """``problem`` with this solver's state-equation clamp and adjoint (unchanged when
-        they are the problem's already)."""
-        if (problem.pressure_clamp, problem.clamp_width, problem.adjoint) == (
-                self.pressure_clamp, self.clamp_width, self.adjoint):
-            return problem
-        return dataclasses.replace(problem, pressure_clamp=self.pressure_clamp,
-                                   clamp_width=self.clamp_width, adjoint=self.adjoint)
-
-    def with_pressure_clamp(self, clamp: str, width: float) -> "Solver":
-        """This solver with the state-equation clamp ``clamp`` ('hard', 'smooth' or 'none') of
-        width ``width`` (a density-error fraction); ValueError if it cannot take one."""
-        if (clamp, width) == (self.pressure_clamp, self.clamp_width):
-            return self
-        names = {f.name for f in dataclasses.fields(self)} if dataclasses.is_dataclass(self) \
-            else set()
-        if not {"pressure_clamp", "clamp_width"} <= names:
-            raise ValueError(f"solver {self.name!r} ({type(self).__name__}) has no "
-                             "pressure_clamp/clamp_width fields: it always uses the hard clamp; "
-                             "declare them (and call self.bind(problem) in solve) to offer "
-                             f"pressure_clamp={clamp!r}")
-        return dataclasses.replace(self, pressure_clamp=clamp, clamp_width=width)
 
     @abc.abstractmethod
     def solve(self, problem: PressureProblem) -> PressureResult:
         """Solve one step's pressure problem (traced inside the step's jit)."""
+
+    def default_stiffness(self, rest_density: float, v_ref: float, gain_stiffness) -> float:
+        """The stiffness k (Pa) a scene takes when none is given, for rest density ρ0
+        (kg/m^D) and the expected flow speed ``v_ref`` (m/s); ``gain_stiffness(α)`` is the k
+        whose pressure gain is α at the run's dt (``config.stiffness_for_gain``)."""
+        return gain_stiffness(DEFAULT_GAIN)
+
+    def stiffness_rule(self, v_ref: float) -> str | None:
+        """Words for the inputs ``default_stiffness`` uses other than the time step (for
+        messages), or None when it is matched to the time step."""
+        return None
 
     def to_dict(self) -> dict:
         return {"name": self.name, **dataclasses.asdict(self)}
@@ -205,20 +193,13 @@ class IterativeSESPH(Solver):
         tolerance: if set, stop early once the mean density error (ρ*/ρ0 − 1)⁺ is at most
             this fraction, with ``iterations`` as the cap. This uses ``lax.while_loop`` and
             is **forward-only**: ``jax.grad`` raises; ``jax.jvp`` works.
-        adjoint: 'autodiff' (default) or 'custom': reverse mode through the loop's
-            fluid–fluid pair sums by gathers (``core.adjoint``: the divergence and the
-            pressure gradient are each other's negative transposes on symmetric rows) or
-            by JAX's scatter-add transposes. Same values and first derivatives (to
-            round-off); 'custom' saves ~5 % of a reverse-mode step (measured,
-            experiments/adjoint_speed.py) but gives wrong second derivatives (Hessians),
-            so it is opt-in.
+
+    How reverse mode goes through the loop's pair sums is ``Config.adjoint`` ('custom':
+    gathers, ``core.adjoint``, ~5 % faster, first derivatives only; 'autodiff': JAX's own).
     """
 
     iterations: int = 10
     tolerance: float | None = None
-    pressure_clamp: str = "hard"
-    clamp_width: float = physics.DEFAULT_CLAMP_WIDTH
-    adjoint: str = "autodiff"
     name = "sesph"
 
     def __post_init__(self):
@@ -226,15 +207,11 @@ class IterativeSESPH(Solver):
             raise ValueError(f"iterations={self.iterations!r} must be a positive integer")
         if self.tolerance is not None and not self.tolerance > 0:
             raise ValueError(f"tolerance={self.tolerance!r} must be > 0 (a fraction, e.g. 1e-3)")
-        check_clamp(self.pressure_clamp, self.clamp_width)
-        adjoint_.check_adjoint(self.adjoint)
 
     def to_dict(self):
-        return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance,
-                **_adjoint_entry(self)}
+        return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance}
 
     def solve(self, problem: PressureProblem) -> PressureResult:
-        problem = self.bind(problem)
         v_star, omega_star = problem.v_star, problem.body.omega_star
         rho_star = problem.predicted_density(v_star, omega_star)
 
@@ -267,44 +244,25 @@ class IterativeSESPH(Solver):
 class BasicSESPH(Solver):
     """Basic (non-iterative) SESPH: p = k(ρ/ρ0 − 1)⁺ from the current density, one force pass.
 
-    ``adjoint``: as ``IterativeSESPH.adjoint`` (here one pressure gradient per step)."""
+    Its default stiffness is a sound speed ``BASIC_MACH_FACTOR`` × the expected flow
+    speed, k = ρ0·(10·v_ref)² (density errors ~ (v/c)² ≈ 1 %)."""
 
-    pressure_clamp: str = "hard"
-    clamp_width: float = physics.DEFAULT_CLAMP_WIDTH
-    adjoint: str = "autodiff"
     name = "basic"
 
-    def __post_init__(self):
-        check_clamp(self.pressure_clamp, self.clamp_width)
-        adjoint_.check_adjoint(self.adjoint)
-
     def to_dict(self):
-        return {"name": self.name, **_adjoint_entry(self)}
+        return {"name": self.name}
+
+    def default_stiffness(self, rest_density: float, v_ref: float, gain_stiffness) -> float:
+        return rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2
+
+    def stiffness_rule(self, v_ref: float) -> str | None:
+        return f"v_ref={v_ref:g} m/s (k = ρ0·(10·v_ref)²)"
 
     def solve(self, problem: PressureProblem) -> PressureResult:
-        problem = self.bind(problem)
         # The pressure of the current density, once: the density error reported is ρ's.
         v, omega, p = problem.correct(problem.v_star, problem.body.omega_star, problem.rho)
         return PressureResult(v=v, omega=omega, p=p, rho=problem.rho,
                               iterations=jnp.asarray(1, jnp.int32))
-
-
-def _adjoint_entry(solver) -> dict:
-    """{'adjoint': …} for ``to_dict`` when not the default (files of default runs unchanged)."""
-    return {} if solver.adjoint == "autodiff" else {"adjoint": solver.adjoint}
-
-
-def check_clamp(clamp, width) -> None:
-    """ValueError unless ``clamp`` is one of ``physics.PRESSURE_CLAMPS`` and ``width`` a
-    density-error fraction in (0, 1)."""
-    if not isinstance(clamp, str) or clamp not in physics.PRESSURE_CLAMPS:
-        raise ValueError(f"pressure_clamp={clamp!r}: choose one of {list(physics.PRESSURE_CLAMPS)} "
-                         "('hard' = max(p, 0), 'smooth' = a softplus of width pressure_clamp_width, "
-                         "'none' = no clamp, for flows without a free surface)")
-    ok = isinstance(width, (int, float)) and not isinstance(width, bool) and 0 < width < 1
-    if not ok:
-        raise ValueError(f"pressure_clamp_width={width!r} must be a density-error fraction in "
-                         f"(0, 1), e.g. {physics.DEFAULT_CLAMP_WIDTH:g}")
 
 
 SOLVERS = {"sesph": IterativeSESPH, "basic": BasicSESPH}

@@ -148,7 +148,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
             pairs=pairs, rho=rho, v_star=fluid.v + dt * a_ext,
             div_walls=physics.boundary_divergence(pairs, v_walls), stiffness=params.stiffness,
             rest_density=rho0, body=rigid_body, dt=dt, boundary_pressure=config.boundary_pressure,
-            wall=wall)
+            pressure_clamp=config.pressure_clamp, clamp_width=config.pressure_clamp_width,
+            adjoint=config.adjoint, wall=wall)
         result = solver.solve(problem)
 
         x_moved, v_new = fluid.x + dt * result.v, result.v

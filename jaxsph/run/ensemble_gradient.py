@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.config import positive_float, positive_int
+from ..core.settings import positive_float, positive_int
 from ..neighbours.system import run_with_regrow
 from .checks import check_neighbours, check_state, check_wrt
 from .rollout import check_steps, compiled_rollout

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ..core.config import positive_float, positive_int
+from ..core.settings import positive_float, positive_int
 from ..core.step import make_step
 from ..neighbours.system import run_with_regrow
 from .checks import check_wrt

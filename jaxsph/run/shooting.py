@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ..core.config import positive_int
+from ..core.settings import positive_int
 from ..core.rigid import WheelState, has_body, moving_positions
 from ..core.state import FluidState
 from ..io.h5md import Trajectory, observables_of, read_trajectory

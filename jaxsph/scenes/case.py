@@ -8,7 +8,8 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.config import Config, check_representable, check_time_step, finite_float
+from ..core.config import Config, check_representable, check_time_step
+from ..core.settings import finite_float
 from ..core.periodic import check_period, check_periodic
 from .geometry import akinci_volumes, bucketed, min_distance, rigid_body
 from .numerics import float_dtype

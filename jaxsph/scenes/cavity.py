@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..core.config import finite_float, positive_float
+from ..core.settings import finite_float, positive_float
 from .checks import check_dim, layer_count, physical_values, whole_cells
 from .case import Case, make_case
 from .geometry import fluid_block, tank_walls

@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 
-from ..core.config import floor_digits, positive_float, positive_int
+from ..core.config import floor_digits
+from ..core.settings import positive_float, positive_int
 
 __all__ = ["MAX_LAYERS", "MIN_CELLS", "check_dim", "gravity_magnitude", "layer_count",
            "physical_values", "snapper", "whole_cells"]

@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 
 from ..filesafety import open_h5
-from ..core.config import positive_float
+from ..core.settings import positive_float
 
 POINT_FORMATS = (".h5", ".hdf5", ".h5md", ".ply", ".xyz", ".extxyz", ".npy", ".npz")
 

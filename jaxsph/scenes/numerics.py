@@ -19,26 +19,16 @@ import dataclasses
 from typing import Any
 
 import jax.numpy as jnp
-
-import math
-
 import numpy as np
 
-from ..core.config import (CFL_FACTOR, MAX_CHUNK_LENGTH, MAX_ITERATIONS, TIME_STEPS,
-                           capacity_multiplier, check_in_range, check_representable, Config,
-                           shifting_coefficient, max_stable_dt, positive_float, positive_int,
-                           range_hint, stiffness_for_gain, transport_velocity_factor,
-                           viscous_dt)
-from ..core.physics import DEFAULT_CLAMP_WIDTH, PRESSURE_CLAMPS
-from ..core.solvers import BasicSESPH, check_clamp, get_solver
+from ..core.config import (CFL_FACTOR, Config, check_in_range, check_representable,
+                           max_stable_dt, range_hint, stiffness_for_gain, viscous_dt)
+from ..core.settings import (MAX_ITERATIONS, SchemeSettings, normalise_fields, positive_float,
+                             positive_int, setting)
+# the builders' defaults, re-exported: the solvers own their default stiffness
+from ..core.solvers import BASIC_MACH_FACTOR, DEFAULT_GAIN, get_solver  # noqa: F401
 from ..core.state import Params
 
-#: Pressure gain (see ``config.pressure_gain``) used to pick a default stiffness for the
-#: iterative solver from dt: each iteration removes about this fraction of the error.
-DEFAULT_GAIN = 0.5
-#: Default sound speed of the basic solver as a multiple of the expected flow speed
-#: (weakly compressible rule of thumb: density error ~ (v/c)² ≈ 1 %).
-BASIC_MACH_FACTOR = 10.0
 #: dtype names a scene file or the command line may give.
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
 #: The line that turns JAX's x64 mode on: process-wide, so the program's (script's,
@@ -80,164 +70,56 @@ def require_x64(dtype, caller: str | None = None, *,
         f"dtype float64), or {instead}")
 
 
-def _setting(default, help: str, kind: str, *, choices: tuple = (), check: str | None = None):
-    """A ``Numerics`` field whose metadata describes it for scene files and the CLI.
-
-    ``kind``: 'float', 'int', 'str' or 'bool' (the type a scene file must give); ``check``:
-    'positive' or 'nonnegative' for numbers; ``choices``: the allowed strings.
-    """
-    return dataclasses.field(default=default, metadata={
-        "help": help, "kind": kind, "choices": tuple(choices), "check": check})
+def _own(default, help: str, kind: str, *, choices: tuple = (), check: str | None = None):
+    """A field of Numerics alone (checked in ``Numerics.__post_init__``), with the metadata
+    of ``core.settings.setting``."""
+    return setting(default, help, kind, choices=choices, check=check, validate=None)
 
 
-@dataclasses.dataclass(frozen=True)
-class Numerics:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Numerics(SchemeSettings):
     """Time stepping, solver, kernel and neighbour-search settings of a scenario.
 
     None means "choose for me" (see ``resolve``). Units are SI. Every field is also a
     builder keyword argument, a ``[numerics]`` key of a scene file and a ``jaxsph run`` flag.
+    The settings a case's ``Config`` holds too (dt, solver, kernel, support_radius, …,
+    adjoint) are declared once, in ``core.settings.SchemeSettings``; these are the ones
+    resolved into the Config's solver and the parameters, or used only to build.
     """
 
-    dt: float | None = _setting(
-        None, "time step, s (default: the largest stable one, from CFL and sound speed)",
-        "float", check="positive")
-    stiffness: float | None = _setting(
+    stiffness: float | None = _own(
         None, "state-equation stiffness k in p = k(ρ/ρ0 − 1), Pa — a differentiable Params "
         "field (default from dt: pressure gain 0.5 per iteration for sesph, a sound speed 10× "
         "the expected flow speed for basic)", "float", check="nonnegative")
-    solver: Any = _setting(
-        "sesph", "pressure solver: sesph (iterative SESPH) or basic (one state-equation "
-        "pass); in Python also a Solver instance", "str", choices=("sesph", "basic"))
-    iterations: int = _setting(
+    iterations: int = _own(
         10, "sesph: fixed number of pressure iterations (fixed, so reverse-mode AD works)",
         "int", check="positive")
-    tolerance: float | None = _setting(
+    tolerance: float | None = _own(
         None, "sesph: stop iterating once the mean density error is below this (a "
         "while_loop: forward-only, no reverse-mode AD)", "float", check="positive")
-    kernel: Any = _setting("cubic", "SPH kernel: cubic (spline) or wendland (C2)", "str",
-                           choices=("cubic", "wendland"))
-    support_radius: float | None = _setting(
-        None, "kernel support H, m (default 2·dx for cubic, 3·dx for wendland)", "float",
-        check="positive")
-    chunk_length: int = _setting(50, "steps per jitted chunk (frames go between chunks)",
-                                 "int", check="positive")
-    boundary_pressure: str = _setting(
-        "akinci", "pressure at the boundary: akinci (energy-consistent, Akinci et al. 2012), "
-        "mirror (p_b = p_i, the course project's rule) or adami (p_b extrapolated from the "
-        "fluid with the hydrostatic head, Adami, Hu & Adams 2012)", "str",
-        choices=("akinci", "mirror", "adami"))
-    skin: float | None = _setting(
-        None, "neighbour-list skin, m (default dx/2): rebuilt once a particle moved skin/2",
-        "float", check="nonnegative")
-    capacity_multiplier: float = _setting(
-        1.25, "neighbour-list headroom over the initial pair count (≥ 1)", "float",
-        check="positive")
-    neighbour_backend: str = _setting(
-        "auto", "neighbour search: auto (numba on CPUs, jax-cells on GPUs), numba (compiled "
-        "cell list on the host, fastest on CPUs), jax-cells (cell list inside XLA, for "
-        "GPUs), kdtree (scipy on the host) or jax-md", "str")
-    v_ref: float | None = _setting(
+    v_ref: float | None = _own(
         None, "the largest flow speed expected, m/s, for the CFL check and the default dt "
         "(default: the scene's estimate, e.g. the dam-break front speed 2√(g·height))",
         "float", check="positive")
-    check_dt: bool = _setting(
+    check_dt: bool = _own(
         True, "reject a dt above the CFL / sound-speed limit (false: you own stability)", "bool")
-    time_step: str = _setting(
-        "fixed", "fixed (every step is dt: differentiable, the default) or adaptive (forward "
-        "runs: each step the largest dt the CFL limit at the current peak speed and the "
-        "viscous and sound-speed limits allow, at most dt; recorded per step as the "
-        "time_step observable)", "str", choices=("fixed", "adaptive"))
-    pressure_clamp: str = _setting(
-        "hard", "how the state equation keeps p >= 0: hard (max(p, 0), exact; the default) "
-        "or smooth (k·ε·softplus((ρ/ρ0 − 1)/ε), C^∞: smoother losses for gradients and "
-        "finite differences, a slightly different flow) or none (p = k(ρ/ρ0 − 1) may be "
-        "negative: periodic and closed flows without a free surface)", "str", choices=PRESSURE_CLAMPS)
-    pressure_clamp_width: float = _setting(
-        DEFAULT_CLAMP_WIDTH, "smooth clamp: its width ε as a density-error fraction "
-        "(default 0.001)", "float", check="positive")
-    shifting: float = _setting(
-        0.0, "particle shifting coefficient A (0: off, the default): each step moves every "
-        "fluid particle by −A·H²·∇C (C the SPH colour; tangential at a free surface) to keep "
-        "the particles isotropic — Lind et al. 2012; e.g. 0.03 for a Taylor–Green vortex, "
-        "at most 0.2", "float", check="nonnegative")
-    wall_viscosity: str = _setting(
-        "adami", "velocity a wall sample shows the viscous term: adami (no-slip ghost "
-        "velocity 2v_b − ṽ_b, Adami et al. 2012; the default) or sample (its own velocity: "
-        "the earlier, too weak wall drag)", "str", choices=("adami", "sample"))
-    viscosity_correction: str = _setting(
-        "none", "viscous term: none (the SPH tutorial's operator, whose response on ordered "
-        "particles depends on the shear's direction; the default) or isotropic (pair "
-        "weights giving the same response in every direction: flows whose particles stay "
-        "ordered, e.g. the rings of taylor_couette, its default; in disordered flows it "
-        "adds dissipation)", "str",
-        choices=("isotropic", "none"))
-    transport_velocity: float = _setting(
-        0.0, "transport-velocity formulation (Adami, Hu & Adams 2013): its background "
-        "pressure as a multiple of the stiffness, p_b = value·k (0: off, the default); the "
-        "particles move with v + Δt·a_b, a_b the push of a uniform p_b, which keeps them "
-        "isotropic. Flows without a free surface only (needs pressure_clamp = none); e.g. "
-        "0.1 for a Taylor–Green vortex, at most 1", "float", check="nonnegative")
-    adjoint: str | None = _setting(
-        None, "how reverse mode goes through the pressure loop: autodiff (JAX's own, the "
-        "solvers' default) or custom (gather transposes of the fluid pair sums, a few per cent "
-        "faster, first derivatives only); the values are the same", "str",
-        choices=("custom", "autodiff"))
-    dtype: Any = _setting(
+    dtype: Any = _own(
         None, "float dtype of the state: float32 or float64 (default JAX's default float; "
         "float64 needs x64 enabled, which the command line does for you)", "str",
         choices=tuple(DTYPES))
 
     def __post_init__(self):
-        """Each given value checked (a ValueError naming it); None stays "choose for me"."""
-        for name, what in (("dt", "the time step in seconds"),
-                           ("stiffness", "the state-equation stiffness in Pa, e.g. 1e6"),
+        """Each given value checked (a ValueError naming it); None stays "choose for me".
+        The shared settings by their own checks (``SchemeSettings``), these here."""
+        normalise_fields(self, dataclasses.fields(SchemeSettings))
+        for name, what in (("stiffness", "the state-equation stiffness in Pa, e.g. 1e6"),
                            ("tolerance", "a fraction of the rest density, e.g. 1e-3"),
-                           ("support_radius", "the kernel support H in metres, e.g. 2·dx"),
                            ("v_ref", "the largest flow speed expected, m/s")):
             value = getattr(self, name)
             if value is not None:
                 positive_float(name, value, what)
         positive_int("iterations", self.iterations, "pressure iterations per step (e.g. 10)",
                      MAX_ITERATIONS)
-        positive_int("chunk_length", self.chunk_length, "steps per jitted chunk (default 50)",
-                     MAX_CHUNK_LENGTH)
-        if self.skin is not None:
-            try:
-                skin = float(self.skin)
-            except (TypeError, ValueError):
-                skin = math.nan
-            if not (math.isfinite(skin) and skin >= 0):
-                raise ValueError(f"skin={self.skin!r} must be a distance >= 0 (m), default dx/2")
-        capacity_multiplier(self.capacity_multiplier)
-        shifting_coefficient(self.shifting)
-        transport_velocity_factor(self.transport_velocity)
-        if isinstance(self.time_step, str):  # scene files and flags compare without case
-            object.__setattr__(self, "time_step", self.time_step.lower())
-        if self.time_step not in TIME_STEPS:
-            raise ValueError(f"time_step={self.time_step!r}: choose one of {list(TIME_STEPS)} "
-                             "('adaptive' is for forward runs; 'fixed' to differentiate)")
-        if isinstance(self.pressure_clamp, str):  # scene files and flags compare without case
-            object.__setattr__(self, "pressure_clamp", self.pressure_clamp.lower())
-        check_clamp(self.pressure_clamp, self.pressure_clamp_width)
-        if isinstance(self.wall_viscosity, str):  # scene files and flags compare without case
-            object.__setattr__(self, "wall_viscosity", self.wall_viscosity.lower())
-        if self.wall_viscosity not in ("adami", "sample"):
-            raise ValueError(f"wall_viscosity={self.wall_viscosity!r}: choose 'adami' or "
-                             "'sample'")
-        if isinstance(self.viscosity_correction, str):
-            object.__setattr__(self, "viscosity_correction", self.viscosity_correction.lower())
-        if self.viscosity_correction not in ("isotropic", "none"):
-            raise ValueError(f"viscosity_correction={self.viscosity_correction!r}: choose "
-                             "'isotropic' or 'none'")
-        for name in ("kernel", "solver", "boundary_pressure", "neighbour_backend"):
-            value = getattr(self, name)
-            if isinstance(value, str) or (name in ("kernel", "solver")
-                                          and not isinstance(value, (list, dict, tuple, set))
-                                          and value is not None and hasattr(value, "name")):
-                continue
-            raise ValueError(f"{name}={value!r} must be a name (a string)"
-                             + ("" if name in ("boundary_pressure", "neighbour_backend")
-                                else f" or a {name.capitalize()} instance"))
         if not isinstance(self.check_dt, (bool, np.bool_)):
             raise ValueError(f"check_dt={self.check_dt!r} must be True or False")
         if self.dtype is not None:
@@ -275,18 +157,10 @@ class Numerics:
     @classmethod
     def from_config(cls, config: Config, stiffness: float | None = None, **overrides) -> "Numerics":
         """The settings that reproduce ``config`` (and ``stiffness``, Pa) exactly, e.g. for
-        re-creating a stored run (``rebuild_case``)."""
-        values = dict(dt=config.dt, stiffness=None if stiffness is None else float(stiffness),
-                      solver=config.solver, kernel=config.kernel.name,
-                      support_radius=config.support_radius, chunk_length=config.chunk_length,
-                      boundary_pressure=config.boundary_pressure, skin=config.skin,
-                      capacity_multiplier=config.capacity_multiplier,
-                      neighbour_backend=config.neighbour_backend, time_step=config.time_step,
-                      pressure_clamp=config.pressure_clamp,
-                      pressure_clamp_width=config.pressure_clamp_width,
-                      shifting=config.shifting, wall_viscosity=config.wall_viscosity,
-                      viscosity_correction=config.viscosity_correction,
-                      transport_velocity=config.transport_velocity)
+        re-creating a stored run (``rebuild_case``): every shared setting as the Config
+        holds it (the kernel by name)."""
+        values = {**config.shared_values(), "kernel": config.kernel.name,
+                  "stiffness": None if stiffness is None else float(stiffness)}
         return cls(**{**values, **overrides})
 
     def _requested_dtype(self):
@@ -346,8 +220,9 @@ class Numerics:
         """A consistent ``(Config, stiffness)`` for spacing ``dx`` (m) and expected speed
         ``v_ref`` (m/s): whatever was left as None is filled in.
 
-        Stiffness (Pa): basic solver ρ0·(10·v_ref)² (sound speed 10× the flow); iterative
-        SESPH the k whose pressure gain (``config.pressure_gain``) is 0.5 at this dt (the
+        Stiffness (Pa): the solver's ``default_stiffness`` — basic solver ρ0·(10·v_ref)²
+        (sound speed 10× the flow); iterative SESPH the k whose pressure gain
+        (``config.pressure_gain``) is 0.5 at this dt (the
         CFL dt when dt is None, or with ``time_step='adaptive'``, whose dt is only a cap: up
         to the sound-speed limit of that k, √2 × the CFL dt, is accepted). dt (s): the largest allowed by the CFL limit at v_ref and
         the sound-speed limit of that stiffness and the viscous limit of ``viscosity``
@@ -373,29 +248,12 @@ class Numerics:
                             requested=requested)
         solver = self.solver
         if isinstance(solver, str):
-            solver = solver.lower()
-            options = {} if solver == "basic" else {"iterations": self.iterations,
-                                                    "tolerance": self.tolerance}
-            if self.adjoint is not None:
-                options["adjoint"] = self.adjoint
-            solver_obj = get_solver(solver, **options)
-        else:
-            solver_obj = get_solver(solver)
-            if self.adjoint is not None and self.adjoint != solver_obj.adjoint:
-                if "adjoint" not in {f.name for f in dataclasses.fields(solver_obj)}:
-                    raise ValueError(f"adjoint={self.adjoint!r}: solver {solver_obj.name!r} has "
-                                     "no adjoint field; leave adjoint unset")
-                solver_obj = dataclasses.replace(solver_obj, adjoint=self.adjoint)
-        base = dict(dim=dim, dx=dx, support_radius=self.support_radius, kernel=self.kernel,
-                    solver=solver_obj, chunk_length=self.chunk_length,
-                    boundary_pressure=self.boundary_pressure, skin=self.skin,
-                    capacity_multiplier=self.capacity_multiplier, wheel_motion=wheel_motion,
-                    neighbour_backend=self.neighbour_backend, time_step=self.time_step,
-                    pressure_clamp=self.pressure_clamp,
-                    pressure_clamp_width=self.pressure_clamp_width, shifting=self.shifting,
-                    wall_viscosity=self.wall_viscosity,
-                    viscosity_correction=self.viscosity_correction,
-                    transport_velocity=self.transport_velocity)
+            solver = get_solver(solver, **({} if solver == "basic" else {
+                "iterations": self.iterations, "tolerance": self.tolerance}))
+        # every shared setting goes to the Config as given (it resolves the Nones)
+        base = {**self.shared_values(), "dim": dim, "dx": dx, "solver": solver,
+                "wheel_motion": wheel_motion}
+        del base["dt"]
         cfl_dt = CFL_FACTOR * dx / v_ref
         visc_dt = viscous_dt(Config(dt=cfl_dt, **base), viscosity)
         # Both limits of the flow (not of the stiffness still to choose): the stiffness is
@@ -403,17 +261,16 @@ class Numerics:
         flow_dt = min(cfl_dt, visc_dt)
         stiffness, dt = self.stiffness, self.dt
         if stiffness is None:
-            if isinstance(solver_obj, BasicSESPH):
-                stiffness = rest_density * (BASIC_MACH_FACTOR * v_ref) ** 2
-            else:
-                # `or`: a dt of 0 is reported by the Config below, not here. An adaptive
-                # run's dt is a cap: its steps are the flow's, so is the stiffness.
-                probe = Config(dt=flow_dt if self.time_step == "adaptive" else dt or flow_dt,
-                               **base)
-                stiffness = stiffness_for_gain(probe, rest_density, DEFAULT_GAIN)
+            # The solver's rule; a gain-matched one at this dt (`or`: a dt of 0 is reported
+            # by the Config below, not here). An adaptive run's dt is a cap: its steps are
+            # the flow's, so is the stiffness.
+            probe = Config(dt=flow_dt if self.time_step == "adaptive" else dt or flow_dt,
+                           **base)
+            stiffness = solver.default_stiffness(
+                rest_density, v_ref, lambda gain: stiffness_for_gain(probe, rest_density, gain))
         derived = None
         if self.stiffness is None:
-            derived = self._stiffness_source(float(stiffness), solver_obj, rest_density,
+            derived = self._stiffness_source(float(stiffness), solver, rest_density,
                                              v_ref, viscosity, cfl_dt, visc_dt)
             if not float(stiffness) <= float(np.finfo(dtype).max):  # inf or beyond the range
                 raise ValueError(
@@ -433,8 +290,9 @@ class Numerics:
                           visc_dt) -> str:
         """Words naming a derived stiffness and the inputs it came from (for messages)."""
         head = f"the stiffness k = {k:.3g} Pa, derived from rest_density={rest_density:g}"
-        if isinstance(solver, BasicSESPH):
-            return head + f" and v_ref={v_ref:g} m/s (k = ρ0·(10·v_ref)²)"
+        rule = solver.stiffness_rule(v_ref)
+        if rule is not None:
+            return head + f" and {rule}"
         if self.time_step != "adaptive" and self.dt is not None:
             return head + f" and dt={self.dt:g} s (k ∝ ρ0·(dx/dt)²)"
         if visc_dt < cfl_dt:

@@ -26,7 +26,8 @@ import math
 
 import numpy as np
 
-from ..core.config import Config, finite_float, positive_float
+from ..core.config import Config
+from ..core.settings import finite_float, positive_float
 from .checks import layer_count, physical_values
 from .case import Case, make_case
 from .numerics import BASIC_MACH_FACTOR, Numerics

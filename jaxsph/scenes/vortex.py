@@ -18,7 +18,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.config import finite_float, positive_float
+from ..core.settings import finite_float, positive_float
 from .checks import physical_values, whole_cells
 from .case import Case, make_case
 from .geometry import HEXAGONAL_ROW, fluid_block, hexagonal_lattice

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.config import finite_float
+from ..core.settings import finite_float
 from ..core.kernels import safe_norm
 from ..core.rigid import RigidBody, rotate
 from .case import Case

@@ -26,7 +26,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..io.exporters import parse_frames
-from ..core.config import positive_float
+from ..core.settings import positive_float
 from ..core.kernels import get_kernel
 from ..io.h5md import read_trajectory
 
