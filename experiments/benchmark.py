@@ -36,7 +36,7 @@ from jaxsph.core.rigid import moving_positions
 from jaxsph.run.rollout import compiled_rollout
 from jaxsph.core.step import make_step
 
-from timing import timed  # experiments/timing.py, beside this file
+from common import timed
 
 # name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
 CASES = {

@@ -32,13 +32,11 @@ import sys
 import time
 from pathlib import Path
 
+import viscosity_study  # beside this file (a script's folder is on the path)
+from jaxsph.cli import main as jaxsph_cli
+from jaxsph.viz.blender import blender_command
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))  # viscosity_study, beside this file
-
-from jaxsph.cli import main as jaxsph_cli  # noqa: E402
-from jaxsph.viz.blender import blender_command  # noqa: E402
-
-import viscosity_study  # noqa: E402
 
 #: Sizes of the real gallery and of the test's toy run.
 SIZES = {

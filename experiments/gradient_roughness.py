@@ -40,7 +40,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402
-from results import write_result  # noqa: E402  (experiments/results.py)
+from common import write_result
 
 OUT = Path("experiments/out")
 NUS = (1e-6, 0.002, 0.01, 0.02)

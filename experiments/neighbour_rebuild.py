@@ -24,7 +24,6 @@ import argparse
 import dataclasses
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -35,9 +34,8 @@ import numpy as np
 import jaxsph
 from jaxsph.core.rigid import moving_positions
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import CASES  # noqa: E402  (the same case definitions as the benchmark)
-from timing import timed  # noqa: E402
+from common import timed
 
 
 def build(name: str, backend: str, skin=None):

@@ -40,7 +40,7 @@ from jaxsph.run.loads import boundary_loads  # noqa: E402
 from jaxsph.run.rollout import rollout  # noqa: E402
 from jaxsph.scenes.numerics import Numerics  # noqa: E402
 from jaxsph.scenes.taylor_couette import taylor_couette, taylor_couette_profile  # noqa: E402
-from results import write_result  # noqa: E402  (experiments/results.py)
+from common import write_result
 
 HERE = Path(__file__).resolve().parent
 #: ν of each Reynolds number at the default ω R1 (R2 − R1) = 5e-6 m²/s.

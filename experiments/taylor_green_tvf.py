@@ -26,7 +26,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402
-from results import write_result  # noqa: E402  (experiments/results.py)
+from common import write_result
 from jaxsph.core.transport import DEFAULT_TRANSPORT_VELOCITY  # noqa: E402
 from jaxsph.scenes.vortex import DEFAULT_SHIFTING, energy_decay_rate, taylor_green  # noqa: E402
 

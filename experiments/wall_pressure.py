@@ -26,7 +26,7 @@ import statistics
 import time
 import numpy as np
 
-from results import write_result  # experiments/results.py
+from common import write_result
 
 RULES = ("akinci", "mirror", "adami")
 G, RHO0 = 9.81, 1000.0
