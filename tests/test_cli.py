@@ -1,8 +1,20 @@
-"""The post-processing commands and argument parsing: each test types what the
-user typed (the CLI's defaults included) and expects a result or exit 2 with a one-line
-message that names the bad value — never a traceback, never an error after the work."""
-import time
+"""The command line as a user types it, in three parts:
 
+1. every subcommand as a newcomer types it: in an empty folder, with its defaults (only the
+   arguments a command requires, and a small --dx/--t-end to keep the run short). On a
+   fresh clone the README's first command failed because ``runs/`` did not exist while
+   every test passed in prepared folders; these tests start where a user starts;
+2. the post-processing commands and argument parsing: a result, or exit 2 with a one-line
+   message that names the bad value — never a traceback, never an error after the work;
+3. resume, repair and the file checks: a result, or exit 2 with one line that says what
+   is wrong.
+"""
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
 import numpy as np
 import pytest
 
@@ -14,6 +26,143 @@ from jaxsph.viz import plotting
 from jaxsph.viz.surface import reconstruct_surfaces
 
 
+# --------------------------------------------------------------- 1. defaults, empty folder
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def empty(tmp_path_factory):
+    """An empty folder holding, after the first command, only what ``jaxsph run`` made."""
+    folder = tmp_path_factory.mktemp("newcomer")
+    assert not any(folder.iterdir())
+    return folder
+
+
+@pytest.fixture(scope="module")
+def default_run(empty):
+    """``jaxsph run dambreak`` with its default --out (runs/dambreak.h5) and pictures."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(empty)
+        assert main(["run", "dambreak", "--dx", "0.2", "--t-end", "0.05", "--quiet"]) == 0
+    return empty
+
+
+def in_folder(monkeypatch, folder, argv, capsys):
+    monkeypatch.chdir(folder)
+    rc = main(argv)
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert "Traceback" not in captured.err
+    return captured.out
+
+
+def test_run_with_default_out_creates_runs_folder(default_run):
+    runs = default_run / "runs"
+    for name in ("dambreak.h5", "dambreak.png", "dambreak_front.png", "dambreak.gif"):
+        assert (runs / name).stat().st_size > 0, name
+    traj = jaxsph.read_trajectory(runs / "dambreak.h5")
+    assert traj.status == "completed" and traj.n_frames >= 2
+
+
+@pytest.mark.parametrize("out", ["deep/er/run.h5", "runs2/x.h5"])
+def test_run_out_in_missing_folders(tmp_path, monkeypatch, capsys, out):
+    in_folder(monkeypatch, tmp_path, ["run", "dambreak", "--dx", "0.2", "--t-end", "0.01",
+                                      "--no-plot", "--quiet", "--out", out], capsys)
+    assert jaxsph.read_trajectory(tmp_path / out).status == "completed"
+
+
+def test_unwritable_out_folder_is_refused_before_building(tmp_path, monkeypatch, capsys):
+    """The output folder is checked (creatable, writable) before the case is built."""
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "dambreak", "--dx", "0.2", "--t-end", "0.01", "--no-plot",
+                 "--out", "afile/sub/run.h5"]) == 2
+    captured = capsys.readouterr()
+    assert "afile" in captured.err and "not a folder" in captured.err
+    assert "building" not in captured.out  # refused before the case was built
+
+
+def test_scene_file_run_with_default_out(tmp_path, monkeypatch, capsys):
+    text = in_folder(monkeypatch, tmp_path, ["scene", "dambreak"], capsys)
+    (tmp_path / "my.toml").write_text(text)
+    in_folder(monkeypatch, tmp_path, ["run", "my.toml", "--dx", "0.2", "--t-end", "0.01",
+                                      "--no-plot", "--quiet"], capsys)
+    assert jaxsph.read_trajectory(tmp_path / "runs" / "my.h5").status == "completed"
+
+
+def test_scene_lists_the_builtins(tmp_path, monkeypatch, capsys):
+    out = in_folder(monkeypatch, tmp_path, ["scene"], capsys)
+    for name in ("dambreak", "waterwheel", "hydrostatic_tank"):
+        assert name in out
+
+
+def test_info(default_run, monkeypatch, capsys):
+    out = in_folder(monkeypatch, default_run, ["info", "runs/dambreak.h5"], capsys)
+    assert "completed" in out and "frames" in out
+
+
+@pytest.mark.parametrize("fmt", ["xyz", "gsd", "vtp", "vtu", "ply", "vtk"])
+def test_export(default_run, monkeypatch, capsys, fmt):
+    folder = f"export_{fmt}"
+    out = in_folder(monkeypatch, default_run,
+                    ["export", "runs/dambreak.h5", "--format", fmt, "--out", folder, "--quiet"],
+                    capsys)
+    written = list((default_run / folder).iterdir())
+    assert written and f"wrote {len(written)} files" in out
+
+
+def test_surface(default_run, monkeypatch, capsys):
+    in_folder(monkeypatch, default_run, ["surface", "runs/dambreak.h5", "--out", "surface",
+                                         "--quiet"], capsys)
+    assert list((default_run / "surface").glob("*.obj"))
+
+
+def test_render(default_run, monkeypatch, capsys):
+    in_folder(monkeypatch, default_run, ["render", "runs/dambreak.h5", "--out", "movie.gif",
+                                         "--quiet"], capsys)
+    assert (default_run / "movie.gif").stat().st_size > 0
+
+
+def test_plot(default_run, monkeypatch, capsys):
+    in_folder(monkeypatch, default_run, ["plot", "runs/dambreak.h5", "--out", "plots"], capsys)
+    pictures = sorted(p.name for p in (default_run / "plots").iterdir())
+    assert "dambreak_snapshots.png" in pictures and "dambreak_diagnostics.png" in pictures
+
+
+def test_blender_script(default_run, monkeypatch, capsys):
+    in_folder(monkeypatch, default_run, ["export", "runs/dambreak.h5", "--format", "ply",
+                                         "--out", "for_blender", "--quiet"], capsys)
+    out = in_folder(monkeypatch, default_run,
+                    ["blender-script", "for_blender", "--out", "render.py"], capsys)
+    script = default_run / "render.py"
+    assert "blender -b -P" in out
+    compile(script.read_text(), str(script), "exec")  # a complete Python script
+
+
+def test_repair(default_run, monkeypatch, capsys):
+    out = in_folder(monkeypatch, default_run, ["repair", "runs/dambreak.h5"], capsys)
+    assert "nothing to repair" in out
+    with h5py.File(default_run / "runs" / "dambreak.h5", "r"):
+        pass
+
+
+def test_readme_quick_start_is_two_commands_naming_their_outputs():
+    """CI reads the Quick start from README.md (.ci/readme_commands.py): a README edit
+    that breaks its shape fails here, before CI."""
+    script = ROOT / ".ci" / "readme_commands.py"
+    got = {w: subprocess.run([sys.executable, str(script), w], capture_output=True, text=True,
+                             check=True).stdout.split("\n")[:-1]
+           for w in ("main", "test", "files", "trajectory")}
+    (main_cmd,), (test_cmd,) = got["main"], got["test"]
+    assert "jaxsph run" in main_cmd and "pip install -e ." in main_cmd
+    assert "pytest" in test_cmd
+    out = main_cmd.split("--out ")[1].split()[0]
+    assert out in got["files"] and got["trajectory"] == [out]
+    stem = out.removesuffix(".h5")
+    assert {f"{stem}.png", f"{stem}.gif"} <= set(got["files"])
+
+
+# ----------------------------------------------------- 2. post-processing and parse errors
 @pytest.fixture(scope="module")
 def run_h5(tmp_path_factory):
     """The issue's setup: ``jaxsph run dambreak --dx 0.1 --t-end 0.02 --out run.h5 --no-plot``."""
@@ -267,3 +416,123 @@ def test_surface_grids_too_fine_are_refused_at_once():
     with pytest.raises(ValueError, match="nodes"):
         contour_2d(cube[:, :2] * 1e4, 0.1)
     assert time.perf_counter() - start < 5
+
+
+# ---------------------------------------------------------- 3. resume, repair, file checks
+@pytest.fixture(scope="module")
+def resume_h5(tmp_path_factory):
+    """The sweep's setup: ``jaxsph run dambreak --dx 0.1 --t-end 0.02 --no-plot --out run.h5``."""
+    folder = tmp_path_factory.mktemp("round2")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(folder)
+        assert main(["run", "dambreak", "--dx", "0.1", "--t-end", "0.02", "--no-plot",
+                     "--out", "run.h5", "--quiet"]) == 0
+    return folder / "run.h5"
+
+
+def one_error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    return err
+
+
+def test_resume_accepts_the_retyped_builtin_scene(resume_h5, monkeypatch, capsys):
+    monkeypatch.chdir(resume_h5.parent)
+    assert main(["run", "dambreak", "--dx", "0.1", "--t-end", "0.04", "--resume", "run.h5",
+                 "--no-plot", "--quiet"]) == 0
+    assert "resumed run.h5" in capsys.readouterr().out
+
+
+def test_resume_refuses_another_scene_naming_the_stored_one(resume_h5, monkeypatch, capsys):
+    monkeypatch.chdir(resume_h5.parent)
+    assert main(["run", "waterwheel", "--resume", "run.h5", "--no-plot", "--quiet"]) == 2
+    err = one_error_line(capsys)
+    assert "'dambreak'" in err and "waterwheel" in err and "--resume run.h5" in err
+
+
+def test_resume_accepts_the_retyped_scene_file(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["scene", "dambreak"]) == 0
+    (tmp_path / "my.toml").write_text(capsys.readouterr().out)
+    argv = ["run", "my.toml", "--dx", "0.2", "--t-end", "0.02", "--no-plot", "--quiet"]
+    assert main(argv) == 0
+    argv[argv.index("0.02")] = "0.04"
+    assert main(argv + ["--resume", "runs/my.h5"]) == 0
+    capsys.readouterr()
+    # the built-in it came from is another scene (a file may change any value)
+    assert main(["run", "dambreak", "--resume", "runs/my.h5", "--no-plot", "--quiet"]) == 2
+    assert "my.toml" in one_error_line(capsys)
+
+
+@pytest.mark.parametrize("command", ["info", "repair", "plot", "export"])
+def test_a_folder_for_a_trajectory_is_named(tmp_path, monkeypatch, capsys, command):
+    """M15, M2: a directory is not a trajectory (once a multi-line HDF5 message, and
+    'nothing to repair' for repair)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "adir.h5").mkdir()
+    extra = {"plot": ["--out", "p"], "export": ["--format", "xyz", "--out", "x"]}
+    assert main([command, "adir.h5", *extra.get(command, [])]) == 2
+    err = one_error_line(capsys)
+    assert "adir.h5 is a folder" in err
+
+
+def test_repair_names_a_file_that_is_not_hdf5(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "notes.h5").write_text("my notes\n")
+    assert main(["repair", "notes.h5"]) == 2
+    assert "not an HDF5 file" in one_error_line(capsys)
+
+
+def test_repair_names_a_truncated_copy(resume_h5, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    data = resume_h5.read_bytes()
+    (tmp_path / "cut.h5").write_bytes(data[: len(data) // 3])
+    assert main(["repair", "cut.h5"]) == 2
+    assert "truncated" in one_error_line(capsys)
+
+
+def test_repair_of_a_complete_file_has_nothing_to_do(resume_h5, monkeypatch, capsys):
+    monkeypatch.chdir(resume_h5.parent)
+    assert main(["repair", "run.h5"]) == 0
+    assert "nothing to repair" in capsys.readouterr().out
+
+
+def test_info_into_a_closed_pipe_is_quiet(resume_h5):
+    """M10: ``jaxsph info run.h5 | head -1`` printed 'jaxsph: error: [Errno 32] Broken pipe'."""
+    proc = subprocess.run(
+        f"{sys.executable} -m jaxsph.cli info {resume_h5} | head -c 1 >/dev/null",
+        shell=True, capture_output=True, text=True, timeout=120)
+    assert proc.stderr == ""
+    proc = subprocess.Popen([sys.executable, "-m", "jaxsph.cli", "info", str(resume_h5)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before anything is written
+    assert proc.wait(timeout=120) == 141
+    assert proc.stderr.read() == b""
+
+
+def test_a_folder_named_like_a_scene_file_is_named(tmp_path, monkeypatch, capsys):
+    """M8: ``mkdir adir.toml; jaxsph run adir.toml`` said 'adir.toml does not exist'."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "adir.toml").mkdir()
+    assert main(["run", "adir.toml"]) == 2
+    err = one_error_line(capsys)
+    assert "adir.toml is a folder" in err and "does not exist" not in err
+
+
+def test_resume_of_a_float64_run_continues_in_float64(tmp_path):
+    """A fresh process (x64 off, as a user's shell): ``jaxsph run --resume`` of a float64
+    file once continued in float32 with only JAX UserWarnings."""
+    def cli(*argv):
+        return subprocess.run([sys.executable, "-m", "jaxsph.cli", *argv], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=300)
+
+    first = cli("run", "dambreak", "--dx", "0.2", "--t-end", "0.02", "--dtype", "float64",
+                "--no-plot", "--quiet", "--out", "f.h5")
+    assert first.returncode == 0, first.stderr
+    again = cli("run", "--resume", "f.h5", "--t-end", "0.04", "--no-plot", "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert "UserWarning" not in again.stderr and "float32" not in again.stderr
+    import jaxsph
+
+    traj = jaxsph.read_trajectory(tmp_path / "f.h5")
+    assert traj.times[-1] > 0.03 and traj.frame(-1)["position"].dtype == "float64"
