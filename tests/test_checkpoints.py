@@ -85,7 +85,10 @@ def reference(tiny):
     return obs, jax.grad(_loss(tiny, jaxsph.NoCheckpoint()))(tiny.params)
 
 
-@pytest.mark.parametrize("scheme", SCHEMES[:3], ids=repr)  # (the rest are these)
+# CI time: the nested ones are heavy (test_ensembles_fit's nested-checkpoint gradient test
+# checks nesting by default); the rest of SCHEMES are these three.
+@pytest.mark.parametrize("scheme", [SCHEMES[0]] + [pytest.param(s, marks=pytest.mark.heavy)
+                                                   for s in SCHEMES[1:3]], ids=repr)
 def test_every_scheme_gives_the_values_and_gradient_of_no_checkpoint(tiny, reference, scheme):
     obs0, grad0 = reference
     _, obs = jaxsph.rollout(tiny, n_steps=N, checkpoint=scheme)

@@ -529,6 +529,7 @@ def test_resume_of_a_float64_run_continues_in_float64(tmp_path):
     first = cli("run", "dambreak", "--dx", "0.2", "--t-end", "0.02", "--dtype", "float64",
                 "--no-plot", "--quiet", "--out", "f.h5")
     assert first.returncode == 0, first.stderr
+    assert "UserWarning" not in first.stderr, first.stderr  # the CLI turned x64 on itself
     again = cli("run", "--resume", "f.h5", "--t-end", "0.04", "--no-plot", "--quiet")
     assert again.returncode == 0, again.stderr
     assert "UserWarning" not in again.stderr and "float32" not in again.stderr

@@ -106,6 +106,7 @@ def test_other_entry_points_refuse_float64_without_x64():
     assert settings.state_dtype == np.float64  # x64 on again (the suite's setting)
 
 
+@pytest.mark.heavy  # CI time: test_cli's float64 resume starts with this very run, checked
 def test_cli_float64_run_enables_x64_itself(tmp_path):
     """`jaxsph run … --dtype float64` in a fresh process: the CLI turns x64 on before the
     builder checks, so the run goes through and is stored in float64."""
