@@ -17,7 +17,7 @@ import pytest
 import jaxsph
 from jaxsph import cli
 from jaxsph.core.probes import gauge_heights, probe_readings, wetted_lengths
-from jaxsph.core.state import observables_class
+from jaxsph.core.state import observable_names, observables_class
 from jaxsph.io.h5md import OBSERVABLES, TrajectoryWriter
 from jaxsph.scenes import scenefile
 from jaxsph.scenes.geometry import fluid_block
@@ -133,8 +133,27 @@ def test_without_probes_nothing_changes(tmp_path):
         assert "probes" not in f["observables"]
     assert names == sorted(OBSERVABLES)
     probed = jaxsph.with_probes(case, jaxsph.Probes(gauge=[0.2]))
-    assert observables_class(probed.config) is jaxsph.ProbeObservables
+    assert observables_class(probed.config) is jaxsph.ProbeObservables is jaxsph.Observables
     assert jaxsph.with_probes(probed, None).config == case.config
+
+
+def test_one_observables_class_whose_optional_parts_are_none_when_not_recorded():
+    """A plain run leaves ``time_step`` and the probe readings None; probes fill theirs in,
+    an adaptive run its ``time_step``: ``recorded()`` is what the configuration records."""
+    case = jaxsph.hydrostatic_tank(dim=2, dx=0.1, width=0.5, fill=0.5)
+    probed = jaxsph.with_probes(case, jaxsph.Probes(pressure=[[0.25, 0.1]], gauge=[0.2]))
+    adaptive = jaxsph.hydrostatic_tank(dim=2, dx=0.1, width=0.5, fill=0.5,
+                                       time_step="adaptive")
+    for c, present in ((case, ()), (probed, ("probe_pressure", "probe_velocity",
+                                               "probe_gauge")), (adaptive, ("time_step",))):
+        _, obs = jaxsph.rollout(c, n_steps=3)
+        assert type(obs) is jaxsph.Observables
+        recorded = obs.recorded()
+        assert tuple(recorded) == observable_names(c.config)
+        for name in ("time_step", "probe_pressure", "probe_velocity", "probe_gauge"):
+            assert (getattr(obs, name) is not None) == (name in present), name
+        assert all(np.shape(v)[0] == 3 for v in recorded.values())
+    assert np.shape(obs.time_step) == (3,) and bool(np.all(np.asarray(obs.time_step) > 0))
 
 
 def test_velocity_probe_reads_a_translating_block():

@@ -61,7 +61,7 @@ class Config(SchemeSettings):
         wheel_motion: 'free' (the fluid's torque turns the wheel) or 'prescribed' (ω stays
             at its initial value, e.g. 0 for a wheel held fixed; the torque is still reported).
         probes: a ``core.probes.Probes`` (pressure/velocity probes, water-height gauges)
-            read every step into the observables (``ProbeObservables``), or None (default;
+            read every step into the observables (``Observables.probe_*``), or None (default;
             also what an empty set becomes). ``jaxsph.with_probes(case, probes)`` attaches
             them to a case, taking the gauges' floor and top from its tank.
         periodic: a tuple of ``dim`` bools, True for each periodic axis (default all

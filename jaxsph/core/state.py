@@ -1,6 +1,7 @@
 """Frozen pytrees for the simulation state, the differentiable parameters and observables."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -227,7 +228,13 @@ class State:
 
 @pytree_dataclass
 class Observables:
-    """Per-step scalars; inside ``rollout`` every field gets a leading (n_steps,) axis.
+    """Per-step observables; inside ``rollout`` every field gets a leading (n_steps,) axis.
+
+    One class for every run: the parts a run records only with some settings are optional
+    fields, None (an empty pytree: nothing is stacked, stored or differentiated) when the
+    run does not record them — ``time_step`` (adaptive runs) and the probe readings (runs
+    with ``Config.probes``). ``recorded()`` gives the ones present; ``observable_names``
+    the ones a configuration records.
 
     Attributes:
         time: simulated time at the end of the step, s.
@@ -247,6 +254,18 @@ class Observables:
             (2D: per unit depth) = pressure + viscous parts below.
         wheel_torque_pressure, wheel_torque_viscous: its pressure and viscous parts.
         wheel_force: (D,) net force of the fluid on the wheel (what the axle holds), N.
+        time_step: ``Config.time_step='adaptive'`` only: the dt this step took, s (0 for a
+            step skipped after the run's stop time: ``rollout``'s chunks are fixed-length,
+            the steps past ``t_stop`` do nothing).
+        probe_pressure: with probes (``Config.probes``; see ``core.probes``) only: (P,)
+            Shepard-interpolated fluid pressure at the pressure probes, Pa.
+        probe_velocity: with probes only: (Q, D) Shepard-interpolated fluid velocity at the
+            velocity probes, m/s.
+        probe_gauge: with probes only: (G,) water height at each gauge, m: the wetted length
+            of its line, or the height of its highest wet point above the gauge floor
+            (``Probes.gauge_mode``). ``gauge_height``: its old name (deprecated). The probe
+            readings are read from the state at the end of the step and are
+            differentiable, so ``fit`` can take them as targets.
     """
 
     time: jax.Array
@@ -265,38 +284,16 @@ class Observables:
     wheel_torque_pressure: jax.Array
     wheel_torque_viscous: jax.Array
     wheel_force: jax.Array
+    time_step: jax.Array | None = None
+    probe_pressure: jax.Array | None = None
+    probe_velocity: jax.Array | None = None
+    probe_gauge: jax.Array | None = None
 
-
-@pytree_dataclass
-class AdaptiveObservables(Observables):
-    """``Observables`` of a run with ``Config.time_step='adaptive'``, plus
-
-    Attributes:
-        time_step: the dt this step took, s (0 for a step skipped after the run's stop time:
-            ``rollout``'s chunks are fixed-length, the steps past ``t_stop`` do nothing).
-    """
-
-    time_step: jax.Array
-
-
-@pytree_dataclass
-class ProbeObservables(Observables):
-    """``Observables`` of a run with probes (``Config.probes``; see ``core.probes``), plus
-
-    Attributes:
-        probe_pressure: (P,) Shepard-interpolated fluid pressure at the pressure probes, Pa.
-        probe_velocity: (Q, D) Shepard-interpolated fluid velocity at the velocity probes, m/s.
-        probe_gauge: (G,) water height at each gauge, m: the wetted length of its line, or
-            the height of its highest wet point above the gauge floor
-            (``Probes.gauge_mode``). ``gauge_height``: its old name (deprecated).
-
-    Each is read from the state at the end of the step and is differentiable, so ``fit``
-    can take it as a target.
-    """
-
-    probe_pressure: jax.Array
-    probe_velocity: jax.Array
-    probe_gauge: jax.Array
+    def recorded(self) -> dict:
+        """name → value of the observables this run recorded (the optional ones that are
+        None left out)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if getattr(self, f.name) is not None}
 
     @property
     def gauge_height(self):
@@ -304,12 +301,12 @@ class ProbeObservables(Observables):
         return getattr(self, observable_name("gauge_height", stacklevel=3))
 
 
-@pytree_dataclass
-class AdaptiveProbeObservables(ProbeObservables, AdaptiveObservables):
-    """``ProbeObservables`` of an adaptive run: also each step's ``time_step``, s."""
-
-
-#: The probe fields of ``ProbeObservables``: ``probe_K`` for each probe kind K.
+#: The old classes of the observables of adaptive runs and runs with probes: one class now,
+#: whose optional fields those runs fill in (the names stay for code written against them).
+AdaptiveObservables = ProbeObservables = AdaptiveProbeObservables = Observables
+#: The optional fields of ``Observables``: what an adaptive run adds, what probes add.
+ADAPTIVE_FIELDS = ("time_step",)
+#: The probe fields of ``Observables``: ``probe_K`` for each probe kind K.
 PROBE_FIELDS = ("probe_pressure", "probe_velocity", "probe_gauge")
 #: Old observable names → their names now (each still read, with a DeprecationWarning).
 RENAMED_OBSERVABLES = {"gauge_height": "probe_gauge"}
@@ -346,9 +343,16 @@ class ObservableDict(dict):
 
 
 def observables_class(config) -> type:
-    """The ``Observables`` class a run of ``config`` returns: with ``time_step`` for
-    ``time_step='adaptive'``, with the probe fields when ``config.probes`` is set."""
-    probed = getattr(config, "probes", None) is not None
-    if config.adaptive:
-        return AdaptiveProbeObservables if probed else AdaptiveObservables
-    return ProbeObservables if probed else Observables
+    """The class of a run's observables: ``Observables`` for every ``config`` (kept for
+    code written when adaptive runs and runs with probes had classes of their own)."""
+    return Observables
+
+
+def observable_names(config) -> tuple:
+    """The names of the observables a run of ``config`` records: every field of
+    ``Observables`` but the optional ones it leaves None (``time_step`` unless
+    ``time_step='adaptive'``, the probe readings without ``config.probes``)."""
+    skip = set() if config.adaptive else set(ADAPTIVE_FIELDS)
+    if getattr(config, "probes", None) is None:
+        skip |= set(PROBE_FIELDS)
+    return tuple(f.name for f in dataclasses.fields(Observables) if f.name not in skip)

@@ -20,7 +20,7 @@ from .config import Config, adaptive_dt
 from .pairs import build_pairs
 from .periodic import wrap_positions
 from .solvers import PressureProblem, PressureResult
-from .state import Observables, Params, State, observables_class
+from .state import Observables, Params, State
 
 
 def make_step(config: Config, neighbours, update_neighbours: bool = True,
@@ -37,8 +37,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
 
     With ``config.time_step='adaptive'`` each step takes ``config.adaptive_dt`` of the
     state at its start (deterministic: a resumed run repeats it bit for bit), the time
-    advances by compensated summation (``State.time_residual``) and the observables are
-    ``AdaptiveObservables`` (with the step's ``time_step``). ``t_stop`` (s, a scalar of
+    advances by compensated summation (``State.time_residual``) and the observables hold
+    each step's ``time_step``. ``t_stop`` (s, a scalar of
     the time's dtype; adaptive only) ends the run exactly there: the step that would pass
     it is shortened to land on it (the one before it halved when less than two steps are
     left, so that no sliver of a step remains), and later steps do nothing (``time_step``
@@ -46,7 +46,7 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
     non-smooth function of the state: differentiating through it raises ValueError.
 
     With ``config.probes`` the observables also hold the probes' readings of the state at
-    the end of each step (``ProbeObservables``; ``core.probes.probe_readings``), computed
+    the end of each step (``Observables.probe_*``; ``core.probes.probe_readings``), computed
     inside the checkpointed part, so reverse mode keeps no (probes × particles) matrix.
     """
     dim, h = config.dim, config.support_radius
@@ -65,7 +65,6 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         box_lo = np.where(open_axis, box_lo, -np.inf)
         box_hi = np.where(open_axis, box_hi, np.inf)
     probes = config.probes
-    obs_class = observables_class(config)
 
     def step(state: State, nbrs, params: Params, t_stop=None):
         if state.wheel_body.n_samples != neighbours.n_moving:
@@ -101,8 +100,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         obs = dataclasses.replace(obs, time=t_new)
         if adaptive:
             extra = {**extra, "time_step": jnp.asarray(dt, t_new.dtype)}
-        if extra:  # AdaptiveObservables, ProbeObservables or both
-            obs = obs_class(**vars(obs), **extra)
+        if extra:  # the optional observables: the adaptive dt, the probes' readings
+            obs = dataclasses.replace(obs, **extra)
         return new_state, new_nbrs, obs
 
     def advance(state: State, new_nbrs, rows, rebuilt, params: Params, dt):

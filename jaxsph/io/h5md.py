@@ -44,7 +44,7 @@ from .. import filesafety as safety
 
 FRAME_FIELDS = {"position": True, "velocity": True, "density": False, "pressure": False}
 #: Per-step observables stored by every run: ``Observables`` field → path under /observables.
-#: ``time_step`` (s) is ``AdaptiveObservables``' field; fixed-step runs store their constant dt.
+#: ``time_step`` (s) is the adaptive runs' optional observable; fixed-step runs store their constant dt.
 OBSERVABLES = {name: name for name in ("density_error_mean", "density_error_max",
                                        "kinetic_energy", "max_speed", "iterations",
                                        "neighbour_rebuilt", "time_step")}

@@ -100,7 +100,7 @@ class Chunks:
             lambda nb: self._call(state, nb, fn), self.case.neighbour_system, self.nbrs, state,
             accept=_blew_up, where=f"in chunk starting at step {int(state.step)}")
         self.reallocations += grown
-        obs_np = {f.name: np.asarray(getattr(obs, f.name)) for f in dataclasses.fields(obs)}
+        obs_np = {k: np.asarray(v) for k, v in obs.recorded().items()}
         obs_np, taken = self.stepping.trim(obs_np, length)
         healthy = obs_np["finite"] & obs_np["in_domain"]
         return Chunk(steps=int(state.step) + 1 + np.arange(taken), obs=obs_np, taken=taken,

@@ -24,7 +24,7 @@ import optax
 from tqdm.auto import tqdm
 
 from ..core.config import positive_float, positive_int
-from ..core.state import observable_name, observables_class, validate_params
+from ..core.state import observable_name, observable_names, validate_params
 from ..neighbours.system import run_with_regrow
 from .rollout import AutoCheckpoint, check_steps, checkpoint_scheme, compiled_rollout
 from . import shooting
@@ -301,7 +301,7 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
     if tolerance is not None and not (isinstance(tolerance, (int, float, np.floating))
                                       and math.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance={tolerance!r} must be a finite loss >= 0 (or None)")
-    fields = {f.name for f in dataclasses.fields(observables_class(case.config))}
+    fields = set(observable_names(case.config))
     if not isinstance(targets, dict) or not targets:
         raise ValueError("targets must be a non-empty dict: observable name → (W,) series, e.g. "
                          "{'wheel_angular_velocity': omega[-50:]}")

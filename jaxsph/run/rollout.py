@@ -172,7 +172,7 @@ def rollout(case, params=None, n_steps: int = 100, *, state=None, neighbours=Non
     Pure in ``params`` and ``state``: jit-able, and differentiable with ``jax.grad``,
     ``jax.jvp`` and ``vmap`` (iterative SESPH with a fixed iteration count; the tolerance
     mode is forward-only). With ``case.config.time_step='adaptive'`` the steps are
-    adaptive (``obs`` is ``AdaptiveObservables``, with each step's ``time_step``), and the
+    adaptive (``obs.time_step`` holds each step's dt), and the
     rollout is forward-only: ``jax.grad``/``jax.jvp`` raise ValueError.
 
     Args:
