@@ -417,3 +417,25 @@ def test_the_cycle_check_finds_a_circle_through_a_late_import(tmp_path):
 def test_relative_imports_resolve(name, package, source, expect):
     [(_, module, _, _)] = imports(ast.parse(source), name, package)
     assert module == expect
+
+
+def test_the_public_api_has_two_levels():
+    """``jaxsph.*`` holds the names a notebook needs; the second level (solvers, kernels,
+    state parts, time-step limits) lives in its modules, and ``jaxsph.X`` still finds each
+    with a DeprecationWarning naming the module."""
+    import importlib
+    import warnings
+
+    import jaxsph
+
+    assert all(hasattr(jaxsph, n) for n in jaxsph.__all__)
+    assert not set(jaxsph.SECOND_LEVEL) & set(jaxsph.__all__)
+    for name, module in jaxsph.SECOND_LEVEL.items():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            found = getattr(jaxsph, name)
+        assert found is getattr(importlib.import_module(module), name)
+        assert [w.category for w in caught] == [DeprecationWarning], name
+        assert f"{module}.{name}" in str(caught[0].message)
+    with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
+        jaxsph.nonsense  # noqa: B018

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from jaxsph.core.kernels import get_kernel
 from jaxsph.scenes import geometry
 from jaxsph.scenes.wheel_design import paddle_wheel_body
 
@@ -38,7 +39,7 @@ def test_design_at_the_case_values_is_the_builders_wheel(wheel):
     assert float(same.params.wheel_inertia) == pytest.approx(float(case.params.wheel_inertia),
                                                              rel=1e-14)
     # 3D: the cross-section repeated over z, volumes as geometry.akinci_volumes
-    dx, kernel = 0.05, jaxsph.get_kernel("cubic")
+    dx, kernel = 0.05, get_kernel("cubic")
     body = jax.jit(lambda length: paddle_wheel_body(
         3, dx, kernel, 2 * dx, paddles=4, hub_radius=0.1, paddle_thickness=0.1, n_length=4,
         paddle_length=length, pitch=0.0, axle=[1.0, 0.5, 0.2], width=0.15))(0.2)

@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 import jaxsph
+from jaxsph.core.solvers import BasicSESPH
+from jaxsph.core.state import FluidState
 from jaxsph.scenes.geometry import fluid_block, tank_walls
 
 
@@ -100,7 +102,7 @@ def test_nan_in_state_is_reported_with_its_step(tmp_path):
     first = jaxsph.simulate(case, t_end=20 * case.config.dt, out=tmp_path / "a.h5", progress=False)
     fluid = first.state.fluid
     poisoned = jaxsph.State(
-        fluid=jaxsph.FluidState(x=fluid.x, v=fluid.v.at[3, 0].set(np.nan), rho=fluid.rho, p=fluid.p),
+        fluid=FluidState(x=fluid.x, v=fluid.v.at[3, 0].set(np.nan), rho=fluid.rho, p=fluid.p),
         boundary=first.state.boundary, time=first.state.time, step=first.state.step)
     out = tmp_path / "b.h5"
     with pytest.raises(jaxsph.SimulationError, match="non-finite positions or velocities at step 21"):
@@ -111,7 +113,7 @@ def test_nan_in_state_is_reported_with_its_step(tmp_path):
 def test_solver_names_are_case_insensitive_and_cli_rejects_mixed_flags(capsys):
     from jaxsph.cli import main
 
-    assert isinstance(jaxsph.dambreak(dim=2, dx=0.1, solver="Basic").config.solver, jaxsph.BasicSESPH)
+    assert isinstance(jaxsph.dambreak(dim=2, dx=0.1, solver="Basic").config.solver, BasicSESPH)
     assert main(["run", "dambreak", "--dx", "0.1", "--solver", "basic", "--iterations", "5"]) == 2
     assert "apply to --solver sesph only" in capsys.readouterr().err
 

@@ -17,7 +17,7 @@ import pytest
 import jaxsph
 from jaxsph import cli
 from jaxsph.core.probes import gauge_heights, probe_readings, wetted_lengths
-from jaxsph.core.state import observable_names, observables_class
+from jaxsph.core.state import FluidState, observable_names, observables_class
 from jaxsph.io.h5md import OBSERVABLES, TrajectoryWriter
 from jaxsph.scenes import scenefile
 from jaxsph.scenes.geometry import fluid_block
@@ -133,7 +133,7 @@ def test_without_probes_nothing_changes(tmp_path):
         assert "probes" not in f["observables"]
     assert names == sorted(OBSERVABLES)
     probed = jaxsph.with_probes(case, jaxsph.Probes(gauge=[0.2]))
-    assert observables_class(probed.config) is jaxsph.ProbeObservables is jaxsph.Observables
+    assert observables_class(probed.config) is jaxsph.Observables
     assert jaxsph.with_probes(probed, None).config == case.config
 
 
@@ -163,7 +163,7 @@ def test_velocity_probe_reads_a_translating_block():
     dx, u = 0.05, np.array([0.3, -0.2])
     cfg = jaxsph.Config(dim=2, dx=dx, dt=1e-3)
     fluid = jnp.asarray(fluid_block([0.3, 0.3], [0.7, 0.7], dx))
-    f = jaxsph.FluidState(x=fluid, v=jnp.broadcast_to(jnp.asarray(u), fluid.shape),
+    f = FluidState(x=fluid, v=jnp.broadcast_to(jnp.asarray(u), fluid.shape),
                           rho=jnp.full(fluid.shape[0], RHO0), p=jnp.zeros(fluid.shape[0]))
     points = [(0.5, 0.5), (0.4, 0.55), (0.68, 0.33)]
     probes = jaxsph.Probes(velocity=points, pressure=[(0.1, 0.1)])

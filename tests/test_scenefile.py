@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from jaxsph.core.config import max_stable_dt, pressure_gain
 from jaxsph.cli import main
 from jaxsph.scenes import registry, scenefile
 from jaxsph.scenes.numerics import Numerics
@@ -109,8 +110,8 @@ def test_numerics_as_object_or_keywords():
         jaxsph.dambreak(dim=2, dx=0.1, dtt=1e-3)
     # resolve() is the builders' defaults logic: dt and stiffness consistent with the limits
     config, k = Numerics().resolve(2, 0.1, 6.0, rest_density=1000.0)
-    assert config.dt == pytest.approx(jaxsph.max_stable_dt(config, k, 1000.0, 6.0))
-    assert jaxsph.pressure_gain(config, k, 1000.0) <= 1.0
+    assert config.dt == pytest.approx(max_stable_dt(config, k, 1000.0, 6.0))
+    assert pressure_gain(config, k, 1000.0) <= 1.0
 
 
 # --------------------------------------------------------------------------- command line

@@ -11,11 +11,11 @@ from jax import lax
 
 import jaxsph
 from jaxsph.core import rigid
-from jaxsph.core.solvers import PressureProblem, PressureResult
+from jaxsph.core.solvers import PressureProblem, PressureResult, Solver
 
 
 @dataclasses.dataclass(frozen=True)
-class RelaxedSESPH(jaxsph.Solver):
+class RelaxedSESPH(Solver):
     """Iterative SESPH with under-relaxed pressure iterates: p_k = ω_r·k(ρ*_k/ρ0 − 1)⁺.
 
     Defined here, not in the package: it only uses the ``PressureProblem`` building blocks,
@@ -54,9 +54,9 @@ def assert_runs_equal(a, b):
 
 def test_solver_interface_is_abstract_and_hashable():
     with pytest.raises(TypeError):
-        jaxsph.Solver()  # no solve: not a solver
+        Solver()  # no solve: not a solver
 
-    class NoSolve(jaxsph.Solver):
+    class NoSolve(Solver):
         pass
 
     with pytest.raises(TypeError):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from jaxsph.core.kernels import get_kernel
 from jaxsph import cli
 from jaxsph.scenes import geometry
 from jaxsph.core import rigid
@@ -32,7 +33,7 @@ def test_paddle_wheel_samples_and_volumes():
     from scipy.spatial import cKDTree
     d, _ = cKDTree(s).query(s, k=2)
     assert d[:, 1].min() > 0.6 * dx and d[:, 1].max() < 1.2 * dx
-    body = geometry.rigid_body(s, [0.0, 0.0], jaxsph.get_kernel("cubic"), 2 * dx, 2)
+    body = geometry.rigid_body(s, [0.0, 0.0], get_kernel("cubic"), 2 * dx, 2)
     # Akinci volumes of samples deep inside the hub ≈ dx² (as for the walls' samples)
     inner = np.asarray(body.volume)[r < 0.05]
     np.testing.assert_allclose(inner, dx * dx, rtol=0.15)
