@@ -34,7 +34,7 @@ CASES = {
 
 def record(case, n_steps=N_STEPS):
     state, obs = jaxsph.rollout(case, case.params, n_steps, checkpoint=False)
-    out = {f"obs_{k}": np.asarray(v) for k, v in vars(obs).items()}
+    out = {f"obs_{k}": np.asarray(v) for k, v in obs.recorded().items()}
     out.update(x=np.asarray(state.fluid.x), v=np.asarray(state.fluid.v),
                rho=np.asarray(state.fluid.rho), p=np.asarray(state.fluid.p))
     return out

@@ -84,7 +84,7 @@ def test_steps_follow_the_peak_speed_and_time_is_their_exact_sum():
 def test_fixed_steps_are_as_before_and_refuse_t_stop():
     case = jaxsph.dambreak(dim=2, dx=0.1)
     _, obs = jaxsph.rollout(case, n_steps=3)
-    assert type(obs) is jaxsph.Observables and not hasattr(obs, "time_step")
+    assert type(obs) is jaxsph.Observables and obs.time_step is None
     fn = compiled_rollout(case.config, case.neighbour_system, 3)
     with pytest.raises(ValueError, match="t_stop is for time_step='adaptive'"):
         fn(case.state, case.neighbours, case.params, 0.01)

@@ -43,7 +43,7 @@ class RelaxedSESPH(Solver):
 
 def assert_runs_equal(a, b):
     (sa, oa), (sb, ob) = a, b
-    for name in vars(oa):
+    for name in oa.recorded():
         want, got = np.asarray(getattr(oa, name)), np.asarray(getattr(ob, name))
         scale = max(1.0, float(np.max(np.abs(want)))) if want.dtype.kind == "f" else 0
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * scale, err_msg=name)
