@@ -171,3 +171,17 @@ def test_backend_registry():
         np.testing.assert_array_equal(back.merged, nbrs.merged)
         with pytest.raises(ValueError, match="no moving samples"):
             nsys.allocate(x, walls, x_moving=np.zeros((1, 2)))
+
+
+def test_the_same_scene_built_twice_shares_its_system_and_compiled_rollout():
+    """``make_neighbour_system`` returns one system for the same inputs (a system is a
+    static argument of the compiled rollouts, hashed by identity): a scene built again in
+    the same process reuses what was compiled for it; another scene gets its own."""
+    a, b = jaxsph.dambreak(dim=2, dx=0.1), jaxsph.dambreak(dim=2, dx=0.1)
+    assert a.neighbour_system is b.neighbour_system
+    assert compiled_rollout(a.config, a.neighbour_system, 5) is compiled_rollout(
+        b.config, b.neighbour_system, 5)
+    other = jaxsph.dambreak(dim=2, dx=0.1, width=0.8)
+    assert other.neighbour_system is not a.neighbour_system
+    np.testing.assert_array_equal(jaxsph.rollout(a, n_steps=5)[1].kinetic_energy,
+                                  jaxsph.rollout(b, n_steps=5)[1].kinetic_energy)

@@ -29,6 +29,7 @@ import abc
 import dataclasses
 import importlib
 import math
+import weakref
 from typing import Callable, ClassVar, NamedTuple
 
 import jax
@@ -195,7 +196,8 @@ class Neighbours:
 class NeighbourSystem(abc.ABC):
     """Builds, updates and grows ``Neighbours`` for one particle set (see the module doc).
 
-    Hashed by identity: a system is a static argument of compiled rollouts.
+    Hashed by identity: a system is a static argument of compiled rollouts;
+    ``make_neighbour_system`` returns the same object for the same inputs.
 
     Attributes:
         origin: (D,) lower corner of the search box in world coordinates, m.
@@ -618,7 +620,24 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
             lo, box = np.where(mask, p_lo, lo), np.where(mask, p_hi - p_lo, box)
         check_period(box, periodic, reach)
     cls = backend_class(backend)
-    return cls.create(x_boundary - lo, origin=lo, box=box, n_fluid=len(x_fluid),
-                      n_moving=len(x_moving), n_boundary=len(x_boundary), cutoff=float(cutoff),
-                      skin=float(skin), reach=float(reach),
-                      capacity_multiplier=float(capacity_multiplier), periodic=periodic)
+    walls = x_boundary - lo
+    settings = dict(origin=lo, box=box, n_fluid=len(x_fluid), n_moving=len(x_moving),
+                    n_boundary=len(x_boundary), cutoff=float(cutoff), skin=float(skin),
+                    reach=float(reach), capacity_multiplier=float(capacity_multiplier),
+                    periodic=periodic)
+    # The same inputs give the same system: ``create`` is deterministic, and a system is a
+    # static argument of every compiled rollout (hashed by identity), so cases of the same
+    # scene (a scene built again, a run resumed in the same process) share their compiled
+    # programs instead of compiling them again.
+    key = (cls, walls.shape, walls.dtype.str, walls.tobytes(),
+           *((k, v.tobytes() if isinstance(v, np.ndarray) else v)
+             for k, v in sorted(settings.items())))
+    system = _SYSTEMS.get(key)
+    if system is None:
+        system = cls.create(walls, **settings)
+        _SYSTEMS[key] = system
+    return system
+
+
+#: The systems alive, by the inputs that made them (``make_neighbour_system``).
+_SYSTEMS: "weakref.WeakValueDictionary" = weakref.WeakValueDictionary()
