@@ -183,5 +183,9 @@ def test_the_same_scene_built_twice_shares_its_system_and_compiled_rollout():
         b.config, b.neighbour_system, 5)
     other = jaxsph.dambreak(dim=2, dx=0.1, width=0.8)
     assert other.neighbour_system is not a.neighbour_system
+    with jax.enable_x64(False):  # a session in float32: its own system, its own programs
+        f32 = jaxsph.dambreak(dim=2, dx=0.1)
+        assert f32.neighbour_system is not a.neighbour_system
+        assert jaxsph.rollout(f32, n_steps=5)[1].kinetic_energy.dtype == np.float32
     np.testing.assert_array_equal(jaxsph.rollout(a, n_steps=5)[1].kinetic_energy,
                                   jaxsph.rollout(b, n_steps=5)[1].kinetic_energy)

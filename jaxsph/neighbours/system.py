@@ -628,8 +628,10 @@ def make_neighbour_system(x_fluid, x_boundary, cutoff: float, skin: float,
     # The same inputs give the same system: ``create`` is deterministic, and a system is a
     # static argument of every compiled rollout (hashed by identity), so cases of the same
     # scene (a scene built again, a run resumed in the same process) share their compiled
-    # programs instead of compiling them again.
-    key = (cls, walls.shape, walls.dtype.str, walls.tobytes(),
+    # programs instead of compiling them again. JAX's float mode is part of the inputs:
+    # the step's constants are made in it (a notebook may switch x64 between two cases).
+    x64 = np.dtype(jax.dtypes.canonicalize_dtype(np.float64)) == np.float64
+    key = (cls, x64, walls.shape, walls.dtype.str, walls.tobytes(),
            *((k, v.tobytes() if isinstance(v, np.ndarray) else v)
              for k, v in sorted(settings.items())))
     system = _SYSTEMS.get(key)
