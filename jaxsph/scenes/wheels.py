@@ -46,8 +46,19 @@ WHEEL_KEYWORDS = {"paddles": None, "hub_radius": None, "paddle_length": None,
                   "wheel_angle": 0.0}
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class _Wheel:
-    """What both wheels share: the physics fields' checks and the case's wheel parts."""
+    """What both wheels share: their axle and physics fields (keyword-only; documented
+    with each wheel), those fields' checks and the case's wheel parts."""
+
+    axle: Sequence[float] | None = None
+    density: float | None = None
+    inertia: float | None = None
+    friction: float = 0.0
+    load: float = 0.0
+    motion: str = "free"
+    omega: float = 0.0
+    angle: float = 0.0
 
     def turning(self) -> tuple[float, float]:
         """The checked initial (or held) ω (rad/s) and angle θ (rad)."""
@@ -109,14 +120,6 @@ class PaddleWheel(_Wheel):
     paddle_length: float | None = None
     paddle_thickness: float | None = None
     width: float | None = None
-    axle: Sequence[float] | None = None
-    density: float | None = None
-    inertia: float | None = None
-    friction: float = 0.0
-    load: float = 0.0
-    motion: str = "free"
-    omega: float = 0.0
-    angle: float = 0.0
 
     def plan(self, dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
              sized_by_width: bool = False) -> dict:
@@ -229,14 +232,6 @@ class MeshWheel(_Wheel):
     mesh: str
     scale: float | None = None
     translate: Sequence[float] | None = None
-    axle: Sequence[float] | None = None
-    density: float | None = None
-    inertia: float | None = None
-    friction: float = 0.0
-    load: float = 0.0
-    motion: str = "free"
-    omega: float = 0.0
-    angle: float = 0.0
 
     def plan(self, dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
              sized_by_width: bool = False) -> dict:
