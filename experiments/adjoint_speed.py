@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 
 import jaxsph
+from common import write_result
 
 
 def with_adjoint(case, adjoint):
@@ -90,6 +91,16 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=2))
     print(f"wrote {args.out}")
+    lines = ["| steps | fluid | dtype | forward wall s | reverse `autodiff` s (× fwd) "
+             "| reverse `custom` s (× fwd) | peak RSS (all modes) |",
+             "| ---: | ---: | --- | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        w, x = r["wall_s"], r["ratio_wall"]
+        lines.append(f"| {r['steps']} | {r['fluid']} | {r['dtype']} | {w['forward']:.1f} "
+                     f"| {w['reverse_autodiff']:.1f} ({x['reverse_autodiff']:.2f}×) "
+                     f"| {w['reverse_custom']:.1f} ({x['reverse_custom']:.2f}×) "
+                     f"| {r['peak_rss_gb']:.2f} GB |")
+    print(f"wrote {write_result('adjoint_speed', chr(10).join(lines))}")
 
 
 if __name__ == "__main__":

@@ -299,8 +299,9 @@ class SchemeSettings:
             ``core.transport``; Adami, Hu & Adams 2013). For flows without a free surface
             only: needs ``pressure_clamp='none'``. Up to ``MAX_TRANSPORT_VELOCITY``.
         adjoint: how reverse mode goes through the pressure loop: 'autodiff' (JAX's own
-            transposes, the default) or 'custom' (gathers, ``core.adjoint``: a few per cent
-            faster, first derivatives only). The values are the same.
+            transposes, the default) or 'custom' (gathers, ``core.adjoint``: first
+            derivatives only; measured within ±7 % of 'autodiff', experiments/adjoint_speed.py).
+            The values are the same.
     """
 
     dt: float | None = setting(
@@ -383,8 +384,8 @@ class SchemeSettings:
         validate=_float(transport_velocity_factor))
     adjoint: str = setting(
         "autodiff", "how reverse mode goes through the pressure loop: autodiff (JAX's own, "
-        "the default) or custom (gather transposes of the fluid pair sums, a few per cent "
-        "faster, first derivatives only); the values are the same", "str",
+        "the default) or custom (gather transposes of the fluid pair sums, no scatter-adds; "
+        "first derivatives only, no reliable speed gain measured); the values are the same", "str",
         choices=adjoint_.ADJOINTS, validate=lambda n, v, o: adjoint_.checked_adjoint(v))
 
     @classmethod

@@ -195,7 +195,8 @@ class IterativeSESPH(Solver):
             is **forward-only**: ``jax.grad`` raises; ``jax.jvp`` works.
 
     How reverse mode goes through the loop's pair sums is ``Config.adjoint`` ('custom':
-    gathers, ``core.adjoint``, ~5 % faster, first derivatives only; 'autodiff': JAX's own).
+    gathers, ``core.adjoint``, first derivatives only, no reliable speed gain; 'autodiff':
+    JAX's own).
     """
 
     iterations: int = 10
