@@ -23,10 +23,10 @@ import math
 from typing import Any
 
 from . import adjoint as adjoint_
-from .kernels import KERNELS, Kernel
+from .kernels import Kernel, get_kernel
 from .physics import (BOUNDARY_PRESSURE, DEFAULT_CLAMP_WIDTH, PRESSURE_CLAMPS,
                       VISCOSITY_CORRECTIONS, WALL_VISCOSITY)
-from .solvers import SOLVERS, Solver, get_solver
+from .solvers import Solver, get_solver
 
 #: Largest value of a 32-bit signed integer: step counters and loop bounds are int32.
 INT32_MAX = 2**31 - 1
@@ -178,26 +178,22 @@ def _optional(check):
 
 
 def _kernel(name, value, _owner):
+    # a name stays a name (a Numerics keeps it for scene files); get_kernel names a bad one
+    if isinstance(value, str):
+        get_kernel(value)
+        return value.lower()
     if isinstance(value, Kernel):
         return value
-    if isinstance(value, str) and value.lower() in KERNELS:
-        return value.lower()
-    if isinstance(value, str):
-        raise ValueError(f"unknown kernel {value!r}: choose one of {sorted(KERNELS)} or pass a "
-                         "Kernel instance")
     raise ValueError(f"kernel={value!r}: give a kernel name ('cubic', 'wendland') or a Kernel")
 
 
 def _solver(name, value, _owner):
-    if isinstance(value, Solver):
-        return value
-    if isinstance(value, dict):  # a stored run's ``Solver.to_dict``
-        return get_solver(value)
-    if isinstance(value, str) and value.lower() in SOLVERS:
-        return value.lower()
+    # as _kernel; a dict is a stored run's ``Solver.to_dict``
     if isinstance(value, str):
-        raise ValueError(f"unknown solver {value!r}: choose one of {sorted(SOLVERS)} or pass a "
-                         "Solver instance")
+        get_solver(value)
+        return value.lower()
+    if isinstance(value, (Solver, dict)):
+        return get_solver(value)
     raise ValueError(f"solver={value!r}: give a solver name ('sesph', 'basic') or a Solver")
 
 

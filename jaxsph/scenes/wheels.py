@@ -299,8 +299,7 @@ def wheel_from_keywords(keywords: dict, *, optional: bool = False):
                              f"{', '.join(paddle)}")
         return MeshWheel(**fields({**MESH_KEYWORDS, **SHARED_KEYWORDS}))
     if optional and "axle" not in given:
-        stray = [n for n in ("paddles", "hub_radius", "paddle_length", "paddle_thickness",
-                             "wheel_width", "wheel_density", "wheel_mesh_scale",
+        stray = [n for n in (*PADDLE_KEYWORDS, "wheel_density", "wheel_mesh_scale",
                              "wheel_mesh_translate") if n in given]
         stray += [n for n in ("wheel_omega", "wheel_angle") if keywords.get(n, 0) != 0]
         if stray:
