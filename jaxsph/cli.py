@@ -26,6 +26,8 @@ from .scenes import scenefile
 
 #: The built-in scenes (``jaxsph/data/scenes/*.toml``).
 SCENARIOS = scenefile.BUILTIN
+#: Builders without a shipped scene: ``jaxsph scene NAME`` / ``run NAME`` give their defaults.
+BARE_BUILDERS = tuple(b for b in scenefile.BUILDERS if b not in SCENARIOS)
 #: Simulated time of each built-in scene, s (its ``[output] t_end``).
 DEFAULT_T_END = {name: scenefile.load_scene(name).output().t_end for name in SCENARIOS}
 #: Steps beyond which ``jaxsph run`` asks for --force (the default waterwheel takes ~1 700).
@@ -58,7 +60,8 @@ def build_parser():
                     "flag here that overrides the scene's value (jaxsph scene NAME prints a "
                     "complete file with each key's meaning and default).")
     run.add_argument("scenario", nargs="?", metavar="SCENE",
-                     help=f"a built-in scene ({', '.join(SCENARIOS)}) or a scene file (.toml)")
+                     help=f"a built-in scene ({', '.join(SCENARIOS)}), a builder's defaults "
+                          f"({', '.join(BARE_BUILDERS)}) or a scene file (.toml)")
     run.add_argument("--resume", metavar="FILE.h5",
                      help="continue the run stored in FILE.h5 (also a killed one) from --frame, "
                           "in the same file unless --out is given; physics flags are not allowed")
@@ -74,9 +77,11 @@ def build_parser():
                           f"memory or the run needs more than {MAX_STEPS:,} steps")
     # One flag per scene key, generated from the schema (defaults None: "as the scene says").
     scenefile.add_arguments(run)
-    sc = sub.add_parser("scene", help="print a built-in scene file to start your own from "
-                                      "(jaxsph scene dambreak > my.toml)")
-    sc.add_argument("name", nargs="?", help=f"one of {', '.join(SCENARIOS)} (none: list them)")
+    sc = sub.add_parser("scene", help="print a built-in scene file, complete and commented, to "
+                                      "start your own from (jaxsph scene dambreak > my.toml)")
+    sc.add_argument("name", nargs="?", help=f"one of {', '.join(SCENARIOS)}, or a builder "
+                                            f"({', '.join(BARE_BUILDERS)}: its defaults); "
+                                            "none: list them")
     info = sub.add_parser("info", help="summarise a trajectory file")
     info.add_argument("file")
     rp = sub.add_parser("repair", help="rewrite the file of a killed run so that any HDF5 "
@@ -437,6 +442,8 @@ def _scene(args) -> int:
             lines = scenefile.scene_text(name).splitlines()
             head = " ".join(ln.lstrip("# ") for ln in lines[:lines.index("#")])
             print(f"{name:18s} {head.removeprefix('jaxsph scene: ').split('. ')[0].rstrip('.')}")
+        print(f"{'':18s} and the builders {', '.join(BARE_BUILDERS)} (jaxsph scene NAME: "
+              "their defaults)")
         return 0
     sys.stdout.write(scenefile.scene_text(args.name))
     return 0

@@ -6,6 +6,7 @@ import inspect
 import re
 import subprocess
 import sys
+import tomllib
 
 import h5py
 import numpy as np
@@ -14,7 +15,7 @@ import pytest
 import jaxsph
 from jaxsph.core.config import max_stable_dt, pressure_gain
 from jaxsph.cli import main
-from jaxsph.scenes import registry, scenefile
+from jaxsph.scenes import registry, schema, scenefile
 from jaxsph.scenes.numerics import Numerics
 
 FAST = ["--dx", "0.1", "--chunk-length", "10", "--t-end", "0.04", "--no-plot", "--quiet"]
@@ -66,27 +67,98 @@ def test_every_builder_argument_is_a_scene_key_and_a_flag(capsys):
         assert old in flags, old
 
 
-@pytest.mark.parametrize("name", scenefile.BUILTIN)
-def test_shipped_scene_lists_every_key_of_its_builder(name):
-    """`jaxsph scene NAME` is a complete file: each argument of its builder appears in its
-    table, set or commented out with its default."""
+PRINTABLE = [*scenefile.BUILTIN, "taylor_green", "poiseuille", "couette"]
+
+
+@pytest.mark.parametrize("name", PRINTABLE)
+def test_printed_scene_lists_every_key_of_its_builder_with_its_default(name):
+    """`jaxsph scene NAME` is a complete file, generated: each argument of its builder
+    appears in its table, set or commented out with the builder's own default."""
     text = scenefile.scene_text(name)
-    tables = {}
+    tables, shown = {}, {}
     table = None
     for line in text.splitlines():
         m = re.match(r"#?\s*\[\[?(\w+)\]\]?", line)
         if m and m.group(1) in scenefile.TABLES:
             table = m.group(1)
-        m = re.match(r"#?\s*(\w+)\s*=", line)
+        m = re.match(r"(#?)\s*(\w+)\s*=\s*([^#]*)", line)
         if m and table:
-            tables.setdefault(table, set()).add(m.group(1))
-    builder = scenefile.load_scene(name).builder
-    for arg in registry.builder_arguments(builder):
+            tables.setdefault(table, set()).add(m.group(2))
+            if m.group(1) and m.group(3).strip():
+                shown[table, m.group(2)] = tomllib.loads(f"v = {m.group(3)}")["v"]
+    scene = scenefile.load_scene(name)
+    defaults = {**registry.builder_arguments(scene.builder),
+                **{f.name: f.default for f in dataclasses.fields(scenefile.Output)}}
+    for arg, default in defaults.items():
         key = scenefile.BY_NAME[arg]
         if key.kind == "entries":
             assert key.table in tables, (name, key.table)
-        else:
-            assert key.key in tables.get(key.table, ()), (name, f"[{key.table}] {key.key}")
+            continue
+        assert key.key in tables.get(key.table, ()), (name, f"[{key.table}] {key.key}")
+        if arg not in scene.values and default is not None:
+            assert shown[key.table, key.key] == default, (name, arg)
+
+
+@pytest.mark.parametrize("name", PRINTABLE)
+def test_printed_scene_is_the_shipped_one(name):
+    printed = scenefile.parse_scene(scenefile.scene_text(name), name, base=scenefile.SCENE_DIR)
+    shipped = scenefile.load_scene(name)
+    assert (printed.builder, printed.values) == (shipped.builder, shipped.values)
+
+
+@pytest.mark.parametrize("name", scenefile.BUILTIN)
+def test_shipped_scene_holds_only_what_differs_from_the_defaults(name):
+    scene = scenefile.load_scene(name)
+    defaults = {**registry.builder_arguments(scene.builder),
+                **{f.name: f.default for f in dataclasses.fields(scenefile.Output)}}
+    same = [k for k, v in scene.values.items() if k in defaults and v == defaults[k]]
+    assert not same, f"{name}.toml repeats the defaults of {same}"
+
+
+def test_the_schema_is_made_from_the_builders_arguments(monkeypatch):
+    """Each key's table, kind and check are its builders' declaration (``arguments.Arg``),
+    its help their help and their defaults, read from the signatures."""
+    for name in registry.BUILDERS:
+        for arg, (meta, default) in registry.argument_specs(name).items():
+            key = scenefile.BY_NAME[arg]
+            assert (key.table, key.kind, key.check) == (meta.table, meta.kind, meta.check)
+            assert meta.help in key.help, (name, arg)
+            assert schema.default_words(meta, default) in key.help, (name, arg, key.help)
+            assert set(meta.choices) <= set(key.choices)
+    assert "lid_driven_cavity, taylor_green: 0.01" in scenefile.BY_NAME["viscosity"].help
+
+    def bare(dim=2, dx=None, *, size: float = 1.0, numerics=None, force=False, **settings):
+        raise AssertionError("not called")
+
+    monkeypatch.setitem(registry.BUILDERS, "bare", bare)
+    with pytest.raises(TypeError, match=r"bare\(dim=...\) has no arguments.Arg annotation"):
+        registry.argument_specs("bare")
+
+
+def test_a_scene_extends_another(tmp_path):
+    (tmp_path / "base.toml").write_text('[scene]\nextends = "buchner_dambreak"\n'
+                                        '[column]\nwidth = 1.0\n')
+    (tmp_path / "mine.toml").write_text('[scene]\nextends = "base.toml"\n'
+                                        '[output]\nt_end = 0.5\n')
+    scene = scenefile.load_scene(tmp_path / "mine.toml")
+    buchner = scenefile.load_scene("buchner_dambreak")
+    assert scene.builder == "dambreak"
+    assert scene.values == {**buchner.values, "width": 1.0, "t_end": 0.5}
+    (tmp_path / "loop.toml").write_text('[scene]\nextends = "loop.toml"\n')
+    with pytest.raises(ValueError, match="makes a cycle"):
+        scenefile.load_scene(tmp_path / "loop.toml")
+    (tmp_path / "other.toml").write_text('[scene]\nextends = "waterwheel"\n'
+                                         'builder = "lid_driven_cavity"\n')
+    other = scenefile.load_scene(tmp_path / "other.toml")  # run keys go with any builder
+    assert (other.builder, other.values) == ("lid_driven_cavity", {"t_end": 1.5})
+    (tmp_path / "bad.toml").write_text('[scene]\nextends = "buchner_dambreak"\n'
+                                       'builder = "lid_driven_cavity"\n')
+    with pytest.raises(ValueError, match="a dambreak scene, whose width, height, tank_length, "
+                                         "tank_height do not apply to builder "
+                                         "'lid_driven_cavity'"):
+        scenefile.load_scene(tmp_path / "bad.toml")
+    with pytest.raises(ValueError, match="extends='nowhere' is no built-in scene"):
+        scenefile.parse_scene('[scene]\nextends = "nowhere"\n', "x.toml", base=tmp_path)
 
 
 @pytest.mark.parametrize("name", ["dambreak", "waterwheel", "hydrostatic_tank"])
@@ -156,7 +228,7 @@ def test_mesh_obstacle_keeps_the_fluid_out_and_the_run_rebuilds(tmp_path, monkey
     # A block in the lower right corner of the column: the water there is removed, the rest
     # collapses against and around it. 2D uses the mesh's section z = 0.
     box_mesh(folder / "rock.stl", [0.85, 0.35, 0.0], [0.5, 0.5, 0.4])
-    text = scenefile.scene_text("dambreak").replace('# out = "runs/dambreak.h5"', 'out = "run.h5"')
+    text = re.sub(r"(?m)^# out =.*$", 'out = "run.h5"', scenefile.scene_text("dambreak"))
     (folder / "s.toml").write_text(
         text + '\n[[obstacle]]\nmesh = "rock.stl"\n'
                '\n[[obstacle]]\nlower = [2.0, 0.0]\nupper = [2.3, 0.3]\n')

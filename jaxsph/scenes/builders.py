@@ -34,10 +34,13 @@ fluid within dx/2 of a body is removed.
 from __future__ import annotations
 
 import math
+from typing import Annotated as A
 
 import numpy as np
 
 from ..core.config import positive_float
+from .arguments import (DEPTH, DIM, DX, GRAVITY, HEIGHT, LAYERS, OBSTACLES, REST_DENSITY,
+                        TANK_HEIGHT, TANK_LENGTH, VISCOSITY, WIDTH, Arg)
 from .bodies import BODY_KEYS, FLUID_KEYS, _entries, _fluid, _place_bodies
 from .case import Case, make_case
 from .checks import (MIN_CELLS, check_dim, gravity_magnitude, layer_count, physical_values,
@@ -52,6 +55,21 @@ from .wheels import (MeshWheel, PaddleWheel, check_wheel_clear_of_bodies, check_
 __all__ = ["BASIC_MACH_FACTOR", "BODY_KEYS", "Case", "DEFAULT_GAIN", "FLUID_KEYS", "MIN_CELLS",
            "MeshWheel", "Numerics", "PaddleWheel", "custom", "dambreak", "hydrostatic_tank",
            "make_case", "waterwheel"]
+
+
+# the arguments as the dam-break family means them (``arguments``: what each is)
+COLUMN_DX = DX(default="column width/50 (2D), /12 (3D)")
+COLUMN_DEPTH = DEPTH(default="the column width")
+DAMBREAK_LENGTH = TANK_LENGTH(default="5·width, the front runs 4a before the far wall")
+DAMBREAK_HEIGHT = TANK_HEIGHT(default="1.25·column height")
+HYDROSTATIC_WIDTH = WIDTH(help="the water's (and the tank's) width, m")
+CUSTOM_DX = DX(default="required")
+CUSTOM_LENGTH = TANK_LENGTH(default="required")
+CUSTOM_HEIGHT = TANK_HEIGHT(default="required")
+CUSTOM_DEPTH = DEPTH(default="required in 3D")
+FILL = Arg("column", "float", "hydrostatic tank: water height, m", "positive")
+FLUID = Arg("fluid", "entries", "custom: fluid boxes (lower, upper) or closed meshes to fill "
+                                "(mesh, scale, translate, clearance)")
 
 
 def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density) -> dict:
@@ -124,10 +142,13 @@ def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, phys
 
 # --------------------------------------------------------------------------- builders
 @scene_builder
-def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, height: float = 2.0,
-             depth: float | None = None, tank_length: float | None = None,
-             tank_height: float | None = None, layers: int = 3, obstacles=(),
-             viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
+def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
+             width: A[float, WIDTH] = 1.0, height: A[float, HEIGHT] = 2.0,
+             depth: A[float | None, COLUMN_DEPTH] = None,
+             tank_length: A[float | None, DAMBREAK_LENGTH] = None,
+             tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
+             obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+             rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
              numerics: Numerics | None = None, force: bool = False, **settings):
     """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
 
@@ -191,9 +212,12 @@ def dambreak(dim: int = 2, dx: float | None = None, *, width: float = 1.0, heigh
 
 
 @scene_builder
-def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
-                     fill: float = 1.0, layers: int = 3, obstacles=(), viscosity: float = 1e-6,
-                     rest_density: float = 1000.0, gravity=9.81,
+def hydrostatic_tank(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.05, *,
+                     width: A[float, HYDROSTATIC_WIDTH] = 1.0,
+                     fill: A[float, FILL] = 1.0, layers: A[int, LAYERS] = 3,
+                     obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+                     rest_density: A[float, REST_DENSITY] = 1000.0,
+                     gravity: A[float | tuple, GRAVITY] = 9.81,
                      numerics: Numerics | None = None, force: bool = False, **settings):
     """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
 
@@ -230,11 +254,14 @@ def hydrostatic_tank(dim: int = 2, dx: float = 0.05, *, width: float = 1.0,
 
 
 @scene_builder
-def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
-               height: float = 2.0, depth: float | None = None,
-               tank_length: float | None = None, tank_height: float | None = None,
-               layers: int = 3, obstacles=(), wheel: PaddleWheel | MeshWheel | None = None,
-               viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
+def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
+               width: A[float, WIDTH] = 1.0, height: A[float, HEIGHT] = 2.0,
+               depth: A[float | None, COLUMN_DEPTH] = None,
+               tank_length: A[float | None, DAMBREAK_LENGTH] = None,
+               tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
+               obstacles: A[tuple, OBSTACLES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+               viscosity: A[float, VISCOSITY] = 1e-6,
+               rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
                numerics: Numerics | None = None, force: bool = False, **settings):
     """Waterwheel: a dam-break column (a × 2a) at the back wall surges into a wheel.
 
@@ -297,10 +324,14 @@ def waterwheel(dim: int = 2, dx: float | None = None, *, width: float = 1.0,
 
 
 @scene_builder
-def custom(dim: int = 2, dx: float | None = None, *, tank_length: float | None = None,
-           tank_height: float | None = None, depth: float | None = None, layers: int = 3,
-           fluid=(), obstacles=(), wheel: PaddleWheel | MeshWheel | None = None,
-           viscosity: float = 1e-6, rest_density: float = 1000.0, gravity=9.81,
+def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
+           tank_length: A[float | None, CUSTOM_LENGTH] = None,
+           tank_height: A[float | None, CUSTOM_HEIGHT] = None,
+           depth: A[float | None, CUSTOM_DEPTH] = None,
+           layers: A[int, LAYERS] = 3, fluid: A[tuple, FLUID] = (),
+           obstacles: A[tuple, OBSTACLES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+           viscosity: A[float, VISCOSITY] = 1e-6,
+           rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
            numerics: Numerics | None = None, force: bool = False, **settings):
     """Your own scene: fluid boxes and meshes, static bodies and an optional wheel in a
     closed tank [0, tank_length] × [0, tank_height] (× [0, depth] in 3D), lengths in m.

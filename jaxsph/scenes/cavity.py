@@ -11,10 +11,12 @@ particles separate into voids wherever the flow expands.
 from __future__ import annotations
 
 import math
+from typing import Annotated as A
 
 import numpy as np
 
 from ..core.settings import finite_float, positive_float
+from .arguments import DIM, DX, GRAVITY, LAYERS, REST_DENSITY, VISCOSITY, Arg
 from .checks import check_dim, layer_count, physical_values, whole_cells
 from .case import make_case
 from .geometry import fluid_block, tank_walls
@@ -26,6 +28,9 @@ __all__ = ["DEFAULT_CELLS", "lid_driven_cavity", "lid_samples"]
 
 #: Default particles across the cavity (dx = size / DEFAULT_CELLS).
 DEFAULT_CELLS = 50
+SIZE = Arg("cavity", "float", "side length L of the square (cube), m", "positive")
+LID_VELOCITY = Arg("cavity", "float", "the lid's speed along x, m/s (Re = |U_lid|·L/ν)")
+CAVITY_DX = DX(default="size/50")
 
 
 def lid_samples(boundary_x, size: float) -> np.ndarray:
@@ -38,9 +43,12 @@ def lid_samples(boundary_x, size: float) -> np.ndarray:
 
 
 @scene_builder
-def lid_driven_cavity(dim: int = 2, dx: float | None = None, *, size: float = 1.0,
-                      lid_velocity: float = 1.0, layers: int = 3, viscosity: float = 0.01,
-                      rest_density: float = 1000.0, gravity=0.0,
+def lid_driven_cavity(dim: A[int, DIM] = 2,
+                      dx: A[float | None, CAVITY_DX] = None, *,
+                      size: A[float, SIZE] = 1.0, lid_velocity: A[float, LID_VELOCITY] = 1.0,
+                      layers: A[int, LAYERS] = 3, viscosity: A[float, VISCOSITY] = 0.01,
+                      rest_density: A[float, REST_DENSITY] = 1000.0,
+                      gravity: A[float | tuple, GRAVITY] = 0.0,
                       numerics: Numerics | None = None, force: bool = False, **settings):
     """Lid-driven cavity: fluid filling [0, size]^dim, the lid (the wall above y = size)
     sliding along x at ``lid_velocity``; Reynolds number Re = |U_lid|·size/ν.

@@ -29,11 +29,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Annotated as A
 
 import numpy as np
 
 from ..core.config import Config
 from ..core.settings import finite_float, positive_float
+from .arguments import DEPTH, DIM, DX, LATTICE, LAYERS, REST_DENSITY, VISCOSITY, Arg
 from .checks import check_dim, layer_count, physical_values
 from .case import make_case
 from .geometry import HEXAGONAL_ROW, hexagonal_lattice
@@ -51,6 +53,17 @@ LATTICES = ("hexagonal", "square")
 DEFAULT_ROWS = 40
 #: Terms of the start-up series: the slowest neglected one is e^(−(2n+1)²π²τ)/(2n+1)³ small.
 SERIES_TERMS = 400
+# the arguments as both channels mean them (``arguments``: what each is)
+CHANNEL_DX = DX(default="width/40, rounded to whole rows")
+CHANNEL_WIDTH = Arg("column", "float", "the distance between the walls, m", "positive")
+CHANNEL_LENGTH = Arg("channel", "float", "the period along x, m", "positive",
+                     default="max(width/4, 4·(H + skin))")
+CHANNEL_DEPTH = DEPTH(help="3D only: the period along z, m", default="the length")
+CHANNEL_LATTICE = LATTICE(help="start lattice, hexagonal or square",
+                          default="hexagonal in 2D, square in 3D")
+CHANNEL_LAYERS = LAYERS(default="enough for the support")
+BODY_FORCE = Arg("channel", "float", "the driving force along x, m/s² (u_max = F·width²/(8ν))")
+WALL_VELOCITY = Arg("channel", "float", "the upper wall's speed along x, m/s")
 
 
 def poiseuille_profile(eta, tau, terms: int = SERIES_TERMS):
@@ -222,11 +235,15 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
 
 
 @scene_builder
-def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
-               length: float | None = None, depth: float | None = None,
-               lattice: str | None = None, layers: int | None = None,
-               viscosity: float = 1e-6, rest_density: float = 1000.0,
-               body_force: float = 2e-4, numerics: Numerics | None = None,
+def poiseuille(dim: A[int, DIM] = 2, dx: A[float | None, CHANNEL_DX] = None, *,
+               width: A[float, CHANNEL_WIDTH] = 1e-3,
+               length: A[float | None, CHANNEL_LENGTH] = None,
+               depth: A[float | None, CHANNEL_DEPTH] = None,
+               lattice: A[str | None, CHANNEL_LATTICE] = None,
+               layers: A[int | None, CHANNEL_LAYERS] = None,
+               viscosity: A[float, VISCOSITY] = 1e-6,
+               rest_density: A[float, REST_DENSITY] = 1000.0,
+               body_force: A[float, BODY_FORCE] = 2e-4, numerics: Numerics | None = None,
                force: bool = False, **settings):
     """Start-up of plane Poiseuille flow: fluid at rest between two walls at rest (inner
     faces y = 0 and y = width), driven along x by a uniform body force from t = 0.
@@ -261,11 +278,15 @@ def poiseuille(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
 
 
 @scene_builder
-def couette(dim: int = 2, dx: float | None = None, *, width: float = 1e-3,
-            length: float | None = None, depth: float | None = None,
-            lattice: str | None = None, layers: int | None = None,
-            viscosity: float = 1e-6, rest_density: float = 1000.0,
-            wall_velocity: float = 2.5e-5, numerics: Numerics | None = None,
+def couette(dim: A[int, DIM] = 2, dx: A[float | None, CHANNEL_DX] = None, *,
+            width: A[float, CHANNEL_WIDTH] = 1e-3,
+            length: A[float | None, CHANNEL_LENGTH] = None,
+            depth: A[float | None, CHANNEL_DEPTH] = None,
+            lattice: A[str | None, CHANNEL_LATTICE] = None,
+            layers: A[int | None, CHANNEL_LAYERS] = None,
+            viscosity: A[float, VISCOSITY] = 1e-6,
+            rest_density: A[float, REST_DENSITY] = 1000.0,
+            wall_velocity: A[float, WALL_VELOCITY] = 2.5e-5, numerics: Numerics | None = None,
             force: bool = False, **settings):
     """Start-up of plane Couette flow: fluid at rest between two walls (inner faces y = 0
     and y = width); from t = 0 the upper wall's samples move along x at ``wall_velocity``

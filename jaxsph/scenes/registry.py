@@ -11,6 +11,7 @@ from __future__ import annotations
 import inspect
 
 from ..core.config import Config
+from .arguments import builder_args
 from .builders import custom, dambreak, hydrostatic_tank, waterwheel
 from .case import Case
 from .cavity import lid_driven_cavity
@@ -18,9 +19,9 @@ from .channels import couette, poiseuille
 from .numerics import Numerics
 from .taylor_couette import taylor_couette
 from .vortex import taylor_green
-from .wheels import WHEEL_KEYWORDS
+from .wheels import WHEEL_ARGS
 
-__all__ = ["BUILDERS", "builder_arguments", "estimate", "rebuild_case"]
+__all__ = ["BUILDERS", "argument_specs", "builder_arguments", "estimate", "rebuild_case"]
 
 BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwheel": waterwheel,
             "custom": custom, "lid_driven_cavity": lid_driven_cavity,
@@ -28,20 +29,32 @@ BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwh
             "taylor_couette": taylor_couette}
 
 
-def builder_arguments(name: str) -> dict:
-    """The keyword arguments builder ``name`` takes: name → default (``inspect.Parameter.empty``
-    if required), its own ones plus every ``Numerics`` field; a builder taking a ``wheel``
-    lists the flat wheel keywords (``wheels.WHEEL_KEYWORDS``) in its place, as scene files
-    and the CLI give them."""
+def argument_specs(name: str) -> dict:
+    """Builder ``name``'s own arguments: name → (``arguments.Arg``, default), in signature
+    order; a builder taking a ``wheel`` lists the flat wheel keywords
+    (``wheels.WHEEL_ARGS``) in its place, as scene files and the CLI give them. The scene
+    schema (``schema.KEYS``) is made from these."""
     if name not in BUILDERS:
         raise ValueError(f"unknown builder {name!r}: choose one of {sorted(BUILDERS)}")
-    own = {}
-    for p in inspect.signature(BUILDERS[name]).parameters.values():
+    fn = BUILDERS[name]
+    annotated = builder_args(fn)
+    out = {}
+    for p in inspect.signature(fn).parameters.values():
         if p.name == "wheel":
-            own.update(WHEEL_KEYWORDS)
-        elif (p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)
-              and p.name not in ("numerics", "force")):
-            own[p.name] = p.default
+            out.update(WHEEL_ARGS)
+        elif p.name in annotated:
+            out[p.name] = annotated[p.name]
+        elif p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and p.name not in ("numerics",
+                                                                                 "force"):
+            raise TypeError(f"{name}({p.name}=...) has no arguments.Arg annotation: every "
+                            "scene argument declares its table, kind and help")
+    return out
+
+
+def builder_arguments(name: str) -> dict:
+    """The keyword arguments builder ``name`` takes: name → default (``inspect.Parameter.empty``
+    if required), its own ones (``argument_specs``) plus every ``Numerics`` field."""
+    own = {n: default for n, (_, default) in argument_specs(name).items()}
     defaults = Numerics()
     return {**own, **{n: getattr(defaults, n) for n in Numerics.names()}}
 

@@ -3,7 +3,7 @@
 A scene file names one builder of ``registry.BUILDERS`` and gives its keyword arguments,
 grouped into tables for reading; ``jaxsph run FILE.toml`` builds and runs it, and the
 built-in scenarios are such files shipped in ``jaxsph/data/scenes`` (``jaxsph scene NAME``
-prints one to start from)::
+prints one, complete, to start from)::
 
     [scene]
     builder = "waterwheel"      # any name of registry.BUILDERS (jaxsph scene lists them)
@@ -46,12 +46,16 @@ prints one to start from)::
                                 # --probe-gauge X)
     gauge_mode = "wetted"       # wetted length of the line | top: its highest wet point
 
-One schema (``KEYS``: table, key, builder argument, kind, help) serves the file reader,
-the error messages and the ``jaxsph run`` flags (``add_arguments``): a key ``k`` of table
-``t`` is the builder argument ``t_k`` when that is its name (``[tank] length`` →
-``tank_length``, ``[wheel] friction`` → ``wheel_friction``), else ``k``; its flag is
-``--`` + the argument name with dashes (``--tank-length``, ``--wheel-friction``). Paths in
-a file are relative to the file; paths on the command line to the working directory.
+One schema (``schema.KEYS``: table, key, builder argument, kind, help — generated from the
+builders' argument declarations, ``arguments.Arg``) serves the file reader, the error
+messages, the ``jaxsph run`` flags (``add_arguments``) and the complete text ``jaxsph scene
+NAME`` prints (``scene_text``): a key ``k`` of table ``t`` is the builder argument ``t_k``
+when that is its name (``[tank] length`` → ``tank_length``, ``[wheel] friction`` →
+``wheel_friction``), else ``k``; its flag is ``--`` + the argument name with dashes
+(``--tank-length``, ``--wheel-friction``). Paths in a file are relative to the file; paths
+on the command line to the working directory. The shipped scenes hold only what differs
+from their builder's defaults, and a file may start from another scene with ``[scene]
+extends = "waterwheel"`` (or a file's path).
 
 A ``[probes]`` key K is the name ``probe_K`` and the flag ``--probe-K`` (``core.probes``: one
 name per probe kind). A renamed key keeps its old spellings for a while (``Key.old_keys``,
@@ -66,6 +70,7 @@ import difflib
 import json
 import math
 import re
+import textwrap
 import tomllib
 import warnings
 from pathlib import Path
@@ -73,11 +78,13 @@ from pathlib import Path
 import numpy as np
 
 from ..core.probes import GAUGE_MODES, Probes, wall_probes
-from .builders import BODY_KEYS, FLUID_KEYS
 from .case import Case
-from .numerics import Numerics
 from .probing import with_probes
-from .registry import BUILDERS, builder_arguments, estimate
+from .numerics import Numerics
+from .registry import BUILDERS, argument_specs, builder_arguments, estimate
+from .schema import (BY_NAME, ENTRY_KEYS, FILE_ONLY, KEYS, OLD_KEYS, OUTPUT_NAMES, PROBE_NAMES,  # noqa: F401
+                     RENAMED, RUN_NAMES, TABLE_HELP, TABLES, Key, Output, default_words,
+                     kind_words)
 
 #: Where the built-in scene files live (package data).
 SCENE_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
@@ -87,251 +94,7 @@ BUILTIN = ("dambreak", "waterwheel", "hydrostatic_tank", "custom", "buchner_damb
            "spheric_test2", "lid_driven_cavity", "taylor_couette")
 
 
-def _setting(default, help: str, kind: str, *, check: str | None = None):
-    return dataclasses.field(default=default, metadata={"help": help, "kind": kind,
-                                                        "choices": (), "check": check})
-
-
-@dataclasses.dataclass(frozen=True)
-class Output:
-    """What a scene run writes: the ``[output]`` table, and the ``jaxsph run`` flags of
-    the same names."""
-
-    t_end: float = _setting(1.0, "simulated end time, s (the run ends at the step nearest it)", "float",
-                            check="positive")
-    out: str | None = _setting(
-        None, "trajectory file, .h5 (default runs/<scene name>.h5 in the working directory)",
-        "path")
-    frame_every: int | None = _setting(
-        None, "steps between frames, a multiple of chunk_length (default: about 50 frames)",
-        "int", check="positive")
-    plot: bool = _setting(True, "write pictures and a movie next to the trajectory", "bool")
-    movie: str | None = _setting(None, "animation file, .gif or .mp4 (default: next to out, "
-                                       ".gif)", "path")
-
-
-@dataclasses.dataclass(frozen=True)
-class Key:
-    """One entry of the scene schema.
-
-    Attributes:
-        name: the builder keyword argument (or ``Numerics``/``Output`` field); the argparse
-            dest; the flag is ``--name-with-dashes``.
-        table: the TOML table it is written in.
-        kind: 'int', 'float', 'str', 'bool', 'path' (a string, resolved against the scene
-            file's folder), 'floats' (a list of numbers, e.g. a point), 'number_or_floats'
-            (gravity: a magnitude or a vector), 'points' (a list of points, each a list
-            of numbers or one number) or 'entries' (an array of tables).
-        help: what it is, with units.
-        choices: allowed strings (compared case-insensitively), if limited.
-        check: 'positive' or 'nonnegative' for numbers; 'wall' for wall-probe entries
-            (``core.probes.wall_probes``: a point and a normal each).
-        aliases: extra flags ``(flag, value, help)`` that set it to ``value`` (``--fixed-wheel``).
-        in_table: its key inside the table when that is not derived from ``name``
-            (``[probes] pressure`` is ``probe_pressure``).
-        old_keys: former spellings of its key in the table, still read with a
-            DeprecationWarning (``[probes] gauges``).
-        old_flags: former flags, still taken with a DeprecationWarning (``--gauge``).
-    """
-
-    name: str
-    table: str
-    kind: str
-    help: str
-    choices: tuple = ()
-    check: str | None = None
-    aliases: tuple = ()
-    in_table: str | None = None
-    old_keys: tuple = ()
-    old_flags: tuple = ()
-
-    @property
-    def key(self) -> str:
-        """The key inside its table: the name without the ``<table>_`` prefix."""
-        if self.in_table is not None:
-            return self.in_table
-        prefix = self.table + "_"
-        return self.name[len(prefix):] if self.name.startswith(prefix) else self.name
-
-    @property
-    def flag(self) -> str:
-        return "--" + self.name.replace("_", "-")
-
-
-def _from_fields(cls, table) -> list:
-    return [Key(f.name, table, f.metadata["kind"], f.metadata["help"], f.metadata["choices"],
-                f.metadata["check"]) for f in dataclasses.fields(cls)]
-
-
-P, NN = "positive", "nonnegative"
-#: The scene schema: every key a scene file may hold, in the order of a complete file.
-KEYS = (
-    Key("builder", "scene", "str", "the scenario builder", tuple(BUILDERS)),
-    Key("dim", "scene", "int", "spatial dimension, 2 or 3", (), None),
-    Key("dx", "scene", "float", "particle spacing, m (dam break / waterwheel default: column "
-                                "width/50 in 2D, /12 in 3D)", check=P),
-    Key("width", "column", "float", "water column width a, m (hydrostatic tank: the water's "
-                                    "and the tank's width; Poiseuille/Couette: the distance "
-                                    "between the walls, default 1e-3)", check=P),
-    Key("height", "column", "float", "water column height, m (Martin & Moyce: 2a)", check=P),
-    Key("fill", "column", "float", "hydrostatic tank: water height, m", check=P),
-    Key("tank_length", "tank", "float", "inner tank length along x, m (dam break default "
-                                        "5·width)", check=P),
-    Key("tank_height", "tank", "float", "inner tank height along y, m (dam break default "
-                                        "1.25·column height)", check=P),
-    Key("depth", "tank", "float", "3D only: tank (and column) depth along z, m (dam break "
-                                  "default: the column width; channels: the period along z)",
-        check=P),
-    Key("layers", "tank", "int", "boundary sample layers per wall and body (default 3)",
-        check=P),
-    Key("size", "cavity", "float", "lid-driven cavity: side length L of the square (cube), m "
-                                   "(default 1)", check=P),
-    Key("lid_velocity", "cavity", "float", "lid-driven cavity: the lid's speed along x, m/s "
-                                           "(default 1; Re = |U_lid|·L/ν)"),
-    Key("vortex_size", "vortex", "float", "Taylor–Green vortex: side length L of the periodic "
-                                          "square, m (default 1)", check=P),
-    Key("vortex_velocity", "vortex", "float", "Taylor–Green vortex: peak speed U, m/s (default "
-                                              "1; Re = |U|·L/ν)"),
-    Key("lattice", "vortex", "str", "Taylor–Green vortex: start lattice, square or hexagonal "
-                                    "(default square); Poiseuille/Couette: the same choice "
-                                    "(default hexagonal in 2D); Taylor–Couette: rings or "
-                                    "jittered (default rings)",
-        ("square", "hexagonal", "rings", "jittered")),
-    Key("jitter", "vortex", "float", "Taylor–Green vortex: random start offset per axis, a "
-                                     "fraction of dx (default 0.1; 0 keeps the lattice)",
-        check=NN),
-    Key("seed", "vortex", "int", "Taylor–Green vortex, Taylor–Couette: seed of the start "
-                                 "offsets (default 0)"),
-    Key("inner_radius", "cylinders", "float", "Taylor–Couette: the rotating inner cylinder's "
-                                              "radius R1, m (default 1e-3)", check=P),
-    Key("outer_radius", "cylinders", "float", "Taylor–Couette: the fixed outer cylinder's "
-                                              "radius R2, m (default 2e-3)", check=P),
-    Key("length", "channel", "float", "Poiseuille/Couette channel: the period along x, m "
-                                      "(default max(width/4, 4·(H + skin)))",
-        check=P),
-    Key("body_force", "channel", "float", "Poiseuille: driving force along x, m/s² (default "
-                                          "2e-4; u_max = F·width²/(8ν))"),
-    Key("wall_velocity", "channel", "float", "Couette: the upper wall's speed along x, m/s "
-                                             "(default 2.5e-5)"),
-    Key("fluid", "fluid", "entries", "custom: fluid boxes (lower, upper) or closed meshes to "
-                                     "fill (mesh, scale, translate, clearance)"),
-    Key("obstacles", "obstacle", "entries", "static bodies: boxes (lower, upper) or closed "
-                                            "meshes (mesh, scale, translate), each with "
-                                            "optional layers; fluid inside them is removed"),
-    Key("paddles", "wheel", "int", "paddle wheel: number of paddles (default 6)", check=P),
-    Key("hub_radius", "wheel", "float", "paddle wheel: hub radius, m (default 0.1·width)",
-        check=P),
-    Key("paddle_length", "wheel", "float", "paddle wheel: paddle length from the hub, m "
-                                           "(default 0.4·width)", check=P),
-    Key("paddle_thickness", "wheel", "float", "paddle wheel: paddle thickness, m (default 3·dx)",
-        check=P),
-    Key("wheel_width", "wheel", "float", "3D paddle wheel: extent along the axle, m (default "
-                                         "depth − 4·dx)", check=P),
-    Key("wheel_mesh", "wheel", "path", "a closed mesh (OBJ/STL/PLY …, in scene coordinates) "
-                                       "sampled into the wheel, instead of the paddle wheel"),
-    Key("wheel_mesh_scale", "wheel", "float", "mesh wheel: scale factor, applied first",
-        check=P),
-    Key("wheel_mesh_translate", "wheel", "floats", "mesh wheel: translation after scaling, "
-                                                   "m (3 numbers)"),
-    Key("axle", "wheel", "floats", "axle position x y [z], m (waterwheel default: x = 2·width, "
-                                   "above the paddle tips; mesh: its bounding-box centre)"),
-    Key("wheel_density", "wheel", "float", "solid density, kg/m^dim (default 0.5·rest density) "
-                                           "→ the inertia", check=P),
-    Key("wheel_inertia", "wheel", "float", "moment of inertia, kg·m² (2D: per m), instead of "
-                                           "a density", check=P),
-    Key("wheel_friction", "wheel", "float", "axle friction, N·m·s (default 0)", check=NN),
-    Key("wheel_load", "wheel", "float", "load torque against the counter-clockwise sense, N·m "
-                                        "(default 0)"),
-    Key("wheel_motion", "wheel", "str", "free (turned by the fluid) or prescribed (ω held at "
-                                        "wheel_omega)", ("free", "prescribed"),
-        aliases=(("--fixed-wheel", "prescribed",
-                  "hold the wheel at --wheel-omega (default 0) and report its torque"),)),
-    Key("wheel_omega", "wheel", "float", "initial (or held) ω, rad/s (default 0)"),
-    Key("wheel_angle", "wheel", "float", "initial angle θ, rad (default 0)"),
-    Key("viscosity", "params", "float", "kinematic viscosity, m²/s (default 1e-6; lid-driven "
-                                        "cavity and Taylor–Green 0.01)", check=NN),
-    Key("rest_density", "params", "float", "rest density ρ0, kg/m^dim (default 1000)", check=P),
-    Key("gravity", "params", "number_or_floats", "gravity, m/s²: a magnitude along −y "
-                                                 "(default 9.81; lid-driven cavity 0) or a "
-                                                 "vector"),
-    *_from_fields(Numerics, "numerics"),
-    *_from_fields(Output, "output"),
-    Key("probe_pressure", "probes", "points",
-        "pressure probes, m: points x y [z] (repeat the flag for more); each step records the "
-        "Shepard-interpolated fluid pressure there (Pa, /observables/probes/pressure); on a "
-        "wall use wall_pressure (--probe-wall-pressure), which puts the probe dx/2 inside the "
-        "fluid", in_table="pressure"),
-    Key("probe_wall_pressure", "probes", "points",
-        "wall pressure probes: a point on a wall face, m, then the wall's normal pointing into "
-        "the fluid, x y nx ny (3D: x y z nx ny nz; repeat the flag for more); each is placed "
-        "dx/2 inside the fluid along the normal, as jaxsph.wall_probe does, and recorded after "
-        "the pressure probes (Pa, /observables/probes/pressure)", check="wall",
-        in_table="wall_pressure"),
-    Key("probe_velocity", "probes", "points",
-        "velocity probes, m: points x y [z] (repeat the flag for more); the Shepard-"
-        "interpolated fluid velocity per step (m/s, /observables/probes/velocity)",
-        in_table="velocity"),
-    Key("probe_gauge", "probes", "points",
-        "water-height gauges, m: x (2D) or x z (3D) of a vertical line from the floor to the "
-        "lid (repeat the flag for more); per step the water height on it, m, as gauge_mode "
-        "says (/observables/probes/gauge)",
-        in_table="gauge", old_keys=("gauges",), old_flags=("--gauge",)),
-    Key("probe_gauge_mode", "probes", "str",
-        "what the gauges read: wetted (default: the total length of the line where the SPH "
-        "colour field is ≥ 0.5; spray above the water adds only its thickness) or top (the "
-        "height above the floor of the highest such point)", GAUGE_MODES,
-        in_table="gauge_mode"),
-)
-BY_NAME = {k.name: k for k in KEYS}
-#: Former schema names (``Scene.with_overrides``' keys, argparse dests) → the names now.
-RENAMED = {"gauge": "probe_gauge"}
-#: (table, former key) → the schema key it now is.
-OLD_KEYS = {(k.table, old): k for k in KEYS for old in k.old_keys}
-#: Table → its keys, in schema order; entry tables ([[fluid]], [[obstacle]]) hold one key.
-TABLES: dict = {}
-for _k in KEYS:
-    TABLES.setdefault(_k.table, {})[_k.key] = _k
-ENTRY_KEYS = {"fluid": FLUID_KEYS, "obstacle": BODY_KEYS}
-OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(Output))
-#: The ``[probes]`` keys (``core.probes.Probes``): attached to the built case, any builder.
-PROBE_NAMES = ("probe_pressure", "probe_wall_pressure", "probe_velocity", "probe_gauge",
-               "probe_gauge_mode")
-#: What every scene takes besides its builder's arguments.
-RUN_NAMES = OUTPUT_NAMES + PROBE_NAMES
-#: One-line help per table (the argument groups of ``jaxsph run --help``).
-TABLE_HELP = {
-    "scene": "what to build",
-    "column": "the water column (dam break, waterwheel) or the resting water (hydrostatic tank)",
-    "tank": "the closed tank: x ∈ [0, length], y ∈ [0, height], z ∈ [0, depth]",
-    "cavity": "the lid-driven cavity [0, size]^dim, its lid (y = size) sliding along x",
-    "vortex": "the Taylor–Green vortex in the periodic box [0, L)², L = size",
-    "channel": "plane Poiseuille / Couette start-up: walls at y = 0 and y = width, periodic "
-               "along x over [0, length)",
-    "cylinders": "Taylor–Couette: the inner cylinder (the wheel, turning at wheel_omega) "
-                 "and the fixed outer one, about the origin",
-    "wheel": "the wheel on a fixed axle (waterwheel, custom, taylor_couette's inner "
-             "cylinder): paddle wheel or a mesh",
-    "params": "physical parameters (differentiable Params)",
-    "numerics": "time step, solver, kernel, neighbour search (jaxsph.scenes.numerics.Numerics)",
-    "output": "what the run writes",
-    "probes": "pressure probes (in the fluid or on a wall face), velocity probes and "
-              "water-height gauges, recorded per step (jaxsph.Probes; none by default)",
-}
-
-
 # --------------------------------------------------------------------------- values
-_KIND_WORDS = {"int": "a whole number", "float": "a number", "str": "a string",
-               "bool": "true or false", "path": "a file path (string)",
-               "floats": "a list of numbers, e.g. [1.6, 0.6]",
-               "points": "a list of points, e.g. [[1.6, 0.6], [2.0, 0.1]] (gauge: [1.0, 2.5])",
-               "number_or_floats": "a number or a list of numbers"}
-
-
-def kind_words(kind: str) -> str:
-    """What a value of this schema ``kind`` looks like, in words ('a number', …)."""
-    return _KIND_WORDS.get(kind, kind)
-
-
 class UnknownSceneKey(KeyError, ValueError):
     """A scene key (an override's name, a file's key) that the schema does not hold.
 
@@ -395,15 +158,15 @@ def _convert(kind: str, value, name: str, help: str, where: str, base: Path | No
 
     if kind == "int":
         if not (_is_number(value) and float(value).is_integer()):
-            raise bad(f"must be {_KIND_WORDS[kind]}")
+            raise bad(f"must be {kind_words(kind)}")
         value = int(value)
     elif kind == "float":
         if not _is_number(value):
-            raise bad(f"must be {_KIND_WORDS[kind]}")
+            raise bad(f"must be {kind_words(kind)}")
         value = float(value)
     elif kind in ("str", "path"):
         if not isinstance(value, str) or not value:
-            raise bad(f"must be {_KIND_WORDS[kind]}")
+            raise bad(f"must be {kind_words(kind)}")
         if choices and value.lower() not in choices:
             raise bad(f"is not allowed: choose one of {', '.join(choices)}")
         if kind == "path":
@@ -412,7 +175,7 @@ def _convert(kind: str, value, name: str, help: str, where: str, base: Path | No
             value = str(path.resolve())
     elif kind == "bool":
         if not isinstance(value, bool):
-            raise bad(f"must be {_KIND_WORDS[kind]}")
+            raise bad(f"must be {kind_words(kind)}")
     elif kind == "points" and check == "wall":  # [[x, y, nx, ny], …]: a point and a normal
         try:
             wall_probes(value, None, name=name)  # checks only: dx comes with the case
@@ -425,7 +188,7 @@ def _convert(kind: str, value, name: str, help: str, where: str, base: Path | No
             points = [[float(v)] if _is_number(v) else v for v in points]
         if points is None or not all(isinstance(pt, (list, tuple)) and pt
                                      and all(_is_number(c) for c in pt) for pt in points):
-            raise bad(f"must be {_KIND_WORDS[kind]}")
+            raise bad(f"must be {kind_words(kind)}")
         value = [[float(c) for c in pt] for pt in points]
         numbers = [c for pt in value for c in pt]
         if any(not math.isfinite(c) for c in numbers):
@@ -438,7 +201,7 @@ def _convert(kind: str, value, name: str, help: str, where: str, base: Path | No
               and all(_is_number(v) for v in value)):
             value = [float(v) for v in value]
         else:
-            raise bad(f"must be {_KIND_WORDS[kind]}")
+            raise bad(f"must be {kind_words(kind)}")
     else:  # pragma: no cover - a schema error
         raise AssertionError(kind)
     numbers = [value] if _is_number(value) else value if isinstance(value, list) else []
@@ -568,7 +331,7 @@ class Scene:
         unknown = [n for n in overrides if n not in BY_NAME]
         if unknown:
             allowed = [k.name for k in KEYS if k.name in takes and k.kind != "entries"
-                       and k.name != "builder"]
+                       and k.name not in FILE_ONLY]
             raise UnknownSceneKey(
                 "; ".join(f"{_key_shown(n)} is not a scene key"
                           f"{_did_you_mean(n, as_name=True)}" for n in map(str, unknown))
@@ -646,9 +409,14 @@ class Scene:
                 "adami: +1 % at rest)", UserWarning, stacklevel=3)
 
 
-def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scene") -> Scene:
+def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scene", *,
+                _chain: tuple = ()) -> Scene:
     """A ``Scene`` from TOML text. ``base``: the folder relative paths are taken from
-    (default: the working directory); ``source`` names it in error messages."""
+    (default: the working directory); ``source`` names it in error messages.
+
+    ``[scene] extends = "waterwheel"`` (a built-in scene's name, or a scene file relative
+    to this one) starts from that scene: its builder and values, this text's keys on top
+    (an array of tables, [[fluid]] or [[obstacle]], replaces the extended one's)."""
     base = Path.cwd() if base is None else Path(base)
     # A byte-order mark (Windows editors write one) is no TOML: the text starts after it.
     text = text.removeprefix("\ufeff")
@@ -683,14 +451,24 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
             raise ValueError(f"{source}: unknown table [{_key_shown(table)}]{hint}; allowed: "
                              f"{', '.join(allowed_tables)}")
     scene = doc.get("scene", {})
-    if not isinstance(scene, dict) or "builder" not in scene:
+    parent = None
+    if isinstance(scene, dict) and "extends" in scene:
+        parent = _extended(scene["extends"], f"{source} [scene]", base, _chain + (source,))
+    if not isinstance(scene, dict) or ("builder" not in scene and parent is None):
         raise ValueError(f"{source}: [scene] needs builder = one of "
-                         f"{', '.join(repr(b) for b in BUILDERS)}")
-    builder = _convert("str", scene["builder"], "builder", "the scenario builder",
-                       f"{source} [scene]", base, tuple(BUILDERS))
-    builder = builder.lower()
+                         f"{', '.join(repr(b) for b in BUILDERS)} (or extends = a scene to "
+                         "start from)")
+    builder = parent.builder if "builder" not in scene else _convert(
+        "str", scene["builder"], "builder", "the scenario builder", f"{source} [scene]", base,
+        tuple(BUILDERS)).lower()
     takes = set(builder_arguments(builder)) | set(RUN_NAMES)
     values = {}
+    if parent is not None:  # its values first, this file's on top
+        foreign = [n for n in parent.values if n not in takes]
+        if foreign:
+            raise ValueError(f"{source}: extends {parent.source}, a {parent.builder} scene, "
+                             f"whose {', '.join(foreign)} do not apply to builder '{builder}'")
+        values.update(parent.values)
     for table, content in doc.items():
         if table in ENTRY_KEYS:
             name_ = TABLES[table][next(iter(TABLES[table]))].name
@@ -719,7 +497,7 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
                     + (f" (it belongs in {' or '.join(elsewhere)})" if elsewhere
                        else _did_you_mean(k, as_name=False, table=table))
                     + f"; allowed keys in [{table}]: {', '.join(TABLES[table])}")
-            if key.name == "builder":
+            if key.name in FILE_ONLY:
                 continue
             if key.name not in takes:
                 raise ValueError(f"{where}: {k} does not apply to builder '{builder}' (it goes "
@@ -729,6 +507,29 @@ def parse_scene(text: str, source: str = "<scene>", base=None, name: str = "scen
             if key.kind == "path" and key.name not in ("out", "movie"):
                 _check_path(values[key.name], where, k)
     return Scene(builder=builder, values=values, name=name, source=source)
+
+
+def _extended(target, where: str, folder: Path, chain: tuple) -> Scene:
+    """The scene ``[scene] extends = target`` names (``parse_scene``); ``chain``: the
+    sources extending it, for the cycle check."""
+    if not isinstance(target, str) or not target:
+        raise ValueError(f"{where}: extends={target!r} must be a built-in scene's name "
+                         f"({', '.join(BUILTIN)}) or a scene file (a string)")
+    path = Path(target).expanduser()
+    path = path if path.is_absolute() else folder / path
+    if target in BUILTIN and not path.is_file():
+        path = SCENE_DIR / f"{target}.toml"
+        source = f"built-in scene {target!r}"
+    elif path.is_file():
+        source = str(path)
+    else:
+        raise ValueError(f"{where}: extends={target!r} is no built-in scene ({', '.join(BUILTIN)}"
+                         f") and no file ({path} does not exist)")
+    if source in chain:
+        raise ValueError(f"{where}: extends={target!r} makes a cycle: "
+                         f"{' → '.join(chain + (source,))}")
+    return parse_scene(_read_text(path), source, base=path.resolve().parent, name=path.stem,
+                       _chain=chain)
 
 
 def _key_shown(key) -> str:
@@ -787,12 +588,15 @@ def _read_text(path: Path) -> str:
 
 
 def load_scene(name_or_path) -> Scene:
-    """A built-in scene by name (``BUILTIN``) or a scene file (.toml)."""
+    """A built-in scene by name (``BUILTIN``), a builder's defaults by its name
+    (``registry.BUILDERS``: ``poiseuille``) or a scene file (.toml)."""
     text = str(name_or_path)
     if text in BUILTIN and not Path(text).is_file():
         path = SCENE_DIR / f"{text}.toml"
         return parse_scene(path.read_text(), f"built-in scene {text!r}", base=path.parent,
                            name=text)
+    if text in BUILDERS and not Path(text).is_file():  # a builder alone: its defaults
+        return Scene(builder=text, values={}, name=text, source=f"builder {text!r}")
     path = Path(name_or_path)
     if path.is_dir():
         raise IsADirectoryError(f"{path} is a folder, not a scene file: give a .toml file "
@@ -807,10 +611,136 @@ def load_scene(name_or_path) -> Scene:
 
 
 def scene_text(name: str) -> str:
-    """The text of built-in scene ``name``: a complete, commented file to start from."""
-    if name not in BUILTIN:
-        raise ValueError(f"unknown scene {name!r}: choose one of {', '.join(BUILTIN)}")
-    return (SCENE_DIR / f"{name}.toml").read_text()
+    """The complete, commented scene file of built-in scene ``name`` (``BUILTIN``) or of a
+    builder (``registry.BUILDERS``: its defaults), what ``jaxsph scene NAME`` prints.
+
+    Generated from the scene schema: the shipped file's header, then every table its
+    builder takes, each key set in the shipped file with its value (and the file's comment
+    on it), every other key commented out with its default for this builder and its help.
+    The shipped files hold only what differs from the defaults; this text parses to the
+    same scene (``load_scene(name)``)."""
+    if name not in BUILTIN and name not in BUILDERS:
+        raise ValueError(f"unknown scene {name!r}: choose one of {', '.join(BUILTIN)} (or a "
+                         f"builder: {', '.join(b for b in BUILDERS if b not in BUILTIN)})")
+    scene = load_scene(name)
+    shipped = (SCENE_DIR / f"{name}.toml").read_text() if name in BUILTIN else ""
+    return _scene_header(name, scene.builder, shipped) + _scene_body(scene, shipped)
+
+
+_WIDTH = 92  # the printed file's line width
+_TEXT_OFFSET = 27  # where a key's comment starts
+
+
+def _scene_header(name: str, builder: str, shipped: str) -> str:
+    lines = []
+    for line in shipped.splitlines():
+        if not line.startswith("#") or line.startswith("# This file holds only"):
+            break
+        lines.append(line)
+    while lines and lines[-1].strip() == "#":
+        lines.pop()
+    if not lines:
+        lines = [f"# jaxsph scene: the {builder} builder's defaults"]
+    where = f"{BUILDERS[builder].__module__.removeprefix('jaxsph.scenes.')}.{builder}"
+    lines += ["#", *textwrap.wrap(
+        f"Every key below is a keyword argument of the builder {where} (a key `k` of table "
+        "[t] is the argument `t_k` where one has that name: [tank] length → tank_length) and "
+        "a flag of `jaxsph run` (--tank-length). Set keys are this scene's; a commented-out "
+        "key shows its default here. Units are SI; paths are relative to this file.",
+        _WIDTH - 2, initial_indent="# ", subsequent_indent="# ")]
+    return "\n".join(lines) + "\n"
+
+
+def _scene_body(scene: "Scene", shipped: str) -> str:
+    """The tables of ``scene``'s builder, keys set or commented out (``scene_text``)."""
+    specs = argument_specs(scene.builder)
+    notes = _key_comments(shipped)
+    defaults = {**{n: d for n, (_, d) in specs.items()},
+                **{n: getattr(Numerics(), n) for n in Numerics.names()},
+                **{f.name: f.default for f in dataclasses.fields(Output)}}
+    # a key's help, and its default in words where the commented-out line cannot show it
+    helps = {n: a.help if a.default is None and d not in (None, ())
+             else f"{a.help} (default {default_words(a, d)})" for n, (a, d) in specs.items()}
+    out = []
+    for table, keys in TABLES.items():
+        mine = [k for k in keys.values() if k.name in defaults or k.name in PROBE_NAMES
+                or k.name == "builder"]  # (no extends: the text is complete)
+        if not mine:
+            continue
+        if table in ENTRY_KEYS:
+            out += _entries_text(table, mine[0], scene.values.get(mine[0].name),
+                                 helps.get(mine[0].name, mine[0].help))
+            continue
+        out += ["", f"[{table}]" + _comment(f"[{table}]", TABLE_HELP.get(table, ""))]
+        for key in mine:
+            note = notes.get((table, key.key))
+            help_ = helps.get(key.name, key.help)
+            if key.name == "builder":
+                out.append(f"builder = {_toml(scene.builder)}"
+                           + _comment(f"builder = {_toml(scene.builder)}", " | ".join(BUILDERS)))
+            elif key.name in scene.values:
+                line = f"{key.key} = {_toml(scene.values[key.name])}"
+                out.append(line + _comment(line, note or help_))
+            else:
+                value = defaults.get(key.name)
+                line = f"# {key.key} =" + ("" if value is None else f" {_toml(value)}")
+                out.append(line + _comment(line, help_))
+    return "\n".join(out) + "\n"
+
+
+def _entries_text(table: str, key: "Key", entries, help_: str) -> list:
+    """An array of tables ([[obstacle]], [[fluid]]): each entry given, or a commented-out
+    one listing the entry keys."""
+    out = ["", *textwrap.wrap(help_, _WIDTH - 2, initial_indent="# ", subsequent_indent="# ")]
+    for entry in entries or [None]:
+        out.append(f"[[{table}]]" if entry is not None else f"# [[{table}]]")
+        for k, (kind, words) in ENTRY_KEYS[table].items():
+            if entry is not None and k in entry:
+                line = f"{k} = {_toml(entry[k])}"
+            else:
+                line = f"# {k} ="
+            out.append(line + _comment(line, words))
+    return out
+
+
+def _comment(line: str, text: str) -> str:
+    """``text`` as a comment after ``line``, wrapped onto comment lines aligned with it."""
+    if not text:
+        return ""
+    pad = max(_TEXT_OFFSET - len(line), 1)
+    first = _WIDTH - max(len(line) + pad, _TEXT_OFFSET) - 2
+    words = textwrap.wrap(text, max(first, 30))
+    rest = textwrap.wrap(" ".join(words[1:]), _WIDTH - _TEXT_OFFSET - 2) if len(words) > 1 \
+        else []
+    return (" " * pad + "# " + words[0]
+            + "".join("\n" + " " * _TEXT_OFFSET + "# " + w for w in rest))
+
+
+def _key_comments(text: str) -> dict:
+    """(table, key) → the comment after that key's line in a scene file's text."""
+    notes, table = {}, None
+    for line in text.splitlines():
+        m = re.match(r"\s*\[\[?(\w+)\]\]?", line)
+        if m:
+            table = m.group(1)
+            continue
+        m = re.match(r"\s*(\w+)\s*=[^#]*#\s*(.+)$", line)
+        if m and table:
+            notes[table, m.group(1)] = m.group(2).strip()
+    return notes
+
+
+def _toml(value) -> str:
+    """``value`` (a checked scene value: number, string, bool, list) as TOML writes it."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {value!r}")  # pragma: no cover - a schema error
 
 
 # --------------------------------------------------------------------------- command line
@@ -821,7 +751,7 @@ def add_arguments(parser) -> None:
     for table, keys in TABLES.items():
         group = parser.add_argument_group(f"[{table}]", TABLE_HELP.get(table))
         for key in keys.values():
-            if key.kind == "entries" or key.name == "builder":
+            if key.kind == "entries" or key.name in FILE_ONLY:
                 continue
             help = key.help + (f"; one of {', '.join(key.choices)}" if key.choices else "")
             options = dict(dest=key.name, default=None, help=help)
@@ -882,7 +812,7 @@ def overrides(args) -> dict:
     given = {}
     for key in KEYS:
         value = getattr(args, key.name, None)
-        if value is None or key.kind == "entries" or key.name == "builder":
+        if value is None or key.kind == "entries" or key.name in FILE_ONLY:
             continue
         if key.kind == "number_or_floats" and len(value) == 1:
             value = value[0]

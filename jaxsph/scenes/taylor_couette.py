@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Annotated as A
 
 import numpy as np
 
 from ..core.config import Config
 from ..core.settings import finite_float, positive_float
+from .arguments import DIM, DX, LATTICE, LAYERS, REST_DENSITY, SEED, VISCOSITY, Arg
 from .checks import layer_count, physical_values
 from .case import make_case
 from .numerics import BASIC_MACH_FACTOR, Numerics
@@ -43,6 +45,13 @@ TC_LATTICES = ("rings", "jittered")
 DEFAULT_RINGS = 16
 #: Jitter of ``lattice='jittered'``, as a fraction of dx (uniform in ±this on each axis).
 JITTER = 0.15
+INNER_RADIUS = Arg("cylinders", "float", "the rotating inner cylinder's radius R1, m", "positive")
+OUTER_RADIUS = Arg("cylinders", "float", "the fixed outer cylinder's radius R2, m", "positive")
+INNER_OMEGA = Arg("wheel", "float", "the inner cylinder's angular velocity ω, rad/s")
+TC_DX = DX(default="(R2 − R1)/16")
+TC_LATTICE = LATTICE(help="start lattice, rings or jittered")
+TC_SEED = SEED(help="seed of the jittered lattice's offsets")
+TC_LAYERS = LAYERS(default="enough for the support")
 
 
 def taylor_couette_profile(r, inner_radius: float, outer_radius: float, omega: float):
@@ -78,11 +87,17 @@ def _rings(r_lo: float, count: int, dx: float, step: float) -> np.ndarray:
 
 
 @scene_builder
-def taylor_couette(dim: int = 2, dx: float | None = None, *, inner_radius: float = 1e-3,
-                   outer_radius: float = 2e-3, wheel_omega: float = 5.0, viscosity: float = 1e-5,
-                   rest_density: float = 1000.0, lattice: str = "rings", seed: int = 0,
-                   layers: int | None = None, numerics: Numerics | None = None,
-                   force: bool = False, **settings):
+def taylor_couette(dim: A[int, DIM] = 2,
+                   dx: A[float | None, TC_DX] = None, *,
+                   inner_radius: A[float, INNER_RADIUS] = 1e-3,
+                   outer_radius: A[float, OUTER_RADIUS] = 2e-3,
+                   wheel_omega: A[float, INNER_OMEGA] = 5.0,
+                   viscosity: A[float, VISCOSITY] = 1e-5,
+                   rest_density: A[float, REST_DENSITY] = 1000.0,
+                   lattice: A[str, TC_LATTICE] = "rings",
+                   seed: A[int, TC_SEED] = 0,
+                   layers: A[int | None, TC_LAYERS] = None,
+                   numerics: Numerics | None = None, force: bool = False, **settings):
     """Circular Couette flow between an inner cylinder (radius R1) turning at ``wheel_omega`` and
     a fixed outer cylinder (R2), fluid at rest at t = 0, no gravity.
 

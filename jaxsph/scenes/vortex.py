@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Annotated as A
 
 import jax.numpy as jnp
 import numpy as np
 
 from ..core.settings import finite_float, positive_float
+from .arguments import DIM, DX, LATTICE, REST_DENSITY, SEED, VISCOSITY, Arg
 from .checks import physical_values, whole_cells
 from .case import make_case
 from .geometry import HEXAGONAL_ROW, fluid_block, hexagonal_lattice
@@ -43,6 +45,13 @@ DEFAULT_JITTER = 0.1
 #: Start lattices: 'square' (the dx lattice) or 'hexagonal' (rows offset by half a spacing,
 #: isotropic to second order: its SPH Laplacian response matches the continuum one).
 LATTICES = ("square", "hexagonal")
+VORTEX_SIZE = Arg("vortex", "float", "side length L of the periodic square, m", "positive")
+VORTEX_VELOCITY = Arg("vortex", "float", "peak speed U, m/s (Re = |U|·L/ν)")
+JITTER = Arg("vortex", "float", "random start offset per axis, a fraction of dx (0 keeps the "
+                                "lattice)", "nonnegative")
+VORTEX_DX = DX(default="L/50")
+VORTEX_LATTICE = LATTICE(help="start lattice, square or hexagonal")
+VORTEX_SEED = SEED(help="seed of the start offsets")
 
 
 def energy_decay_rate(viscosity: float, size: float = 1.0) -> float:
@@ -91,10 +100,14 @@ def _seed(seed) -> int:
 
 
 @scene_builder
-def taylor_green(dim: int = 2, dx: float | None = None, *, vortex_size: float = 1.0,
-                 vortex_velocity: float = 1.0, lattice: str = "square",
-                 jitter: float = DEFAULT_JITTER, seed: int = 0,
-                 viscosity: float = 0.01, rest_density: float = 1000.0,
+def taylor_green(dim: A[int, DIM] = 2, dx: A[float | None, VORTEX_DX] = None, *,
+                 vortex_size: A[float, VORTEX_SIZE] = 1.0,
+                 vortex_velocity: A[float, VORTEX_VELOCITY] = 1.0,
+                 lattice: A[str, VORTEX_LATTICE] = "square",
+                 jitter: A[float, JITTER] = DEFAULT_JITTER,
+                 seed: A[int, VORTEX_SEED] = 0,
+                 viscosity: A[float, VISCOSITY] = 0.01,
+                 rest_density: A[float, REST_DENSITY] = 1000.0,
                  numerics: Numerics | None = None, force: bool = False, **settings):
     """The Taylor–Green vortex in the periodic box [0, L)², L = ``vortex_size``, peak speed
     U = ``vortex_velocity``; Re = UL/ν (the defaults: the classic Re = 100 with L = 1 m,

@@ -14,12 +14,13 @@ from typing import Sequence
 import numpy as np
 
 from ..core.config import finite_float, floor_digits, positive_float, positive_int
+from .arguments import Arg
 from .bodies import BODY_KEYS, _body_samples, _entry
 from .geometry import paddle_wheel_inertia, paddle_wheel_samples
 from .importers import fluid_from_mesh
 from .sizing import box_cells, placed_mesh
 
-__all__ = ["MAX_PADDLES", "MeshWheel", "PaddleWheel", "WHEEL_KEYWORDS",
+__all__ = ["MAX_PADDLES", "MeshWheel", "PaddleWheel", "WHEEL_ARGS", "WHEEL_KEYWORDS",
            "check_wheel_clear_of_bodies", "check_wheel_fits", "take_wheel",
            "wheel_from_keywords"]
 
@@ -36,14 +37,11 @@ MESH_KEYWORDS = {"wheel_mesh": "mesh", "wheel_mesh_scale": "scale",
 SHARED_KEYWORDS = {"axle": "axle", "wheel_density": "density", "wheel_inertia": "inertia",
                    "wheel_friction": "friction", "wheel_load": "load", "wheel_motion": "motion",
                    "wheel_omega": "omega", "wheel_angle": "angle"}
-#: Every flat wheel keyword → its default, in the order the builders once listed them
-#: (``registry.builder_arguments`` shows these for a builder taking ``wheel``).
-WHEEL_KEYWORDS = {"paddles": None, "hub_radius": None, "paddle_length": None,
-                  "paddle_thickness": None, "axle": None, "wheel_width": None,
-                  "wheel_mesh": None, "wheel_mesh_scale": None, "wheel_mesh_translate": None,
-                  "wheel_density": None, "wheel_inertia": None, "wheel_friction": 0.0,
-                  "wheel_load": 0.0, "wheel_motion": "free", "wheel_omega": 0.0,
-                  "wheel_angle": 0.0}
+def _arg(value, kind: str, help: str, check: str | None = None, **more):
+    """A wheel field (default ``value``) with its flat keyword's metadata
+    (``arguments.Arg``, table [wheel]; ``more``: its other fields)."""
+    return dataclasses.field(default=value, metadata={"arg": Arg("wheel", kind, help, check,
+                                                                   **more)})
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -51,14 +49,23 @@ class _Wheel:
     """What both wheels share: their axle and physics fields (keyword-only; documented
     with each wheel), those fields' checks and the case's wheel parts."""
 
-    axle: Sequence[float] | None = None
-    density: float | None = None
-    inertia: float | None = None
-    friction: float = 0.0
-    load: float = 0.0
-    motion: str = "free"
-    omega: float = 0.0
-    angle: float = 0.0
+    axle: Sequence[float] | None = _arg(None, "floats", "axle position x y [z], m",
+                                        default="waterwheel: x = 2·width, above the paddle "
+                                                "tips; mesh: its bounding-box centre")
+    density: float | None = _arg(None, "float", "solid density, kg/m^dim → the inertia",
+                                 "positive", default="0.5·rest density")
+    inertia: float | None = _arg(None, "float", "moment of inertia, kg·m² (2D: per m), "
+                                                "instead of a density", "positive",
+                                 default="from the density")
+    friction: float = _arg(0.0, "float", "axle friction, N·m·s", "nonnegative")
+    load: float = _arg(0.0, "float", "load torque against the counter-clockwise sense, N·m")
+    motion: str = _arg("free", "str", "free (turned by the fluid) or prescribed (ω held at "
+                                      "wheel_omega)", choices=("free", "prescribed"),
+                       aliases=(("--fixed-wheel", "prescribed",
+                                 "hold the wheel at --wheel-omega (default 0) and report its "
+                                 "torque"),))
+    omega: float = _arg(0.0, "float", "initial (or held) ω, rad/s")
+    angle: float = _arg(0.0, "float", "initial angle θ, rad")
 
     def turning(self) -> tuple[float, float]:
         """The checked initial (or held) ω (rad/s) and angle θ (rad)."""
@@ -115,11 +122,17 @@ class PaddleWheel(_Wheel):
         angle: initial angle θ, rad.
     """
 
-    paddles: int | None = None
-    hub_radius: float | None = None
-    paddle_length: float | None = None
-    paddle_thickness: float | None = None
-    width: float | None = None
+    paddles: int | None = _arg(None, "int", "paddle wheel: number of paddles", "positive",
+                               default="6")
+    hub_radius: float | None = _arg(None, "float", "paddle wheel: hub radius, m", "positive",
+                                    default="0.1·width")
+    paddle_length: float | None = _arg(None, "float", "paddle wheel: paddle length from the "
+                                                      "hub, m", "positive",
+                                       default="0.4·width")
+    paddle_thickness: float | None = _arg(None, "float", "paddle wheel: paddle thickness, m",
+                                          "positive", default="3·dx")
+    width: float | None = _arg(None, "float", "3D paddle wheel: extent along the axle, m",
+                               "positive", default="depth − 4·dx")
 
     def plan(self, dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
              sized_by_width: bool = False) -> dict:
@@ -229,9 +242,14 @@ class MeshWheel(_Wheel):
         inertia, friction, load, motion, omega, angle: as in ``PaddleWheel``.
     """
 
-    mesh: str
-    scale: float | None = None
-    translate: Sequence[float] | None = None
+    mesh: str = dataclasses.field(metadata={"arg": Arg(
+        "wheel", "path", "a closed mesh (OBJ/STL/PLY …, in scene coordinates) sampled into "
+                         "the wheel, instead of the paddle wheel")})
+    scale: float | None = _arg(None, "float", "mesh wheel: scale factor, applied first",
+                               "positive", default="1")
+    translate: Sequence[float] | None = _arg(None, "floats", "mesh wheel: translation after "
+                                                             "scaling, m (3 numbers)",
+                                             default="none")
 
     def plan(self, dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
              sized_by_width: bool = False) -> dict:
@@ -273,6 +291,22 @@ class MeshWheel(_Wheel):
         return {"count": box_cells(extent), "radius": radius, "axle": axle,
                 "geometry": geometry, "scenario": scenario, "build": build, "default_axle": False,
                 "mesh": entry, "mesh_bounds": bounds, "axle_from_mesh": from_mesh}
+
+
+def _flat(cls, names: dict) -> dict:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    return {flat: (fields[name].metadata["arg"],
+                   None if fields[name].default is dataclasses.MISSING else fields[name].default)
+            for flat, name in names.items()}
+
+
+#: Every flat wheel keyword → (its ``arguments.Arg``, its default), from the wheels' field
+#: metadata: what scene files, the CLI and ``registry.builder_arguments`` show for a builder
+#: taking ``wheel``.
+WHEEL_ARGS = {**_flat(PaddleWheel, PADDLE_KEYWORDS), **_flat(MeshWheel, MESH_KEYWORDS),
+              **_flat(PaddleWheel, SHARED_KEYWORDS)}
+#: Every flat wheel keyword → its default.
+WHEEL_KEYWORDS = {name: default for name, (_, default) in WHEEL_ARGS.items()}
 
 
 def wheel_from_keywords(keywords: dict, *, optional: bool = False):
