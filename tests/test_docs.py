@@ -1,5 +1,6 @@
 """The documentation: the site builds with warnings as errors (the tutorials executed), every
-Python and shell code block in README.md and docs/ runs, and the README stays a front door.
+Python and shell code block in README.md and docs/ runs, every TOML block is a scene file
+that parses, and the README stays a front door.
 
 Each page's blocks run in order in a fresh empty folder, the Python ones in one namespace
 (a later block may use an earlier one's names), the shell ones with ``bash -euo pipefail``
@@ -57,8 +58,18 @@ def _shell(example):
     return None
 
 
+def _scene_file(example):
+    """Sybil evaluator: a TOML block is a scene file: it must parse as one (keys, tables,
+    values and any ``extends`` checked as ``jaxsph run`` would)."""
+    from jaxsph.scenes.scenefile import parse_scene
+
+    parse_scene(example.parsed, f"{example.path} line {example.line}",
+                base=example.namespace["folder"])
+
+
 SYBIL = Sybil(parsers=[PythonCodeBlockParser(), CodeBlockParser("bash", _shell),
-                       CodeBlockParser("sh", _shell), SkipParser()])
+                       CodeBlockParser("sh", _shell), CodeBlockParser("toml", _scene_file),
+                       SkipParser()])
 
 
 def _name(path: Path) -> str:
