@@ -18,7 +18,7 @@ H = 0.6  # Buchner / Colagrossi & Landrini column height, m
 def test_buchner_scene_holds_the_benchmark():
     scene = scenefile.load_scene("buchner_dambreak")
     v = scene.values
-    assert scene.builder == "dambreak" and v["dim"] == 2
+    assert scene.builder == "dambreak" and v.get("dim", 2) == 2  # (2: the default, not repeated)
     assert (v["width"], v["height"]) == (2 * H, H)
     assert v["tank_length"] == pytest.approx(5.366 * H) and v["tank_height"] == pytest.approx(3 * H)
     assert v["boundary_pressure"] == "adami"
