@@ -135,6 +135,22 @@ def test_the_schema_is_made_from_the_builders_arguments(monkeypatch):
         registry.argument_specs("bare")
 
 
+@pytest.mark.parametrize("name", registry.BUILDERS)
+def test_each_declared_check_is_the_builders(name):
+    """A number the schema declares positive (non-negative) is refused by the builder
+    itself at 0 (−1), naming it: Python callers get the check a scene file gets."""
+    base = scenefile.load_scene(name).builder_kwargs()
+    if name == "custom":  # with a wheel: without one its physics are ignored (stored runs)
+        base["axle"] = [2.4, 0.7]
+    for arg, (meta, _) in registry.argument_specs(name).items():
+        if meta.check not in ("positive", "nonnegative") or meta.kind not in ("int", "float"):
+            continue
+        bad = 0 if meta.check == "positive" else -1
+        with pytest.raises(ValueError, match=arg):
+            # the plan checks most; the wheel's physics are checked as the case is made
+            registry.BUILDERS[name].plan(**{**base, arg: bad}).build()
+
+
 def test_a_scene_extends_another(tmp_path):
     (tmp_path / "base.toml").write_text('[scene]\nextends = "buchner_dambreak"\n'
                                         '[column]\nwidth = 1.0\n')

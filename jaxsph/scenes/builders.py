@@ -286,8 +286,6 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
     """
     wheel, settings = take_wheel(wheel, settings, optional=False, caller="waterwheel()")
     numerics = Numerics.collect(numerics, settings, caller="waterwheel()")
-    if dim == 2 and getattr(wheel, "width", None) is not None:
-        raise ValueError("wheel_width is a 3D setting: leave it out for dim=2")
     g = _column(dim, dx, width, height, depth, tank_length, tank_height, rest_density)
     dx, width, height, depth, tank_length, tank_height = (
         g["dx"], g["width"], g["height"], g["depth"], g["tank_length"], g["tank_height"])

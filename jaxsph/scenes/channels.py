@@ -166,6 +166,9 @@ def _channel(flow: str, dim, dx, width, length, depth, lattice, layers, viscosit
     if dim == 3:
         depth = length if depth is None else positive_float(
             "depth", depth, "the channel's period along z, m")
+    elif depth is not None:  # (it was silently ignored)
+        raise ValueError(f"depth={depth!r} is a 3D setting (the period along z): leave it out "
+                         "for dim=2")
     for name, value in (("length", length), ("depth", depth if dim == 3 else None)):
         if value is not None and value < shortest:
             raise ValueError(f"{name}={value:g} m is shorter than 2·(H + skin) = "

@@ -143,6 +143,8 @@ class PaddleWheel(_Wheel):
         ``default_axle(tip radius)``) and ``build()`` → (body-frame samples (M_w, dim),
         inertia kg·m², 2D per unit depth). Defaults scale with ``scale`` (m);
         ``sized_by_width`` names that scale (the column width) in the overlap message."""
+        if dim == 2 and self.width is not None:  # (every builder: custom ignored it)
+            raise ValueError("wheel_width is a 3D setting: leave it out for dim=2")
         density = self._density(rest_density)
         paddles, hub_radius, paddle_length = self.paddles, self.hub_radius, self.paddle_length
         paddle_thickness, axle, wheel_width = self.paddle_thickness, self.axle, self.width
