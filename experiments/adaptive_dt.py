@@ -19,7 +19,8 @@ each mode compiles and is not timed):
   the CFL at the current speed is what bounds dt while the flow is slower than v_ref/√2 — how far adaptivity can go with
   an explicit stiffness before the pressure iteration's stability bound.
 
-Prints a table and writes experiments/figures/adaptive_dt.json.
+Prints a table and writes experiments/figures/adaptive_dt.json and the table the docs
+include, docs/results/adaptive_dt.md (timings: run it on a quiet machine).
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ import jaxsph
 from jaxsph.core.config import max_stable_dt
 
 from benchmark import CASES
+from common import write_result
 
 DEFAULT_CASES = ("2d-5k", "wheel-2d", "sph-3d")
 #: Simulated time per run, s (long enough for the surge to form; the wheel is hit ≈ 0.6 s).
@@ -96,6 +98,21 @@ def measure(name: str, t_end: float, repeats: int) -> list[dict]:
     return rows
 
 
+def table(rows, repeats) -> str:
+    """A row per (case, mode): wall per simulated s (× fixed), steps, dt range, errors."""
+    lines = [f"float32, from rest, median of {repeats} runs per mode (interleaved):", "",
+             "| case | mode | fluid | t_end s | wall s per sim. s (× fixed) | steps | dt min…cap "
+             "(mean) | peak speed / v_ref | density error mean, max |",
+             "| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['case']} | {r['mode']} | {r['fluid']} | {r['t_end_s']:g} "
+                     f"| {r['wall_per_sim_s']:.2f} ({r['wall_ratio_to_fixed']:.2f}×) | {r['steps']} "
+                     f"| {r['dt_min_s']:.3g}…{r['dt_cap_s']:.3g} s ({r['dt_mean_s']:.3g}) "
+                     f"| {r['max_speed_m_s']:.2f} / {r['v_ref_m_s']:.2f} m/s "
+                     f"| {r['density_error_mean']:.2%}, {r['density_error_max']:.2%} |")
+    return "\n".join(lines)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES), choices=list(CASES))
@@ -120,6 +137,7 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))
     print(f"wrote {args.out}")
+    print(f"wrote {write_result('adaptive_dt', table(rows, args.repeats))}")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,16 @@ of the rows to pairs within H. The roofline is (passes per step) × (one fused d
 over the same rows, timed alone) + pruning + amortised rebuilds: what the step would cost if
 every pass were as cheap as the cheapest one. For jaxsph-db and sph-3d the table also gives
 the peers' wall time per simulated second measured on this machine kind (issue 6).
+
+Writes experiments/out/benchmark.json; ``--table`` also the table the docs include,
+docs/results/benchmark.md (``--table NAME``: NAME.md; opt-in, since threads.py and
+gpu_benchmark.sh run this script for their own numbers). ``--compare-skin 0`` runs every
+case a second time at that skin and adds its ms/step, wall s per simulated s and neighbour
+share as a last column (its rows follow the others in the JSON, marked "compare_skin").
+The docs' table (~15 min on a quiet 2-core machine):
+
+    python experiments/benchmark.py --cases jaxsph-db 2d-5k sph-3d sph-3d-tol wheel-2d 2d-50k \\
+        3d-50k --repeats 3 --steps 20 --warmup 100 --compare-skin 0 --table
 """
 from __future__ import annotations
 
@@ -36,7 +46,7 @@ from jaxsph.core.rigid import moving_positions
 from jaxsph.run.rollout import compiled_rollout
 from jaxsph.core.step import make_step
 
-from common import timed
+from common import timed, write_result
 
 # name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
 CASES = {
@@ -61,6 +71,14 @@ CASES = {
     "3d-100k": dict(builder="dambreak", dim=3, dx=1 / 37),          # 101 306 fluid
     "3d-1m": dict(builder="dambreak", dim=3, dx=1 / 79, force=True),  # 986 078 fluid
 }
+#: What the docs' table calls each case.
+LABELS = {"2d-5k": "2D dam break, dx = 0.02 m",
+          "jaxsph-db": "JAX-SPH's dam break (2 × 1 in 5.366 × 2, g = 1)",
+          "2d-50k": "2D, dx = 1/158 m", "3d-7k": "3D dam break, dx = 1/15 m",
+          "sph-3d": "SPlisHSPlasH's size (19³ block, dx = 0.05 m)",
+          "sph-3d-tol": "the same, `--tolerance 0.01` (forward only)",
+          "3d-50k": "3D, dx = 1/29 m", "wheel-2d": "waterwheel 2D (main job)",
+          "3d-100k": "3D, dx = 1/37 m", "3d-1m": "3D, dx = 1/79 m"}
 #: Cases left out of the default set (all cases): sized for a GPU.
 GPU_CASES = ("3d-100k", "3d-1m")
 #: Peers' numbers on this machine kind (issue 6): wall seconds per simulated second.
@@ -202,6 +220,45 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
     return row
 
 
+def grouped(n: int) -> str:
+    """An integer with its thousands apart: 49 928."""
+    return f"{n:,}".replace(",", " ")
+
+
+def table(rows, args, compared=None) -> str:
+    """The docs' table: a row per case; ``compared`` {case: row} at ``--compare-skin``."""
+    r0 = rows[0]
+    skin = 0.5 if args.skin is None else args.skin
+    lines = [f"{r0['platform']} ({r0['device']}), float32, neighbour backend {r0['backend']}, "
+             f"skin {skin:g} dx; medians of {args.repeats} chunks of {args.steps} steps after a "
+             f"{args.warmup}-step warm-up (the waterwheel: {CASES['wheel-2d']['warmup']}), one "
+             "process for the whole table (peak RSS cumulative):", "",
+             "| case | fluid | boundary | compile | ms/step | steps per sim. s | wall s per sim. s "
+             "| particle-steps/s | neighbour share | × roofline | peak RSS | density error |"
+             + (f" skin {args.compare_skin:g}: ms/step, wall s per sim. s, share |"
+                if compared else ""),
+             "| --- |" + " ---: |" * (11 + bool(compared))]
+    for r in rows:
+        wall = f"{r['wall_per_sim_s']:.3g}"
+        if "peer" in r:
+            wall = f"**{wall}**"
+        boundary = (f"{grouped(r['boundary'] - r['wheel_samples'])} + "
+                    f"{grouped(r['wheel_samples'])}" if r["wheel_samples"]
+                    else grouped(r["boundary"]))
+        line = (f"| {LABELS.get(r['case'], r['case'])} | {grouped(r['fluid'])} | {boundary} "
+                f"| {r['compile_s']:.1f} s | {r['ms_per_step']:.3g} "
+                f"| {grouped(round(r['steps_per_sim_s']))} | {wall} "
+                f"| {r['particle_steps_per_s']:.2g} | {r['neighbour_share']:.0%} "
+                f"| {r['x_roofline']:.2f} | {r['peak_rss_gb']:.1f} GB "
+                f"| {r['density_error_mean']:.2%} |")
+        if compared:
+            c = compared.get(r["case"])
+            line += (f" {c['ms_per_step']:.3g}, {c['wall_per_sim_s']:.3g}, "
+                     f"{c['neighbour_share']:.0%} |" if c else " |")
+        lines.append(line)
+    return "\n".join(lines)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", nargs="+", choices=list(CASES),
@@ -216,7 +273,11 @@ def main():
     ap.add_argument("--platform", choices=("cpu", "gpu"), default=None,
                     help="device to run on (default: JAX's default); gpu fails unless JAX "
                          "finds one")
+    ap.add_argument("--compare-skin", type=float, default=None,
+                    help="also run every case at this skin (units of dx): a last column")
     ap.add_argument("--out", default="experiments/out/benchmark.json")
+    ap.add_argument("--table", nargs="?", const="benchmark", default=None, metavar="NAME",
+                    help="write the docs' table docs/results/NAME.md (default NAME: benchmark)")
     args = ap.parse_args()
     select_platform(args.platform)
     if args.backend is None:
@@ -242,9 +303,20 @@ def main():
               + ("" if args.platform != "gpu" or r["device_peak_gb"] is None
                  else f" {r['device_peak_gb']:7.2f}")
               + peer, flush=True)
+    compared = {}
+    if args.compare_skin is not None:
+        for name in args.cases:
+            r = compared[name] = bench(name, args.steps, args.repeats, args.warmup,
+                                       args.compare_skin, args.backend)
+            print(f"{name:9} skin {args.compare_skin:g}·dx: {r['ms_per_step']:7.1f} ms/step "
+                  f"{r['wall_per_sim_s']:7.2f} wall s per sim. s, neighbour share "
+                  f"{r['neighbour_share']:.0%}", flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(rows, indent=2))
+    extra = [{**r, "compare_skin": args.compare_skin} for r in compared.values()]
+    Path(args.out).write_text(json.dumps(rows + extra, indent=2))
     print(f"wrote {args.out}")
+    if args.table:
+        print(f"wrote {write_result(args.table, table(rows, args, compared))}")
 
 
 if __name__ == "__main__":

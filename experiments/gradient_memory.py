@@ -14,7 +14,8 @@ the last quarter of the rollout. Modes:
 
 Each (mode, steps) runs in its own process, so its peak RSS (ru_maxrss, which includes
 ~0.4 GB of Python/JAX/XLA) is its own. Time: the first call (compile + run) and the median
-of ``--repeats`` further calls.
+of ``--repeats`` further calls. Writes experiments/out/gradient_memory.json and the table the
+docs include, docs/results/gradient_memory.md (timings: run it on a quiet machine).
 """
 from __future__ import annotations
 
@@ -25,6 +26,12 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from common import write_result
+
+#: The table's column per mode.
+COLUMNS = {"forward": "forward", "reverse": "reverse (`grad`, all params)",
+           "jvp": "forward mode (2 `jvp`s: ν, k)"}
 
 
 def worker(mode: str, steps: int, repeats: int) -> dict:
@@ -71,6 +78,27 @@ def worker(mode: str, steps: int, repeats: int) -> dict:
             "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}
 
 
+def table(rows, modes, repeats) -> str:
+    """A row per step count: each mode's time (× forward) and the peak RSS of each."""
+    steps = list(dict.fromkeys(r["steps"] for r in rows))
+    fluid = rows[0]["fluid"]
+    lines = [f"Default 2D waterwheel ({fluid} fluid particles, {rows[0]['dtype']}), loss = mean ω "
+             f"over the last quarter; each (mode, steps) its own process, the median of "
+             f"{repeats} calls after the first (compiling) one; peak RSS includes the process's "
+             "Python/JAX/XLA:", "",
+             "| steps | " + " | ".join(COLUMNS.get(m, m) for m in modes) + " | peak RSS "
+             + " / ".join({"forward": "fwd", "reverse": "rev"}.get(m, m) for m in modes) + " |",
+             "| ---: |" + " ---: |" * (len(modes) + 1)]
+    for n in steps:
+        by = {r["mode"]: r for r in rows if r["steps"] == n}
+        cells = [f"{by[m]['run_s']:.1f} s" + (f" ({by[m]['ratio_to_forward']:.2f}×)"
+                                              if by[m].get("ratio_to_forward") and m != "forward"
+                                              else "") for m in modes]
+        lines.append(f"| {n} | " + " | ".join(cells) + " | "
+                     + " / ".join(f"{by[m]['peak_rss_gb']:.2f}" for m in modes) + " GB |")
+    return "\n".join(lines)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, nargs="+", default=[100, 500, 2000])
@@ -102,6 +130,7 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=2))
     print(f"wrote {args.out}")
+    print(f"wrote {write_result('gradient_memory', table(rows, args.modes, args.repeats))}")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,8 @@ member, ``--steps`` steps from a moving flow (after ``--warmup`` steps), medians
 ``--ensemble-repeats``; under ``vmap`` a member rebuilds only when it moved past skin/2 (one
 host call per step for all members), so B members should cost about B single members.
 
-Writes ``experiments/out/neighbour_rebuild.json``.
+Writes ``experiments/out/neighbour_rebuild.json`` and the table the docs include,
+``docs/results/neighbour_rebuild.md`` (timings: run it on a quiet machine).
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ import jaxsph
 from jaxsph.core.rigid import moving_positions
 
 from benchmark import CASES  # noqa: E402  (the same case definitions as the benchmark)
-from common import timed
+from common import timed, write_result
 
 
 def build(name: str, backend: str, skin=None):
@@ -103,6 +104,34 @@ def ensemble_row(name: str, backend: str, members: int, steps: int, warmup: int,
             "ratio_of_fastest": min(times["batch"]) / min(times["one"]), "rebuilds": rebuilt}
 
 
+def table(rows, ens, args) -> str:
+    """The rebuild rows (a column per backend) and the ensemble rows, as markdown."""
+    lines = []
+    if rows:
+        backends = list(dict.fromkeys(r["backend"] for r in rows))
+        lines += [f"Neighbour rebuild through the jitted update (fluid–fluid with the moving "
+                  f"samples, and fluid–wall), float32, median (fastest) of {args.repeats} "
+                  "calls, ms:", "",
+                  "| case | fluid | walls | " + " | ".join(backends) + " |",
+                  "| --- | ---: | ---: |" + " ---: |" * len(backends)]
+        for name in dict.fromkeys(r["case"] for r in rows):
+            by = {r["backend"]: r for r in rows if r["case"] == name}
+            first = next(iter(by.values()))
+            lines.append(f"| {name} | {first['fluid']} | {first['walls']} | " + " | ".join(
+                f"{by[b]['median_ms']:.1f} ({by[b]['fastest_ms']:.1f})" if b in by else ""
+                for b in backends) + " |")
+    if ens:
+        lines += [""] if lines else []
+        lines += [f"Ensemble of {ens[0]['members']} members against one ({ens[0]['case']}, "
+                  f"{ens[0]['steps']} steps from a moving flow, medians of {ens[0]['repeats']}):",
+                  "", "| backend | one member s | members s | ratio (of the fastest) |",
+                  "| --- | ---: | ---: | ---: |"]
+        for r in ens:
+            lines.append(f"| {r['backend']} | {r['one_member_s']:.2f} | {r['members_s']:.2f} "
+                         f"| {r['ratio']:.2f} ({r['ratio_of_fastest']:.2f}) |")
+    return "\n".join(lines)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -147,6 +176,8 @@ def main():
     out.write_text(json.dumps({"rebuild": rows, "ensemble": ens,
                                "threads": {"numba": _numba_threads()}}, indent=2))
     print(f"wrote {out}")
+    if rows or ens:
+        print(f"wrote {write_result('neighbour_rebuild', table(rows, ens, args))}")
 
 
 def _numba_threads():

@@ -7,7 +7,9 @@ Each round runs ``experiments/benchmark.py`` once pinned to core 0 and once on e
 this process may use (``taskset``), alternating, so both see the same machine load. XLA's
 CPU client sizes its intra-op thread pool from the cores the process may run on, and numba
 (the 'numba' neighbour backend) from ``NUMBA_NUM_THREADS``, set here to the same count.
-Reports the median ms/step over the rounds and the speed-up of N cores over 1.
+Reports the median ms/step over the rounds and the speed-up of N cores over 1; writes
+experiments/out/threads.json and the table the docs include, docs/results/threads.md
+(timings: run it on a quiet machine).
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+
+from common import write_result  # noqa: E402
 
 
 def run(cases, cores, steps, repeats, warmup, backend):
@@ -78,6 +82,15 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=2))
     print(f"wrote {args.out}")
+    n_max = max(layouts)
+    lines = [f"`benchmark.py` pinned with `taskset` to 1 core and to {n_max}, alternating, "
+             f"{args.rounds} rounds (each a median of {args.repeats} × {args.steps} steps), "
+             f"backend {backend}, float32; median ms/step:", "",
+             f"| case | 1 core | {n_max} cores | speed-up |", "| --- | ---: | ---: | ---: |"]
+    for r in rows:
+        lines.append(f"| {r['case']} | {r['ms_per_step_1_cores']:.1f} "
+                     f"| {r[f'ms_per_step_{n_max}_cores']:.1f} | {r['speedup']:.2f}× |")
+    print(f"wrote {write_result('threads', chr(10).join(lines))}")
 
 
 if __name__ == "__main__":
