@@ -21,7 +21,8 @@ start-up mode has decayed to e^(−π²) = 5e-5) and reports, over the last tent
 
 Writes ``experiments/figures/taylor_couette.png`` (profile and torque history of the first
 run), ``experiments/out/taylor_couette.json`` and the table ``docs/results/taylor_couette.md``
-(the docs include it).
+(the docs include it); the default matrix also writes validation.md's row,
+``docs/results/validation_row_taylor_couette.md``.
 """
 from __future__ import annotations
 
@@ -40,12 +41,14 @@ from jaxsph.run.loads import boundary_loads  # noqa: E402
 from jaxsph.run.rollout import rollout  # noqa: E402
 from jaxsph.scenes.numerics import Numerics  # noqa: E402
 from jaxsph.scenes.taylor_couette import taylor_couette, taylor_couette_profile  # noqa: E402
-from common import write_result
+from common import stamp, write_result
 
 HERE = Path(__file__).resolve().parent
 #: ν of each Reynolds number at the default ω R1 (R2 − R1) = 5e-6 m²/s.
 VISCOSITY = {0.5: 1e-5, 10.0: 5e-7}
 CHUNKS = 20
+#: The validation issue's targets: torque within 5 %, u_θ(r) within 3 % of ωR1.
+TORQUE_TOLERANCE, PROFILE_TOLERANCE = 0.05, 0.03
 #: States (chunk ends) over which the outer cylinder's torque is averaged: the last five.
 OUTER_STATES = 5
 
@@ -167,6 +170,60 @@ def table(results) -> str:
     return "\n".join(rows)
 
 
+def validation_row(results) -> str:
+    """validation.md's row from the default matrix (kernels × starts × Re): the torque, the
+    outer wall's, the profile, and the verdicts against the issue's targets."""
+    def label(r):
+        return f"{r['kernel']} {r['lattice']} Re {r['reynolds']:.2g}"
+
+    def span(values, fmt="{:.3f}"):
+        lo, hi = min(values), max(values)
+        return fmt.format(lo) if lo == hi else f"{fmt.format(lo)}–{fmt.format(hi)}"
+
+    res = sorted({r["reynolds"] for r in results})
+    r0 = results[0]
+    torque = "; ".join(
+        f"{k} {lat} " + " · ".join(f"{r['torque_ratio']:.3f}" for r in results
+                                   if r["kernel"] == k and r["lattice"] == lat)
+        for k in dict.fromkeys(r["kernel"] for r in results)
+        for lat in dict.fromkeys(r["lattice"] for r in results))
+    by_re = {re: [r for r in results if r["reynolds"] == re] for re in res}
+    outer = "; ".join(f"Re {re:.2g}: {span([r['outer_torque_ratio'] for r in rs])}"
+                      for re, rs in by_re.items())
+    profile = "; ".join(
+        f"Re {re:.2g}: particles {span([r['profile_max'] for r in rs])}, ring means "
+        f"{span([r['ring_max'] for r in rs])}" for re, rs in by_re.items())
+    ok_torque = [r for r in results if abs(r["torque_ratio"] - 1) <= TORQUE_TOLERANCE]
+    ok_rings = [r for r in results if r["ring_max"] <= PROFILE_TOLERANCE]
+    ok_particles = [r for r in results if r["profile_max"] <= PROFILE_TOLERANCE]
+
+    def count(ok, key=None):
+        missed = [r for r in results if r not in ok]
+        text = f"**met** in {len(ok)} of {len(results)}" if ok else "**not met**"
+        if missed and ok:
+            text += "; **not met** " + ", ".join(
+                label(r) + (f" ({r[key]:.3f})" if key else "") for r in missed)
+        return text
+
+    steps = sorted({r["steps"] for r in results})
+    return (f"| circular Couette (Taylor–Couette), 2D, R2 = {r0['outer_radius'] / r0['inner_radius']:g}R1, "
+            f"{r0['rings']} rings across the gap ({r0['n_fluid']} fluid), Re = ωR1(R2 − R1)/ν "
+            + " and ".join(f"{re:.2g}" for re in res) + ", "
+            + " and ".join(dict.fromkeys(r["lattice"] for r in results))
+            + f" starts, one viscous time ({span(steps, '{}')} steps), `taylor_couette` defaults (float64, viscosity_correction "
+            f"`{r0['correction']}`, stiffness {r0['stiffness']:.3g} Pa) "
+            f"| torque on the inner cylinder / exact, Re " + " · ".join(f"{re:.2g}" for re in res)
+            + f": {torque} (pressure part ≤ "
+            f"{max(abs(r['torque_pressure_ratio']) for r in results):.3f}); outer cylinder {outer}. "
+            f"u_θ(r), max \\|Δu\\| / ωR1: {profile}. Without the correction and with the "
+            "iterative solver's stiff default: the Taylor–Couette tables below "
+            f"| 4πμωR1²R2²/(R2² − R1²), Ar + B/r (torque ±{TORQUE_TOLERANCE * 100:g} %: "
+            f"{count(ok_torque, 'torque_ratio')}; profile ±{PROFILE_TOLERANCE * 100:g} % ωR1, ring "
+            f"means: {count(ok_rings, 'ring_max')}; single particles: "
+            f"{count(ok_particles, 'profile_max')}) "
+            f"| {stamp()} (`--viscosity-correction none`, `--stiffness sesph`: the tables below) |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--kernels", default="cubic,wendland")
@@ -200,6 +257,11 @@ def main(argv=None):
     slim = [{k: v for k, v in r.items() if k not in ("r", "u")} for r in results]
     out.with_suffix(".json").write_text(json.dumps(slim, indent=1))
     write_result(out.stem, table(results))  # docs/results/<stem>.md, for the docs
+    default = ap.parse_args([])
+    if all(getattr(args, k) == getattr(default, k) for k in
+           ("kernels", "lattices", "reynolds", "stiffness", "viscous_times", "wall_viscosity",
+            "viscosity_correction", "out")):  # the default matrix: validation.md's row
+        write_result("validation_row_taylor_couette", validation_row(results), row=True)
 
 
 if __name__ == "__main__":

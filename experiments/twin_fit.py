@@ -18,7 +18,8 @@ then two fits with ``jaxsph.fit_reference(case, ...)``:
 2. (ν, k, c_f) from 3 ν*, 0.5 k*, ``--friction-start`` × c_f* (default 2), same segments.
 
 Prints per fit the segment length, number of segments, iterations, every fitted parameter's
-relative error and the wall time; writes experiments/out/twin_fit.{json,png}.
+relative error and the wall time; writes experiments/out/twin_fit.{json,png} and the table
+the docs include, docs/results/twin_fit.md (~25 min for both ν* on 2 cores).
 """
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ jax.config.update("jax_enable_x64", True)  # process-wide: scripts only, never t
 
 import jaxsph  # noqa: E402
 from jaxsph.run import shooting  # noqa: E402
+from common import write_result  # noqa: E402
 
 OUT = Path("experiments/out")
 
@@ -96,6 +98,33 @@ def twin(nu, args):
     return case, true, traj, results, out
 
 
+SHORT = {"viscosity": "ν", "stiffness": "k", "wheel_friction": "c_f"}
+
+
+def table(runs, args) -> str:
+    """A row per fit: ν*, what was fitted, iterations, each parameter's relative error."""
+    first = runs[0][-1]
+    fits = [f for r in runs for f in r[-1]["fits"].values()]
+    segments = sorted({(f["segments"], f["segment_steps"]) for f in fits})
+    lines = [f"Default 2D waterwheel, dx = {args.dx:g} m, {first['fluid']} fluid particles, "
+             f"float64; reference {first['steps']} steps = {args.t_end:g} s with frames every "
+             f"{args.frame_every} steps, wheel friction c_f* = {args.friction:g} N·m·s/m; start "
+             f"3ν*, 0.5k*, {args.friction_start:g}c_f*; "
+             + ", ".join(f"{n} segments of {k} steps" for n, k in segments)
+             + "; wall time compile included:", "",
+             "| ν* (m²/s) | fitted | iterations | error ν | error k | error c_f | wall |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for *_, out in runs:
+        for names, f in out["fits"].items():
+            err = f["relative_error"]
+            cells = [f"{abs(err[n]):.0e}" if n in err else "–" for n in SHORT]
+            lines.append(f"| {out['viscosity']:g} | "
+                         + ", ".join(SHORT[n] for n in names.split("+"))
+                         + f" | {f['iterations']} | " + " | ".join(cells)
+                         + f" | {f['wall_time_s']:.0f} s |")
+    return "\n".join(lines)
+
+
 def plot(runs):
     from jaxsph.viz.plotting import pyplot
     plt = pyplot()
@@ -153,6 +182,7 @@ def main():
          "dtype": "float64", "devices": [str(d) for d in jax.devices()], "total_wall_s": total,
          "runs": [r[-1] for r in runs]}, indent=2))
     print(f"total {total:.0f} s wall; wrote {OUT / 'twin_fit.json'}")
+    print(f"wrote {write_result('twin_fit', table(runs, args))}")
     plot(runs)
 
 
