@@ -3,8 +3,11 @@
     python experiments/surge_front.py                  # dx = a/25, a/50, a/100 (2D)
     python experiments/surge_front.py --n 50 100 200
 
-Writes ``experiments/out/surge_front.png`` and ``surge_front.csv`` (T, Z per resolution) and
-prints the relative deviation from the experiment at its sample times.
+Writes ``experiments/out/surge_front.png`` and ``surge_front.csv`` (T, Z per resolution),
+prints the relative deviation from the experiment at its sample times, and writes the table
+``docs/results/surge_front.md`` (those deviations) and validation.md's row,
+``docs/results/validation_row_surge_front.md`` (the largest lead, the lead at the last
+sample, how far the resolutions agree).
 """
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import jaxsph
+from common import stamp, write_result
 
 
 def front(n: int, t_end_T: float, viscosity: float):
@@ -31,6 +35,22 @@ def front(n: int, t_end_T: float, viscosity: float):
         T.append(float(state.time) * scale)
         Z.append(jaxsph.surge_front(state.fluid.x, case.config.dx) / a)
     return case, np.array(T), np.array(Z), time.perf_counter() - t0
+
+
+def validation_row(samples, sizes, args) -> str:
+    """validation.md's row: the finest resolution's largest lead and its last one, and the
+    largest spread between the resolutions."""
+    finest = max(sizes)
+    lead = [((zs[finest] - z) / z, t) for t, z, zs in samples]
+    peak, at = max(lead)
+    last, t_last = lead[-1][0], samples[-1][0]
+    spread = max((max(zs.values()) - min(zs.values())) / z for t, z, zs in samples)
+    grids = ", ".join(f"a/{n}" for n in sizes)
+    return (f"| surge front, dam break 2D, dx = {grids} ({sizes[finest][0]} particles at "
+            f"a/{finest}), ν = {args.viscosity:g} m²/s | the front leads the experiment by at "
+            f"most {100 * peak:.0f} % (T = {at:.2f}), {100 * last:.0f} % at T = {t_last:.2f} (a/{finest}); "
+            f"the resolutions agree within {100 * spread:.0f} % of Z; the table below | Martin & Moyce "
+            f"1952 | {stamp()} |")
 
 
 def main():
@@ -51,20 +71,32 @@ def main():
     ax.plot(ref[:, 0], ref[:, 1], "ko", label="Martin & Moyce 1952")
     rows = []
     print(f"{'T':>5} {'MM Z':>6} " + " ".join(f"{'a/' + str(n):>12}" for n in args.n))
-    results = []
+    results, sizes = [], {}
     for n in args.n:
         case, T, Z, wall = front(n, args.t_end, args.viscosity)
         results.append((n, T, Z))
+        sizes[n] = (case.n_fluid, wall)
         ax.plot(T, Z, label=f"jaxsph dx = a/{n} ({case.n_fluid} particles, {wall:.0f} s)")
         rows += [(n, t, z) for t, z in zip(T, Z)]
+    samples = []  # (T, Z experiment, {n: Z}) at the experiment's times
     for t, z in ref:
         if t > args.t_end:
             break
-        cells = []
-        for n, T, Z in results:
-            zs = float(np.interp(t, T, Z))
-            cells.append(f"{zs:6.2f} ({(zs - z) / z:+.0%})")
-        print(f"{t:5.2f} {z:6.2f} " + " ".join(f"{c:>12}" for c in cells))
+        zs = {n: float(np.interp(t, T, Z)) for n, T, Z in results}
+        samples.append((float(t), float(z), zs))
+        print(f"{t:5.2f} {z:6.2f} " + " ".join(f"{f'{v:6.2f} ({(v - z) / z:+.0%})':>12}"
+                                                for v in zs.values()))
+    lines = [f"2D dam break, iterative SESPH, ν = {args.viscosity:g} m²/s: the front Z = z/a "
+             "against Martin & Moyce (1952) at their sample times (in brackets: the lead over "
+             "the experiment):", "",
+             "| T | Martin & Moyce | " + " | ".join(
+                 f"dx = a/{n} ({sizes[n][0]} particles, {sizes[n][1]:.0f} s)" for n in args.n)
+             + " |", "| ---: | ---: |" + " ---: |" * len(args.n)]
+    for t, z, zs in samples:
+        lines.append(f"| {t:.2f} | {z:.2f} | " + " | ".join(
+            f"{v:.2f} ({(v - z) / z:+.0%})" for v in zs.values()) + " |")
+    print(f"wrote {write_result('surge_front', chr(10).join(lines))}")
+    print(f"wrote {write_result('validation_row_surge_front', validation_row(samples, sizes, args), row=True)}")
     ax.set_xlabel("T = t √(2g/a)")
     ax.set_ylabel("Z = z / a")
     ax.set_title(f"2D dam break, iterative SESPH, ν = {args.viscosity:g} m²/s")
