@@ -14,7 +14,10 @@ the basic solver with Wendland C2 gains energy with or without TVF) × {plain (s
 fitted to log E over FIT_START ≤ t ≤ t_end (as in experiments/taylor_green.py); the column
 "0.1–0.5" is the fit over 0.1 ≤ t ≤ 0.5 s (tests/test_taylor_green.py's window).
 
-Prints the table and writes it to docs/results/taylor_green_tvf.md (the docs include it).
+Prints the table and writes it to docs/results/taylor_green_tvf.md (the docs include it);
+at the default size (50 × 50 to 0.6 s) also validation.md's Taylor–Green row,
+docs/results/validation_row_taylor_green.md (``experiments/taylor_green.py`` draws the
+figure).
 """
 import sys
 import time
@@ -26,12 +29,14 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import jaxsph  # noqa: E402
-from common import write_result
+from common import stamp, write_result
 from jaxsph.core.transport import DEFAULT_TRANSPORT_VELOCITY  # noqa: E402
 from jaxsph.scenes.vortex import DEFAULT_SHIFTING, energy_decay_rate, taylor_green  # noqa: E402
 
 #: The fit leaves out the start-up (the jittered start settles within ~0.2 s).
 FIT_START = 0.2
+#: The validation issue's target: the decay rate within 5 % of 16π²/Re.
+TOLERANCE = 0.05
 SOLVERS = (("cubic", "sesph (10 it.)", {}),
            ("cubic", "sesph (3 it.)", {"iterations": 3}),
            ("cubic", "basic", {"solver": "basic"}),
@@ -65,6 +70,32 @@ def run(n, t_end, settings):
                 density_error=float(np.max(np.asarray(obs.density_error_max))))
 
 
+def validation_row(n, t_end, results) -> str:
+    """validation.md's Taylor–Green row from {(kernel, solver name, variant name): run}."""
+    shifting, tvf = VARIANTS[1][0], VARIANTS[2][0]
+
+    def cell(variant, key):
+        return ", ".join(f"{k} {s} {r[key]:.3f}" + ("" if r["finite"] else " (blew up)")
+                         for (k, s, v), r in results.items() if v == variant)
+
+    met = [f"{k} {s}" for (k, s, v), r in results.items()
+           if v == tvf and r["finite"] and abs(r["ratio"] - 1) <= TOLERANCE]
+    missed = [f"{k} {s} ({100 * (r['ratio'] - 1):+.0f} %)" for (k, s, v), r in results.items()
+              if v == tvf and not (r["finite"] and abs(r["ratio"] - 1) <= TOLERANCE)]
+    verdict = ("; ".join(([f"**met** with the transport velocity for {', '.join(met)}"] if met
+                          else []) + ([f"**not met** for {', '.join(missed)}"] if missed else []))
+               or "**not met**")
+    return (f"| 2D Taylor–Green vortex, Re = 100, periodic 1 × 1, {n} × {n} ({n * n} particles), "
+            "builder defaults (0.1 dx jittered start), float64 | kinetic-energy decay rate / "
+            f"16π²ν; with particle shifting ({shifting}), fitted over 0.1–0.5 s: "
+            f"{cell(shifting, 'ratio_test')}; with the transport velocity ({tvf}, no shifting), "
+            f"fitted over {FIT_START:g}–{t_end:g} s: {cell(tvf, 'ratio')}; plain SPH over "
+            f"{FIT_START:g}–{t_end:g} s: {cell('plain', 'ratio')} (Wendland with the basic "
+            "solver gains energy: not run) | 16π²/Re "
+            f"(±{TOLERANCE * 100:g} %: {verdict}) | {stamp()}; the figure: "
+            "`python experiments/taylor_green.py [N] [t_end]` (default 30, 0.6) |")
+
+
 def main():
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 50
     t_end = float(sys.argv[2]) if len(sys.argv) > 2 else 0.6
@@ -78,9 +109,10 @@ def main():
              "| 0.1–0.5 s | max ρ err | wall (s) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     print(head)
+    results = {}
     for kernel, solver_name, solver in SOLVERS:
         for name, variant in VARIANTS:
-            r = run(n, t_end, {**solver, **variant})
+            r = results[kernel, solver_name, name] = run(n, t_end, {**solver, **variant})
             ok = "" if r["finite"] else " (blew up)"
             row = (f"| {kernel} | {solver_name} | {name}{ok} | {r['steps']} | {r['dt']:.3g} "
                    f"| {r['k']:.3g} | {r['ratio']:.4f} | {r['ratio'] - 1:+.1%} | {r['ratio_test']:.4f} "
@@ -88,6 +120,9 @@ def main():
             lines.append(row)
             print(row, flush=True)
     print(f"wrote {write_result('taylor_green_tvf', chr(10).join(lines))}")
+    if (n, t_end) == (50, 0.6):  # the size validation.md's row describes
+        row = validation_row(n, t_end, results)
+        print(f"wrote {write_result('validation_row_taylor_green', row, row=True)}")
 
 
 if __name__ == "__main__":
