@@ -21,7 +21,10 @@ file's columns), and ν_eff/ν: the viscosity whose series fits the particle vel
 u/u_max(ν) = (ν/ν_eff)·f(η, τ ν_eff/ν); for Couette, u/V0 = f(η, τ ν_eff/ν).
 
 Writes ``experiments/figures/poiseuille_couette.png`` (profiles of one run per flow against
-the series) and ``experiments/out/viscous_flows.json`` (every number).
+the series), ``experiments/out/viscous_flows.json`` (every number) and the tables the docs
+include: ``docs/results/viscous_flows[_SETTINGS].md`` (a row per run; SETTINGS names what
+differs from the defaults, e.g. ``_sample``, ``_square``, ``_rows30``) and, from the default
+matrix only, validation.md's three rows ``docs/results/validation_row_viscous_flows.md``.
 """
 from __future__ import annotations
 
@@ -41,12 +44,19 @@ from jaxsph.run.analysis import reference_data  # noqa: E402
 from jaxsph.run.rollout import rollout  # noqa: E402
 from jaxsph.scenes.channels import (couette, couette_profile, poiseuille,  # noqa: E402
                                     poiseuille_profile)
+from common import stamp, write_result  # noqa: E402
 
 DATA = reference_data()  # the package's copies of ../shared/data's tables
 FILES = {"poiseuille": "morris_1997_poiseuille_startup.csv",
          "couette": "morris_1997_couette_startup.csv"}
 TAUS = (0.0225, 0.045, 0.1125, 0.225)
 HERE = Path(__file__).resolve().parent
+#: Targets of the validation issue: the largest deviation from the series, × u_max, and
+#: the effective viscosity's relative distance from the set one.
+MAX_ERROR, NU_TOLERANCE = 0.02, 0.05
+#: The default matrix (what validation.md's rows describe).
+DEFAULTS = {"rows": 40, "flows": "poiseuille,couette", "kernels": "cubic,wendland",
+            "solvers": "sesph,basic", "wall_viscosity": None, "lattice": None}
 
 
 def table(flow: str, data=DATA):
@@ -173,6 +183,88 @@ def figure(results, path):
     fig.savefig(path, dpi=130)
 
 
+def results_table(results) -> str:
+    """A row per run: particles, steps, the largest error at each τ, ν_eff/ν."""
+    r0 = results[0]
+    lines = [f"Plane start-up flows (Morris et al. 1997), {r0['lattice']} lattice, wall "
+             f"viscosity {r0['wall_viscosity']}, float64; max |u − series| / u_max and "
+             "ν_eff/ν at τ = " + ", ".join(f"{t:g}" for t in TAUS) + ":", "",
+             "| flow | kernel | solver | fluid | steps | max error per τ | ν_eff/ν per τ "
+             "| ν_eff/ν, all τ | s |", "| --- | --- | --- | ---: | ---: | --- | --- | ---: | ---: |"]
+    for r in results:
+        lines.append(f"| {r['flow']} | {r['kernel']} | {r['solver']} | {r['n_fluid']} "
+                     f"| {r['steps']} | " + " / ".join(f"{e:.3f}" for e in r["max_error"])
+                     + " | " + " / ".join(f"{q:.3f}" for q in r["nu_ratio"])
+                     + f" | {r['nu_ratio_all']:.3f} | {r['wall_s']:.0f}"
+                     + ("" if r["finite"] else " (not finite)") + " |")
+    return "\n".join(lines)
+
+
+def exponent(x: float) -> str:
+    """x to one digit in e-notation: 1e-4."""
+    return f"{x:.0e}".replace("e-0", "e-").replace("e+00", "")
+
+
+def verdict(ok: bool) -> str:
+    return "**met**" if ok else "**not met**"
+
+
+def validation_rows(results) -> str:
+    """validation.md's three rows (Poiseuille, Couette, effective viscosity) from the
+    default matrix: the numbers, and the verdicts against the issue's targets."""
+    def pick(**match):
+        return [r for r in results if all(r[k] == v for k, v in match.items())]
+
+    first = pick(flow="poiseuille")
+    counts = " / ".join(str(pick(flow="poiseuille", kernel=k)[0]["n_fluid"])
+                        for k in ("cubic", "wendland"))
+    taus = ", ".join(f"{t:g}" for t in TAUS)
+    cmd = stamp()
+    rows = []
+    for flow, name in (("poiseuille", "Poiseuille"), ("couette", "Couette")):
+        runs = pick(flow=flow)
+        worst = max(max(r["max_error"]) for r in runs)
+        per_kernel = "; ".join(
+            f"{k}: " + " / ".join(f"{e:.3f}" for e in pick(flow=flow, kernel=k,
+                                                          solver="sesph")[0]["max_error"])
+            for k in ("cubic", "wendland"))
+        solvers = max(abs(a - b) for k in ("cubic", "wendland")
+                      for a, b in zip(pick(flow=flow, kernel=k, solver="sesph")[0]["max_error"],
+                                      pick(flow=flow, kernel=k, solver="basic")[0]["max_error"]))
+        what = (f"plane {name} start-up, 2D, {first[0]['lattice']} lattice, {DEFAULTS['rows']} "
+                f"rows ({counts} particles cubic / Wendland, float64)" if flow == "poiseuille"
+                else f"plane {name} start-up, same settings")
+        rows.append(f"| {what} | max \\|Δu\\|/u_max at τ = {taus} (iterative SESPH): "
+                    f"{per_kernel}; the basic solver's within {exponent(solvers)} of these; worst of "
+                    f"all runs {worst:.3f} | Morris, Fox & Zhu 1997 series (≤ {MAX_ERROR:g}: "
+                    f"{verdict(worst <= MAX_ERROR)}) | {cmd} |")
+    ratios = [q for r in results for q in r["nu_ratio"]]
+    alls = [r["nu_ratio_all"] for r in results]
+    ok = all(abs(q - 1) <= NU_TOLERANCE for q in ratios)
+    rows.append(f"| effective viscosity at default settings, walls included | ν_eff/ν = "
+                f"{min(ratios):.3f}–{max(ratios):.3f} over {len(TAUS)} τ × 2 flows × 2 kernels × "
+                f"2 solvers (fit over all τ: {min(alls):.3f}–{max(alls):.3f}); with the walls' "
+                "own sample velocities and on a square lattice: the viscous-flow tables below "
+                f"| the set ν (±{NU_TOLERANCE * 100:g} %: {verdict(ok)} for the channels) | {cmd}; "
+                "the same with `--wall-viscosity sample`, `--lattice square` |")
+    return "\n".join(rows)
+
+
+def result_name(args) -> str:
+    """docs/results/ name of this run's table: viscous_flows plus what differs from the
+    defaults."""
+    parts = ["viscous_flows"]
+    for key in ("wall_viscosity", "lattice"):
+        if getattr(args, key) is not None:
+            parts.append(getattr(args, key))
+    if args.rows != DEFAULTS["rows"]:
+        parts.append(f"rows{args.rows}")
+    for key in ("flows", "kernels", "solvers"):
+        if getattr(args, key) != DEFAULTS[key]:
+            parts.append(getattr(args, key).replace(",", "-"))
+    return "_".join(parts)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rows", type=int, default=40, help="fluid rows across the channel (40)")
@@ -209,6 +301,10 @@ def main(argv=None):
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         slim = [{k: v for k, v in r.items() if k != "profiles"} for r in results]
         Path(args.json).write_text(json.dumps(slim, indent=1))
+    name = result_name(args)
+    print(f"wrote {write_result(name, results_table(results))}")
+    if name == "viscous_flows":  # the default matrix: validation.md's rows
+        print(f"wrote {write_result('validation_row_viscous_flows', validation_rows(results), row=True)}")
     worst = max(max(r["max_error"]) for r in results)
     print(f"worst max error / u_max: {worst:.4f} (target 0.02); "
           f"ν_eff/ν (all τ) from {min(r['nu_ratio_all'] for r in results):.3f} to "
