@@ -1,16 +1,16 @@
 """Lid-driven cavity at Re = 100 against Ghia, Ghia & Shin (1982): centreline velocities.
 
-    python experiments/cavity.py                      # 50 × 50 particles, ν = 0.01, to steady state
-    python experiments/cavity.py --cells 40 --t-end 20
+    python experiments/cavity.py                      # 50 × 50, ν = 0.01, 2 and 10 iterations
+    python experiments/cavity.py --cells 40 --t-end 20 --iterations 2
 
 Unit cavity, U_lid = 1 m/s, ν = 0.01 m²/s (Re = 100), ``jaxsph.scenes.cavity.lid_driven_cavity``
 with its defaults (iterative SESPH, cubic spline H = 2·dx, pressure_clamp='none', float32)
-but 2 pressure iterations instead of 10 (``--iterations``): at the small viscous time step
+but 2 pressure iterations instead of 10 (``--iterations``; by default the run is made with
+2 and then with the builder's 10, to compare): at the small viscous time step
 (dt = 0.1·dx²/ν) ten iterations correct each step's whole density error, the summation
 density's particle-disorder error included, and that per-step correction damps the vortex
-(50 × 50: max |Δu|, |Δv| = 0.050, 0.058 U_lid with 10 iterations, 0.028, 0.029 with 2; with
-10 iterations, halving dt weakened the vortex further), while 2 iterations keep the mean
-density error below 1 % (0.7 %; 10 iterations: 0.4 %).
+(the table this writes compares the two; with 10 iterations, halving dt weakened the vortex
+further), while 2 iterations keep the mean density error below 1 %.
 Every ``--sample`` seconds the velocity along the vertical centreline (u at x = L/2) and the
 horizontal one (v at y = L/2) is read by Shepard interpolation over fluid particles and wall
 samples (the walls carry their own velocity: the lid's U_lid, the rest 0) with the kernel of
@@ -25,7 +25,9 @@ fluctuates (at 50 × 50 it keeps ~0.01–0.02 U_lid and ~1–3 % in KE however l
 it detects the end of the spin-up, not convergence to round-off. The mean of the last two
 windows (4 s) is compared with Ghia at the tabulated interior points (0 < y < 1, 0 < x < 1;
 the end points are the wall values): the script prints the largest deviations of u and v,
-dx, particles, steps and wall time, and writes ``experiments/figures/cavity_re100.png``.
+dx, particles, steps and wall time, and writes ``experiments/figures/cavity_re100.png`` (of
+the first ``--iterations``) and the table ``docs/results/cavity.md``; at the default
+physics (any size) also validation.md's row, ``docs/results/validation_row_cavity.md``.
 """
 from __future__ import annotations
 
@@ -40,6 +42,9 @@ from jaxsph.core.probes import shepard_sums
 from jaxsph.run.analysis import reference_data
 from jaxsph.run.rollout import rollout
 from jaxsph.scenes.cavity import lid_driven_cavity
+
+#: The validation issue's target: both centrelines within 0.05 U_lid of Ghia et al.
+TOLERANCE = 0.05
 
 DATA = reference_data()  # the package's copies of ../shared/data's tables
 GHIA_U = "ghia_1982_cavity_u_vertical_centreline.csv"
@@ -163,6 +168,46 @@ def figure(r, path):
     fig.savefig(path, dpi=110)
 
 
+def results_table(runs) -> str:
+    """A row per run (pressure iterations): size, length, the largest deviations."""
+    lines = ["| pressure iterations | fluid | wall samples | dx | steps | t (s) | steady at (s) "
+             "| max \\|Δu\\| / U_lid (at y) | max \\|Δv\\| / U_lid (at x) "
+             "| density error mean, max | wall s |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for it, r in runs.items():
+        case = r["case"]
+        lines.append(f"| {it} | {case.n_fluid} | {case.n_boundary} | L/{round(1 / case.config.dx)} "
+                     f"| {r['steps']} | {r['t']:.1f} | "
+                     + (f"{r['steady_at']:.1f}" if r["steady_at"] else "not reached")
+                     + f" | {r['dev_u'].max():.3f} ({r['y_worst']:.3f}) | {r['dev_v'].max():.3f} "
+                     f"({r['x_worst']:.3f}) | {r['density_error'][0]:.2%}, "
+                     f"{r['density_error'][1]:.2%} | {r['wall']:.0f} |")
+    return "\n".join(lines)
+
+
+def validation_row(runs) -> str:
+    """validation.md's row: the centrelines' deviations per iteration count, the verdict."""
+    from common import stamp  # here, not at the top: tests/test_cavity.py loads this file
+    first = next(iter(runs.values()))
+    case = first["case"]
+    cells = round(1 / case.config.dx)
+    size = "; ".join(f"{it} iterations: {r['t']:.0f} s, {r['steps']} steps, {r['wall']:.0f} s"
+                     for it, r in runs.items())
+    measured = "; ".join(f"max \\|Δu\\| = {r['dev_u'].max():.3f}, max \\|Δv\\| = "
+                         f"{r['dev_v'].max():.3f} U_lid with {it} pressure iterations"
+                         + ("" if r["steady_at"] else " (not steady)") for it, r in runs.items())
+    met = [str(it) for it, r in runs.items()
+           if max(r["dev_u"].max(), r["dev_v"].max()) <= TOLERANCE]
+    missed = [str(it) for it in runs if str(it) not in met]
+    verdict = "; ".join(([f"**met** with {' and '.join(met)} iterations"] if met else [])
+                        + ([f"**not met** with {' and '.join(missed)}"] if missed else []))
+    return (f"| lid-driven cavity, Re = {case.geometry['reynolds_number']:.0f}, {cells} × {cells} "
+            f"({case.n_fluid} fluid + {case.n_boundary} wall samples, "
+            f"{case.state.fluid.x.dtype}), to steady state ({size}) | {measured} "
+            f"| Ghia, Ghia & Shin 1982 centrelines (≤ {TOLERANCE:g} U_lid: {verdict}) "
+            f"| {stamp()} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -175,16 +220,33 @@ def main():
     ap.add_argument("--tol", type=float, default=0.02,
                     help="steady once window means change by less than this × U_lid")
     ap.add_argument("--t-min", type=float, default=20.0, help="shortest run, s")
-    ap.add_argument("--iterations", type=int, default=2, help="sesph pressure iterations")
+    ap.add_argument("--iterations", type=int, nargs="+", default=[2, 10],
+                    help="sesph pressure iterations, one run each (the figure: the first)")
     ap.add_argument("--kernel", default=None)
     ap.add_argument("--out", default=str(Path(__file__).parent / "figures" / "cavity_re100.png"))
     args = ap.parse_args()
-    numerics = {k: v for k, v in (("iterations", args.iterations), ("kernel", args.kernel))
-                if v is not None}
-    r = run(args.cells, args.t_end, args.viscosity, args.lid_velocity, args.sample,
-            args.window, args.tol, args.t_min, **numerics)
+    from common import write_result  # see validation_row
+    runs = {}
+    for iterations in args.iterations:
+        numerics = {k: v for k, v in (("iterations", iterations), ("kernel", args.kernel))
+                    if v is not None}
+        r = runs[iterations] = run(args.cells, args.t_end, args.viscosity, args.lid_velocity,
+                                   args.sample, args.window, args.tol, args.t_min, **numerics)
+        report(r, args.cells, iterations)
+    figure(runs[args.iterations[0]], Path(args.out))
+    print(f"wrote {args.out}")
+    print(f"wrote {write_result('cavity', results_table(runs))}")
+    default = ap.parse_args([])  # the row states the size, length and iterations it ran
+    if all(getattr(args, k) == getattr(default, k) for k in vars(args)
+           if k not in ("out", "cells", "t_end", "t_min", "iterations")):
+        print(f"wrote {write_result('validation_row_cavity', validation_row(runs), row=True)}")
+
+
+def report(r, cells, iterations):
+    """Print one run's numbers."""
     case = r["case"]
-    print(f"dx = {case.config.dx:.4g} m (L/{args.cells}), {case.n_fluid} fluid particles, "
+    print(f"{iterations} pressure iterations: dx = {case.config.dx:.4g} m (L/{cells}), "
+          f"{case.n_fluid} fluid particles, "
           f"{case.n_boundary} wall samples ({case.geometry['n_lid_samples']} in the lid), "
           f"dt = {case.config.dt:.4g} s, {r['steps']} steps to t = {r['t']:.2f} s, wall time "
           f"{r['wall']:.0f} s, ν = {float(case.params.viscosity):g} m²/s, "
@@ -195,13 +257,11 @@ def main():
                               else f"not reached by t = {r['t']:.1f} s"))
     print(f"max |u − u_Ghia| = {r['dev_u'].max():.4f} U_lid (at y = {r['y_worst']:.4f}), "
           f"max |v − v_Ghia| = {r['dev_v'].max():.4f} U_lid (at x = {r['x_worst']:.4f}); "
-          f"target ≤ 0.05")
+          f"target ≤ {TOLERANCE:g}")
     for (y, ug), u in zip(r["ref_u"], r["u_at"]):
         print(f"  y = {y:.4f}: u = {u:+.4f}  Ghia {ug:+.4f}")
     for (x, vg), v in zip(r["ref_v"], r["v_at"]):
-        print(f"  x = {x:.4f}: v = {v:+.4f}  Ghia {vg:+.4f}")
-    figure(r, Path(args.out))
-    print(f"wrote {args.out}")
+        print(f"  x = {x:.4f}: v = {v:+.4f}  Ghia {vg:+.4f}", flush=True)
 
 
 if __name__ == "__main__":
