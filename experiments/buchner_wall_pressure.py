@@ -22,8 +22,11 @@ steps per window at dx = 0.01). Printed per dx: particles, steps, wall time, the
 time (the first T at which the filtered P1 reaches ``--threshold`` = 0.1, the experiment's
 own crossing interpolated the same way) and three mean |ΔP| (``compare``): the plain mean
 at the experiment's samples over 2 ≤ T ≤ 7, the time mean over the same window, and the
-plain mean over the first impact 2.3 ≤ T ≤ 3 (the three metrics of Marrone et al. 2011). Writes ``experiments/figures/buchner_p1.png`` and
-``experiments/out/buchner_p1.csv``.
+plain mean over the first impact 2.3 ≤ T ≤ 3 (the three metrics of Marrone et al. 2011). Writes ``experiments/figures/buchner_p1.png``,
+``experiments/out/buchner_p1.csv`` and the table ``docs/results/buchner_p1[_RULE].md`` (RULE:
+``--boundary-pressure`` where given); with the scene's settings also validation.md's row,
+``docs/results/validation_row_buchner.md`` (at the dx of the run: the default 0.02 and 0.01 m
+are H/30 and H/60; add 0.005 for H/120, ~10 min more).
 """
 from __future__ import annotations
 
@@ -38,6 +41,7 @@ import numpy as np
 import jaxsph
 from jaxsph.run.analysis import first_crossing, reference_data
 from jaxsph.scenes import scenefile
+from common import stamp, write_result
 
 H = 0.6
 G = 9.81
@@ -98,6 +102,62 @@ def run(dx: float, boundary_pressure: str, viscosity: float | None, t_end_T: flo
 #: first impact (2.3 ≤ T ≤ 3), as Marrone et al. (2011) report them.
 WINDOW = (2.0, 7.0)
 IMPACT_WINDOW = (2.3, 3.0)
+#: Marrone et al. (2011)'s δ-SPH at the same metrics (plain, time, impact), the yardstick,
+#: and the validation issue's targets: plain mean |ΔP| ≤ 0.12, the impact time within 5 %.
+MARRONE = {"plain": (0.12, 0.14), "time": (0.08, 0.09), "impact": (0.045, 0.09)}
+PLAIN_TARGET, IMPACT_TOLERANCE = 0.12, 0.05
+
+
+def h_over(dx: float) -> str:
+    """dx as a fraction of H: 'H/60'."""
+    return f"H/{H / dx:.0f}"
+
+
+def results_table(runs, ref_impact, rule) -> str:
+    """A row per (dx, probe): size, the impact time, the three |ΔP| metrics."""
+    lines = [f"Buchner P1, {rule} boundary pressure; the experiment's impact at T = "
+             f"{ref_impact:.3f}; mean |ΔP| over 2 ≤ T ≤ 7 (plain, time-weighted) and "
+             "2.3 ≤ T ≤ 3 (first impact), after a centred moving average:", "",
+             "| dx | fluid | steps | wall s | probe | impact T (vs experiment) | plain | time "
+             "| first impact |", "| --- | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: |"]
+    for r in runs:
+        for name in PLACEMENTS:
+            t_imp, dp = r["probes"][name]
+            lines.append(f"| {r['dx']:g} m ({h_over(r['dx'])}) | {r['fluid']} | {r['steps']} "
+                         f"| {r['wall']:.0f} | {name} | {t_imp:.3f} "
+                         f"({(t_imp - ref_impact) / ref_impact:+.1%}) | {dp['plain']:.3f} "
+                         f"| {dp['time']:.3f} | {dp['impact']:.3f} |")
+    return "\n".join(lines)
+
+
+def validation_row(runs, ref_impact, rule) -> str:
+    """validation.md's row (the wall probe at each dx) and the verdicts."""
+    sizes = " and ".join(f"{h_over(r['dx'])} ({r['fluid']} particles, {r['steps']} steps, "
+                         f"{r['wall']:.0f} s)" for r in runs)
+    wall = [(r, *r["probes"]["wall"]) for r in runs]
+    impacts = ", ".join(f"{t:.3f} ({100 * (t - ref_impact) / ref_impact:+.1f} %) at {h_over(r['dx'])}"
+                        for r, t, _ in wall)
+    metrics = ", ".join(f"{h_over(r['dx'])} {dp['plain']:.3f} · {dp['time']:.3f} · "
+                        f"{dp['impact']:.3f}" for r, _, dp in wall)
+    finest, _, dp = min(wall, key=lambda w: w[0]["dx"])
+    ok_impact = [h_over(r["dx"]) for r, t, _ in wall
+                 if abs(t - ref_impact) / ref_impact <= IMPACT_TOLERANCE]
+    missed = [h_over(r["dx"]) for r, _, _ in wall if h_over(r["dx"]) not in ok_impact]
+    impact_verdict = "; ".join(([f"**met** at {', '.join(ok_impact)}"] if ok_impact else [])
+                               + ([f"**not met** at {', '.join(missed)}"] if missed else []))
+    plain = ("**met**" if dp["plain"] <= PLAIN_TARGET else "**not met**") + \
+        f", {dp['plain']:.3f} at {h_over(finest['dx'])}"
+    yard = " · ".join(f"{lo:g}–{hi:g}" for lo, hi in MARRONE.values())
+    return (f"| Buchner (2002) P1, Colagrossi & Landrini dam break (H = {H:g} m), the scene's "
+            f"`{rule}` boundary pressure" + (" (Adami et al. 2012)" if rule == "adami" else "")
+            + f", dx = {sizes} | impact at T = "
+            f"{impacts}, vs {ref_impact:.3f}; mean \\|ΔP\\| over 2 ≤ T ≤ 7 after a centred "
+            "ΔT = 0.1 moving average, plain · time-weighted · first impact (2.3 ≤ T ≤ 3): "
+            f"{metrics}; the other boundary rules: the P1 tables below | Buchner 2002; Marrone "
+            f"et al. 2011 δ-SPH {yard} (plain ≤ {PLAIN_TARGET:g}: {plain}; time-weighted "
+            f"{dp['time']:.3f} against δ-SPH's {MARRONE['time'][0]:g}–{MARRONE['time'][1]:g}; "
+            f"impact ±{IMPACT_TOLERANCE * 100:g} %: {impact_verdict}) | {stamp()} (`--dx 0.005` "
+            "for H/120, `--boundary-pressure mirror`) |")
 
 
 def compare(T, P, ref, window, threshold):
@@ -150,7 +210,7 @@ def main():
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     ax.plot(ref[:, 0], ref[:, 1], "k.", ms=3, label="Buchner 2002, P1 (experiment)")
-    rows = []
+    rows, runs = [], []
     print(f"experiment: impact T = {ref_impact:.3f} (P ≥ {args.threshold}), "
           f"{len(ref_sel)} samples in 2 ≤ T ≤ 7")
     rule = args.boundary_pressure or "the scene's"
@@ -161,8 +221,11 @@ def main():
         case, T, series, wall, summary = run(dx, args.boundary_pressure, args.viscosity,
                                              args.t_end, args.iterations)
         rule = case.config.boundary_pressure
+        runs.append({"dx": dx, "fluid": case.n_fluid, "steps": len(T), "wall": wall,
+                     "probes": {}})
         for name in PLACEMENTS:
             t_imp, dp, smooth = compare(T, series[name], ref, args.window, args.threshold)
+            runs[-1]["probes"][name] = (t_imp, dp)
             print(f"{dx:7.4f} {case.n_fluid:6d} {case.n_boundary:6d} {len(T):6d} {wall:7.1f} "
                   f"{name:>5} {t_imp:6.3f} {(t_imp - ref_impact) / ref_impact:+7.1%} "
                   f"{dp['plain']:6.3f} {dp['time']:6.3f} {dp['impact']:6.3f}", flush=True)
@@ -191,6 +254,12 @@ def main():
         w.writerow(["dx_m", "boundary_pressure", "probe", "T", "P_raw", "P_filtered"])
         w.writerows(rows)
     print(f"wrote {args.figure}, {args.csv}")
+    name = "buchner_p1" + (f"_{args.boundary_pressure}" if args.boundary_pressure else "")
+    print(f"wrote {write_result(name, results_table(runs, ref_impact, rule))}")
+    if (args.boundary_pressure, args.viscosity, args.iterations, args.window,
+            args.threshold, args.t_end) == (None, None, None, 0.1, 0.1, 7.5):
+        row = validation_row(runs, ref_impact, rule)
+        print(f"wrote {write_result('validation_row_buchner', row, row=True)}")
 
 
 if __name__ == "__main__":
