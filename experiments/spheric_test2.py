@@ -7,8 +7,9 @@ is run at each dx with the gauges H1–H4 on the centreline (x = 0.496, 0.992, 1
 the wetted length of its line (the total length where the SPH colour field is ≥ 0.5;
 gauge_mode='top': the highest such point).
 
-    python experiments/spheric_test2.py                       # dx = 0.0502 m
-    nice -n 5 python experiments/spheric_test2.py --dx 0.0502 0.0322
+    python experiments/spheric_test2.py                       # dx = 0.0502 m, ~3 min
+    nice -n 5 python experiments/spheric_test2.py --dx 0.0322   # the docs' size, ~18 min
+    python experiments/spheric_test2.py --dx 0.0322 --gauge-mode top
 
 Printed per dx: particles, steps, wall time; per gauge the arrival time (first t at which
 the height reaches ``--arrival`` = 0.02 m, the measurement's crossing interpolated the same
@@ -16,7 +17,10 @@ way) and the RMS height error over 0 ≤ t ≤ 2 s at the measurement's samples 
 of the raw gauge and of the gauge after a running median over ``--median`` = 0.05 s, which
 removes the spikes of spray crossing a gauge line above the water (in gauge_mode='top' a
 clump of a few splashed particles above the water sets the reading).
-Writes ``experiments/figures/spheric_test2.png`` and ``experiments/out/spheric_test2.csv``.
+Writes ``experiments/figures/spheric_test2.png``, ``experiments/out/spheric_test2.csv`` and the
+table ``docs/results/spheric_test2[_top].md``; with the scene's settings and the default
+gauges also validation.md's row, ``docs/results/validation_row_spheric_test2.md`` (at the
+finest dx of the run).
 """
 from __future__ import annotations
 
@@ -30,11 +34,53 @@ import numpy as np
 import jaxsph
 from jaxsph.run.analysis import first_crossing, reference_data
 from jaxsph.scenes import scenefile
+from common import stamp, write_result
 
 DATA = reference_data("kleefsman_2005_spheric_test2_water_heights.csv")
 GAUGE_X = {"H1": 0.496, "H2": 0.992, "H3": 1.488, "H4": 2.638}
 #: Gauges whose arrival time is compared (H4 stands in the reservoir: no arrival).
 ARRIVING = ("H1", "H2", "H3")
+#: The validation issue's targets: arrival within 0.05 s at H1–H3, RMS height error ≤ 0.03 m.
+ARRIVAL_TOLERANCE, RMS_TARGET = 0.05, 0.03
+
+
+def results_table(runs, mode) -> str:
+    """A row per dx: size, arrival time differences, RMS errors raw / median-filtered."""
+    lines = [f"SPHERIC Test 2, gauge mode `{mode}`: arrival (height ≥ the threshold) minus the "
+             "measured one, and the RMS height error over 0–2 s of the raw gauge / after the "
+             "running median:", "",
+             "| dx m | fluid | in all | steps | wall s | "
+             + " | ".join(f"{g} arrival" for g in ARRIVING) + " | "
+             + " | ".join(f"{g} RMS m" for g in GAUGE_X) + " |",
+             "| ---: |" + " ---: |" * (4 + len(ARRIVING) + len(GAUGE_X))]
+    for r in runs:
+        lines.append(f"| {r['dx']:g} | {r['fluid']} | {r['total']} | {r['steps']} "
+                     f"| {r['wall']:.0f} | "
+                     + " | ".join(f"{r['arrival'][g]:+.3f} s" for g in ARRIVING) + " | "
+                     + " | ".join(f"{r['raw'][g]:.3f} / {r['filtered'][g]:.3f}" for g in GAUGE_X)
+                     + " |")
+    return "\n".join(lines)
+
+
+def validation_row(runs, mode) -> str:
+    """validation.md's row, from the finest dx of the run."""
+    r = min(runs, key=lambda q: q["dx"])
+    arrival = ", ".join(f"{g} {r['arrival'][g]:+.3f} s" for g in ARRIVING)
+    rms = ", ".join(f"{g} {r['raw'][g]:.3f} m" for g in GAUGE_X)
+    on_time = [g for g in ARRIVING if abs(r["arrival"][g]) <= ARRIVAL_TOLERANCE]
+    close = [g for g in GAUGE_X if r["raw"][g] <= RMS_TARGET]
+
+    def verdict(ok, every):
+        missed = [g for g in every if g not in ok]
+        return "; ".join(([f"**met** at {', '.join(ok)}"] if ok else [])
+                         + ([f"**not met** at {', '.join(missed)}"] if missed else []))
+
+    return (f"| SPHERIC Test 2 (Kleefsman et al. 2005), 3D, box obstacle, dx = {r['dx']:g} m "
+            f"({r['fluid']} fluid, {r['total']} in all, {r['steps']} steps, {r['wall']:.0f} s) "
+            f"| arrival {arrival}; RMS height error over 0–2 s with the `{mode}` gauges (the "
+            f"default): {rms}; `gauge_mode = \"top\"`: the SPHERIC tables below | MARIN gauges "
+            f"(arrival ±{ARRIVAL_TOLERANCE:g} s at H1–H3: {verdict(on_time, ARRIVING)}; RMS ≤ "
+            f"{RMS_TARGET:g} m: {verdict(close, GAUGE_X)}) | {stamp()} |")
 
 
 def load_reference(path=DATA) -> tuple:
@@ -54,7 +100,8 @@ def running_median(t, h, window: float) -> np.ndarray:
     return np.median(stack, axis=0)
 
 
-def run(dx: float, t_end: float, viscosity: float | None, boundary_pressure: str | None):
+def run(dx: float, t_end: float, viscosity: float | None, boundary_pressure: str | None,
+        gauge_mode: str = "wetted"):
     """One run: (case, t (S,), heights (S, 4) m, wall seconds)."""
     overrides = {"dx": dx}
     if viscosity is not None:
@@ -72,7 +119,8 @@ def run(dx: float, t_end: float, viscosity: float | None, boundary_pressure: str
              "upper": [length, *water["upper"][1:]]}
     case = jaxsph.custom(**{**kwargs, "fluid": [water]})
     z = 0.5 * float(case.geometry["tank_upper"][2])  # the centreline of the built tank
-    case = jaxsph.with_probes(case, jaxsph.Probes(gauge=[[x, z] for x in GAUGE_X.values()]))
+    case = jaxsph.with_probes(case, jaxsph.Probes(gauge=[[x, z] for x in GAUGE_X.values()],
+                                                  gauge_mode=gauge_mode))
     t0 = time.perf_counter()
     result = jaxsph.simulate(case, t_end=t_end, out=None, progress=False)
     wall = time.perf_counter() - t0
@@ -89,6 +137,9 @@ def main():
     ap.add_argument("--t-end", type=float, default=2.0, help="s")
     ap.add_argument("--viscosity", type=float, default=None, help="m²/s (default the scene's)")
     ap.add_argument("--boundary-pressure", default=None, choices=("mirror", "akinci"))
+    ap.add_argument("--gauge-mode", default="wetted", choices=("wetted", "top"),
+                    help="what a gauge reads: the wetted length of its line, or the highest "
+                         "wet point")
     ap.add_argument("--median", type=float, default=0.05, help="running-median window, s")
     ap.add_argument("--arrival", type=float, default=0.02, help="arrival: height reaches this, m")
     ap.add_argument("--figure", default="experiments/figures/spheric_test2.png")
@@ -107,12 +158,13 @@ def main():
         ax.plot(t_ref[window], h_ref[g][window], "k.", ms=2, label="Kleefsman 2005 (MARIN)")
     print("measured arrival (h ≥ %.3g m): " % args.arrival
           + ", ".join(f"{g} {arrive_ref[g]:.3f} s" for g in ARRIVING))
-    rows = []
+    rows, runs = [], []
     print(f"{'dx':>7} {'fluid':>6} {'bound':>6} {'steps':>5} {'wall s':>7} "
           + " ".join(f"{g + ' arr.':>10}" for g in ARRIVING) + " "
           + " ".join(f"{g + ' RMS':>7}" for g in GAUGE_X) + "  (raw / median-filtered)")
     for dx in args.dx:
-        case, t, h, wall = run(dx, args.t_end, args.viscosity, args.boundary_pressure)
+        case, t, h, wall = run(dx, args.t_end, args.viscosity, args.boundary_pressure,
+                               args.gauge_mode)
         hm = running_median(t, h, args.median)
         arrive = {g: first_crossing(t, h[:, k], args.arrival) for k, g in enumerate(GAUGE_X)}
 
@@ -122,6 +174,9 @@ def main():
                     for k, g in enumerate(GAUGE_X)}
 
         raw, filtered = rms(h), rms(hm)
+        runs.append({"dx": dx, "fluid": case.n_fluid, "total": case.n_fluid + case.n_boundary,
+                     "steps": len(t), "wall": wall, "raw": raw, "filtered": filtered,
+                     "arrival": {g: arrive[g] - arrive_ref[g] for g in ARRIVING}})
         print(f"{dx:7.4f} {case.n_fluid:6d} {case.n_boundary:6d} {len(t):5d} {wall:7.1f} "
               + " ".join(f"{arrive[g] - arrive_ref[g]:+9.3f}s" for g in ARRIVING) + " "
               + " ".join(f"{raw[g]:.3f}/{filtered[g]:.3f}" for g in GAUGE_X))
@@ -150,6 +205,12 @@ def main():
                     *(f"{g}_median_m" for g in GAUGE_X)])
         w.writerows(rows)
     print(f"wrote {args.figure}, {args.csv}")
+    name = "spheric_test2" + ("" if args.gauge_mode == "wetted" else f"_{args.gauge_mode}")
+    print(f"wrote {write_result(name, results_table(runs, args.gauge_mode))}")
+    if (args.gauge_mode, args.viscosity, args.boundary_pressure, args.t_end, args.median,
+            args.arrival) == ("wetted", None, None, 2.0, 0.05, 0.02):
+        row = validation_row(runs, args.gauge_mode)
+        print(f"wrote {write_result('validation_row_spheric_test2', row, row=True)}")
 
 
 if __name__ == "__main__":
