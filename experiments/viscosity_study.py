@@ -1,7 +1,8 @@
 """How viscosity changes the flow: dam break with and without the wheel at the course
 project's values ν = 0, 0.002, 0.02 m²/s, with seeds to tell a viscosity effect from chaos.
 
-    python experiments/viscosity_study.py            # ~6 min on 2 cores (quiet machine)
+    python experiments/viscosity_study.py --seeds 6  # the docs' table, ~8 min on 2 cores
+    python experiments/viscosity_study.py            # 4 seeds, ~6 min (quiet machine)
     python experiments/viscosity_study.py --seeds 2 --t-end 0.8   # a quick look
 
 At dx = 0.04 m (1 250 fluid particles, float64) both scenarios run to 1.5 s for each ν and
@@ -24,6 +25,9 @@ experiments/out/viscosity_study/:
 * ``summary.json`` — per (scenario, ν): mean ± std over seeds of the surge arrival, the
   front at fixed times, peak and late-mean ω, peak density error, the noise at the end.
 
+The tables the docs include: docs/results/viscosity_study.md (the seeds' mean ± std per ν)
+and docs/results/viscosity_study_sweep.md (the dω/dν sweep; not with ``--no-sweep``).
+
 ``runs`` and ``study_figure`` (snapshots and ω(t) in one picture) are also what
 ``experiments/gallery.py`` draws its viscosity figure with.
 """
@@ -41,6 +45,7 @@ from scipy.spatial import cKDTree
 
 import jaxsph
 from jaxsph.viz.plotting import draw_frame, pyplot
+from common import write_result
 
 OUT = Path("experiments/out/viscosity_study")
 DX = 0.04
@@ -241,6 +246,63 @@ def print_table(table):
             print(f"  ν = {nu:<6}" + "; ".join(cells))
 
 
+def pm(mean: float, sd: float, scale: float = 1.0, unit: str = "") -> str:
+    """"mean ± sd" with the mean to the standard deviation's first digit (at most 4
+    significant digits), ``scale``·values, ``unit`` after; the mean alone where sd is 0
+    (or round-off: below 1e-12 of the mean)."""
+    mean, sd = mean * scale, sd * scale
+    text = f"{mean:#.4g}".rstrip(".")
+    if sd > 1e-12 * abs(mean) and np.isfinite(sd):
+        decimals = -int(np.floor(np.log10(sd)))
+        digits = decimals + (int(np.floor(np.log10(abs(mean)))) + 1 if mean else 1)
+        if 0 < decimals and digits <= 4:
+            text = f"{mean:.{decimals}f}"
+        text += " ± " + f"{sd:.1g}".replace("e-0", "e-")
+    return text + unit
+
+
+#: The docs table's rows: (scenario, measure, label, scale, unit).
+DOC_ROWS = (("dambreak", f"front_{FRONT_TIMES[-1]:g}s",
+             f"dam break: front at t = {FRONT_TIMES[-1]:g} s (m)", 1.0, ""),
+            ("dambreak", "velocity_noise_end", "dam break: velocity noise at {t_end:g} s (m/s)",
+             1.0, ""),
+            ("dambreak", "density_error_peak", "dam break: peak density error", 100.0, " %"),
+            ("waterwheel", "first_turn", "wheel: first turns at (s)", 1.0, ""),
+            ("waterwheel", "omega_peak", "wheel: peak ω (rad/s)", 1.0, ""),
+            ("waterwheel", "omega_late_mean",
+             f"wheel: mean ω over {LATE[0]:g}–{LATE[1]:g} s (rad/s)", 1.0, ""),
+            ("waterwheel", "velocity_noise_end", "wheel: velocity noise at {t_end:g} s (m/s)",
+             1.0, ""))
+
+
+def docs_table(table, seeded, viscosities, seeds, t_end) -> str:
+    """The seeds' table as the docs show it: a row per measure, a column per ν."""
+    n = seeded["dambreak", viscosities[0], 0].frame(0)["position"].shape[0]
+    lines = [f"2D, dx = {DX} m ({n} fluid particles), float64, to {t_end:g} s; mean ± "
+             f"standard deviation over {len(seeds)} seeds (seed 0 the builder's lattice, the "
+             f"others with every particle moved by ≤ {JITTER:g} dx):".replace("e-0", "e-"), "",
+             "| | " + " | ".join(f"ν = {nu:g}" for nu in viscosities) + " m²/s |",
+             "| --- |" + " ---: |" * len(viscosities)]
+    for scenario, key, label, scale, unit in DOC_ROWS:
+        cells = [pm(*table[scenario][f"{nu:g}"][key][:2], scale, unit) for nu in viscosities]
+        lines.append(f"| {label.format(t_end=t_end)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def sweep_table(sweep) -> str:
+    """The dω/dν sweep: per ν the loss, AD's slope and the secant to the next point."""
+    lines = [f"2D waterwheel, dx = {DX} m, float64: mean ω over the {sweep['window']} steps "
+             f"after the surge reaches the wheel (step {sweep['hit_step']}), along ν in one "
+             "vmapped forward-mode call:", "",
+             "| ν (m²/s) | mean ω (rad/s) | AD dω̄/dν | secant to the next ν |",
+             "| ---: | ---: | ---: | ---: |"]
+    for r in sweep["rows"]:
+        sec = f"{r['secant_to_next']:+.3g}" if "secant_to_next" in r else ""
+        lines.append(f"| {r['viscosity']:g} | {r['mean_omega']:.4f} | {r['ad_slope']:+.3g} "
+                     f"| {sec} |")
+    return "\n".join(lines)
+
+
 def study_figure(trajs, viscosities, times, out, dpi=80):
     """One picture of the waterwheel runs ``trajs[("waterwheel", ν)]``: rows ν, columns the
     frames nearest ``times`` (s), and below them ω(t) of every ν. Returns the path."""
@@ -330,8 +392,10 @@ def main():
     print_table(table)
     summary = {"dx": DX, "viscosities": VISCOSITIES, "seeds": len(seeds), "jitter_dx": JITTER,
                "t_end": args.t_end, "late_window_s": LATE, "table": table}
+    print(f"wrote {write_result('viscosity_study', docs_table(table, seeded, VISCOSITIES, seeds, args.t_end))}")
     if not args.no_sweep:
         summary["sweep"] = derivative_sweep()
+        print(f"wrote {write_result('viscosity_study_sweep', sweep_table(summary['sweep']))}")
     (OUT / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     print(f"wrote {OUT}/")
 
