@@ -207,7 +207,7 @@ def validation_row(results) -> str:
 
     steps = sorted({r["steps"] for r in results})
     return (f"| circular Couette (Taylor–Couette), 2D, R2 = {r0['outer_radius'] / r0['inner_radius']:g}R1, "
-            f"{r0['rings']} rings across the gap ({r0['n_fluid']} fluid), Re = ωR1(R2 − R1)/ν "
+            f"{len(r0['rings'])} rings across the gap ({r0['n_fluid']} fluid), Re = ωR1(R2 − R1)/ν "
             + " and ".join(f"{re:.2g}" for re in res) + ", "
             + " and ".join(dict.fromkeys(r["lattice"] for r in results))
             + f" starts, one viscous time ({span(steps, '{}')} steps), `taylor_couette` defaults (float64, viscosity_correction "
