@@ -1,25 +1,13 @@
-"""Test settings: float64 everywhere unless a test asks for float32 explicitly, and one
-persistent XLA compilation cache for the whole session."""
-import os
+"""Test settings: float64 everywhere unless a test asks for float32 explicitly."""
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-
-# The suite compiles the same small programs many times over: in both pytest-xdist workers,
-# in every CLI subprocess, docs shell block and notebook kernel, and in tests that rebuild
-# an equal case in a new closure. JAX's persistent cache (keyed by the program, its compile
-# options, backend and JAX version, so a hit is the same executable) lets all of them
-# compile each program once. The environment carries it into the subprocesses; set
-# JAX_COMPILATION_CACHE_DIR yourself to put it elsewhere, or to "" for none.
-if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(ROOT / ".cache" / "jax-tests")
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-
-import jax  # noqa: E402  (after the cache settings it reads from the environment)
-import pytest  # noqa: E402
+import jax
+import pytest
 
 # Process-wide JAX settings belong here, never in library import.
 jax.config.update("jax_enable_x64", True)
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="session")
