@@ -238,7 +238,10 @@ def _lattice_gauge(blocks, mode, dx=0.01, top=1.6):
 @pytest.mark.parametrize("case, blocks, top, wetted", [
     ("spray", [([0.3, 0.0], [0.7, 0.95]), ([0.4, 1.22], [0.6, 1.26])], 1.26, 0.99),
     ("jet over a box", [([0.3, 0.4], [0.7, 0.5])], 0.5, 0.1),
-    ("resting water", [([0.3, 0.0], [0.7, 0.95])], 0.95, 0.95),
+    # heavy: the spray case holds the same resting block, and test_tank_gauge_modes_agree_with_
+    # the_fill reads both modes on a tank at rest
+    pytest.param("resting water", [([0.3, 0.0], [0.7, 0.95])], 0.95, 0.95,
+                 marks=pytest.mark.heavy),
 ])
 def test_gauge_modes_on_particles(case, blocks, top, wetted):
     """The same cases made of particles (dx = 1 cm, the colour field the step computes): the

@@ -115,8 +115,12 @@ def free_blob_case(dim, body_samples, axle, extent, boundary_pressure="akinci"):
     return case, state, RHO0 * dx**dim
 
 
+# by default the recommended wall rule in 2D and the default one in 3D; the other 2D rules
+# (the same balance, another boundary pressure) are heavy repeats
 @pytest.mark.parametrize("dim, boundary_pressure",
-                         [(2, "akinci"), (2, "mirror"), (2, "adami"), (3, "akinci")])
+                         [pytest.param(2, "akinci", marks=pytest.mark.heavy),
+                          pytest.param(2, "mirror", marks=pytest.mark.heavy),
+                          (2, "adami"), (3, "akinci")])
 def test_momentum_balance_fluid_plus_body(dim, boundary_pressure):
     """Forces and torques are exact reactions: with no gravity and no walls in reach, the
     fluid's linear momentum plus the impulse the axle took, and the angular momentum of
