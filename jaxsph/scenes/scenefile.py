@@ -80,7 +80,6 @@ import numpy as np
 from ..core.probes import GAUGE_MODES, Probes, wall_probes
 from .case import Case
 from .probing import with_probes
-from .numerics import Numerics
 from .registry import BUILDERS, argument_specs, builder_arguments, estimate
 from .schema import (BY_NAME, ENTRY_KEYS, FILE_ONLY, KEYS, OLD_KEYS, OUTPUT_NAMES, PROBE_NAMES,  # noqa: F401
                      RENAMED, RUN_NAMES, TABLE_HELP, TABLES, Key, Output, default_words,
@@ -655,8 +654,7 @@ def _scene_body(scene: "Scene", shipped: str) -> str:
     """The tables of ``scene``'s builder, keys set or commented out (``scene_text``)."""
     specs = argument_specs(scene.builder)
     notes = _key_comments(shipped)
-    defaults = {**{n: d for n, (_, d) in specs.items()},
-                **{n: getattr(Numerics(), n) for n in Numerics.names()},
+    defaults = {**builder_arguments(scene.builder),
                 **{f.name: f.default for f in dataclasses.fields(Output)}}
     # a key's help, and its default in words where the commented-out line cannot show it
     helps = {n: a.help if a.default is None and d not in (None, ())
