@@ -18,7 +18,8 @@ every pass were as cheap as the cheapest one. For jaxsph-db and sph-3d the table
 the peers' wall time per simulated second measured on this machine kind (issue 6).
 
 Writes experiments/out/benchmark.json; ``--table`` also the table the docs include,
-docs/results/benchmark.md (``--table NAME``: NAME.md; opt-in, since threads.py and
+docs/results/benchmark.md and, with a peer's case among them, the targets against the
+peers, benchmark_peers.md (``--table NAME``: NAME.md and NAME_peers.md; opt-in, since threads.py and
 gpu_benchmark.sh run this script for their own numbers). ``--compare-skin 0`` runs every
 case a second time at that skin and adds its ms/step, wall s per simulated s and neighbour
 share as a last column (its rows follow the others in the JSON, marked "compare_skin").
@@ -84,6 +85,16 @@ GPU_CASES = ("3d-100k", "3d-1m")
 #: Peers' numbers on this machine kind (issue 6): wall seconds per simulated second.
 PEERS = {"jaxsph-db": ("JAX-SPH", 123.0), "sph-3d": ("SPlisHSPlasH PCISPH", 4.1),
          "sph-3d-tol": ("SPlisHSPlasH PCISPH", 4.1)}
+#: Issue 6's targets against the peers: case → (what is asked, the least speed-up over the
+#: peer's wall time per simulated second that meets it).
+TARGETS = {"jaxsph-db": ("JAX-SPH's 2D dam break: ≥ 50× lower wall per unit t·√(g/H) than "
+                         "its {peer_wall:g} s", 50.0),
+           "sph-3d": ("3D, 6 859 fluid, 10 iterations (differentiable): ≤ 2× {peer}, "
+                      "{double:g} s", 0.5),
+           "sph-3d-tol": ("the same, forward only (`--tolerance 0.01`): parity, "
+                          "{peer_wall:g} s", 1.0)}
+#: Issue 6's bound on the neighbour share at ~50k particles.
+NEIGHBOUR_SHARE_50K = 0.25
 
 
 def _chunk_without_neighbour_update(case, steps):
@@ -259,6 +270,46 @@ def table(rows, args, compared=None) -> str:
     return "\n".join(lines)
 
 
+def _measured(r) -> str:
+    ratio = r["speedup_vs_peer"]
+    how = f"{ratio:.3g}× lower" if ratio >= 1 else f"{1 / ratio:.3g}× the peer's"
+    return f"{r['wall_per_sim_s']:.3g} s ({how})"
+
+
+def peers_table(rows, compared=None) -> str:
+    """The docs' table against the peers: each peer case's target, what this run measured
+    (and at ``--compare-skin``) and whether it is met; then the neighbour share at 50k."""
+    lines = ["| target | measured | |", "| --- | --- | --- |"]
+    for r in rows:
+        if r["case"] not in TARGETS:
+            continue
+        text, least = TARGETS[r["case"]]
+        target = text.format(peer=r["peer"], peer_wall=r["peer_wall_per_sim_s"],
+                             double=2 * r["peer_wall_per_sim_s"])
+        c = (compared or {}).get(r["case"])
+        measured = _measured(r)
+        if c is not None:
+            measured += f"; skin {c['skin_dx']:g}: {_measured(c)}"
+        met = ("met" if r["speedup_vs_peer"] >= least else
+               f"met with skin {c['skin_dx']:g}" if c is not None and
+               c["speedup_vs_peer"] >= least else "not met")
+        lines.append(f"| {target} | {measured} | {met} |")
+    big = [r for r in rows if r["case"] in ("2d-50k", "3d-50k")]
+    if big:
+        shares = ", ".join(f"{r['neighbour_share']:.0%} ({r['dim']}D)" for r in big)
+        small = [(compared or {}).get(r["case"]) for r in big]
+        measured = f"{shares} at skin {big[0]['skin_dx']:g} dx"
+        if all(small):
+            measured += "; skin {:g}: ".format(small[0]["skin_dx"]) + ", ".join(
+                f"{c['neighbour_share']:.0%}" for c in small)
+        met = ("met" if all(r["neighbour_share"] <= NEIGHBOUR_SHARE_50K for r in big) else
+               "met with skin {:g} only".format(small[0]["skin_dx"]) if all(small) and all(
+                   c["neighbour_share"] <= NEIGHBOUR_SHARE_50K for c in small) else "not met")
+        lines.append(f"| neighbour share ≤ {NEIGHBOUR_SHARE_50K:.0%} at 50k | {measured} "
+                     f"| {met} |")
+    return "\n".join(lines)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", nargs="+", choices=list(CASES),
@@ -317,6 +368,8 @@ def main():
     print(f"wrote {args.out}")
     if args.table:
         print(f"wrote {write_result(args.table, table(rows, args, compared))}")
+        if any(r["case"] in TARGETS for r in rows):
+            print(f"wrote {write_result(args.table + '_peers', peers_table(rows, compared))}")
 
 
 if __name__ == "__main__":
