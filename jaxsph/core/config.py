@@ -326,6 +326,19 @@ def check_in_range(name: str, value, dtype, unit: str = "", requested=None) -> N
                          f"{float(info.max):.3g}): {range_hint(dtype, requested)}")
 
 
+@functools.lru_cache(maxsize=None)
+def _kernel_magnitudes(kernel, h: float, dim: int) -> tuple[float, float]:
+    """(W(0), max |dW/dr| over 0.05…1 H) for ``check_representable``, as floats: one
+    compiled program, called as such (eagerly, op by op, they were a dozen compilations in
+    every fresh process; an executable's call stays concrete under an outer trace). A
+    check's magnitudes, never part of a state."""
+    def magnitudes():
+        r = jnp.linspace(0.05, 1.0, 20) * h
+        return kernel.value(jnp.zeros(()), h, dim), jnp.max(jnp.abs(kernel.derivative(r, h, dim)))
+    w0, dw = jax.jit(magnitudes).lower().compile()()
+    return float(w0), float(dw)
+
+
 def check_representable(config: Config | None, dim: int, dtype, *, stiffness: float,
                         rest_density: float, viscosity: float = 0.0, gravity: float = 0.0,
                         speed: float = 0.0, stiffness_from: str | None = None,
@@ -365,10 +378,7 @@ def check_representable(config: Config | None, dim: int, dtype, *, stiffness: fl
     if config is None:
         return
     h, dx = config.support_radius, config.dx
-    with jax.ensure_compile_time_eval():
-        w0 = float(np.asarray(config.kernel.value(0.0, h, dim)))
-        r = np.linspace(0.05, 1.0, 20) * h
-        dw = float(np.max(np.abs(np.asarray(config.kernel.derivative(r, h, dim)))))
+    w0, dw = _kernel_magnitudes(config.kernel, h, dim)
     mass = rho * dx**dim
     need(w0, "the kernel's W(0) ~ 1/H^dim", f"support_radius={h:g} m")
     need(dw, "the kernel gradient ~ 1/H^(dim+1)", f"support_radius={h:g} m")
