@@ -1,9 +1,11 @@
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsph.core.kernels import CubicSpline, WendlandC2, get_kernel, safe_norm
+from jaxsph.core.kernels import CubicSpline, Kernel, WendlandC2, get_kernel, safe_norm
 
 KERNELS = [CubicSpline(), WendlandC2()]
 
@@ -73,3 +75,50 @@ def test_compact_support_and_positive(kernel):
 def test_unknown_kernel_lists_choices():
     with pytest.raises(ValueError, match="cubic.*wendland"):
         get_kernel("gaussian")
+
+
+@pytest.mark.parametrize("x64", [True, False], ids=["float64", "float32"])
+@pytest.mark.parametrize("kernel", KERNELS, ids=lambda k: k.name)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_host_evaluation_is_the_eager_jax_one_bit_for_bit(kernel, dim, x64):
+    """A case's build evaluates the kernel in NumPy (``host_value``, ``host_derivative``):
+    its volumes and default stiffness must be the numbers eager JAX gave, bit for bit, in
+    both dtypes — at the piece boundaries and the support's edge too."""
+    h = 0.1234567
+    rng = np.random.default_rng(1)
+    r = np.concatenate([[0.0, 0.5 * h, np.nextafter(0.5 * h, 0), np.nextafter(0.5 * h, h), h,
+                         np.nextafter(h, 0), 1.5 * h], rng.uniform(0.0, 1.2 * h, 20000)])
+    before = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", x64)
+    try:
+        with jax.disable_jit():  # op by op, as a build evaluated them
+            value, derivative = np.asarray(kernel.value(r, h, dim)), np.asarray(
+                kernel.derivative(r, h, dim))
+            w0 = float(kernel.value(0.0, h, dim))
+        host_value, host_derivative = kernel.host_value(r, h, dim), kernel.host_derivative(r, h, dim)
+        assert host_value.dtype == value.dtype == np.dtype("float64" if x64 else "float32")
+        np.testing.assert_array_equal(host_value, value)
+        np.testing.assert_array_equal(host_derivative, derivative)
+        assert float(kernel.host_value(0.0, h, dim)) == w0
+    finally:
+        jax.config.update("jax_enable_x64", before)
+
+
+def test_a_kernel_without_host_shapes_is_evaluated_by_jax():
+    @dataclasses.dataclass(frozen=True)
+    class Quadratic(CubicSpline):
+        name = "quadratic"
+
+        def _shape(self, q):
+            return (1.0 - q) ** 2
+
+        def _dshape(self, q):
+            return -2.0 * (1.0 - q)
+
+        _host_shape = Kernel._host_shape  # none of its own: JAX evaluates it
+        _host_dshape = Kernel._host_dshape
+
+    k, r = Quadratic(), np.linspace(0.0, 1.2, 13)
+    np.testing.assert_array_equal(k.host_value(r, 1.0, 2), np.asarray(k.value(r, 1.0, 2)))
+    np.testing.assert_array_equal(k.host_derivative(r, 1.0, 2),
+                                  np.asarray(k.derivative(r, 1.0, 2)))

@@ -186,8 +186,7 @@ def lattice_gradient_sum(kernel: Kernel, dim: int, h_over_dx: float) -> float:
     offsets = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
     r = np.linalg.norm(offsets, axis=1)
     r = r[r > 0]
-    with jax.ensure_compile_time_eval():
-        dw = np.asarray(kernel.derivative(r, h_over_dx, dim))
+    dw = kernel.host_derivative(r, h_over_dx, dim)  # a constant, even when asked under jit
     return float(np.sum(dw**2))
 
 

@@ -15,7 +15,6 @@ import functools
 import math
 from typing import ClassVar
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -61,6 +60,42 @@ class Kernel(abc.ABC):
         q = r / h
         return self.sigma(h, dim) / h * jnp.where(q < 1.0, self._dshape(jnp.minimum(q, 1.0)), 0.0)
 
+    def host_value(self, r, h, dim: int):
+        """``value(r, h, dim)`` evaluated eagerly for a case's build, in NumPy when the
+        kernel has a ``_host_shape`` (the built-in ones), else with JAX: the same numbers
+        bit for bit as the eager JAX evaluation, the same operations in the same order in
+        JAX's default float dtype, without compiling a dozen one-operation programs per
+        array shape (most of a small case's build time). ``r`` (…,) m, NumPy float."""
+        r = np.asarray(r, float)
+        dtype = np.dtype(jnp.result_type(float))
+        q = r / h  # as eager JAX: NumPy's float64 division, then the cast
+        m = np.minimum(q.astype(dtype), dtype.type(1.0))
+        shape = self._host_shape(m)
+        if shape is NotImplemented:
+            return np.asarray(self.value(r, h, dim))
+        return self.sigma(h, dim) * np.where(q < 1.0, shape, dtype.type(0.0))
+
+    def host_derivative(self, r, h, dim: int):
+        """``derivative(r, h, dim)`` evaluated eagerly, as ``host_value`` is: NumPy when
+        the kernel has a ``_host_dshape``, bit for bit the eager JAX numbers."""
+        r = np.asarray(r, float)
+        dtype = np.dtype(jnp.result_type(float))
+        q = r / h
+        m = np.minimum(q.astype(dtype), dtype.type(1.0))
+        dshape = self._host_dshape(m)
+        if dshape is NotImplemented:
+            return np.asarray(self.derivative(r, h, dim))
+        return self.sigma(h, dim) / h * np.where(q < 1.0, dshape, dtype.type(0.0))
+
+    def _host_dshape(self, q):
+        """``_dshape`` in NumPy, as ``_host_shape``; NotImplemented: use JAX."""
+        return NotImplemented
+
+    def _host_shape(self, q):
+        """``_shape`` in NumPy, operation for operation as JAX runs it (``x**n`` as JAX's
+        integer_pow multiplies: x·x, x·(x·x), (x·x)·(x·x)); NotImplemented: use JAX."""
+        return NotImplemented
+
     def gradient(self, x, h, dim: int, r=None):
         """∇W(x) for offsets ``x`` of shape (..., dim); exactly 0 at x = 0, never NaN."""
         if r is None:
@@ -89,6 +124,14 @@ class CubicSpline(Kernel):
     def _dshape(self, q):
         return jnp.where(q <= 0.5, 18.0 * q**2 - 12.0 * q, -6.0 * (1.0 - q) ** 2)
 
+    def _host_shape(self, q):
+        u = 1.0 - q
+        return np.where(q <= 0.5, 6.0 * (q * (q * q)) - 6.0 * (q * q) + 1.0, 2.0 * (u * (u * u)))
+
+    def _host_dshape(self, q):
+        u = 1.0 - q
+        return np.where(q <= 0.5, 18.0 * (q * q) - 12.0 * q, -6.0 * (u * u))
+
 
 @dataclasses.dataclass(frozen=True)
 class WendlandC2(Kernel):
@@ -108,6 +151,15 @@ class WendlandC2(Kernel):
 
     def _shape(self, q):
         return (1.0 - q) ** 4 * (1.0 + 4.0 * q)
+
+    def _host_shape(self, q):
+        u = 1.0 - q
+        u2 = u * u
+        return (u2 * u2) * (1.0 + 4.0 * q)
+
+    def _host_dshape(self, q):
+        u = 1.0 - q
+        return -20.0 * q * (u * (u * u))
 
     def _dshape(self, q):
         return -20.0 * q * (1.0 - q) ** 3
@@ -155,7 +207,9 @@ def viscous_response(kernel: Kernel, dim: int, regulariser: float) -> float:
     nodes, weights = np.polynomial.legendre.leggauss(RESPONSE_NODES)
     q = np.concatenate([0.25 * (nodes + 1.0), 0.5 + 0.25 * (nodes + 1.0)])
     wq = 0.25 * np.concatenate([weights, weights])
-    with jax.ensure_compile_time_eval():  # a constant, even when first asked under jit
-        dw = np.asarray(kernel.derivative(jnp.asarray(q), 1.0, dim), dtype=float)
+    # a constant, even when first asked under jit; q in JAX's default float dtype, as the
+    # eager JAX evaluation this replaced took it
+    dw = np.asarray(kernel.host_derivative(q.astype(jnp.result_type(float)), 1.0, dim),
+                    dtype=float)
     shell = 2.0 * math.pi if dim == 2 else 4.0 * math.pi
     return float(-shell / dim * np.sum(wq * dw * q ** (dim + 2) / (q * q + regulariser)))

@@ -81,11 +81,11 @@ def akinci_volumes(x_boundary, kernel, h, dim):
     Akinci et al. (2012), "Versatile rigid-fluid coupling for incompressible SPH".
     """
     x = np.asarray(x_boundary, float)
-    total = np.full(x.shape[0], float(kernel.value(0.0, h, dim)))
+    total = np.full(x.shape[0], float(kernel.host_value(0.0, h, dim)))
     pairs = cKDTree(x).query_pairs(h, output_type="ndarray")
     if pairs.size:
         r = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
-        w = bucketed(kernel.value, r, h, dim)
+        w = kernel.host_value(r, h, dim)
         np.add.at(total, pairs[:, 0], w)
         np.add.at(total, pairs[:, 1], w)
     return 1.0 / total
