@@ -31,7 +31,9 @@ class Kernel(abc.ABC):
     """Base class of the smoothing kernels: frozen, field-less dataclasses (like the
     solvers), so a kernel is a value — equal to and hashed like any other instance of its
     class, a valid part of the static ``Config`` — with ``sigma``, ``_shape`` and
-    ``_dshape`` of q = r/H defined by each subclass (decorate it the same way)."""
+    ``_dshape`` of q = r/H defined by each subclass (decorate it the same way); a subclass may
+    add ``_host_shape``/``_host_dshape``, the same in NumPy, to make its case builds
+    compile less (``host_value``)."""
 
     #: Its name in configs and files (class attribute, not a field).
     name: ClassVar[str] = "kernel"
