@@ -52,9 +52,20 @@ def wait_for_frames(out, proc, k=1, timeout=TIMEOUT) -> int:
 
 
 def info(path):
-    r = cli("info", path, timeout=60)
-    assert r.returncode == 0, r.stderr
-    return r.stdout.splitlines()[0]
+    """``jaxsph info path``'s first line, asserting exit status 0. In this process: it only
+    reads the file (as ``read_trajectory`` here does anyway), and a fresh interpreter per call
+    cost ~2.5 s of import; the truncated files, which used to hang a reader, keep their own
+    processes (test_truncated_copies_fail_at_once, test_truncated_copy_of_a_killed_run)."""
+    import contextlib
+    import io
+
+    from jaxsph.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(["info", str(path)])
+    assert rc == 0, err.getvalue()
+    return out.getvalue().splitlines()[0]
 
 
 def run_reference(folder):
@@ -66,6 +77,28 @@ def run_reference(folder):
 def reference(tmp_path_factory):
     folder = once_for_all_workers(tmp_path_factory, "faults_reference", run_reference)
     return jaxsph.read_trajectory(folder / "ref.h5")
+
+
+def kill_at_a_random_moment(out, seed, k=1):
+    """Start a run into ``out``, wait for ``k`` frames, sleep a random 0…1 s, SIGKILL it."""
+    proc = start(out)
+    try:
+        wait_for_frames(out, proc, k=k)
+        time.sleep(random.Random(seed).uniform(0, 1.0))
+        proc.kill()
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="module")
+def killed_run(tmp_path_factory):
+    """One run SIGKILLed at a random moment after ≥ 5 frames (the truncated copies cut into
+    them), shared by the tests that only read it or work on a copy of it: a run process
+    (~8 s on a loaded machine) less. Tests copy it before writing to it."""
+    folder = once_for_all_workers(tmp_path_factory, "faults_killed",
+                                  lambda f: kill_at_a_random_moment(f / "k.h5", 0, k=5))
+    return folder / "k.h5"
 
 
 def assert_frames_match(path, reference, at_least=1):
@@ -83,16 +116,12 @@ def assert_frames_match(path, reference, at_least=1):
 
 
 @pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.heavy)])
-def test_sigkill_at_a_random_moment(seed, reference, tmp_path):
+def test_sigkill_at_a_random_moment(seed, reference, tmp_path, request):
     out = tmp_path / "k.h5"
-    proc = start(out)
-    try:
-        wait_for_frames(out, proc)
-        time.sleep(random.Random(seed).uniform(0, 1.0))
-        proc.kill()
-    finally:
-        proc.kill()
-        proc.wait()
+    if seed == 0:  # the shared killed run (test_truncated_copy_of_a_killed_run cuts it too)
+        shutil.copyfile(request.getfixturevalue("killed_run"), out)
+    else:
+        kill_at_a_random_moment(out, seed)
     traj = assert_frames_match(out, reference)
     assert traj.status == "killed"
     assert "killed" in info(out)
@@ -239,27 +268,29 @@ def test_truncated_file_fails_at_once_in_read_points(reference, tmp_path):
     assert r.returncode == 0 and "is truncated (" in r.stdout, r.stdout + r.stderr
 
 
-def test_truncated_copy_of_a_killed_run(reference, tmp_path):
-    out = tmp_path / "k.h5"
-    proc = start(out)
-    try:
-        wait_for_frames(out, proc, k=5)
-        proc.kill()
-    finally:
-        proc.kill()
-        proc.wait()
-    size = out.stat().st_size
-    data = out.read_bytes()
-    for i, cut in enumerate((size // 2, size - 1000)):
-        t = tmp_path / f"t{i}.h5"
-        t.write_bytes(data[:cut])
-        r = cli("info", t, timeout=60)  # fails with a message, or reads the frames it has
-        assert "Traceback" not in r.stderr
-        if r.returncode == 0:
-            assert_frames_match(t, reference, at_least=0)
+def test_truncated_copy_of_a_killed_run(reference, killed_run, tmp_path):
+    import json
+
+    data = killed_run.read_bytes()
+    size = len(data)
+    assert jaxsph.read_trajectory(killed_run).n_frames >= 5
+    cuts = (size // 2, size - 1000)
+    for i, cut in enumerate(cuts):
+        (tmp_path / f"t{i}.h5").write_bytes(data[:cut])
+    # both infos in one fresh, time-boxed process (a reader used to hang on such files)
+    calls = [["info", str(tmp_path / f"t{i}.h5")] for i in range(len(cuts))]
+    r = subprocess.run([sys.executable, "-c", READERS, json.dumps(calls)], capture_output=True,
+                       text=True, timeout=60)
+    results = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("[")]
+    errors = r.stderr.split("--\n")
+    assert len(results) == len(calls), r.stderr
+    for i, ((rc, _), err) in enumerate(zip(results, errors)):
+        # fails with a message, or reads the frames it has
+        assert "Traceback" not in err, err
+        if rc == 0:
+            assert_frames_match(tmp_path / f"t{i}.h5", reference, at_least=0)
         else:
-            assert r.returncode == 2 and ("damaged" in r.stderr or "truncated" in r.stderr)
-    shutil.rmtree(tmp_path / "x", ignore_errors=True)
+            assert rc == 2 and ("damaged" in err or "truncated" in err), err
 
 
 # both heavy: a SIGKILL at a random moment (test_sigkill_at_a_random_moment) and --overwrite
