@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import once_for_all_workers
 from jaxsph.core import physics
 from jaxsph.scenes.numerics import Numerics
 
@@ -95,36 +96,29 @@ def test_smooth_clamp_ad_matches_fd_at_relative_step_1e4(tank):
 
 # --- sensitivity ----------------------------------------------------------------------------
 
-def test_sensitivity_matches_finite_differences_of_the_state(tank):
-    n, nu = 6, tank.params.viscosity
-    s = jaxsph.sensitivity(tank, n_steps=n, wrt=("viscosity",), window=2)
-    h = 1e-5 * nu
-    up = jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=nu + h), n,
-                        checkpoint=False)[0]
-    down = jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=nu - h), n,
-                          checkpoint=False)[0]
-    dx = np.asarray((up.fluid.x - down.fluid.x) / (2 * h)) * float(nu)
-    dv = np.asarray((up.fluid.v - down.fluid.v) / (2 * h)) * float(nu)
-    rms = lambda a: math.sqrt(np.mean(np.sum(a * a, -1)))  # noqa: E731
-    assert s.fluid_position["viscosity"][-1] == pytest.approx(rms(dx), rel=1e-4)
-    assert s.fluid_velocity["viscosity"][-1] == pytest.approx(rms(dv), rel=1e-4)
-    assert s.reference_step == 0 and np.all(s.wheel_angle["viscosity"] == 0)
-    assert np.isnan(s.growth_rate["viscosity"][:2]).all()
-    # after step 1 the velocity tangent is still 0 (ν acts on v = 0): from step 2 on it is finite
-    assert np.isfinite(s.growth_rate["viscosity"][3:]).all()
-    with pytest.raises(ValueError, match="wrt 'viscosty' is not a Params field"):
-        jaxsph.sensitivity(tank, n_steps=2, wrt="viscosty")
+def wheel_case():
+    return jaxsph.waterwheel(dim=2, dx=0.1, viscosity=1e-3, dtype=jnp.float64)
+
+
+def _wheel_sensitivity(folder, n):
+    import pickle
+
+    # growth alone: these tests are about the growth horizon (the secant check has its own)
+    s = jaxsph.sensitivity(wheel_case(), n_steps=n, wrt="viscosity", growth_factor=100.0,
+                           secant_steps=())
+    (folder / "s.pickle").write_bytes(pickle.dumps(s))
 
 
 @pytest.fixture(scope="module")
-def wheel():
-    """Coarse 2D waterwheel (200 fluid particles, float64) past the impact."""
-    case = jaxsph.waterwheel(dim=2, dx=0.1, viscosity=1e-3, dtype=jnp.float64)
+def wheel(tmp_path_factory):
+    """Coarse 2D waterwheel (200 fluid particles, float64) past the impact, and its
+    sensitivity, computed once for both xdist workers (its tests often land on both: ~6 s)."""
+    import pickle
+
     n = 150
-    # growth alone: these tests are about the growth horizon (the secant check has its own)
-    s = jaxsph.sensitivity(case, n_steps=n, wrt="viscosity", growth_factor=100.0,
-                           secant_steps=())
-    return case, n, s
+    folder = once_for_all_workers(tmp_path_factory, "gradient_tools_wheel",
+                                  lambda f: _wheel_sensitivity(f, n))
+    return wheel_case(), n, pickle.loads((folder / "s.pickle").read_bytes())
 
 
 def test_sensitivity_growth_rate_and_horizon_past_the_impact(wheel):
@@ -157,6 +151,29 @@ def test_fit_warns_past_the_trustworthy_horizon(wheel):
 
 
 # --- roughness: the secant check and the loss check ---------------------------------------
+
+def test_sensitivity_matches_finite_differences_of_the_state(tank):
+    # 8 steps as in the loss check below: the same compiled tangent scan and rollout (the
+    # loss is applied outside them), so the two tests in one worker compile them once
+    n, nu = 8, tank.params.viscosity
+    s = jaxsph.sensitivity(tank, n_steps=n, wrt=("viscosity",), window=2)
+    h = 1e-5 * nu
+    up = jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=nu + h), n,
+                        checkpoint=False)[0]
+    down = jaxsph.rollout(tank, dataclasses.replace(tank.params, viscosity=nu - h), n,
+                          checkpoint=False)[0]
+    dx = np.asarray((up.fluid.x - down.fluid.x) / (2 * h)) * float(nu)
+    dv = np.asarray((up.fluid.v - down.fluid.v) / (2 * h)) * float(nu)
+    rms = lambda a: math.sqrt(np.mean(np.sum(a * a, -1)))  # noqa: E731
+    assert s.fluid_position["viscosity"][-1] == pytest.approx(rms(dx), rel=1e-4)
+    assert s.fluid_velocity["viscosity"][-1] == pytest.approx(rms(dv), rel=1e-4)
+    assert s.reference_step == 0 and np.all(s.wheel_angle["viscosity"] == 0)
+    assert np.isnan(s.growth_rate["viscosity"][:2]).all()
+    # after step 1 the velocity tangent is still 0 (ν acts on v = 0): from step 2 on it is finite
+    assert np.isfinite(s.growth_rate["viscosity"][3:]).all()
+    with pytest.raises(ValueError, match="wrt 'viscosty' is not a Params field"):
+        jaxsph.sensitivity(tank, n_steps=2, wrt="viscosty")
+
 
 def test_sensitivity_loss_check_is_the_loss_s_tangent_and_its_secants(tank):
     """loss= gives p·∂L/∂p by forward mode and the central secants of the runs at p(1 ± h):
