@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import pytest
 
 import jaxsph
+from conftest import once_for_all_workers
 from jaxsph.run.fit import GN_TRIALS, STOP_REASONS
 
 NU = 0.02
@@ -21,13 +22,20 @@ TURNING = (5, 6, 7)  # frames 50…70 steps: the segments see the wheel turn
 AT_REST = (3, 4, 5)  # frames 30…50 steps: segments end at step 60, before the wheel turns
 
 
+def twin_case():
+    return jaxsph.waterwheel(dim=2, dx=0.1, viscosity=NU, wheel_friction=FRICTION,
+                             chunk_length=K)
+
+
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
-    case = jaxsph.waterwheel(dim=2, dx=0.1, viscosity=NU, wheel_friction=FRICTION,
-                             chunk_length=K)
-    path = tmp_path_factory.mktemp("fit_stops") / "reference.h5"
-    jaxsph.simulate(case, t_end=0.37, out=path, frame_every=K, progress=False)
-    return case, path
+    """The case, and its reference written once for both xdist workers (the module's tests
+    land on both: the second ~3.5 s simulate is saved)."""
+    folder = once_for_all_workers(
+        tmp_path_factory, "fit_stops_reference",
+        lambda f: jaxsph.simulate(twin_case(), t_end=0.37, out=f / "reference.h5",
+                                  frame_every=K, progress=False))
+    return twin_case(), folder / "reference.h5"
 
 
 def last_line(capsys):

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import once_for_all_workers
 from jaxsph.run import shooting
 from jaxsph.run.sensitivity import Sensitivity
 
@@ -24,13 +25,19 @@ NAMES = ("viscosity", "stiffness", "wheel_friction")
 START = (4, 5, 6, 7, 8, 9)  # frames 40…90 steps: the wheel first turns at step 62
 
 
+def twin_case():
+    return jaxsph.waterwheel(dim=2, dx=0.1, viscosity=NU, wheel_friction=FRICTION,
+                             chunk_length=K)
+
+
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
-    case = jaxsph.waterwheel(dim=2, dx=0.1, viscosity=NU, wheel_friction=FRICTION,
-                             chunk_length=K)
-    path = tmp_path_factory.mktemp("shooting") / "reference.h5"
-    jaxsph.simulate(case, t_end=0.45, out=path, frame_every=K, progress=False)
-    return case, path
+    """The case, and its reference written once for both xdist workers."""
+    folder = once_for_all_workers(
+        tmp_path_factory, "shooting_reference",
+        lambda f: jaxsph.simulate(twin_case(), t_end=0.45, out=f / "reference.h5",
+                                  frame_every=K, progress=False))
+    return twin_case(), folder / "reference.h5"
 
 
 @pytest.mark.heavy  # the three-parameter twin (52 s); by default the Gauss–Newton path is
