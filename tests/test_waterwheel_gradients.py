@@ -32,6 +32,8 @@ def test_wheel_gradients_match_finite_differences(solver):
 
     f = jax.jit(mean_omega)
     p = case.params
+    # one compiled jvp for the three tangents (eager jax.jvp re-ran its trace each time)
+    jvp_of = jax.jit(lambda tangent: jax.jvp(mean_omega, (p,), (tangent,))[1])
     grad = jax.grad(mean_omega)(p)
     jac = jax.jacfwd(lambda nu: mean_omega(dataclasses.replace(p, viscosity=nu)))(p.viscosity)
     assert abs(float(jac) - float(grad.viscosity)) <= 1e-8 * abs(float(grad.viscosity))
@@ -49,5 +51,5 @@ def test_wheel_gradients_match_finite_differences(solver):
         assert min(errors) <= 1e-4, (name, g, errors)
         tangent = dataclasses.replace(jax.tree_util.tree_map(jnp.zeros_like, p),
                                       **{name: jnp.ones_like(x0)})
-        _, jvp = jax.jvp(mean_omega, (p,), (tangent,))
+        jvp = jvp_of(tangent)
         assert abs(float(jvp) - g) <= 1e-8 * abs(g)
