@@ -68,26 +68,25 @@ class Kernel(abc.ABC):
         bit for bit as the eager JAX evaluation, the same operations in the same order in
         JAX's default float dtype, without compiling a dozen one-operation programs per
         array shape (most of a small case's build time). ``r`` (…,) m, NumPy float."""
-        r = np.asarray(r, float)
-        dtype = np.dtype(jnp.result_type(float))
-        q = r / h  # as eager JAX: NumPy's float64 division, then the cast
-        m = np.minimum(q.astype(dtype), dtype.type(1.0))
-        shape = self._host_shape(m)
-        if shape is NotImplemented:
-            return np.asarray(self.value(r, h, dim))
-        return self.sigma(h, dim) * np.where(q < 1.0, shape, dtype.type(0.0))
+        return self._host(r, h, dim, self._host_shape, self.value, self.sigma(h, dim))
 
     def host_derivative(self, r, h, dim: int):
         """``derivative(r, h, dim)`` evaluated eagerly, as ``host_value`` is: NumPy when
         the kernel has a ``_host_dshape``, bit for bit the eager JAX numbers."""
+        return self._host(r, h, dim, self._host_dshape, self.derivative,
+                          self.sigma(h, dim) / h)
+
+    @staticmethod
+    def _host(r, h, dim, host_piece, jax_fn, factor):
+        """``factor · where(q < 1, host_piece(min(q, 1)), 0)`` as ``value``/``derivative``
+        compute it eagerly, or ``jax_fn`` when ``host_piece`` returns NotImplemented."""
         r = np.asarray(r, float)
         dtype = np.dtype(jnp.result_type(float))
-        q = r / h
-        m = np.minimum(q.astype(dtype), dtype.type(1.0))
-        dshape = self._host_dshape(m)
-        if dshape is NotImplemented:
-            return np.asarray(self.derivative(r, h, dim))
-        return self.sigma(h, dim) / h * np.where(q < 1.0, dshape, dtype.type(0.0))
+        q = r / h  # as eager JAX: NumPy's float64 division, then the cast
+        piece = host_piece(np.minimum(q.astype(dtype), dtype.type(1.0)))
+        if piece is NotImplemented:
+            return np.asarray(jax_fn(r, h, dim))
+        return factor * np.where(q < 1.0, piece, dtype.type(0.0))
 
     def _host_dshape(self, q):
         """``_dshape`` in NumPy, as ``_host_shape``; NotImplemented: use JAX."""
