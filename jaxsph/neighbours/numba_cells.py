@@ -52,7 +52,12 @@ _SUBDIVISION = 1
 
 
 # ------------------------------------------------------------------ compiled kernels
-@numba.njit(inline="always")
+# The helpers are plain ``njit`` functions: LLVM inlines them into ``_fill_rows`` anyway.
+# Numba's own IR-level inlining (``inline="always"``) gave the same rebuild times
+# (sph-3d 5.3–6.6 ms fastest, 3d-50k 33 ms, neighbour_rebuild.py) but doubled the cold
+# compile of the first run on a fresh install (23 → 11 s on 2 cores): the Quick start
+# pays it.
+@numba.njit
 def _clip_cell(f, n):
     """Cell index of the floored coordinate ``f`` on an axis of ``n`` cells, clipped (NaN:
     0). Clipping moves a point's cell by no more than it moves the point, so a point
@@ -64,7 +69,7 @@ def _clip_cell(f, n):
     return 0
 
 
-@numba.njit(inline="always")
+@numba.njit
 def _wrap_cell(o, n, length):
     """(cell, coordinate shift, m) of stencil cell ``o`` on an axis of ``n`` cells: on a
     periodic axis (``length`` = the period > 0) the cell folded into the grid and the shift
@@ -75,7 +80,7 @@ def _wrap_cell(o, n, length):
     return o, 0.0
 
 
-@numba.njit(inline="always")
+@numba.njit
 def _stencil_range(c, span, n, length):
     """(first, last) stencil cells around cell ``c`` on one axis: clipped to the grid on
     an open axis, unclipped (``_wrap_cell`` folds them) on a periodic one."""
@@ -120,7 +125,7 @@ def _sort_by_cell(x, cell_size, cells):
     return xs, order, start
 
 
-@numba.njit(inline="always")
+@numba.njit
 def _gather(xs, order, start, cells, span, lengths, cx, cy, cz, gx, gy, gz, gi):
     """Copy the points of the cells within ``span`` cells of cell (cx, cy, cz) into the
     scratch arrays gx, gy, gz (positions, shifted to their image next to the cell on
@@ -157,7 +162,7 @@ def _gather(xs, order, start, cells, span, lengths, cx, cy, cz, gx, gy, gz, gi):
     return n
 
 
-@numba.njit(inline="always")
+@numba.njit
 def _stencil_size(start, cells, span, lengths, cx, cy, cz):
     """How many points the cells within ``span`` cells of cell (cx, cy, cz) hold (as
     ``_gather`` visits them: a cell met twice on a short periodic axis counts twice)."""
@@ -180,7 +185,7 @@ def _stencil_size(start, cells, span, lengths, cx, cy, cz):
     return n
 
 
-@numba.njit(inline="always")
+@numba.njit
 def _cell_rows(xs, order, start, c, gx, gy, gz, gi, n_c, bx, by, bz, bi, n_b, hit, row_m,
                row_w, r2, n_fluid, n_listed, n_total, walls_out, merged_out, counts):
     """The rows of the particles of cell ``c`` from its gathered candidates (see
