@@ -3,10 +3,11 @@ Python and shell code block in README.md and docs/ runs, every TOML block is a s
 that parses, and the README stays a front door.
 
 Each page's blocks run in order in a fresh empty folder, the Python ones in one namespace
-(a later block may use an earlier one's names), the shell ones with ``bash -euo pipefail``
-and this environment's ``jaxsph`` first on PATH. A block that cannot run here is preceded by
-``<!-- skip: next "the reason" -->`` (Sybil's skip directive; a reason is required); a
-block too slow for CI at the size a reader should use is preceded by
+(a later block may use an earlier one's names), the shell ones command by command (a
+``jaxsph`` line through ``jaxsph.cli.main`` in this process, any other with ``bash -euo
+pipefail`` and this environment's ``jaxsph`` first on PATH). A block that cannot run here
+is preceded by ``<!-- skip: next "the reason" -->`` (Sybil's skip directive; a reason is
+required); a block too slow for CI at the size a reader should use is preceded by
 ``<!-- ci-size: "members=32" -> "members=4" -->``: CI runs it with those replacements (the
 page shows the real call, the test says what it shrank).
 """
@@ -45,16 +46,80 @@ def ci_sized(text: str) -> str:
     return CI_SIZE.sub(shrink, text)
 
 
+#: What makes a line more than one command with its arguments (and at most ``> file``).
+SHELL_SYNTAX = re.compile(r"[|&;<`$(){}]|>>|\d>")
+
+
+def _commands(block: str) -> list[str]:
+    """The block's commands, one per entry: comments dropped, ``\\`` continuations joined."""
+    text = re.sub(r"\\\n", " ", block)
+    lines = (re.sub(r"(^|\s)#.*", "", line).strip() for line in text.splitlines())
+    return [line for line in lines if line]
+
+
+def _in_process_argv(line: str):
+    """(argv, file its stdout goes to or None) of a line ``_jaxsph_in_process`` can run:
+    ``jaxsph`` and its arguments, at most a final ``> file``; None for any other line."""
+    import shlex
+
+    if SHELL_SYNTAX.search(line):
+        return None
+    argv = shlex.split(line)
+    if not argv or argv[0] != "jaxsph":
+        return None
+    if argv.count(">") == 1 and argv[-2] == ">" and ">" not in argv[-1]:
+        return argv[:-2], argv[-1]
+    return (argv, None) if not any(">" in a for a in argv) else None
+
+
+def _jaxsph_in_process(line: str, folder: Path):
+    """Run one ``jaxsph …`` line (``> file`` allowed) through ``jaxsph.cli.main``, the
+    function the ``jaxsph`` script calls, in ``folder``: (exit code, stdout, stderr).
+
+    In this process, not a new one: the runs of a page share this worker's compiled
+    programs instead of each paying ~2 s of imports and their compiles again. The
+    process-wide state a command may change is put back (the working folder, x64)."""
+    import contextlib
+    import io
+
+    from jaxsph.cli import main
+
+    argv, out_file = _in_process_argv(line)
+    out, err = io.StringIO(), io.StringIO()
+    x64, cwd = jax.config.jax_enable_x64, os.getcwd()
+    os.chdir(folder)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv[1:])
+            except SystemExit as stop:  # argparse: --help, a bad flag
+                code = stop.code if isinstance(stop.code, int) else 2
+        if out_file is not None:
+            Path(out_file).write_text(out.getvalue())
+    finally:
+        os.chdir(cwd)
+        jax.config.update("jax_enable_x64", x64)
+    return code or 0, out.getvalue(), err.getvalue()
+
+
 def _shell(example):
-    """Sybil evaluator: one shell block, in the page's folder; a failure message or None."""
+    """Sybil evaluator: one shell block, in the page's folder; a failure message or None.
+
+    Its commands run one by one, in order: a plain ``jaxsph …`` line in this process
+    (``_jaxsph_in_process``), any other line with ``bash -euo pipefail`` and this
+    environment's ``jaxsph`` first on PATH."""
+    folder = example.namespace["folder"]
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
                MPLBACKEND="Agg")
-    done = subprocess.run(["bash", "-euo", "pipefail", "-c", example.parsed],
-                          cwd=example.namespace["folder"], env=env, capture_output=True,
-                          text=True, timeout=900)
-    if done.returncode:
-        return (f"exit {done.returncode}\n--- stdout\n{done.stdout[-3000:]}\n--- stderr\n"
-                f"{done.stderr[-3000:]}")
+    for line in _commands(example.parsed):
+        if _in_process_argv(line) is not None:
+            code, out, err = _jaxsph_in_process(line, folder)
+        else:
+            done = subprocess.run(["bash", "-euo", "pipefail", "-c", line], cwd=folder,
+                                  env=env, capture_output=True, text=True, timeout=900)
+            code, out, err = done.returncode, done.stdout, done.stderr
+        if code:
+            return f"{line}\nexit {code}\n--- stdout\n{out[-3000:]}\n--- stderr\n{err[-3000:]}"
     return None
 
 
