@@ -10,6 +10,10 @@ Overflow recovery per backend is in ``test_neighbours.py`` (parametrised the sam
 either) repeats numba's host-side path: their resume tests are marked heavy
 (``pytest -m heavy``); ``JAXSPH_ALL_BACKENDS=1 pytest tests/test_backends.py`` runs every
 test on them (all pass; about 75 s more for jax-md, 90 s for kdtree, on one core).
+The default suite checks the pairs of the two defaults once per dimension (jax-cells in
+2D, numba in 3D) and leaves out numba's gradient and resume, which repeat
+``test_gradients.py`` and ``test_restart.py`` on that very backend; ``pytest -m heavy``
+runs them all.
 """
 import os
 
@@ -38,12 +42,16 @@ EVERY_BACKEND = pytest.mark.parametrize("backend", [
 # with `pytest -m heavy` only: its list compiles for ~20 s a test on 2 CPU cores, and its
 # rows are checked here pair by pair (test_no_pair_lost_with_a_turning_wheel) and under
 # jit, vmap and grad in test_jax_cells.py. (JAXSPH_ALL_BACKENDS=1 runs them by default.)
-def _step_backend(b, heavy_marks=pytest.mark.heavy):
+def _step_backend(b, heavy_marks=pytest.mark.heavy, default_repeats=False):
     """``b`` as a parameter of a whole-step test: jax-cells heavy (unless
-    JAXSPH_ALL_BACKENDS), the HEAVY ones as ``heavy_marks`` says."""
+    JAXSPH_ALL_BACKENDS), the HEAVY ones as ``heavy_marks`` says; with
+    ``default_repeats`` the CPU default (numba) heavy too: the test repeats one of the
+    default suite on that very backend."""
     if b in HEAVY:
         return pytest.param(b, marks=heavy_marks)
     if b == "jax-cells" and not os.environ.get("JAXSPH_ALL_BACKENDS"):
+        return pytest.param(b, marks=pytest.mark.heavy)
+    if default_repeats and b == "numba" and not os.environ.get("JAXSPH_ALL_BACKENDS"):
         return pytest.param(b, marks=pytest.mark.heavy)
     return b
 
@@ -51,7 +59,12 @@ def _step_backend(b, heavy_marks=pytest.mark.heavy):
 SKIP_HEAVY = pytest.mark.skip(reason="heavy compile; JAXSPH_ALL_BACKENDS=1 runs it")
 STEP_BACKENDS = pytest.mark.parametrize("backend", [_step_backend(b, SKIP_HEAVY)
                                                     for b in REGISTRY])
-STEP_BACKENDS_RESUME = pytest.mark.parametrize("backend", [_step_backend(b) for b in REGISTRY])
+# numba's gradient and resume here are test_gradients.py's FD check (the same case, loss and
+# steps) and test_restart.py's bit-for-bit resume on the default backend: heavy repeats
+STEP_BACKENDS_REPEATS = pytest.mark.parametrize(
+    "backend", [_step_backend(b, SKIP_HEAVY, default_repeats=True) for b in REGISTRY])
+RESUME_REPEATS = pytest.mark.parametrize(
+    "backend", [_step_backend(b, default_repeats=True) for b in REGISTRY])
 
 
 def pairs_of(case, nbrs):
@@ -71,8 +84,25 @@ def brute_force(case, state, radius):
     return out
 
 
-@EVERY_BACKEND
-@pytest.mark.parametrize("dim", [2, 3])
+def _turning_wheel_params():
+    """(backend, dim) for test_no_pair_lost_with_a_turning_wheel: every backend in 2D and
+    3D, the HEAVY ones skipped as elsewhere; of the two defaults, jax-cells in 2D and numba
+    in 3D run by default, their other dimension with ``pytest -m heavy`` (each dimension
+    and each default backend is checked once; a repeat costs 10–25 s of compiles)."""
+    out = []
+    for b in REGISTRY:
+        for dim in (2, 3):
+            marks = ()
+            if b in HEAVY:
+                marks = pytest.mark.skip(reason=f"{b}: heavy compile; JAXSPH_ALL_BACKENDS=1 "
+                                                "runs it")
+            elif (b, dim) in (("jax-cells", 3), ("numba", 2)):
+                marks = pytest.mark.heavy
+            out.append(pytest.param(b, dim, marks=marks, id=f"{dim}-{b}"))
+    return out
+
+
+@pytest.mark.parametrize("backend, dim", _turning_wheel_params())
 def test_no_pair_lost_with_a_turning_wheel(backend, dim):
     """After the flow moved (rebuilds happened), the list holds every pair within H of
     brute force — fluid, wheel samples and walls — and nothing beyond H + skin."""
@@ -101,7 +131,7 @@ def test_no_pair_lost_with_a_turning_wheel(backend, dim):
     assert any(case.n_fluid <= j < case.n_fluid + nsys.n_moving for _, j in listed)
 
 
-@STEP_BACKENDS_RESUME
+@RESUME_REPEATS
 def test_resume_is_bit_for_bit(backend, tmp_path):
     def case():
         return jaxsph.waterwheel(dim=2, dx=0.05, chunk_length=10, wheel_omega=4.0,
@@ -117,7 +147,7 @@ def test_resume_is_bit_for_bit(backend, tmp_path):
     assert jaxsph.load_case(part).config.neighbour_backend == backend
 
 
-@STEP_BACKENDS
+@STEP_BACKENDS_REPEATS
 def test_gradient_matches_finite_differences(backend):
     import jax
 
