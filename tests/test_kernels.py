@@ -122,3 +122,26 @@ def test_a_kernel_without_host_shapes_is_evaluated_by_jax():
     np.testing.assert_array_equal(k.host_value(r, 1.0, 2), np.asarray(k.value(r, 1.0, 2)))
     np.testing.assert_array_equal(k.host_derivative(r, 1.0, 2),
                                   np.asarray(k.derivative(r, 1.0, 2)))
+
+
+def test_cached_constants_follow_the_float_mode():
+    """The constants cached per kernel (viscous response κ, lattice gradient sum S̃) are
+    evaluated in JAX's default float dtype: each mode gets its own, so a float32 case built
+    first in a process leaves a later float64 case's numbers as in a fresh process (a
+    float32 κ reused once changed the float64 regression runs after 190 steps)."""
+    import jax
+
+    from jaxsph.core.config import _lattice_gradient_sum, lattice_gradient_sum
+    from jaxsph.core.kernels import _viscous_response, get_kernel, viscous_response
+
+    kernel, x64 = get_kernel("cubic"), jax.config.jax_enable_x64
+    try:
+        jax.config.update("jax_enable_x64", False)
+        single = viscous_response(kernel, 2, 0.01), lattice_gradient_sum(kernel, 2, 2.0)
+        jax.config.update("jax_enable_x64", True)
+        double = viscous_response(kernel, 2, 0.01), lattice_gradient_sum(kernel, 2, 2.0)
+    finally:
+        jax.config.update("jax_enable_x64", x64)
+    fresh = (_viscous_response.__wrapped__(kernel, 2, 0.01, "float64"),
+             _lattice_gradient_sum.__wrapped__(kernel, 2, 2.0, "float64"))
+    assert double == fresh and single != double

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .kernels import Kernel, get_kernel
+from .kernels import Kernel, default_float, get_kernel
 from .periodic import check_periodic
 from .probes import as_probes
 from .settings import (INT32_MAX, MAX_CAPACITY_MULTIPLIER, MAX_CHUNK_LENGTH,  # noqa: F401
@@ -178,9 +178,14 @@ def floor_digits(x: float, digits: int = 4) -> str:
     return f"{m * 10.0**e:.{digits}g}"
 
 
-@functools.lru_cache(maxsize=None)
 def lattice_gradient_sum(kernel: Kernel, dim: int, h_over_dx: float) -> float:
-    """S̃ = dx^(2d+2) Σ_j |∇W_ij|² for a particle inside a full square/cubic lattice."""
+    """S̃ = dx^(2d+2) Σ_j |∇W_ij|² for a particle inside a full square/cubic lattice (the
+    kernel evaluated in JAX's default float dtype, cached per dtype: ``default_float``)."""
+    return _lattice_gradient_sum(kernel, int(dim), float(h_over_dx), default_float())
+
+
+@functools.lru_cache(maxsize=None)
+def _lattice_gradient_sum(kernel: Kernel, dim: int, h_over_dx: float, dtype: str) -> float:
     n = int(math.ceil(h_over_dx)) + 1
     axes = [np.arange(-n, n + 1, dtype=float)] * dim
     offsets = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
@@ -325,12 +330,16 @@ def check_in_range(name: str, value, dtype, unit: str = "", requested=None) -> N
                          f"{float(info.max):.3g}): {range_hint(dtype, requested)}")
 
 
-@functools.lru_cache(maxsize=None)
 def _kernel_magnitudes(kernel, h: float, dim: int) -> tuple[float, float]:
     """(W(0), max |dW/dr| over 0.05…1 H) for ``check_representable``, as floats: one
     compiled program, called as such (eagerly, op by op, they were a dozen compilations in
     every fresh process; an executable's call stays concrete under an outer trace). A
-    check's magnitudes, never part of a state."""
+    check's magnitudes, never part of a state; cached per default float dtype."""
+    return _compiled_magnitudes(kernel, float(h), int(dim), default_float())
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_magnitudes(kernel, h: float, dim: int, dtype: str) -> tuple[float, float]:
     def magnitudes():
         r = jnp.linspace(0.05, 1.0, 20) * h
         return kernel.value(jnp.zeros(()), h, dim), jnp.max(jnp.abs(kernel.derivative(r, h, dim)))

@@ -186,7 +186,14 @@ def get_kernel(kernel) -> Kernel:
 RESPONSE_NODES = 64
 
 
-@functools.lru_cache(maxsize=None)
+def default_float() -> str:
+    """The name of JAX's default float dtype now: 'float64' with x64 enabled, else
+    'float32'. A cached constant computed in it must have it in its key: a notebook may
+    switch x64 between two cases, and a float32 constant reused in a float64 run changes
+    its numbers (measured: the float64 regression runs diverged after 190 steps)."""
+    return np.dtype(jnp.result_type(float)).name
+
+
 def viscous_response(kernel: Kernel, dim: int, regulariser: float) -> float:
     """κ: the continuum response of the SPH-tutorial viscous Laplacian to ν∇²v.
 
@@ -203,14 +210,20 @@ def viscous_response(kernel: Kernel, dim: int, regulariser: float) -> float:
     along its rows reads 0.68 with the cubic spline at H = 2dx, a hexagonal one is
     isotropic and reads κ to ~1 %), which averages out in a disordered flow.
 
-    Computed once per (kernel, dim, η) by Gauss–Legendre quadrature; a float.
+    Computed once per (kernel, dim, η) and default float dtype (``default_float``) by
+    Gauss–Legendre quadrature; a float.
     """
+    return _viscous_response(kernel, int(dim), float(regulariser), default_float())
+
+
+@functools.lru_cache(maxsize=None)
+def _viscous_response(kernel: Kernel, dim: int, regulariser: float, dtype: str) -> float:
+    """``viscous_response`` with the default float dtype it is evaluated in as its key."""
     nodes, weights = np.polynomial.legendre.leggauss(RESPONSE_NODES)
     q = np.concatenate([0.25 * (nodes + 1.0), 0.5 + 0.25 * (nodes + 1.0)])
     wq = 0.25 * np.concatenate([weights, weights])
     # a constant, even when first asked under jit; q in JAX's default float dtype, as the
     # eager JAX evaluation this replaced took it
-    dw = np.asarray(kernel.host_derivative(q.astype(jnp.result_type(float)), 1.0, dim),
-                    dtype=float)
+    dw = np.asarray(kernel.host_derivative(q.astype(dtype), 1.0, dim), dtype=float)
     shell = 2.0 * math.pi if dim == 2 else 4.0 * math.pi
     return float(-shell / dim * np.sum(wq * dw * q ** (dim + 2) / (q * q + regulariser)))
