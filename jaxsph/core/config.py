@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kernels import Kernel, default_float, get_kernel
+from .open_boundary import as_open_boundary
 from .periodic import check_periodic
 from .probes import as_probes
 from .settings import (INT32_MAX, MAX_CAPACITY_MULTIPLIER, MAX_CHUNK_LENGTH,  # noqa: F401
@@ -68,6 +69,9 @@ class Config(SchemeSettings):
             False). Along such an axis the search box is the period (``make_case``'s
             [tank_lower, tank_upper)): positions are wrapped into it after each step and
             every pair displacement is the minimum image (``core.periodic``).
+        open_boundary: a ``core.open_boundary.OpenBoundary`` (an inlet and an outlet
+            across one axis; the state's fluid then carries each particle's kind), or
+            None (default: a closed case).
     """
 
     dim: int
@@ -75,6 +79,7 @@ class Config(SchemeSettings):
     wheel_motion: str = "free"
     probes: object = None
     periodic: tuple | None = None
+    open_boundary: object = None
 
     def __post_init__(self):
         if isinstance(self.dim, bool) or self.dim not in (2, 3):
@@ -109,7 +114,8 @@ class Config(SchemeSettings):
         replace_fields(self, kernel=kernel, solver=solver, support_radius=float(h),
                        skin=0.5 * self.dx if self.skin is None else self.skin,
                        probes=as_probes(self.probes, self.dim),  # None when it holds no probe
-                       periodic=check_periodic(self.periodic, self.dim))
+                       periodic=check_periodic(self.periodic, self.dim),
+                       open_boundary=as_open_boundary(self.open_boundary, self.dim))
 
     @property
     def adaptive(self) -> bool:
@@ -151,6 +157,8 @@ class Config(SchemeSettings):
             **({"transport_velocity": self.transport_velocity}
                if self.transport_velocity else {}),
             **({"adjoint": self.adjoint} if self.adjoint != "autodiff" else {}),
+            **({"open_boundary": self.open_boundary.to_dict()}
+               if self.open_boundary is not None else {}),
         }
 
     @classmethod

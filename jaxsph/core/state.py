@@ -160,12 +160,16 @@ class FluidState:
         rho: density of the last step, kg/m^D, (N,).
         p: pressure that acted during the last step (iterative SESPH: the sum of the
             pressure iterates), Pa, (N,).
+        kind: (N,) int8 kind of each particle in a case with open boundaries
+            (``core.open_boundary``: FLUID 0, INLET 1, OUTLET 2, PARKED 3; N is then the
+            case's capacity); None (the default) in a closed case: every particle is fluid.
     """
 
     x: jax.Array
     v: jax.Array
     rho: jax.Array
     p: jax.Array
+    kind: jax.Array | None = None
 
 
 @pytree_dataclass
@@ -266,6 +270,17 @@ class Observables:
             (``Probes.gauge_mode``). ``gauge_height``: its old name (deprecated). The probe
             readings are read from the state at the end of the step and are
             differentiable, so ``fit`` can take them as targets.
+        open_mass_in, open_mass_out: with open boundaries (``Config.open_boundary``) only:
+            the mass that crossed the inlet plane into the fluid and the fluid mass that
+            crossed the outlet plane this step, kg (kg/m in 2D).
+        open_mass_back: with open boundaries only: the fluid mass lost upstream of the
+            inlet buffer this step (a backflow over it), kg (kg/m in 2D).
+        open_spare_exhausted: with open boundaries only: True if the inlet found no parked
+            particle to refill its buffer this step (the case's capacity is too small; the
+            run stops: see ``core.open_boundary``).
+
+    With open boundaries the density errors, the kinetic energy and the largest speed are
+    those of the FLUID particles only (not the buffers', not the parked ones').
     """
 
     time: jax.Array
@@ -288,6 +303,10 @@ class Observables:
     probe_pressure: jax.Array | None = None
     probe_velocity: jax.Array | None = None
     probe_gauge: jax.Array | None = None
+    open_mass_in: jax.Array | None = None
+    open_mass_out: jax.Array | None = None
+    open_mass_back: jax.Array | None = None
+    open_spare_exhausted: jax.Array | None = None
 
     def recorded(self) -> dict:
         """name → value of the observables this run recorded (the optional ones that are
@@ -308,6 +327,8 @@ AdaptiveObservables = ProbeObservables = AdaptiveProbeObservables = Observables
 ADAPTIVE_FIELDS = ("time_step",)
 #: The probe fields of ``Observables``: ``probe_K`` for each probe kind K.
 PROBE_FIELDS = ("probe_pressure", "probe_velocity", "probe_gauge")
+#: The fields of ``Observables`` that runs with open boundaries add.
+OPEN_FIELDS = ("open_mass_in", "open_mass_out", "open_mass_back", "open_spare_exhausted")
 #: Old observable names → their names now (each still read, with a DeprecationWarning).
 RENAMED_OBSERVABLES = {"gauge_height": "probe_gauge"}
 
@@ -351,8 +372,11 @@ def observables_class(config) -> type:
 def observable_names(config) -> tuple:
     """The names of the observables a run of ``config`` records: every field of
     ``Observables`` but the optional ones it leaves None (``time_step`` unless
-    ``time_step='adaptive'``, the probe readings without ``config.probes``)."""
+    ``time_step='adaptive'``, the probe readings without ``config.probes``, the flows
+    without ``config.open_boundary``)."""
     skip = set() if config.adaptive else set(ADAPTIVE_FIELDS)
     if getattr(config, "probes", None) is None:
         skip |= set(PROBE_FIELDS)
+    if getattr(config, "open_boundary", None) is None:
+        skip |= set(OPEN_FIELDS)
     return tuple(f.name for f in dataclasses.fields(Observables) if f.name not in skip)

@@ -13,7 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import coupling, isotropy, physics, probes as probes_, rigid, shifting, transport
+from . import coupling, isotropy, open_boundary as open_boundary_, physics, probes as probes_
+from . import rigid, shifting, transport
 from . import wall_pressure as wall_pressure_
 from .checkpoints import checkpoint_scheme
 from .config import Config, adaptive_dt
@@ -65,6 +66,7 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         box_lo = np.where(open_axis, box_lo, -np.inf)
         box_hi = np.where(open_axis, box_hi, np.inf)
     probes = config.probes
+    ob = config.open_boundary
 
     def step(state: State, nbrs, params: Params, t_stop=None):
         if state.wheel_body.n_samples != neighbours.n_moving:
@@ -125,6 +127,9 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         visc = viscous_coefficients(config, pairs, fluid.v, v_all, rho, params.viscosity,
                                     wheel.angular_velocity, body.n_samples)
         a_ext = jnp.einsum("nk,nkd->nd", visc, pairs.grad_w) + params.gravity
+        if ob is not None:  # static: the inflow's hydrostatic head, beside gravity
+            a_ext = a_ext + open_boundary_.inlet_head_acceleration(
+                ob, pairs, fluid.kind, fluid.x, rho, params.gravity, rho0)
         if config.transport_velocity:  # static: off, the step has exactly the ops it had
             # Transport velocity (Adami et al. 2013): the particles will move with
             # ṽ = v_new + dv; the momentum gains (1/ρ)∇·(ρ v ⊗ dv), fluid pairs only.
@@ -161,18 +166,31 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
                                             mass, w0, rho0)
             result = dataclasses.replace(result, v=v_new)
         x_new = wrap_positions(x_moved, neighbours.origin, period)
+        kind, readings = fluid.kind, {}
+        if ob is not None:  # static: a closed case has exactly the ops it had
+            # the buffers' motion is prescribed, then the particles change kinds
+            x_new, v_new = open_boundary_.prescribe(ob, kind, fluid.x, fluid.v, x_new,
+                                                    result.v, dt)
+            kind, x_new, v_new, moved = open_boundary_.transitions(ob, kind, x_new, v_new)
+            result = dataclasses.replace(result, v=v_new)
+            readings = {"open_mass_in": moved.n_in.astype(mass.dtype) * mass,
+                        "open_mass_out": moved.n_out.astype(mass.dtype) * mass,
+                        "open_mass_back": moved.n_back.astype(mass.dtype) * mass,
+                        "open_spare_exhausted": moved.spare_exhausted}
         new_wheel = rigid_body.advance(wheel, result.omega)
         obs = _observables(result, rigid_body, rho, x_new, state.time, new_wheel, mass, rho0,
                            new_nbrs, rebuilt, box_lo, box_hi,
-                           problem.sample_pressure(result.p) if body.n_samples else None)
-        new_fluid = dataclasses.replace(fluid, x=x_new, v=result.v, rho=rho, p=result.p)
+                           problem.sample_pressure(result.p) if body.n_samples else None,
+                           fluid_only=None if ob is None else kind == open_boundary_.FLUID)
+        new_fluid = dataclasses.replace(fluid, x=x_new, v=result.v, rho=rho, p=result.p,
+                                        kind=kind)
         new_state = dataclasses.replace(state, fluid=new_fluid, step=state.step + 1,
                                         wheel=new_wheel)
-        readings = {}
         if probes is not None:
             # What the frame of this step stores: x_new, v_new, and the ρ and p that acted.
-            readings = probes_.probe_readings(probes, kernel, h, config.dx, x_new, result.v,
-                                              rho, result.p, mass, period=period)
+            readings.update(probes_.probe_readings(probes, kernel, h, config.dx, x_new,
+                                                   result.v, rho, result.p, mass,
+                                                   period=period))
         return new_state, obs, readings
 
     if checkpoint_scheme(checkpoint).rematerialises_step:
@@ -269,18 +287,26 @@ def _forward_only_jvp(primals, tangents):
 
 def _observables(result: PressureResult, body, rho, x_new, t_new,
                  wheel, mass, rho0, nbrs, rebuilt, box_lo, box_hi,
-                 p_samples=None) -> Observables:
+                 p_samples=None, fluid_only=None) -> Observables:
     """The per-step ``Observables`` of a finished step (see there for units); ``body``: the
     step's ``coupling.RigidCoupling`` or ``EmptyCoupling``; ``p_samples``: the samples'
-    pressure of the summed p ('adami'), else None."""
+    pressure of the summed p ('adami'), else None; ``fluid_only``: with open boundaries,
+    (N,) True for the FLUID particles, the ones the fluid's statistics are taken over."""
     v_new = result.v
     force_p, torque_p = body.pressure_force_torque(result.p, rho, p_samples)
     err = result.rho / rho0 - 1.0
     speed2 = jnp.sum(v_new * v_new, -1)
+    if fluid_only is None:
+        err_mean, err_max = jnp.mean(jnp.maximum(err, 0.0)), jnp.max(err)
+    else:  # the buffers and the parked particles left out
+        count = jnp.maximum(jnp.sum(fluid_only), 1).astype(err.dtype)
+        err_mean = jnp.sum(jnp.where(fluid_only, jnp.maximum(err, 0.0), 0.0)) / count
+        err_max = jnp.max(jnp.where(fluid_only, err, -jnp.inf))
+        speed2 = jnp.where(fluid_only, speed2, 0.0)
     return Observables(
         time=t_new,
-        density_error_mean=jnp.mean(jnp.maximum(err, 0.0)),
-        density_error_max=jnp.max(err),
+        density_error_mean=err_mean,
+        density_error_max=err_max,
         kinetic_energy=0.5 * mass * jnp.sum(speed2),
         max_speed=jnp.sqrt(jnp.max(speed2)),
         iterations=result.iterations,

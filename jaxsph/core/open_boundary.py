@@ -1,0 +1,255 @@
+"""Inflow and outflow boundaries along one axis (an open channel): the particles' kinds, the
+buffers' prescribed motion and the transitions between kinds after each step.
+
+JAX needs static shapes, so an open case has a fixed capacity: its fluid arrays (N, D)
+hold every particle that can ever be in the domain, each with a kind (``FluidState.kind``):
+
+* ``FLUID`` (0): an ordinary fluid particle.
+* ``INLET`` (1): in the inlet buffer, the ``inlet_length`` upstream of the inlet plane
+  ``x_in``. It moves at the prescribed inflow velocity, whatever the forces on it; its
+  density and pressure come from the SPH sums like a fluid particle's, so the fluid next
+  to the plane sees full kernel supports and the buffer pushes it in as a piston of fluid
+  (a velocity inlet; its depth is the buffer's, fixed by the builder). Its particles also
+  carry the hydrostatic pressure of the stream upstream, ρ0·g·(surface − y): it acts on
+  the fluid once per step, beside gravity (``inlet_head_acceleration``) — without it the
+  fluid's own hydrostatic pressure would push back against an inlet showing none, and
+  brake the stream.
+* ``OUTLET`` (2): in the outlet buffer, the ``outlet_length`` downstream of the outlet
+  plane ``x_out``. It moves along the axis only (it cannot sink through the floor), with
+  ``OpenBoundary.outflow``:
+
+  - ``'inflow'`` (default): at the inflow's speed. The buffer is a gate drawn away at U:
+    fluid arriving slower opens a gap that draws it on, fluid arriving faster is held
+    back, so the outlet passes the inflow's discharge at the inflow's depth — the
+    downstream control of a subcritical stream (a tailwater at the normal depth).
+  - ``'frozen'``: with the speed it had when it crossed ``x_out`` (at least
+    ``MIN_OUTFLOW`` of the inflow's, so that the buffer drains): a zero-gradient
+    (convective) outflow to zeroth order (Federico et al. 2012, *Eur. J. Mech. B/Fluids*
+    34, 35–46, who prescribe the inflow as above; Tafuni et al. 2018, *CMAME* 342,
+    604–624, extrapolate it from mirror points). Measured: it does not hold a stream's
+    depth — the floor's friction slows the fluid it passes on, the outlet drains less
+    than the inlet feeds, and the water rises (+19 % in 4 s in a 0.6 m flume, U = 0.3
+    m/s, 6 rows deep).
+* ``PARKED`` (3): out of the domain, at the particle's own parking spot (``park_positions``:
+  a lattice of spacing ≥ H + skin, at least H + skin clear of every wall and the domain).
+  A parked particle is nobody's neighbour, does not move, and is left out of every
+  observable; it waits to be reused by the inlet.
+
+After each step's integration, on the new positions (``transitions``):
+
+* OUTLET past ``x_out + outlet_length`` → PARKED (back to its spot, at rest);
+* FLUID past ``x_out`` → OUTLET (its velocity frozen from now on);
+* FLUID upstream of the inlet buffer (a backflow over the buffer) → PARKED, counted as
+  lost (``Transition.n_back``);
+* INLET past ``x_in`` → FLUID, and for each of them a PARKED particle becomes INLET at
+  the same place less ``inlet_length`` along the axis (the buffer lattice is translated,
+  never re-sampled). Parked particles are taken in index order; when none is left the
+  spawn is dropped and ``spare_exhausted`` is set (the run stops there: a larger
+  capacity is needed).
+
+Derivatives: the buffers' motion and the fluid's are differentiable as in a closed case;
+the kinds are integers (a transition is a discrete event decided on the positions, which
+carries no derivative), so d/dθ of a loss follows each particle's motion with the event
+times held fixed. A spawned particle's position is its parent's less ``inlet_length``: it
+carries its parent's derivative.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+#: The particle kinds (``FluidState.kind``, int8).
+FLUID, INLET, OUTLET, PARKED = 0, 1, 2, 3
+KIND_NAMES = ("fluid", "inlet", "outlet", "parked")
+#: How the outlet buffer moves (``OpenBoundary.outflow``; the module doc).
+OUTFLOWS = ("inflow", "frozen")
+#: With outflow='frozen', the outlet buffer's speed is at least this fraction of the inflow's.
+MIN_OUTFLOW = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenBoundary:
+    """An inlet and an outlet across one axis (static: part of ``Config``).
+
+    Attributes:
+        axis: the stream's axis (0: x).
+        x_in: the inlet plane's coordinate on ``axis``, m; the inlet buffer is
+            [x_in − inlet_length, x_in).
+        x_out: the outlet plane's coordinate, m (> x_in); the outlet buffer is
+            [x_out, x_out + outlet_length).
+        inlet_length, outlet_length: the buffers' lengths, m; each at least the kernel
+            support H, so that the fluid next to a plane has full supports.
+        inflow_velocity: (D,) the velocity of the inlet buffer, m/s (tuple of floats); its
+            component along ``axis`` must be > 0.
+        surface: the inflow's free surface, its y (the vertical axis, gravity along −y),
+            m: the inlet buffer's pressure is hydrostatic below it.
+        outflow: the outlet buffer's speed: 'inflow' (default) or 'frozen' (module doc).
+        park_origin: (D,) the first parking spot, m; park_spacing: their spacing, m
+            (≥ H + skin); park_row: spots per row along ``axis`` (rows go down the
+            second axis from ``park_origin``; in 3D, planes along the third).
+    """
+
+    axis: int
+    x_in: float
+    x_out: float
+    inlet_length: float
+    outlet_length: float
+    inflow_velocity: tuple
+    surface: float
+    park_origin: tuple
+    park_spacing: float
+    park_row: int
+    park_plane: int = 1
+    outflow: str = "inflow"
+
+    def __post_init__(self):
+        object.__setattr__(self, "inflow_velocity", tuple(float(v) for v in self.inflow_velocity))
+        object.__setattr__(self, "park_origin", tuple(float(v) for v in self.park_origin))
+        if not self.x_out > self.x_in:
+            raise ValueError(f"x_out={self.x_out:g} m must lie downstream of x_in={self.x_in:g} m")
+        if not self.inflow_velocity[self.axis] > 0:
+            raise ValueError(f"inflow_velocity={list(self.inflow_velocity)} m/s must point "
+                             f"downstream (its component along axis {self.axis} > 0)")
+        for name in ("inlet_length", "outlet_length", "park_spacing"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be > 0 (m)")
+        if self.outflow not in OUTFLOWS:
+            raise ValueError(f"outflow={self.outflow!r}: choose one of {list(OUTFLOWS)}")
+        if self.park_row < 1 or self.park_plane < 1:
+            raise ValueError("park_row and park_plane must be >= 1")
+
+    @property
+    def dim(self) -> int:
+        return len(self.inflow_velocity)
+
+    def park_positions(self, n: int, xp=np) -> np.ndarray:
+        """(n, D) the parking spot of each slot 0 … n−1, m: slot i in column i mod
+        park_row along ``axis``, rows of park_row stacked down the next axis (and, with
+        park_plane > 1 in 3D, planes of park_row × park_plane along the third)."""
+        i = xp.arange(n)
+        col, rest = i % self.park_row, i // self.park_row
+        row, plane = rest % self.park_plane, rest // self.park_plane
+        down = (self.axis + 1) % self.dim
+        offset = [xp.zeros(n) for _ in range(self.dim)]
+        offset[self.axis] = col * self.park_spacing
+        if self.dim == 3:
+            across = (self.axis + 2) % 3
+            offset[across] = row * self.park_spacing
+            offset[down] = -plane * self.park_spacing
+        else:
+            offset[down] = -(row + plane * self.park_plane) * self.park_spacing
+        return xp.asarray(self.park_origin) + xp.stack(offset, axis=-1)
+
+    def to_dict(self) -> dict:
+        return {"axis": self.axis, "x_in": self.x_in, "x_out": self.x_out,
+                "inlet_length": self.inlet_length, "outlet_length": self.outlet_length,
+                "inflow_velocity": list(self.inflow_velocity), "surface": self.surface,
+                "park_origin": list(self.park_origin), "park_spacing": self.park_spacing,
+                "park_row": self.park_row, "park_plane": self.park_plane,
+                "outflow": self.outflow}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "OpenBoundary":
+        return cls(**d)
+
+
+@dataclasses.dataclass(frozen=True)
+class Transition:
+    """What one step's transitions did (traced scalars).
+
+    Attributes:
+        n_in: particles that crossed the inlet plane into the fluid.
+        n_out: fluid particles that crossed the outlet plane.
+        n_back: fluid particles lost upstream of the inlet buffer (a backflow).
+        spare_exhausted: True if a spawn found no parked particle (the inlet buffer lost
+            a particle: the run's results are invalid past this step).
+    """
+
+    n_in: object
+    n_out: object
+    n_back: object
+    spare_exhausted: object
+
+
+def prescribe(ob: OpenBoundary, kind, x_old, v_old, x_new, v_new, dt):
+    """The step's new positions and velocities (N, D), m and m/s, with the buffers' and
+    parked particles' motion imposed over what the pressure solve gave: INLET at the
+    inflow velocity, OUTLET at its own (frozen) velocity, PARKED held at rest."""
+    u = jnp.asarray(ob.inflow_velocity, v_new.dtype)
+    inlet = (kind == INLET)[:, None]
+    outlet = (kind == OUTLET)[:, None]
+    parked = (kind == PARKED)[:, None]
+    v = jnp.where(inlet, u, jnp.where(outlet, v_old, jnp.where(parked, 0.0, v_new)))
+    x = jnp.where(inlet | outlet, x_old + dt * v, jnp.where(parked, x_old, x_new))
+    return x, v
+
+
+def inlet_head_acceleration(ob: OpenBoundary, pairs, kind, x, rho, gravity, rest_density):
+    """The inlet buffer's hydrostatic pressure acting on its neighbours, m/s², (N, D):
+    −Σ_j m_j (p_j/ρ_j²) ∇W_ij over the INLET neighbours j, p_j = ρ0·(−g_y)·(surface − y_j)⁺
+    (Pa; ``gravity`` (D,) m/s², ``rho`` (N,) this step's densities). The other half of the
+    symmetric pressure term, p_i/ρ_i², is the receiver's own and acts in the solve."""
+    depth = jnp.maximum(ob.surface - x[:, 1], 0.0)
+    p = jnp.where(kind == INLET, rest_density * jnp.maximum(-gravity[1], 0.0) * depth, 0.0)
+    head = jnp.concatenate([p / rho**2, jnp.zeros((1,), rho.dtype)])
+    return -jnp.einsum("nk,nkd->nd", head[pairs.jf], pairs.m_grad_w_fluid)
+
+
+def transitions(ob: OpenBoundary, kind, x, v):
+    """Kinds, positions and velocities after the step's transitions (see the module doc):
+    (kind (N,) int8, x (N, D), v (N, D), ``Transition``)."""
+    n = kind.shape[0]
+    s = x[:, ob.axis]
+    # outlet → parked first: a slot freed this step can take this step's spawn
+    back = (kind == FLUID) & (s < ob.x_in - ob.inlet_length)
+    leaving = ((kind == OUTLET) & (s >= ob.x_out + ob.outlet_length)) | back
+    park = ob.park_positions(n, jnp).astype(x.dtype)
+    x = jnp.where(leaving[:, None], park, x)
+    v = jnp.where(leaving[:, None], 0.0, v)
+    kind = jnp.where(leaving, PARKED, kind)
+    out = (kind == FLUID) & (s >= ob.x_out)
+    kind = jnp.where(out, OUTLET, kind)
+    # the outlet's velocity from now on: along the axis only
+    along = jnp.zeros(x.shape[1], bool).at[ob.axis].set(True)
+    u_axis = ob.inflow_velocity[ob.axis]
+    speed = jnp.maximum(v, MIN_OUTFLOW * u_axis) if ob.outflow == "frozen" else u_axis
+    v = jnp.where(out[:, None], jnp.where(along, speed, 0.0), v)
+    entering = (kind == INLET) & (s >= ob.x_in)
+    kind = jnp.where(entering, FLUID, kind)
+    # each entering particle's replacement takes the next parked slot, in index order
+    parked_slots = jnp.nonzero(kind == PARKED, size=n, fill_value=n)[0]
+    rank = jnp.cumsum(entering) - 1
+    target = jnp.where(entering, parked_slots[jnp.clip(rank, 0, n - 1)], n)
+    n_entering = jnp.sum(entering)
+    exhausted = n_entering > jnp.sum(kind == PARKED)
+    shift = jnp.zeros(x.shape[1], x.dtype).at[ob.axis].set(ob.inlet_length)
+    u = jnp.asarray(ob.inflow_velocity, v.dtype)
+    x = x.at[target].set(x - shift, mode="drop")
+    v = v.at[target].set(jnp.broadcast_to(u, v.shape), mode="drop")
+    kind = kind.at[target].set(INLET, mode="drop")
+    counts = (jnp.sum(c).astype(jnp.int32) for c in (entering, out, back))
+    return kind.astype(jnp.int8), x, v, Transition(*counts, exhausted)
+
+
+def as_open_boundary(value, dim: int):
+    """``Config.open_boundary`` from what it may be given: None, an ``OpenBoundary`` or its
+    ``to_dict`` (a trajectory file's config); the dimension must be the case's."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        value = OpenBoundary.from_dict(value)
+    if not isinstance(value, OpenBoundary):
+        raise TypeError(f"open_boundary must be a core.open_boundary.OpenBoundary, got "
+                        f"{type(value).__name__}")
+    if value.dim != dim:
+        raise ValueError(f"open_boundary is {value.dim}D (inflow_velocity="
+                         f"{list(value.inflow_velocity)}) but the case is {dim}D")
+    return value
+
+
+def buffer_layers(length: float, dx: float) -> int:
+    """Whole lattice layers in a buffer of ``length`` m at spacing ``dx``."""
+    return int(math.floor(length / dx + 1e-9))
