@@ -5,6 +5,9 @@ Layout (see DESIGN.md)::
     /h5md                                 version=[1,1]; creator {name, version}; author
     /particles/fluid/{position,velocity}/{step,time,value[T,N,D]}
     /particles/fluid/{density,pressure}/{step,time,value[T,N]}
+    /particles/fluid/kind/{step,time,value[T,N]}   int8, open boundaries only: 0 fluid,
+                                          1 inlet, 2 outlet, 3 parked (N: the capacity;
+                                          readers drop the parked rows, ``core.open_boundary``)
     /particles/fluid/box                  dimension, boundary=["none",…]; edges
     /particles/boundary/position          [M,D] static walls (plain dataset)
     /particles/boundary/velocity          [M,D] wall samples' prescribed velocity (only if any ≠ 0)
@@ -17,6 +20,7 @@ Layout (see DESIGN.md)::
     /observables/probes/pressure/{step,time,value[S,P]; position[P,D]}   runs with probes
     /observables/probes/velocity/{step,time,value[S,Q,D]; position[Q,D]}
     /observables/probes/gauge/{step,time,value[S,G]; position[G,D−1]; attrs floor, top, mode}
+    /observables/open/{mass_in,mass_out,mass_back,spare_exhausted}/{step,time,value[S]}   open runs
     /parameters                           config, params, scenario, geometry (JSON attrs)
 
 The file is written in SWMR mode (HDF5 single-writer/multiple-reader): every dataset is
@@ -68,8 +72,18 @@ PROBE_OBSERVABLES = {
     "probe_velocity": "probes/velocity",
     "probe_gauge": "probes/gauge",
 }
+#: ... and by runs with open boundaries (``Config.open_boundary``), each (S,): the mass
+#: that entered through the inlet plane, left through the outlet plane and was lost
+#: upstream of the inlet buffer per step, kg (kg/m in 2D), and whether the inlet ran out of
+#: parked particles.
+OPEN_OBSERVABLES = {
+    "open_mass_in": "open/mass_in",
+    "open_mass_out": "open/mass_out",
+    "open_mass_back": "open/mass_back",
+    "open_spare_exhausted": "open/spare_exhausted",
+}
 #: Every ``Observables`` field a file may store → its path under /observables.
-OBSERVABLE_PATHS = {**OBSERVABLES, **WHEEL_OBSERVABLES, **PROBE_OBSERVABLES}
+OBSERVABLE_PATHS = {**OBSERVABLES, **WHEEL_OBSERVABLES, **PROBE_OBSERVABLES, **OPEN_OBSERVABLES}
 #: What the gauge group's attr ``about`` says, per ``Probes.gauge_mode``.
 GAUGE_ABOUT = {
     "wetted": ("water height (m): the wetted length of the vertical line at position (x in "
@@ -85,7 +99,8 @@ def observables_of(case) -> dict:
     probes = case.config.probes
     counts = dict(zip(PROBE_OBSERVABLES, probes.counts)) if probes is not None else {}
     return {**OBSERVABLES, **(WHEEL_OBSERVABLES if has_body(case.state) else {}),
-            **{k: v for k, v in PROBE_OBSERVABLES.items() if counts.get(k)}}
+            **{k: v for k, v in PROBE_OBSERVABLES.items() if counts.get(k)},
+            **(OPEN_OBSERVABLES if case.config.open_boundary is not None else {})}
 
 
 def _observable_shape(name, config) -> tuple:
@@ -170,6 +185,10 @@ class TrajectoryWriter:
         self._box(fluid, case)
         for name, vector in FRAME_FIELDS.items():
             _series(fluid, name, (n, dim) if vector else (n,), dtype, 1)
+        if case.state.fluid.kind is not None:  # open boundaries: each row's kind per frame
+            _series(fluid, "kind", (n,), np.int8, 1)
+            fluid["kind"].attrs["about"] = ("core.open_boundary kinds: 0 fluid, 1 inlet, "
+                                            "2 outlet, 3 parked (out of the domain)")
         boundary = f.create_group("particles/boundary")
         self._box(boundary, case)
         boundary.create_dataset("position", data=np.asarray(case.state.boundary.x))
@@ -241,6 +260,8 @@ class TrajectoryWriter:
         f = self.file
         series = lambda g: (g["step"], g["time"], g["value"])  # noqa: E731
         self.frames = {name: series(f[f"particles/fluid/{name}"]) for name in FRAME_FIELDS}
+        if "particles/fluid/kind" in f:
+            self.frames["kind"] = series(f["particles/fluid/kind"])
         self.wheel = series(f["particles/wheel/position"]) if "particles/wheel" in f else None
         self.observables = {name: series(f[f"observables/{path}"])
                             for name, path in OBSERVABLE_PATHS.items()
@@ -319,7 +340,7 @@ class TrajectoryWriter:
         record, from which ``load_case`` / ``resume`` continue the run bit for bit."""
         fluid = state.fluid
         data = {"position": fluid.x, "velocity": fluid.v, "density": fluid.rho,
-                "pressure": fluid.p}
+                "pressure": fluid.p, "kind": fluid.kind}
         step, time = [int(state.step)], [float(state.time)]
         for name, series in self.frames.items():
             _append(series, step, time, np.asarray(data[name])[None])
@@ -470,6 +491,8 @@ class Trajectory:
         index %= n
         with _open(self.path) as f:
             out = {name: f[f"particles/fluid/{name}/value"][index] for name in FRAME_FIELDS}
+            if "particles/fluid/kind" in f:  # open boundaries: the rows' kinds
+                out["kind"] = f["particles/fluid/kind/value"][index]
             if self.has_wheel:
                 out["wheel_position"] = f["particles/wheel/position/value"][index]
         out["step"], out["time"] = int(self.steps[index]), float(self.times[index])

@@ -61,7 +61,8 @@ def load_case(path, frame: int = -1) -> Case:
         wheel = WheelState(angle=jnp.asarray(angle), angular_velocity=jnp.asarray(omega))
     state = State(
         fluid=FluidState(x=jnp.asarray(fr["position"]), v=jnp.asarray(fr["velocity"]),
-                         rho=jnp.asarray(fr["density"]), p=jnp.asarray(fr["pressure"])),
+                         rho=jnp.asarray(fr["density"]), p=jnp.asarray(fr["pressure"]),
+                         kind=jnp.asarray(fr["kind"]) if "kind" in fr else None),
         boundary=BoundaryState(x=jnp.asarray(xb), v=jnp.asarray(vb, dtype),
                                volume=jnp.asarray(vol)),
         time=jnp.asarray(fr["time"], dtype), step=jnp.asarray(fr["step"], jnp.int32),

@@ -103,6 +103,8 @@ class Chunks:
         obs_np = {k: np.asarray(v) for k, v in obs.recorded().items()}
         obs_np, taken = self.stepping.trim(obs_np, length)
         healthy = obs_np["finite"] & obs_np["in_domain"]
+        if "open_spare_exhausted" in obs_np:  # an inlet that lost a particle: stop there
+            healthy = healthy & ~obs_np["open_spare_exhausted"]
         return Chunk(steps=int(state.step) + 1 + np.arange(taken), obs=obs_np, taken=taken,
                      n_ok=taken if healthy.all() else int(np.argmin(healthy)),
                      state=new_state, nbrs=new_nbrs)
@@ -129,6 +131,14 @@ class Chunks:
         """The error that stops the run at ``chunk``'s first unhealthy step."""
         i, obs = chunk.n_ok, chunk.obs
         bad, t_bad = int(chunk.steps[i]), float(obs["time"][i])
+        if obs.get("open_spare_exhausted", np.zeros(i + 1, bool))[i]:
+            spare = self.case.scenario.get("spare")
+            return SimulationError(
+                f"the inlet found no parked particle to refill its buffer at step {bad} "
+                f"(t = {t_bad:.4g} s): the case's capacity is too small for the stream. "
+                "Build it with a larger spare fraction" + (f" (now spare={spare:g})" if spare
+                                                           else "") + ". " + self.note(),
+                step=bad, time=t_bad)
         what = ("non-finite positions or velocities" if not obs["finite"][i]
                 else "fluid particles left the domain (through a wall)")
         return SimulationError(
