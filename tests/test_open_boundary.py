@@ -1,0 +1,122 @@
+"""Open boundaries (``core.open_boundary``): the kinds' transitions and the buffers'
+prescribed motion, particle by particle; the open channel holding its stream."""
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsph.core.open_boundary import (FLUID, INLET, OUTLET, PARKED, OpenBoundary, prescribe,
+                                       transitions)
+
+OB = OpenBoundary(axis=0, x_in=0.0, x_out=1.0, inlet_length=0.1, outlet_length=0.1,
+                  inflow_velocity=(0.5, 0.0), surface=0.2, park_origin=(0.0, -1.0), park_spacing=0.2,
+                  park_row=4)
+
+
+def test_transitions_move_each_kind_and_refill_the_inlet_from_the_parked_in_order():
+    x = jnp.array([[0.01, 0.05],    # inlet past x_in → fluid, its copy 0.1 upstream
+                   [-0.05, 0.15],   # inlet still in the buffer
+                   [0.5, 0.05],     # fluid
+                   [1.02, 0.1],     # fluid past x_out → outlet
+                   [1.11, 0.1],     # outlet past the buffer → parked (reused at once)
+                   [0.0, -1.0],     # parked (slot 5)
+                   [0.2, -1.0]])    # parked (slot 6)
+    v = jnp.full((7, 2), 0.3)
+    kind = jnp.array([INLET, INLET, FLUID, FLUID, OUTLET, PARKED, PARKED], jnp.int8)
+    new_kind, new_x, new_v, moved = transitions(OB, kind, x, v)
+    assert new_kind.tolist() == [FLUID, INLET, FLUID, OUTLET, INLET, PARKED, PARKED]
+    assert (int(moved.n_in), int(moved.n_out), bool(moved.spare_exhausted)) == (1, 1, False)
+    # the freed slot 4 is the lowest parked one: it takes the spawn, at x − inlet_length
+    np.testing.assert_allclose(new_x[4], [0.01 - 0.1, 0.05])
+    np.testing.assert_allclose(new_v[4], [0.5, 0.0])
+    np.testing.assert_array_equal(new_x[:4], x[:4])
+    np.testing.assert_array_equal(new_x[5:], x[5:])
+
+
+def test_parked_particles_go_to_their_own_spots_and_a_full_inlet_says_so():
+    x = jnp.array([[0.02, 0.05], [0.03, 0.15], [1.15, 0.1]])
+    kind = jnp.array([INLET, INLET, OUTLET], jnp.int8)
+    new_kind, new_x, new_v, moved = transitions(OB, kind, x, jnp.ones((3, 2)))
+    # two spawns, one slot (the outlet particle just parked): the second is dropped
+    assert bool(moved.spare_exhausted) and int(moved.n_in) == 2
+    assert new_kind.tolist() == [FLUID, FLUID, INLET]
+    spots = OB.park_positions(6)
+    np.testing.assert_allclose(spots[:5], [[0, -1], [0.2, -1], [0.4, -1], [0.6, -1], [0, -1.2]])
+
+
+def test_prescribe_holds_the_buffers_and_the_parked_and_leaves_the_fluid():
+    x_old = jnp.array([[-0.05, 0.1], [0.5, 0.1], [1.05, 0.1], [0.0, -1.0]])
+    v_old = jnp.array([[0.0, 0.0], [0.1, 0.2], [0.4, -0.1], [0.0, 0.0]])
+    x_new, v_new = x_old + 0.01, jnp.full((4, 2), 9.0)  # what the solve gave
+    kind = jnp.array([INLET, FLUID, OUTLET, PARKED], jnp.int8)
+    x, v = prescribe(OB, kind, x_old, v_old, x_new, v_new, 0.1)
+    np.testing.assert_allclose(v, [[0.5, 0], [9, 9], [0.4, -0.1], [0, 0]])
+    np.testing.assert_allclose(x, [[0.0, 0.1], [0.51, 0.11], [1.09, 0.09], [0.0, -1.0]])
+
+
+def test_bad_boundaries_are_refused_with_the_value():
+    with pytest.raises(ValueError, match="x_out=0 m must lie downstream"):
+        OpenBoundary(axis=0, x_in=0.0, x_out=0.0, inlet_length=0.1, outlet_length=0.1,
+                     inflow_velocity=(0.5, 0.0), surface=0.2, park_origin=(0, -1), park_spacing=0.2,
+                     park_row=4)
+    with pytest.raises(ValueError, match="must point downstream"):
+        OpenBoundary(axis=0, x_in=0.0, x_out=1.0, inlet_length=0.1, outlet_length=0.1,
+                     inflow_velocity=(-0.5, 0.0), surface=0.2, park_origin=(0, -1), park_spacing=0.2,
+                     park_row=4)
+
+
+# --------------------------------------------------------------------------- the channel
+#: A short flume at a coarse size: 10 flow-through times of L/U = 1 s (about 1 900 steps).
+FLUME = dict(dim=2, dx=0.02, length=0.4, depth=0.12, speed=0.4)
+FLOW_THROUGHS = 10
+
+
+@pytest.fixture(scope="module")
+def flume(tmp_path_factory):
+    import jax
+
+    import jaxsph
+    from jaxsph.scenes.open_channel import channel
+
+    x64 = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", False)
+    try:
+        case = channel(**FLUME)
+        out = tmp_path_factory.mktemp("flume") / "flume.h5"
+        t_end = FLOW_THROUGHS * FLUME["length"] / FLUME["speed"]
+        jaxsph.simulate(case, t_end=t_end, out=out, frame_every=50, progress=False)
+        return case, jaxsph.read_trajectory(out)
+    finally:
+        jax.config.update("jax_enable_x64", x64)
+
+
+def _mass_depth(frame, lo, hi, dx):
+    """The depth of the fluid between x = lo and hi from its particle count: N·dx²/(hi − lo)
+    (the water's volume, as the particles carry it, over the window's length), m."""
+    x, kind = frame["position"], frame["kind"]
+    inside = (kind == FLUID) & (x[:, 0] >= lo) & (x[:, 0] < hi)
+    return inside.sum() * dx**2 / (hi - lo)
+
+
+def test_channel_holds_its_depth_and_discharge_for_ten_flow_throughs(flume):
+    """Uniform inflow over a flat floor (part 2 of the issue): over the last 5 flow-through
+    times the mass in and out balance within 1 %, the depth at mid-channel stays within 2 %
+    of the inflow's, and nothing leaks (no backflow past the inlet, no empty inlet)."""
+    case, traj = flume
+    dx, L, h, U = FLUME["dx"], FLUME["length"], FLUME["depth"], FLUME["speed"]
+    assert traj.status == "completed"
+    _, t, m_in = traj.observable("open/mass_in")
+    _, _, m_out = traj.observable("open/mass_out")
+    _, _, m_back = traj.observable("open/mass_back")
+    _, _, exhausted = traj.observable("open/spare_exhausted")
+    late = t > t[-1] / 2
+    fed = m_in[late].sum()
+    assert fed == pytest.approx(1000.0 * h * U * t[-1] / 2, rel=0.02)  # ρ0·h·U per second
+    assert abs(fed - m_out[late].sum()) <= 0.01 * fed
+    assert not m_back.any() and not exhausted.any()
+    frames = [traj.frame(i) for i in range(traj.n_frames) if traj.times[i] > t[-1] / 2]
+    depths = np.array([_mass_depth(f, L / 3, 2 * L / 3, dx) for f in frames])
+    assert abs(depths.mean() / h - 1) <= 0.02, depths
+    # every frame: each particle in exactly one place, the buffers full
+    counts = np.array([np.bincount(f["kind"], minlength=4) for f in frames])
+    assert (counts.sum(1) == case.n_fluid).all()
+    assert (counts[:, INLET] == counts[0, INLET]).all()
