@@ -131,17 +131,18 @@ def test_cached_constants_follow_the_float_mode():
     float32 κ reused once changed the float64 regression runs after 190 steps)."""
     import jax
 
-    from jaxsph.core.config import _lattice_gradient_sum, lattice_gradient_sum
-    from jaxsph.core.kernels import _viscous_response, get_kernel, viscous_response
+    from jaxsph.core.config import lattice_gradient_sum
+    from jaxsph.core.kernels import get_kernel, viscous_response
 
     kernel, x64 = get_kernel("cubic"), jax.config.jax_enable_x64
+
+    def constants(mode):
+        jax.config.update("jax_enable_x64", mode)
+        return viscous_response(kernel, 2, 0.01), lattice_gradient_sum(kernel, 2, 2.0)
+
     try:
-        jax.config.update("jax_enable_x64", False)
-        single = viscous_response(kernel, 2, 0.01), lattice_gradient_sum(kernel, 2, 2.0)
-        jax.config.update("jax_enable_x64", True)
-        double = viscous_response(kernel, 2, 0.01), lattice_gradient_sum(kernel, 2, 2.0)
+        double, single, again = constants(True), constants(False), constants(True)
     finally:
         jax.config.update("jax_enable_x64", x64)
-    fresh = (_viscous_response.__wrapped__(kernel, 2, 0.01, "float64"),
-             _lattice_gradient_sum.__wrapped__(kernel, 2, 2.0, "float64"))
-    assert double == fresh and single != double
+    # cached per kernel alone, whichever mode came first, the other would get its values
+    assert single != double and again == double
