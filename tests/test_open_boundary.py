@@ -120,3 +120,50 @@ def test_channel_holds_its_depth_and_discharge_for_ten_flow_throughs(flume):
     counts = np.array([np.bincount(f["kind"], minlength=4) for f in frames])
     assert (counts.sum(1) == case.n_fluid).all()
     assert (counts[:, INLET] == counts[0, INLET]).all()
+
+
+def test_an_open_run_resumes_bit_for_bit(tmp_path):
+    """The kinds are part of every frame: a run resumed from a frame between spawns and
+    exits writes the same file as the run that never stopped."""
+    import jaxsph
+    from jaxsph.scenes.open_channel import channel
+    from test_restart import assert_same_file
+
+    def case():
+        return channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, chunk_length=20)
+
+    c = case()
+    n = 120  # ~5 columns of the buffer cross each plane
+    full, part = tmp_path / "full.h5", tmp_path / "part.h5"
+    jaxsph.simulate(c, t_end=n * c.config.dt, out=full, frame_every=40, progress=False)
+    jaxsph.simulate(case(), t_end=n * c.config.dt, out=part, frame_every=40, progress=False)
+    jaxsph.resume(part, frame=1, progress=False, overwrite=True)
+    assert_same_file(part, full)
+    _, _, m_in = jaxsph.read_trajectory(full).observable("open/mass_in")
+    assert m_in.sum() > 0
+
+
+def test_gradient_through_spawns_and_exits_matches_central_differences():
+    """d(mean kinetic energy of the fluid)/dν over a window in which particles enter and
+    leave: the kinds switch on positions (no derivative), so for steps small enough not
+    to move a particle across a plane AD and central differences agree (float64)."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxsph
+    from jaxsph.scenes.open_channel import channel
+    from test_gradients import central_difference
+
+    case = channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, viscosity=1e-3,
+                   dtype=jnp.float64)
+
+    def loss(params):
+        _, obs = jaxsph.rollout(case, params, n_steps=40)
+        return jnp.mean(obs.kinetic_energy[-10:])
+
+    _, obs = jaxsph.rollout(case, n_steps=40)
+    assert float(jnp.sum(obs.open_mass_in)) > 0 and float(jnp.sum(obs.open_mass_out)) > 0
+    ad = float(jax.grad(loss)(case.params).viscosity)
+    fd = central_difference(loss, case.params, "viscosity", rel=1e-6)
+    assert np.isfinite(ad) and ad != 0.0
+    assert abs(ad - fd) <= 1e-4 * abs(fd), (ad, fd)
