@@ -167,3 +167,13 @@ def test_gradient_through_spawns_and_exits_matches_central_differences():
     fd = central_difference(loss, case.params, "viscosity", rel=1e-6)
     assert np.isfinite(ad) and ad != 0.0
     assert abs(ad - fd) <= 1e-4 * abs(fd), (ad, fd)
+
+
+def test_frames_leave_the_parked_rows_out_unless_asked(flume):
+    """Readers, plots and exports see the particles in the domain and its buffers; a
+    restart sees every row."""
+    case, traj = flume
+    every, shown = traj.frame(-1, parked=True), traj.frame(-1)
+    assert len(every["position"]) == case.n_fluid and (every["kind"] == PARKED).any()
+    assert len(shown["position"]) == len(shown["kind"]) == (every["kind"] != PARKED).sum()
+    assert not (shown["kind"] == PARKED).any() and shown["position"][:, 1].min() > 0

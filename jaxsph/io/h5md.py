@@ -41,6 +41,7 @@ import numpy as np
 
 from ..version import __version__
 from ..neighbours.system import restart_record
+from ..core.open_boundary import PARKED
 from ..core.probes import LEGACY_GAUGE_MODE, as_probes
 from ..core.rigid import has_body, moving_positions
 from ..core.state import observable_name
@@ -482,8 +483,13 @@ class Trajectory:
         """Why the run stopped (failed or interrupted runs), else None."""
         return self.summary.get("reason")
 
-    def frame(self, index: int) -> dict:
-        """Frame ``index`` (negative counts from the end) as a dict of numpy arrays."""
+    def frame(self, index: int, parked: bool = False) -> dict:
+        """Frame ``index`` (negative counts from the end) as a dict of numpy arrays.
+
+        A run with open boundaries stores every row of its capacity and each row's kind
+        (``core.open_boundary``): by default the PARKED rows (out of the domain) are
+        dropped and ``kind`` gives the kind of each row left (fluid, inlet or outlet
+        buffer); ``parked=True`` keeps every row, as a restart needs them."""
         index = _frame_index(index)
         n = self.n_frames
         if not -n <= index < n:
@@ -493,6 +499,9 @@ class Trajectory:
             out = {name: f[f"particles/fluid/{name}/value"][index] for name in FRAME_FIELDS}
             if "particles/fluid/kind" in f:  # open boundaries: the rows' kinds
                 out["kind"] = f["particles/fluid/kind/value"][index]
+                if not parked:
+                    active = out["kind"] != PARKED
+                    out.update({name: out[name][active] for name in (*FRAME_FIELDS, "kind")})
             if self.has_wheel:
                 out["wheel_position"] = f["particles/wheel/position/value"][index]
         out["step"], out["time"] = int(self.steps[index]), float(self.times[index])

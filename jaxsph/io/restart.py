@@ -36,7 +36,7 @@ def load_case(path, frame: int = -1) -> Case:
         raise ValueError(f"{path} was written by an older jaxsph whose restart records this "
                          "version cannot replay bit for bit: rerun it, or start a new run from "
                          "its stored state with rebuild_case / read_points")
-    fr = traj.frame(frame)
+    fr = traj.frame(frame, parked=True)  # every row of an open run's capacity
     config = Config.from_dict(traj.config)
     dim = config.dim
     with _open(path) as f:

@@ -244,7 +244,7 @@ def _check_quantities(case, traj, quantities) -> dict:
 def _start_state(case, traj, frame: int, dtype):
     """The ``State`` at reference frame ``frame``: fluid from the frame, wheel (θ, ω) from
     its restart record (or, without one, from the wheel observables of that step)."""
-    fr = traj.frame(frame)
+    fr = traj.frame(frame, parked=True)  # the state's every row
     wheel = WheelState.zero(dtype)
     if traj.has_wheel:
         try:
@@ -360,7 +360,7 @@ def make_segments(case, reference, segment_steps: int, *, quantities=None, start
         if q in PARTICLE_QUANTITIES:
             at = [[int(grid[position[int(s)] + j]) for j in range(m + 1)] for s in starts]
             for i in {i for row in at for i in row} - set(frames):
-                frames[i] = traj.frame(i)
+                frames[i] = traj.frame(i, parked=True)  # row for row as the state
             field = "position" if q == "position" else "velocity"
             vals = np.stack([[frames[i][field] for i in row[1:]] for row in at])
             if q == "position":
