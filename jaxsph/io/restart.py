@@ -36,7 +36,7 @@ def load_case(path, frame: int = -1) -> Case:
         raise ValueError(f"{path} was written by an older jaxsph whose restart records this "
                          "version cannot replay bit for bit: rerun it, or start a new run from "
                          "its stored state with rebuild_case / read_points")
-    fr = traj.frame(frame)
+    fr = traj.frame(frame, parked=True)  # every row of an open run's capacity
     config = Config.from_dict(traj.config)
     dim = config.dim
     with _open(path) as f:
@@ -61,7 +61,8 @@ def load_case(path, frame: int = -1) -> Case:
         wheel = WheelState(angle=jnp.asarray(angle), angular_velocity=jnp.asarray(omega))
     state = State(
         fluid=FluidState(x=jnp.asarray(fr["position"]), v=jnp.asarray(fr["velocity"]),
-                         rho=jnp.asarray(fr["density"]), p=jnp.asarray(fr["pressure"])),
+                         rho=jnp.asarray(fr["density"]), p=jnp.asarray(fr["pressure"]),
+                         kind=jnp.asarray(fr["kind"]) if "kind" in fr else None),
         boundary=BoundaryState(x=jnp.asarray(xb), v=jnp.asarray(vb, dtype),
                                volume=jnp.asarray(vol)),
         time=jnp.asarray(fr["time"], dtype), step=jnp.asarray(fr["step"], jnp.int32),
