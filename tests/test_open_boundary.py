@@ -113,7 +113,8 @@ def test_channel_holds_its_depth_and_discharge_for_ten_flow_throughs(flume):
     assert fed == pytest.approx(1000.0 * h * U * t[-1] / 2, rel=0.02)  # ρ0·h·U per second
     assert abs(fed - m_out[late].sum()) <= 0.01 * fed
     assert not m_back.any() and not exhausted.any()
-    frames = [traj.frame(i) for i in range(traj.n_frames) if traj.times[i] > t[-1] / 2]
+    frames = [traj.frame(i, parked=True) for i in range(traj.n_frames)
+              if traj.times[i] > t[-1] / 2]
     depths = np.array([_mass_depth(f, L / 3, 2 * L / 3, dx) for f in frames])
     assert abs(depths.mean() / h - 1) <= 0.02, depths
     # every frame: each particle in exactly one place, the buffers full
@@ -177,3 +178,37 @@ def test_frames_leave_the_parked_rows_out_unless_asked(flume):
     assert len(every["position"]) == case.n_fluid and (every["kind"] == PARKED).any()
     assert len(shown["position"]) == len(shown["kind"]) == (every["kind"] != PARKED).sum()
     assert not (shown["kind"] == PARKED).any() and shown["position"][:, 1].min() > 0
+
+
+def test_a_3d_flume_between_side_walls_holds_its_stream():
+    """The same boundaries in 3D (side walls, the parking lattice in planes): over the
+    second half of 4 flow-through times the mass in and out balance within 1 % and the
+    depth from the particle count stays within 2 % of the inflow's."""
+    import jax
+
+    import jaxsph
+    from jaxsph.scenes.open_channel import channel
+
+    x64 = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", False)
+    try:
+        dx, L, h, w, U = 0.03, 0.42, 0.12, 0.12, 0.4
+        case = channel(dim=3, dx=dx, length=L, depth=h, width=w, speed=U)
+        t_end = 4 * L / U
+        import tempfile
+        from pathlib import Path
+
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "flume3d.h5"
+            jaxsph.simulate(case, t_end=t_end, out=out, frame_every=50, progress=False)
+            traj = jaxsph.read_trajectory(out)
+            _, t, m_in = traj.observable("open/mass_in")
+            _, _, m_out = traj.observable("open/mass_out")
+            frames = [traj.frame(i) for i in range(traj.n_frames) if traj.times[i] > t_end / 2]
+    finally:
+        jax.config.update("jax_enable_x64", x64)
+    late = t > t_end / 2
+    assert abs(m_in[late].sum() - m_out[late].sum()) <= 0.01 * m_in[late].sum()
+    assert m_in[late].sum() == pytest.approx(1000.0 * h * w * U * t[-1] / 2, rel=0.03)
+    depth = np.mean([_mass_depth(f, L / 3, 2 * L / 3, dx) * dx / w for f in frames])
+    assert abs(depth / h - 1) <= 0.02, depth
