@@ -484,6 +484,18 @@ def _info(args) -> int:
         print("  frames: none")
     print(f"  particles: {t.n_fluid} fluid, {len(t.boundary_position)} boundary"
           + (f", {t.n_wheel} wheel samples" if t.has_wheel else ""))
+    if "open_boundary" in c:  # an open run: its planes, and what went through them
+        import numpy as np
+
+        ob, unit = c["open_boundary"], "kg/m" if t.dim == 2 else "kg"
+        print(f"  open boundaries: inlet at x = {ob['x_in']:g} m at "
+              f"{ob['inflow_velocity'][0]:g} m/s, outlet at x = {ob['x_out']:g} m "
+              f"(outflow {ob.get('outflow', 'inflow')}); {t.n_fluid} is the capacity")
+        if "open/mass_in" in t.observable_names:
+            total = {k: float(np.sum(t.observable(f"open/{k}")[2]))
+                     for k in ("mass_in", "mass_out", "mass_back")}
+            print(f"  flows: {total['mass_in']:.4g} {unit} in, {total['mass_out']:.4g} {unit} "
+                  f"out, {total['mass_back']:.4g} {unit} lost upstream")
     print(f"  time step {c['dt']:.4g} s, dx {c['dx']:g} m, solver {c['solver']}, kernel "
           f"{c['kernel']}, boundary pressure {c['boundary_pressure']}")
     print(f"  params: viscosity {p['viscosity']:.4g} m²/s, stiffness {p['stiffness']:.4g} Pa, "

@@ -212,3 +212,15 @@ def test_a_3d_flume_between_side_walls_holds_its_stream():
     assert m_in[late].sum() == pytest.approx(1000.0 * h * w * U * t[-1] / 2, rel=0.03)
     depth = np.mean([_mass_depth(f, L / 3, 2 * L / 3, dx) * dx / w for f in frames])
     assert abs(depth / h - 1) <= 0.02, depth
+
+
+def test_info_reports_the_planes_and_the_flows(flume, capsys):
+    """``jaxsph info`` on an open run says where its planes are and what went through."""
+    from jaxsph.cli import main
+
+    _, traj = flume
+    assert main(["info", str(traj.path)]) == 0
+    out = capsys.readouterr().out
+    _, _, m_in = traj.observable("open/mass_in")
+    assert "open boundaries: inlet at x = 0 m at 0.4 m/s, outlet at x = 0.4 m" in out
+    assert f"flows: {float(m_in.sum()):.4g} kg/m in" in out and "0 kg/m lost upstream" in out
