@@ -56,7 +56,6 @@ carries its parent's derivative.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -248,8 +247,3 @@ def as_open_boundary(value, dim: int):
         raise ValueError(f"open_boundary is {value.dim}D (inflow_velocity="
                          f"{list(value.inflow_velocity)}) but the case is {dim}D")
     return value
-
-
-def buffer_layers(length: float, dx: float) -> int:
-    """Whole lattice layers in a buffer of ``length`` m at spacing ``dx``."""
-    return int(math.floor(length / dx + 1e-9))

@@ -102,13 +102,14 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         obs = dataclasses.replace(obs, time=t_new)
         if adaptive:
             extra = {**extra, "time_step": jnp.asarray(dt, t_new.dtype)}
-        if extra:  # the optional observables: the adaptive dt, the probes' readings
+        if extra:  # the optional observables: the adaptive dt, probes, open boundaries' flows
             obs = dataclasses.replace(obs, **extra)
         return new_state, new_nbrs, obs
 
     def advance(state: State, new_nbrs, rows, rebuilt, params: Params, dt):
         """Everything of the step but the neighbour update (the differentiable part):
-        (state, ``Observables``, the probes' readings — {} without probes); the state's
+        (state, ``Observables``, the optional observables of the probes and the open
+        boundaries — {} without either); the state's
         and observables' time are set by ``take``."""
         fluid, walls, wheel, body = state.fluid, state.boundary, state.wheel, state.wheel_body
         x_w, v_w = coupling.sample_kinematics(body, wheel)
@@ -166,14 +167,14 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
                                             mass, w0, rho0)
             result = dataclasses.replace(result, v=v_new)
         x_new = wrap_positions(x_moved, neighbours.origin, period)
-        kind, readings = fluid.kind, {}
+        kind, extra = fluid.kind, {}  # the optional observables
         if ob is not None:  # static: a closed case has exactly the ops it had
             # the buffers' motion is prescribed, then the particles change kinds
             x_new, v_new = open_boundary_.prescribe(ob, kind, fluid.x, fluid.v, x_new,
                                                     result.v, dt)
             kind, x_new, v_new, moved = open_boundary_.transitions(ob, kind, x_new, v_new)
             result = dataclasses.replace(result, v=v_new)
-            readings = {"open_mass_in": moved.n_in.astype(mass.dtype) * mass,
+            extra = {"open_mass_in": moved.n_in.astype(mass.dtype) * mass,
                         "open_mass_out": moved.n_out.astype(mass.dtype) * mass,
                         "open_mass_back": moved.n_back.astype(mass.dtype) * mass,
                         "open_spare_exhausted": moved.spare_exhausted}
@@ -188,10 +189,10 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
                                         wheel=new_wheel)
         if probes is not None:
             # What the frame of this step stores: x_new, v_new, and the ρ and p that acted.
-            readings.update(probes_.probe_readings(probes, kernel, h, config.dx, x_new,
+            extra.update(probes_.probe_readings(probes, kernel, h, config.dx, x_new,
                                                    result.v, rho, result.p, mass,
                                                    period=period))
-        return new_state, obs, readings
+        return new_state, obs, extra
 
     if checkpoint_scheme(checkpoint).rematerialises_step:
         advance = jax.checkpoint(advance)

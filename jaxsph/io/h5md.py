@@ -41,7 +41,7 @@ import numpy as np
 
 from ..version import __version__
 from ..neighbours.system import restart_record
-from ..core.open_boundary import PARKED
+from ..core.open_boundary import KIND_NAMES, PARKED
 from ..core.probes import LEGACY_GAUGE_MODE, as_probes
 from ..core.rigid import has_body, moving_positions
 from ..core.state import observable_name
@@ -188,8 +188,8 @@ class TrajectoryWriter:
             _series(fluid, name, (n, dim) if vector else (n,), dtype, 1)
         if case.state.fluid.kind is not None:  # open boundaries: each row's kind per frame
             _series(fluid, "kind", (n,), np.int8, 1)
-            fluid["kind"].attrs["about"] = ("core.open_boundary kinds: 0 fluid, 1 inlet, "
-                                            "2 outlet, 3 parked (out of the domain)")
+            fluid["kind"].attrs["about"] = "core.open_boundary kinds: " + ", ".join(
+                f"{k} {name}" for k, name in enumerate(KIND_NAMES))
         boundary = f.create_group("particles/boundary")
         self._box(boundary, case)
         boundary.create_dataset("position", data=np.asarray(case.state.boundary.x))
