@@ -57,12 +57,7 @@ def main():
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", False)
     case = channel(dim=args.dim, dx=args.dx, length=args.length, depth=args.depth,
-                   speed=args.speed, width=args.width)
-    if args.outflow != "inflow":
-        import dataclasses
-
-        ob = dataclasses.replace(case.config.open_boundary, outflow=args.outflow)
-        case = dataclasses.replace(case, config=dataclasses.replace(case.config, open_boundary=ob))
+                   speed=args.speed, width=args.width, outflow=args.outflow)
     dx, L, h, U = args.dx, case.geometry["length"], case.geometry["depth"], args.speed
     t_end = args.flow_throughs * L / U
     with tempfile.TemporaryDirectory() as tmp:

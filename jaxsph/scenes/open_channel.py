@@ -55,7 +55,7 @@ def _side_walls(x_lo, x_hi, dx, layers, width, top):
 
 def channel(dim: int = 2, dx: float = 0.02, *, length: float = 1.0, depth: float = 0.2,
             speed: float = 0.5, width: float = 0.2, layers: int = 3,
-            spare: float = DEFAULT_SPARE, viscosity: float = 1e-6,
+            spare: float = DEFAULT_SPARE, outflow: str = "inflow", viscosity: float = 1e-6,
             rest_density: float = 1000.0, gravity: float = 9.81,
             numerics: Numerics | None = None, **settings) -> Case:
     """A uniform stream ``depth`` deep at ``speed`` through an open channel ``length`` long.
@@ -69,6 +69,7 @@ def channel(dim: int = 2, dx: float = 0.02, *, length: float = 1.0, depth: float
         width: 3D: the channel's width between its side walls, m.
         layers: wall sample layers of the floor (and side walls).
         spare: parked capacity as a fraction of the particles in domain and buffers.
+        outflow: how the outlet buffer moves, 'inflow' or 'frozen' (``OpenBoundary``).
         viscosity, rest_density, gravity: the physics (m²/s, kg/m^dim, m/s²).
         numerics, **settings: the numerics (``Numerics``), as in every builder.
 
@@ -114,7 +115,8 @@ def channel(dim: int = 2, dx: float = 0.02, *, length: float = 1.0, depth: float
     ob = OpenBoundary(axis=0, x_in=0.0, x_out=length, inlet_length=buffer,
                       outlet_length=buffer, inflow_velocity=tuple(u), surface=depth,
                       park_origin=tuple(origin),
-                      park_spacing=spacing, park_row=row, park_plane=plane)
+                      park_spacing=spacing, park_row=row, park_plane=plane,
+                      outflow=outflow)
     n_all = len(stream) + n_parked
     park = ob.park_positions(n_all)
     x = np.concatenate([stream, park[len(stream):]])
@@ -129,7 +131,7 @@ def channel(dim: int = 2, dx: float = 0.02, *, length: float = 1.0, depth: float
     config = dataclasses.replace(config, open_boundary=ob)
     scenario = {"name": "channel", "dim": dim, "dx": dx, "length": length, "depth": depth,
                 "speed": speed, **({"width": width} if dim == 3 else {}), "layers": layers,
-                "spare": spare}
+                "spare": spare, "outflow": outflow}
     case = make_case(x, walls, config, params, tank_lower=lower, tank_upper=upper,
                      v_ref=v_ref, scenario=scenario,
                      extra_geometry={"depth": depth, "length": length, "buffer": buffer,
