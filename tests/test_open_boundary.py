@@ -224,3 +224,32 @@ def test_info_reports_the_planes_and_the_flows(flume, capsys):
     _, _, m_in = traj.observable("open/mass_in")
     assert "open boundaries: inlet at x = 0 m at 0.4 m/s, outlet at x = 0.4 m" in out
     assert f"flows: {float(m_in.sum()):.4g} kg/m in" in out and "0 kg/m lost upstream" in out
+
+
+def test_an_inlet_without_parked_particles_stops_the_run_and_keeps_its_frames(tmp_path):
+    """Too small a capacity (one parked particle, an outlet that parks none in time): the
+    run stops at the first spawn it cannot make with an error naming ``spare``, and the
+    frames before it stay in the file."""
+    import dataclasses
+
+    import jaxsph
+    from jaxsph.errors import SimulationError
+    from jaxsph.scenes.open_channel import channel
+
+    case = channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, spare=1e-3,
+                   chunk_length=2)
+    ob = dataclasses.replace(case.config.open_boundary, outlet_length=1.0)  # never parks
+    case = dataclasses.replace(case, config=dataclasses.replace(case.config, open_boundary=ob))
+    out = tmp_path / "short.h5"
+    with pytest.raises(SimulationError, match=r"no parked particle.*spare=0\.001"):
+        jaxsph.simulate(case, t_end=40 * case.config.dt, out=out, frame_every=2,
+                        progress=False)
+    traj = jaxsph.read_trajectory(out)
+    assert traj.status == "failed" and traj.n_frames >= 1
+
+
+def test_a_channel_without_spare_capacity_is_refused():
+    from jaxsph.scenes.open_channel import channel
+
+    with pytest.raises(ValueError, match=r"spare=0 must be a fraction > 0"):
+        channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, spare=0)
