@@ -56,8 +56,8 @@ def main():
     ap.add_argument("--outflow", default="inflow", choices=("inflow", "frozen"))
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", False)
-    case = channel(dim=args.dim, dx=args.dx, length=args.length, depth=args.depth,
-                   speed=args.speed, width=args.width, outflow=args.outflow)
+    case = channel(dim=args.dim, dx=args.dx, length=args.length, stream_depth=args.depth,
+                   stream_speed=args.speed, stream_width=args.width, outflow=args.outflow)
     dx, L, h, U = args.dx, case.geometry["length"], case.geometry["depth"], args.speed
     t_end = args.flow_throughs * L / U
     with tempfile.TemporaryDirectory() as tmp:

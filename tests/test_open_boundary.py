@@ -66,7 +66,7 @@ def test_bad_boundaries_are_refused_with_the_value():
 
 # --------------------------------------------------------------------------- the channel
 #: A short flume at a coarse size: 10 flow-through times of L/U = 1 s (about 1 900 steps).
-FLUME = dict(dim=2, dx=0.02, length=0.4, depth=0.12, speed=0.4)
+FLUME = dict(dim=2, dx=0.02, length=0.4, stream_depth=0.12, stream_speed=0.4)
 FLOW_THROUGHS = 10
 
 
@@ -82,7 +82,7 @@ def flume(tmp_path_factory):
     try:
         case = channel(**FLUME)
         out = tmp_path_factory.mktemp("flume") / "flume.h5"
-        t_end = FLOW_THROUGHS * FLUME["length"] / FLUME["speed"]
+        t_end = FLOW_THROUGHS * FLUME["length"] / FLUME["stream_speed"]
         jaxsph.simulate(case, t_end=t_end, out=out, frame_every=50, progress=False)
         return case, jaxsph.read_trajectory(out)
     finally:
@@ -102,7 +102,7 @@ def test_channel_holds_its_depth_and_discharge_for_ten_flow_throughs(flume):
     times the mass in and out balance within 1 %, the depth at mid-channel stays within 2 %
     of the inflow's, and nothing leaks (no backflow past the inlet, no empty inlet)."""
     case, traj = flume
-    dx, L, h, U = FLUME["dx"], FLUME["length"], FLUME["depth"], FLUME["speed"]
+    dx, L, h, U = FLUME["dx"], FLUME["length"], FLUME["stream_depth"], FLUME["stream_speed"]
     assert traj.status == "completed"
     _, t, m_in = traj.observable("open/mass_in")
     _, _, m_out = traj.observable("open/mass_out")
@@ -131,7 +131,8 @@ def test_an_open_run_resumes_bit_for_bit(tmp_path):
     from test_restart import assert_same_file
 
     def case():
-        return channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, chunk_length=20)
+        return channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4,
+                       chunk_length=20)
 
     c = case()
     n = 120  # ~5 columns of the buffer cross each plane
@@ -155,8 +156,8 @@ def test_gradient_through_spawns_and_exits_matches_central_differences():
     from jaxsph.scenes.open_channel import channel
     from test_gradients import central_difference
 
-    case = channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, viscosity=1e-3,
-                   dtype=jnp.float64)
+    case = channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4,
+                   viscosity=1e-3, dtype=jnp.float64)
 
     def loss(params):
         _, obs = jaxsph.rollout(case, params, n_steps=40)
@@ -193,7 +194,7 @@ def test_a_3d_flume_between_side_walls_holds_its_stream():
     jax.config.update("jax_enable_x64", False)
     try:
         dx, L, h, w, U = 0.03, 0.42, 0.12, 0.12, 0.4
-        case = channel(dim=3, dx=dx, length=L, depth=h, width=w, speed=U)
+        case = channel(dim=3, dx=dx, length=L, stream_depth=h, stream_width=w, stream_speed=U)
         t_end = 4 * L / U
         import tempfile
         from pathlib import Path
@@ -236,8 +237,8 @@ def test_an_inlet_without_parked_particles_stops_the_run_and_keeps_its_frames(tm
     from jaxsph.errors import SimulationError
     from jaxsph.scenes.open_channel import channel
 
-    case = channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, spare=1e-3,
-                   chunk_length=2)
+    case = channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4,
+                   spare=1e-3, chunk_length=2)
     ob = dataclasses.replace(case.config.open_boundary, outlet_length=1.0)  # never parks
     case = dataclasses.replace(case, config=dataclasses.replace(case.config, open_boundary=ob))
     out = tmp_path / "short.h5"
@@ -251,5 +252,5 @@ def test_an_inlet_without_parked_particles_stops_the_run_and_keeps_its_frames(tm
 def test_a_channel_without_spare_capacity_is_refused():
     from jaxsph.scenes.open_channel import channel
 
-    with pytest.raises(ValueError, match=r"spare=0 must be a fraction > 0"):
-        channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, spare=0)
+    with pytest.raises(ValueError, match=r"spare=0 must be a positive number: a fraction > 0 of the stream"):
+        channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4, spare=0)

@@ -103,7 +103,8 @@ def _from_fields(cls, table) -> list:
 
 
 #: The tables in the order of a complete file.
-TABLE_ORDER = ("scene", "column", "tank", "cavity", "vortex", "cylinders", "channel", "fluid",
+TABLE_ORDER = ("scene", "column", "tank", "cavity", "vortex", "cylinders", "channel", "stream",
+               "fluid",
                "obstacle", "wheel", "params", "numerics", "output", "probes")
 
 
@@ -224,12 +225,16 @@ TABLE_HELP = {
     "tank": "the closed tank: x ∈ [0, length], y ∈ [0, height], z ∈ [0, depth]",
     "cavity": "the lid-driven cavity [0, size]^dim, its lid (y = size) sliding along x",
     "vortex": "the Taylor–Green vortex in the periodic box [0, L)², L = size",
-    "channel": "plane Poiseuille / Couette start-up: walls at y = 0 and y = width, periodic "
-               "along x over [0, length)",
+    "channel": "plane Poiseuille / Couette start-up (walls at y = 0 and y = width, periodic "
+               "along x over [0, length)), or an open channel's length from its inlet to its "
+               "outlet (channel, river_wheel)",
+    "stream": "the open channel's stream (channel, river_wheel): it enters through the inlet "
+              "plane x = 0 and leaves through the outlet plane x = length, over the floor "
+              "y = 0",
     "cylinders": "Taylor–Couette: the inner cylinder (the wheel, turning at wheel_omega) "
                  "and the fixed outer one, about the origin",
-    "wheel": "the wheel on a fixed axle (waterwheel, custom, taylor_couette's inner "
-             "cylinder): paddle wheel or a mesh",
+    "wheel": "the wheel on a fixed axle (waterwheel, river_wheel, custom, taylor_couette's "
+             "inner cylinder): paddle wheel or a mesh",
     "params": "physical parameters (differentiable Params)",
     "numerics": "time step, solver, kernel, neighbour search (jaxsph.scenes.numerics.Numerics)",
     "output": "what the run writes",
