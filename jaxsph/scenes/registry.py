@@ -3,7 +3,8 @@
 (``estimate``) and a case rebuilt from a trajectory's metadata (``rebuild_case``).
 
 Builders live in modules of their own (``builders``: the dam-break family; ``cavity``,
-``vortex``, ``channels``, ``taylor_couette``: the validation flows); this module imports
+``vortex``, ``channels``, ``taylor_couette``: the validation flows; ``open_channel``,
+``river``: the open channels); this module imports
 them all and none of them imports it.
 """
 from __future__ import annotations
@@ -17,6 +18,8 @@ from .case import Case
 from .cavity import lid_driven_cavity
 from .channels import couette, poiseuille
 from .numerics import Numerics
+from .open_channel import channel
+from .river import river_wheel
 from .taylor_couette import taylor_couette
 from .vortex import taylor_green
 from .wheels import WHEEL_ARGS
@@ -26,7 +29,7 @@ __all__ = ["BUILDERS", "argument_specs", "builder_arguments", "estimate", "rebui
 BUILDERS = {"dambreak": dambreak, "hydrostatic_tank": hydrostatic_tank, "waterwheel": waterwheel,
             "custom": custom, "lid_driven_cavity": lid_driven_cavity,
             "taylor_green": taylor_green, "poiseuille": poiseuille, "couette": couette,
-            "taylor_couette": taylor_couette}
+            "taylor_couette": taylor_couette, "channel": channel, "river_wheel": river_wheel}
 
 
 def argument_specs(name: str) -> dict:

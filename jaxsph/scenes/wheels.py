@@ -51,7 +51,8 @@ class _Wheel:
 
     axle: Sequence[float] | None = _arg(None, "floats", "axle position x y [z], m",
                                         default="waterwheel: x = 2·width, above the paddle "
-                                                "tips; mesh: its bounding-box centre")
+                                                "tips; river_wheel: mid-channel, as high as "
+                                                "immersion says; mesh: its bounding-box centre")
     density: float | None = _arg(None, "float", "solid density, kg/m^dim → the inertia",
                                  "positive", default="0.5·rest density")
     inertia: float | None = _arg(None, "float", "moment of inertia, kg·m² (2D: per m), "
@@ -125,14 +126,15 @@ class PaddleWheel(_Wheel):
     paddles: int | None = _arg(None, "int", "paddle wheel: number of paddles", "positive",
                                default="6")
     hub_radius: float | None = _arg(None, "float", "paddle wheel: hub radius, m", "positive",
-                                    default="0.1·width")
+                                    default="0.1·width; river_wheel: 0.25·stream_depth")
     paddle_length: float | None = _arg(None, "float", "paddle wheel: paddle length from the "
                                                       "hub, m", "positive",
-                                       default="0.4·width")
+                                       default="0.4·width; river_wheel: stream_depth")
     paddle_thickness: float | None = _arg(None, "float", "paddle wheel: paddle thickness, m",
                                           "positive", default="3·dx")
     width: float | None = _arg(None, "float", "3D paddle wheel: extent along the axle, m",
-                               "positive", default="depth − 4·dx")
+                               "positive",
+                               default="depth − 4·dx; river_wheel: stream_width − 4·dx")
 
     def plan(self, dim, dx, snap, tank_hi, *, scale, default_axle, layers, rest_density,
              sized_by_width: bool = False) -> dict:

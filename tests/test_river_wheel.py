@@ -1,0 +1,113 @@
+"""The waterwheel in a river (``scenes.river.river_wheel``) and the open channel as a scene
+(``channel``): built from the schema like every scene, run from the CLI with its
+defaults, the torque of a held wheel against the momentum law, a free wheel against its
+load, and the builders' checks."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.cli import main
+from jaxsph.scenes import registry
+from jaxsph.scenes.open_channel import channel
+from jaxsph.scenes.river import river_wheel
+
+#: A small river: 5 rows deep, the 6-paddle wheel (tip 0.25 m) half-immersed at x = 0.6 m.
+SMALL = dict(dx=0.04, length=1.2)
+
+
+def test_run_river_wheel_with_its_defaults_in_an_empty_folder(tmp_path, monkeypatch):
+    """What a user types: the built-in scene, only the end time shortened."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "river_wheel", "--t-end", "0.2", "--quiet"]) == 0
+    traj = jaxsph.read_trajectory(tmp_path / "runs" / "river_wheel.h5")
+    assert traj.scenario["name"] == "river_wheel" and traj.config["open_boundary"]
+    for picture in ("river_wheel.png", "river_wheel_wheel.png", "river_wheel.gif"):
+        assert (tmp_path / "runs" / picture).stat().st_size > 1000, picture
+    _, _, omega = traj.observable("wheel_angular_velocity")
+    assert np.all(np.isfinite(omega)) and omega[-1] > 0  # the stream turns it forwards
+    frame = traj.frame(traj.n_frames - 1)
+    assert np.all(frame["position"][:, 1] > -1e-9)  # no parked particle in a frame
+
+
+def test_channel_and_river_wheel_are_scenes_with_exact_sizes():
+    for name in ("channel", "river_wheel"):
+        case = registry.BUILDERS[name](**SMALL)
+        size = registry.estimate(name, **SMALL)
+        assert size["n_boundary"] == case.n_boundary, name
+        # (river_wheel: the stream before the wheel takes its room, an upper bound)
+        assert case.n_fluid <= size["n_fluid"] <= 1.1 * case.n_fluid, name
+    # the scenario rebuilds the case (what resume and the fits do)
+    case = river_wheel(**SMALL, wheel_load=2.0, immersion=0.06)
+    again = registry.rebuild_case(case.scenario, case.config.to_dict(),
+                                  {k: np.asarray(v).tolist() for k, v in
+                                   dataclasses.asdict(case.params).items()})
+    assert again.config == case.config
+    np.testing.assert_array_equal(again.state.fluid.x, case.state.fluid.x)
+    np.testing.assert_array_equal(again.state.fluid.kind, case.state.fluid.kind)
+    assert float(again.params.wheel_load) == 2.0
+
+
+def test_the_wheel_is_placed_by_its_immersion_and_the_water_leaves_its_room():
+    case = river_wheel(**SMALL, immersion=0.12)
+    g = case.geometry["wheel"]
+    assert g["axle"][0] == pytest.approx(0.6)
+    assert g["axle"][1] - g["tip_radius"] == pytest.approx(0.2 - 0.12)
+    fluid = np.asarray(case.state.fluid.x)[np.asarray(case.state.fluid.kind) == 0]
+    samples = np.asarray(case.state.wheel_body.samples) + np.asarray(case.state.wheel_body.axle)
+    gap = np.min(np.linalg.norm(fluid[:, None] - samples[None], axis=-1), axis=1)
+    assert gap.min() >= 0.04 - 1e-9
+    # the water the wheel displaced: about its immersed share of the stream
+    stream = channel(**SMALL, chunk_length=case.config.chunk_length)
+    assert 0 < stream.n_fluid - case.n_fluid < 0.2 * stream.n_fluid
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(immersion=0.2), r"immersion=0.2 m must lie in \(0, stream_depth − dx = 0.16 m\]"),
+    (dict(immersion=0.1, axle=[0.6, 0.4]), "give immersion .* or axle .* not both"),
+    (dict(axle=[0.2, 0.4]), "must stay H \\+ skin = .* inside the inlet"),
+    (dict(axle=[0.6, 0.25]), "less than dx = 0.04 m above the floor"),
+    (dict(outflow="open"), "outflow='open': choose one of inflow, frozen"),
+    (dict(spare=0), "spare"),
+])
+def test_bad_river_wheels_are_refused_naming_the_value(bad, match):
+    with pytest.raises(ValueError, match=match):
+        river_wheel(**SMALL, **bad)
+
+
+def held_torque(lam, seconds=2.0, window=1.0, **extra):
+    """Mean torque (N·m/m) of the SMALL wheel held at λ = ω R_c / U over the last
+    ``window`` s of ``seconds``, R_c = tip − immersion/2 = 0.2 m."""
+    case = river_wheel(**SMALL, wheel_motion="prescribed", wheel_omega=lam * 0.5 / 0.2,
+                       dt=0.0084, **extra)
+    n, w = int(round(seconds / 0.0084)), int(round(window / 0.0084))
+    _, obs = jaxsph.rollout(case, n_steps=n, checkpoint=False)
+    return float(np.mean(np.asarray(obs.wheel_torque)[-w:]))
+
+
+def test_a_held_wheel_follows_the_momentum_law():
+    """τ = ρQ(U − ωR_c)R_c: the torque falls linearly with λ = ωR_c/U to about zero at 1
+    (fit Q: the straight line's intercept and slope within 25 % of the law's here, at 5
+    rows; the experiment's 10 rows reach 15 %)."""
+    lams = np.array([0.25, 0.5, 0.75, 1.0])
+    tau = np.array([held_torque(lam) for lam in lams])
+    basis = 1000.0 * 0.5 * 0.2 * (1 - lams)
+    q = float(basis @ tau / (basis @ basis))
+    slope, intercept = np.polyfit(lams, tau, 1)
+    law = 1000.0 * q * 0.5 * 0.2
+    assert 0.02 < q < 0.2, q  # m²/s: of the order of U·d = 0.05 m²/s
+    assert abs(intercept / law - 1) < 0.25 and abs(-slope / law - 1) < 0.25, (tau, q)
+    assert np.all(np.diff(tau) < 0), tau
+
+
+def test_a_free_wheel_turns_slower_against_a_larger_load():
+    case = river_wheel(**SMALL, wheel_inertia=0.2)
+    n = int(round(2.0 / case.config.dt))
+    omega = []
+    for load in (0.0, 4.0):
+        _, obs = jaxsph.rollout(case, params={"wheel_load": load}, n_steps=n, checkpoint=False)
+        omega.append(float(np.mean(np.asarray(obs.wheel_angular_velocity)[n // 2:])))
+    assert omega[0] > omega[1] > 0, omega
+    # unloaded it runs at about the stream's speed at R_c (λ ≈ 1)
+    assert 0.7 < omega[0] * 0.2 / 0.5 < 1.3, omega
