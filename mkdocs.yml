@@ -58,6 +58,7 @@ nav:
       - Waterwheel: tutorials/waterwheel.ipynb
       - Fitting the viscosity: tutorials/fit_viscosity.ipynb
       - Designing the wheel: tutorials/design_wheel.ipynb
+      - The wheel in a river: tutorials/river_wheel.ipynb
   - How-to guides:
       - Scene files and the command line: how-to/scene-files.md
       - Probes and gauges: how-to/probes.md
