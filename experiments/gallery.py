@@ -19,6 +19,8 @@ Parts (each prints its wall time; the total comes last):
 3. The viscosity study at the course project's values ν = 0, 0.002, 0.02 m²/s (2D
    waterwheel, dx = 0.04 m, to 1.5 s; ``experiments/viscosity_study.py``'s ``runs`` and
    ``study_figure``) → ``viscosity_study.png``.
+4. The waterwheel in a river, 2D, dx = 0.02 m, to t = 4 s (two flow-through times of the
+   2 m channel): ``jaxsph run river_wheel`` → ``river_wheel.gif`` (``jaxsph render``).
 
 Intermediate files (trajectories, exports, meshes, the Blender script) go to ``--work``
 (default ``experiments/out/gallery/``).
@@ -41,10 +43,13 @@ HERE = Path(__file__).resolve().parent
 #: Sizes of the real gallery and of the test's toy run.
 SIZES = {
     "full": dict(dx2=0.02, t2=1.5, every2=(), dx3=None, t3=0.6, dx_nu=0.04, t_nu=1.5,
-                 nu_times=(0.3, 0.6, 1.0), samples=32, resolution=(720, 405), gif_dpi=70),
+                 nu_times=(0.3, 0.6, 1.0), samples=32, resolution=(720, 405), gif_dpi=70,
+                 river=("--t-end", 4.0)),
     "tiny": dict(dx2=0.1, t2=0.4, every2=("--chunk-length", 10, "--frame-every", 10),
                  dx3=0.125, t3=0.3, dx_nu=0.1, t_nu=0.3, nu_times=(0.1, 0.3), samples=2,
-                 resolution=(96, 54), gif_dpi=40),
+                 resolution=(96, 54), gif_dpi=40,
+                 river=("--dx", 0.04, "--length", 1.2, "--t-end", 0.4, "--chunk-length", 10,
+                        "--frame-every", 10)),
 }
 VISCOSITIES = (0.0, 0.002, 0.02)  # m²/s, the course project's
 FILES = {
@@ -53,6 +58,7 @@ FILES = {
     "ovito": "waterwheel_3d_ovito.png",
     "blender": "waterwheel_3d_blender.png",
     "viscosity": "viscosity_study.png",
+    "river": "river_wheel.gif",
 }
 
 
@@ -148,6 +154,13 @@ def part_viscosity(size, out: Path, work: Path) -> None:
     print(f"picture: {path}")
 
 
+def part_river(size, out: Path, work: Path) -> None:
+    h5 = work / "river_wheel.h5"
+    cli("run", "river_wheel", *size["river"], "--out", h5, "--no-plot", "--quiet", "--overwrite")
+    cli("render", h5, "--out", out / FILES["river"], "--fps", 12, "--dpi", size["gif_dpi"],
+        "--quiet", "--overwrite")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--tiny", action="store_true", help="toy sizes (seconds; what the test runs)")
@@ -164,7 +177,8 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     for name, part in (("2D waterwheel: GIF, ω/torque", part_2d),
                        ("3D waterwheel: OVITO, splashsurf + Blender", part_3d),
-                       ("viscosity study", part_viscosity)):
+                       ("viscosity study", part_viscosity),
+                       ("the wheel in a river: GIF", part_river)):
         print(f"\n== {name}", flush=True)
         t0 = time.perf_counter()
         skipped.update(part(size, args.out, work) or {})
