@@ -17,7 +17,7 @@ from jaxsph.scenes.river import river_wheel
 SMALL = dict(dx=0.04, length=1.2)
 
 
-def test_run_river_wheel_with_its_defaults_in_an_empty_folder(tmp_path, monkeypatch):
+def test_run_river_wheel_with_its_defaults_in_an_empty_folder(tmp_path, monkeypatch, capsys):
     """What a user types: the built-in scene, only the end time shortened."""
     monkeypatch.chdir(tmp_path)
     assert main(["run", "river_wheel", "--t-end", "0.2", "--quiet"]) == 0
@@ -29,6 +29,28 @@ def test_run_river_wheel_with_its_defaults_in_an_empty_folder(tmp_path, monkeypa
     assert np.all(np.isfinite(omega)) and omega[-1] > 0  # the stream turns it forwards
     frame = traj.frame(traj.n_frames - 1)
     assert np.all(frame["position"][:, 1] > -1e-9)  # no parked particle in a frame
+    capsys.readouterr()
+    assert main(["info", "runs/river_wheel.h5"]) == 0
+    info = capsys.readouterr().out
+    assert "inflow" in info and "wheel" in info, info
+    # exports hold the active particles only
+    assert main(["export", "runs/river_wheel.h5", "--format", "xyz", "--frames", "-1",
+                 "--particles", "fluid", "--out", "xyz", "--quiet"]) == 0
+    (xyz,) = (tmp_path / "xyz").glob("*.xyz")
+    rows = xyz.read_text().splitlines()
+    assert int(rows[0]) == len(frame["position"])
+    assert min(float(r.split()[2]) for r in rows[2:]) > -1e-6
+
+
+def test_a_gauge_in_the_channel_reads_the_stream_s_depth(tmp_path, monkeypatch):
+    """Gauges in an open channel start at its floor (y = 0), not at the parked particles'
+    lot below it: 'top' reads the depth."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "channel", "--t-end", "0.2", "--probe-gauge", "0.5",
+                 "--probe-gauge-mode", "top", "--no-plot", "--quiet"]) == 0
+    traj = jaxsph.read_trajectory(tmp_path / "runs" / "channel.h5")
+    _, _, gauge = traj.observable("probes/gauge")
+    assert np.all(np.abs(np.asarray(gauge)[-10:] - 0.2) < 0.02), gauge[-10:]
 
 
 def test_channel_and_river_wheel_are_scenes_with_exact_sizes():

@@ -176,7 +176,8 @@ class StreamPlan:
         config = dataclasses.replace(self.config, open_boundary=ob)
         case = make_case(x, walls, config, self.params, tank_lower=lower, tank_upper=upper,
                          v_ref=self.v_ref, scenario={"name": name, **scenario},
-                         extra_geometry={"depth": self.depth, "length": self.length,
+                         extra_geometry={"floor": 0.0, "depth": self.depth,
+                                         "length": self.length,
                                          "buffer": self.buffer, "capacity": n_all,
                                          "parked": self.n_parked, **(geometry or {})},
                          **wheel, **numerics.case_options())

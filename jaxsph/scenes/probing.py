@@ -81,7 +81,8 @@ def with_probes(case, probes):
     """``case`` with ``probes`` recorded every step (a new Case; ``case`` is unchanged).
 
     Gauge lines left without ``gauge_floor``/``gauge_top`` run from the tank's floor to its
-    lid (``case.geometry`` 'tank_lower'/'tank_upper'). Every probe and gauge must lie inside
+    lid (``case.geometry`` 'tank_lower'/'tank_upper'; an open channel's floor is its
+    geometry's 'floor', the face y = 0 above its parked particles). Every probe and gauge must lie inside
     the tank (a point outside would read 0 for ever: a typo, most likely). A pressure probe
     exactly on a wall face (``wall_faces``, within ``ON_FACE_TOLERANCE``·dx) gets a
     UserWarning naming the ``wall_probe`` to use instead. ``probes=None`` (or an empty set)
@@ -105,8 +106,9 @@ def with_probes(case, probes):
                                      f"{lo[axes].tolist()}–{hi[axes].tolist()} m (axes "
                                      f"{['xyz'[a] for a in axes]}): move it inside")
         warn_on_faces(case, probes.pressure)
+        floor = float(case.geometry.get("floor", lo[VERTICAL_AXIS]))
         probes = dataclasses.replace(
             probes,
-            gauge_floor=float(lo[VERTICAL_AXIS]) if probes.gauge_floor is None else probes.gauge_floor,
+            gauge_floor=floor if probes.gauge_floor is None else probes.gauge_floor,
             gauge_top=float(hi[VERTICAL_AXIS]) if probes.gauge_top is None else probes.gauge_top)
     return dataclasses.replace(case, config=dataclasses.replace(cfg, probes=probes))
