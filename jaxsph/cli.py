@@ -488,8 +488,9 @@ def _info(args) -> int:
         import numpy as np
 
         ob, unit = c["open_boundary"], "kg/m" if t.dim == 2 else "kg"
+        speed = float(t.params.get("inflow_speed", 0.0))
         print(f"  open boundaries: inlet at x = {ob['x_in']:g} m at "
-              f"{ob['inflow_velocity'][0]:g} m/s, outlet at x = {ob['x_out']:g} m "
+              f"{speed:g} m/s, outlet at x = {ob['x_out']:g} m "
               f"(outflow {ob.get('outflow', 'inflow')}); {t.n_fluid} is the capacity")
         if "open/mass_in" in t.observable_names:
             total = {k: float(np.sum(t.observable(f"open/{k}")[2]))

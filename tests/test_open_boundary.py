@@ -8,8 +8,8 @@ from jaxsph.core.open_boundary import (FLUID, INLET, OUTLET, PARKED, OpenBoundar
                                        transitions)
 
 OB = OpenBoundary(axis=0, x_in=0.0, x_out=1.0, inlet_length=0.1, outlet_length=0.1,
-                  inflow_velocity=(0.5, 0.0), surface=0.2, park_origin=(0.0, -1.0), park_spacing=0.2,
-                  park_row=4)
+                  surface=0.2, park_origin=(0.0, -1.0), park_spacing=0.2, park_row=4)
+U = 0.5  # the inflow's speed, m/s (Params.inflow_speed)
 
 
 def test_transitions_move_each_kind_and_refill_the_inlet_from_the_parked_in_order():
@@ -22,7 +22,7 @@ def test_transitions_move_each_kind_and_refill_the_inlet_from_the_parked_in_orde
                    [0.2, -1.0]])    # parked (slot 6)
     v = jnp.full((7, 2), 0.3)
     kind = jnp.array([INLET, INLET, FLUID, FLUID, OUTLET, PARKED, PARKED], jnp.int8)
-    new_kind, new_x, new_v, moved = transitions(OB, kind, x, v)
+    new_kind, new_x, new_v, moved = transitions(OB, kind, x, v, U)
     assert new_kind.tolist() == [FLUID, INLET, FLUID, OUTLET, INLET, PARKED, PARKED]
     assert (int(moved.n_in), int(moved.n_out), bool(moved.spare_exhausted)) == (1, 1, False)
     # the freed slot 4 is the lowest parked one: it takes the spawn, at x − inlet_length
@@ -35,7 +35,7 @@ def test_transitions_move_each_kind_and_refill_the_inlet_from_the_parked_in_orde
 def test_parked_particles_go_to_their_own_spots_and_a_full_inlet_says_so():
     x = jnp.array([[0.02, 0.05], [0.03, 0.15], [1.15, 0.1]])
     kind = jnp.array([INLET, INLET, OUTLET], jnp.int8)
-    new_kind, new_x, new_v, moved = transitions(OB, kind, x, jnp.ones((3, 2)))
+    new_kind, new_x, new_v, moved = transitions(OB, kind, x, jnp.ones((3, 2)), U)
     # two spawns, one slot (the outlet particle just parked): the second is dropped
     assert bool(moved.spare_exhausted) and int(moved.n_in) == 2
     assert new_kind.tolist() == [FLUID, FLUID, INLET]
@@ -48,20 +48,21 @@ def test_prescribe_holds_the_buffers_and_the_parked_and_leaves_the_fluid():
     v_old = jnp.array([[0.0, 0.0], [0.1, 0.2], [0.4, -0.1], [0.0, 0.0]])
     x_new, v_new = x_old + 0.01, jnp.full((4, 2), 9.0)  # what the solve gave
     kind = jnp.array([INLET, FLUID, OUTLET, PARKED], jnp.int8)
-    x, v = prescribe(OB, kind, x_old, v_old, x_new, v_new, 0.1)
+    x, v = prescribe(OB, kind, x_old, v_old, x_new, v_new, 0.1, U)
     np.testing.assert_allclose(v, [[0.5, 0], [9, 9], [0.4, -0.1], [0, 0]])
     np.testing.assert_allclose(x, [[0.0, 0.1], [0.51, 0.11], [1.09, 0.09], [0.0, -1.0]])
 
 
 def test_bad_boundaries_are_refused_with_the_value():
+    import jaxsph
+
     with pytest.raises(ValueError, match="x_out=0 m must lie downstream"):
         OpenBoundary(axis=0, x_in=0.0, x_out=0.0, inlet_length=0.1, outlet_length=0.1,
-                     inflow_velocity=(0.5, 0.0), surface=0.2, park_origin=(0, -1), park_spacing=0.2,
-                     park_row=4)
-    with pytest.raises(ValueError, match="must point downstream"):
-        OpenBoundary(axis=0, x_in=0.0, x_out=1.0, inlet_length=0.1, outlet_length=0.1,
-                     inflow_velocity=(-0.5, 0.0), surface=0.2, park_origin=(0, -1), park_spacing=0.2,
-                     park_row=4)
+                     surface=0.2, park_origin=(0, -1), park_spacing=0.2, park_row=4)
+    case = jaxsph.channel(dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4)
+    with pytest.raises(ValueError, match=r"inflow_speed=-0.5 is invalid: must be > 0 in an "
+                                         "open channel"):
+        jaxsph.rollout(case, params={"inflow_speed": -0.5}, n_steps=1)
 
 
 # --------------------------------------------------------------------------- the channel
@@ -165,10 +166,12 @@ def test_gradient_through_spawns_and_exits_matches_central_differences():
 
     _, obs = jaxsph.rollout(case, n_steps=40)
     assert float(jnp.sum(obs.open_mass_in)) > 0 and float(jnp.sum(obs.open_mass_out)) > 0
-    ad = float(jax.grad(loss)(case.params).viscosity)
-    fd = central_difference(loss, case.params, "viscosity", rel=1e-6)
-    assert np.isfinite(ad) and ad != 0.0
-    assert abs(ad - fd) <= 1e-4 * abs(fd), (ad, fd)
+    grad = jax.grad(loss)(case.params)
+    for name in ("viscosity", "inflow_speed"):  # the fluid's and the inflow's
+        ad = float(getattr(grad, name))
+        fd = central_difference(loss, case.params, name, rel=1e-6)
+        assert np.isfinite(ad) and ad != 0.0, name
+        assert abs(ad - fd) <= 1e-4 * abs(fd), (name, ad, fd)
 
 
 def test_frames_leave_the_parked_rows_out_unless_asked(flume):

@@ -81,8 +81,6 @@ class OpenBoundary:
             [x_out, x_out + outlet_length).
         inlet_length, outlet_length: the buffers' lengths, m; each at least the kernel
             support H, so that the fluid next to a plane has full supports.
-        inflow_velocity: (D,) the velocity of the inlet buffer, m/s (tuple of floats); its
-            component along ``axis`` must be > 0.
         surface: the inflow's free surface, its y (the vertical axis, gravity along −y),
             m: the inlet buffer's pressure is hydrostatic below it.
         outflow: the outlet buffer's speed: 'inflow' (default) or 'frozen' (module doc).
@@ -96,7 +94,6 @@ class OpenBoundary:
     x_out: float
     inlet_length: float
     outlet_length: float
-    inflow_velocity: tuple
     surface: float
     park_origin: tuple
     park_spacing: float
@@ -105,13 +102,9 @@ class OpenBoundary:
     outflow: str = "inflow"
 
     def __post_init__(self):
-        object.__setattr__(self, "inflow_velocity", tuple(float(v) for v in self.inflow_velocity))
         object.__setattr__(self, "park_origin", tuple(float(v) for v in self.park_origin))
         if not self.x_out > self.x_in:
             raise ValueError(f"x_out={self.x_out:g} m must lie downstream of x_in={self.x_in:g} m")
-        if not self.inflow_velocity[self.axis] > 0:
-            raise ValueError(f"inflow_velocity={list(self.inflow_velocity)} m/s must point "
-                             f"downstream (its component along axis {self.axis} > 0)")
         for name in ("inlet_length", "outlet_length", "park_spacing"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be > 0 (m)")
@@ -122,7 +115,7 @@ class OpenBoundary:
 
     @property
     def dim(self) -> int:
-        return len(self.inflow_velocity)
+        return len(self.park_origin)
 
     def park_positions(self, n: int, xp=np) -> np.ndarray:
         """(n, D) the parking spot of each slot 0 … n−1, m: slot i in column i mod
@@ -145,14 +138,15 @@ class OpenBoundary:
     def to_dict(self) -> dict:
         return {"axis": self.axis, "x_in": self.x_in, "x_out": self.x_out,
                 "inlet_length": self.inlet_length, "outlet_length": self.outlet_length,
-                "inflow_velocity": list(self.inflow_velocity), "surface": self.surface,
+                "surface": self.surface,
                 "park_origin": list(self.park_origin), "park_spacing": self.park_spacing,
                 "park_row": self.park_row, "park_plane": self.park_plane,
                 "outflow": self.outflow}
 
     @classmethod
     def from_dict(cls, d: dict) -> "OpenBoundary":
-        return cls(**d)
+        # (files of December 2026 stored the inflow's velocity here: it is Params.inflow_speed)
+        return cls(**{k: v for k, v in d.items() if k != "inflow_velocity"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,11 +167,18 @@ class Transition:
     spare_exhausted: object
 
 
-def prescribe(ob: OpenBoundary, kind, x_old, v_old, x_new, v_new, dt):
+def inflow_velocity(ob: OpenBoundary, speed, dtype):
+    """(D,) the inlet buffer's velocity, m/s: ``speed`` (``Params.inflow_speed``, m/s,
+    traced: derivatives reach it) along the stream's axis."""
+    return jnp.zeros(ob.dim, dtype).at[ob.axis].set(jnp.asarray(speed, dtype))
+
+
+def prescribe(ob: OpenBoundary, kind, x_old, v_old, x_new, v_new, dt, speed):
     """The step's new positions and velocities (N, D), m and m/s, with the buffers' and
     parked particles' motion imposed over what the pressure solve gave: INLET at the
-    inflow velocity, OUTLET at its own (frozen) velocity, PARKED held at rest."""
-    u = jnp.asarray(ob.inflow_velocity, v_new.dtype)
+    inflow velocity (``speed`` m/s along the axis), OUTLET at its own velocity, PARKED
+    held at rest."""
+    u = inflow_velocity(ob, speed, v_new.dtype)
     inlet = (kind == INLET)[:, None]
     outlet = (kind == OUTLET)[:, None]
     parked = (kind == PARKED)[:, None]
@@ -197,9 +198,9 @@ def inlet_head_acceleration(ob: OpenBoundary, pairs, kind, x, rho, gravity, rest
     return -jnp.einsum("nk,nkd->nd", head[pairs.jf], pairs.m_grad_w_fluid)
 
 
-def transitions(ob: OpenBoundary, kind, x, v):
-    """Kinds, positions and velocities after the step's transitions (see the module doc):
-    (kind (N,) int8, x (N, D), v (N, D), ``Transition``)."""
+def transitions(ob: OpenBoundary, kind, x, v, speed):
+    """Kinds, positions and velocities after the step's transitions (see the module doc;
+    ``speed``: the inflow's, m/s): (kind (N,) int8, x (N, D), v (N, D), ``Transition``)."""
     n = kind.shape[0]
     s = x[:, ob.axis]
     # outlet → parked first: a slot freed this step can take this step's spawn
@@ -213,7 +214,7 @@ def transitions(ob: OpenBoundary, kind, x, v):
     kind = jnp.where(out, OUTLET, kind)
     # the outlet's velocity from now on: along the axis only
     along = jnp.zeros(x.shape[1], bool).at[ob.axis].set(True)
-    u_axis = ob.inflow_velocity[ob.axis]
+    u_axis = jnp.asarray(speed, v.dtype)
     speed = jnp.maximum(v, MIN_OUTFLOW * u_axis) if ob.outflow == "frozen" else u_axis
     v = jnp.where(out[:, None], jnp.where(along, speed, 0.0), v)
     entering = (kind == INLET) & (s >= ob.x_in)
@@ -225,7 +226,7 @@ def transitions(ob: OpenBoundary, kind, x, v):
     n_entering = jnp.sum(entering)
     exhausted = n_entering > jnp.sum(kind == PARKED)
     shift = jnp.zeros(x.shape[1], x.dtype).at[ob.axis].set(ob.inlet_length)
-    u = jnp.asarray(ob.inflow_velocity, v.dtype)
+    u = inflow_velocity(ob, speed, v.dtype)
     x = x.at[target].set(x - shift, mode="drop")
     v = v.at[target].set(jnp.broadcast_to(u, v.shape), mode="drop")
     kind = kind.at[target].set(INLET, mode="drop")
@@ -244,6 +245,6 @@ def as_open_boundary(value, dim: int):
         raise TypeError(f"open_boundary must be a core.open_boundary.OpenBoundary, got "
                         f"{type(value).__name__}")
     if value.dim != dim:
-        raise ValueError(f"open_boundary is {value.dim}D (inflow_velocity="
-                         f"{list(value.inflow_velocity)}) but the case is {dim}D")
+        raise ValueError(f"open_boundary is {value.dim}D (park_origin="
+                         f"{list(value.park_origin)}) but the case is {dim}D")
     return value

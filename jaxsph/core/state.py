@@ -28,6 +28,8 @@ class Params:
             (2D: per unit depth).
         wheel_load: τ_load, a constant load torque acting against the counter-clockwise
             (+z) sense, N·m (2D: per unit depth) — e.g. a weight lifted by the axle.
+        inflow_speed: U, the speed of an open channel's inflow along its axis, m/s
+            (``core.open_boundary``; > 0 there). Unused without open boundaries.
 
     The wheel obeys I ω̇ = τ − c_f ω − τ_load (τ: torque of the fluid about the axle).
     """
@@ -39,10 +41,12 @@ class Params:
     wheel_inertia: jax.Array
     wheel_friction: jax.Array
     wheel_load: jax.Array
+    inflow_speed: jax.Array
 
     @classmethod
     def create(cls, dim: int, viscosity=1e-6, stiffness=1e6, rest_density=1000.0, gravity=9.81,
-               wheel_inertia=1.0, wheel_friction=0.0, wheel_load=0.0, dtype=None):
+               wheel_inertia=1.0, wheel_friction=0.0, wheel_load=0.0, inflow_speed=0.0,
+               dtype=None):
         """Build Params; ``gravity`` may be a magnitude (pointing along −y) or a vector.
 
         ``dtype`` defaults to JAX's default float (float64 only with x64 enabled).
@@ -50,7 +54,8 @@ class Params:
         dtype = jnp.result_type(float) if dtype is None else dtype
         values = dict(viscosity=viscosity, stiffness=stiffness, rest_density=rest_density,
                       gravity=gravity, wheel_inertia=wheel_inertia,
-                      wheel_friction=wheel_friction, wheel_load=wheel_load)
+                      wheel_friction=wheel_friction, wheel_load=wheel_load,
+                      inflow_speed=inflow_speed)
         for name, value in values.items():  # a string or a dict: name it, not numpy's words
             try:
                 values[name] = np.asarray(value, dtype=float)
@@ -98,6 +103,11 @@ def validate_params(params: Params, dim, config=None) -> None:
         ("wheel_friction", params.wheel_friction, lambda v: v >= 0,
          "must be >= 0 (axle friction, N·m·s)"),
         ("wheel_load", params.wheel_load, lambda v: True, "must be a finite torque (N·m)"),
+        ("inflow_speed", params.inflow_speed,
+         (lambda v: v > 0) if getattr(config, "open_boundary", None) is not None
+         else (lambda v: v >= 0),
+         "must be > 0 in an open channel (m/s, along the stream: the inflow enters "
+         "downstream) and >= 0 elsewhere"),
     ]
     values = {}
     for name, value, ok, what in checks:

@@ -8,6 +8,8 @@ the same rows in the same order, the same rebuild decisions, the same chunk boun
 """
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -54,7 +56,9 @@ def load_case(path, frame: int = -1) -> Case:
             body = RigidBody(samples=jnp.asarray(w["body_samples"][()]),
                              volume=jnp.asarray(w["volume"][()]), axle=jnp.asarray(w["axle"][()]))
     p = traj.params
-    params = Params(**{k: jnp.asarray(np.asarray(v), dtype) for k, v in p.items()})
+    # a field the file predates takes its default (inflow_speed: files before it)
+    stored = {**dataclasses.asdict(Params.create(dim, dtype=dtype)), **p}
+    params = Params(**{k: jnp.asarray(np.asarray(v), dtype) for k, v in stored.items()})
     wheel = WheelState.zero(dtype)
     if traj.has_wheel:
         angle, omega = record["wheel_state"]

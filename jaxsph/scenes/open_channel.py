@@ -122,10 +122,8 @@ class StreamPlan:
         plane = max(int(self.width // spacing), 1) if self.dim == 3 else 1
         park_top = -(self.layers * self.dx) - 1.5 * self.reach
         origin = [x_lo + 0.5 * spacing, park_top] + ([0.5 * spacing] if self.dim == 3 else [])
-        u = [self.speed] + [0.0] * (self.dim - 1)
         return OpenBoundary(axis=0, x_in=0.0, x_out=self.length, inlet_length=self.buffer,
-                            outlet_length=self.buffer, inflow_velocity=tuple(u),
-                            surface=self.depth, park_origin=tuple(origin), park_spacing=spacing,
+                            outlet_length=self.buffer, surface=self.depth, park_origin=tuple(origin), park_spacing=spacing,
                             park_row=row, park_plane=plane, outflow=self.outflow)
 
     def scenario(self) -> dict:
@@ -211,7 +209,8 @@ def plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layer
     _, g_abs = physical_values(dim, physical["viscosity"], physical["rest_density"],
                                physical["gravity"])
     v_ref = numerics.speed(max(speed + math.sqrt(g_abs * depth), v_ref or 0.0))
-    config, params, _ = numerics.setup(dim, dx, v_ref, physical, wheel_motion=wheel_motion,
+    config, params, _ = numerics.setup(dim, dx, v_ref, {**physical, "inflow_speed": speed},
+                                       wheel_motion=wheel_motion,
                                        viscosity=float(physical["viscosity"]),
                                        gravity=gravity_magnitude(physical["gravity"], dim))
     reach = config.support_radius + config.skin
