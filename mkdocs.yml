@@ -67,6 +67,7 @@ nav:
       - Exports, OVITO, splashsurf, Blender: how-to/exports.md
       - Ensembles and devices: how-to/ensembles.md
       - Restart and file safety: how-to/restart.md
+      - Open channels and the wheel in a river: how-to/river.md
   - Explanation:
       - The method: explanation/method.md
       - Boundaries: explanation/boundaries.md
