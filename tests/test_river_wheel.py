@@ -133,3 +133,41 @@ def test_a_free_wheel_turns_slower_against_a_larger_load():
     assert omega[0] > omega[1] > 0, omega
     # unloaded it runs at about the stream's speed at R_c (λ ≈ 1)
     assert 0.7 < omega[0] * 0.2 / 0.5 < 1.3, omega
+
+
+def test_a_3d_river_wheel_between_side_walls_turns_with_the_stream():
+    case = river_wheel(dim=3, dx=0.04, length=1.2, stream_width=0.24)
+    g = case.geometry["wheel"]
+    assert g["width"] == pytest.approx(0.24 - 4 * 0.04) and g["axle"][2] == pytest.approx(0.12)
+    _, obs = jaxsph.rollout(case, n_steps=80, checkpoint=False)
+    omega = np.asarray(obs.wheel_angular_velocity)
+    assert np.all(np.isfinite(omega)) and omega[-1] > 0.3, omega[::10]
+    assert float(np.sum(obs.open_mass_in)) > 0 and not bool(np.any(obs.open_spare_exhausted))
+
+
+def test_an_obstacle_in_the_channel_backs_the_stream_up():
+    """A sill across the floor: the water piles up upstream of it and runs shallower past
+    it, with the mass in and out still balanced; bodies at the buffers are refused."""
+    sill = [{"lower": [0.48, 0.0], "upper": [0.64, 0.08]}]
+    case = channel(dx=0.04, length=1.2, stream_depth=0.2, obstacles=sill)
+    assert registry.estimate("channel", dx=0.04, length=1.2, obstacles=sill)["n_boundary"] == \
+        case.n_boundary
+    x = np.asarray(case.state.fluid.x)
+    assert not np.any((x[:, 0] > 0.46) & (x[:, 0] < 0.66) & (x[:, 1] > 0) & (x[:, 1] < 0.1))
+    n = int(round(3.0 / case.config.dt))
+    final, obs = jaxsph.rollout(case, n_steps=n, checkpoint=False)
+    late = slice(n // 2, None)
+    m_in, m_out = (float(np.sum(np.asarray(o)[late])) for o in (obs.open_mass_in,
+                                                                 obs.open_mass_out))
+    assert abs(m_in - m_out) < 0.1 * m_in, (m_in, m_out)  # (5 particles: still settling)
+    x, kind = np.asarray(final.fluid.x), np.asarray(final.fluid.kind)
+
+    def depth(lo, hi):
+        return np.sum((kind == 0) & (x[:, 0] >= lo) & (x[:, 0] < hi)) * 0.04**2 / (hi - lo)
+
+    assert depth(0.08, 0.44) > 0.2 > depth(0.68, 1.12), (depth(0.08, 0.44), depth(0.68, 1.12))
+    with pytest.raises(ValueError, match=r"obstacle #1 spans x = 0…0.1 m: it must stay H \+ "
+                                         "skin inside the inlet"):
+        channel(dx=0.04, length=1.2, obstacles=[{"lower": [0.0, 0.0], "upper": [0.1, 0.08]}])
+    with pytest.raises(ValueError, match="an obstacle lies in the circle"):
+        river_wheel(**SMALL, obstacles=[{"lower": [0.56, 0.0], "upper": [0.64, 0.12]}])

@@ -21,13 +21,15 @@ import numpy as np
 
 from ..core.config import positive_float
 from ..core.open_boundary import FLUID, INLET, OUTFLOWS, OUTLET, PARKED, OpenBoundary
-from .arguments import DIM, DX, LAYERS, REST_DENSITY, VISCOSITY, GRAVITY, Arg
+from .arguments import DIM, DX, GRAVITY, LAYERS, OBSTACLES, REST_DENSITY, VISCOSITY, Arg
+from .bodies import BODY_KEYS, _body_samples, _clear_of, _entries
 from .case import Case, make_case
 from .checks import check_dim, gravity_magnitude, layer_count, physical_values, whole_cells
 from .geometry import fluid_block
 from .numerics import Numerics
 from .plan import Plan, scene_builder
-from .sizing import scene_size
+from .geometry import remove_overlap
+from .sizing import placed_mesh, scene_size
 
 __all__ = ["DEFAULT_SPARE", "StreamPlan", "channel", "plan_stream"]
 
@@ -87,6 +89,8 @@ class StreamPlan:
         n_stream, n_parked: the stream's particles (domain and buffers) and the parked ones.
         n_walls: the floor's (and side walls') samples for a box ``top`` high.
         top: the side walls' and the search box's top, m.
+        bodies: the static obstacles in the stream, checked entries (boxes lower/upper or
+            meshes), each between the planes.
     """
 
     dim: int
@@ -107,6 +111,7 @@ class StreamPlan:
     n_parked: int
     n_walls: int
     top: float
+    bodies: tuple = ()
 
     @property
     def x_range(self) -> tuple[float, float]:
@@ -131,21 +136,34 @@ class StreamPlan:
         return {"dim": self.dim, "dx": self.dx, "length": self.length,
                 "stream_depth": self.depth, "stream_speed": self.speed,
                 **({"stream_width": self.width} if self.dim == 3 else {}),
-                "layers": self.layers, "spare": self.spare, "outflow": self.outflow}
+                "layers": self.layers, "spare": self.spare, "outflow": self.outflow,
+                **({"obstacles": list(self.bodies)} if self.bodies else {})}
 
     def size(self, numerics: Numerics, wheel=None) -> dict:
         """``sizing.scene_size`` of this channel (its fluid count: the stream and the
         parked capacity; a wheel plan adds its samples)."""
         return scene_size(self.dim, self.dx, numerics, tank_hi=None, layers=self.layers,
                           n_fluid=self.n_stream + self.n_parked, n_boundary=self.n_walls,
-                          wheel=wheel)
+                          bodies=self.bodies, wheel=wheel)
 
     def stream(self) -> np.ndarray:
         """The stream's particles from the inlet buffer's start to the outlet buffer's end
         on the dx lattice, (n_stream, dim), m."""
         z = [self.width] if self.dim == 3 else []
-        return fluid_block([-self.buffer, 0.0] + [0.0] * (self.dim - 2),
-                           [self.length + self.buffer, self.depth] + z, self.dx)
+        stream = fluid_block([-self.buffer, 0.0] + [0.0] * (self.dim - 2),
+                             [self.length + self.buffer, self.depth] + z, self.dx)
+        for body in self.bodies:  # the obstacles' room, dx/2 clear of their faces
+            stream = _clear_of(stream, body, self.dim, self.dx)
+        return stream
+
+    def obstacle_samples(self) -> np.ndarray:
+        """The obstacles' layered samples, (M, dim), m (a later body's samples on an earlier
+        one's dropped)."""
+        solid = []
+        for body in self.bodies:
+            x = _body_samples(body, self.dim, self.dx, self.layers)
+            solid.append(remove_overlap(x, np.concatenate(solid), 0.5 * self.dx) if solid else x)
+        return np.concatenate(solid) if solid else np.zeros((0, self.dim))
 
     def make(self, stream: np.ndarray, numerics: Numerics, *, name: str, scenario: dict,
              geometry: dict | None = None, **wheel) -> Case:
@@ -167,6 +185,7 @@ class StreamPlan:
             walls = np.concatenate([walls, _side_walls(x_lo - 0.5 * self.reach,
                                                        x_hi + 0.5 * self.reach, dx,
                                                        self.layers, self.width, self.top)])
+        walls = np.concatenate([walls, self.obstacle_samples()])
         z = [self.width] if dim == 3 else []
         lower = [x_lo - self.reach, float(np.min(park[:, 1])) - 0.5 * dx] + (
             [0.0] if dim == 3 else [])
@@ -188,10 +207,12 @@ class StreamPlan:
 
 
 def plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare,
-                outflow, physical: dict, numerics: Numerics, *, top=None, v_ref=None,
-                wheel_motion: str = "free") -> StreamPlan:
+                outflow, physical: dict, numerics: Numerics, *, obstacles=(), top=None,
+                v_ref=None, wheel_motion: str = "free") -> StreamPlan:
     """Check an open channel's arguments (each error names the argument) and size it.
 
+    ``obstacles``: static bodies in the stream (as ``dambreak``'s), each H + skin clear of
+    the inlet and outlet planes, above the floor and, in 3D, between the side walls;
     ``top``: the search box's top, m (default: the stream's depth plus two supports);
     ``v_ref``: the expected peak speed, m/s (default U + √(g·depth), the stream's plus its
     surface waves'; ``numerics.v_ref`` wins); ``wheel_motion``: the wheel's, if any.
@@ -221,16 +242,32 @@ def plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layer
     n_z = whole_cells("stream_width", width, dx) if dim == 3 else 1
     width = n_z * dx if dim == 3 else None
     top = depth + 2 * reach if top is None else max(float(top), depth + 2 * reach)
-    top = whole_cells("height", top, dx) * dx
     n_stream = (n_len + 2 * n_buffer) * n_depth * n_z
     n_parked = int(math.ceil(spare * n_stream))
+    bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
+    for k, body in enumerate(bodies):
+        if "mesh" in body:
+            lo, hi = (np.asarray(b, float)[:dim] for b in placed_mesh(body).bounds)
+        else:
+            lo, hi = np.asarray(body["lower"], float), np.asarray(body["upper"], float)
+        inside = [(0, reach, length - reach, "stay H + skin inside the inlet (x = 0) and "
+                   f"outlet (x = {length:g} m) planes"), (1, 0.0, np.inf, "stand on or above "
+                   "the floor (y = 0)")] + ([(2, 0.0, width, f"lie between the side walls "
+                                              f"(z = 0 … {width:g} m)")] if dim == 3 else [])
+        for axis, a, b, what in inside:
+            if lo[axis] < a - 1e-9 or hi[axis] > b + 1e-9:
+                raise ValueError(f"obstacle #{k + 1} spans {'xyz'[axis]} = {lo[axis]:.4g}…"
+                                 f"{hi[axis]:.4g} m: it must {what}; move or shrink it")
+        top = max(top, float(hi[1]) + reach)
+    top = whole_cells("height", top, dx) * dx
     x_lo, x_hi = -buffer - reach, length + buffer + reach
     n_floor_x = whole_cells("channel length", x_hi - x_lo + reach, dx)
     n_walls = n_floor_x * layers * ((n_z + 2 * layers) if dim == 3 else 1)
     if dim == 3:
         n_walls += n_floor_x * whole_cells("height", top, dx) * 2 * layers
     return StreamPlan(dim, dx, length, depth, speed, width, layers, spare, outflow, reach,
-                      buffer, config, params, v_ref, n_stream, n_parked, n_walls, top)
+                      buffer, config, params, v_ref, n_stream, n_parked, n_walls, top,
+                      tuple(bodies))
 
 
 @scene_builder
@@ -239,7 +276,7 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
             stream_speed: A[float, STREAM_SPEED] = 0.5,
             stream_width: A[float, STREAM_WIDTH] = 0.2, layers: A[int, LAYERS] = 3,
             spare: A[float, SPARE] = DEFAULT_SPARE, outflow: A[str, OUTFLOW] = "inflow",
-            viscosity: A[float, VISCOSITY] = 1e-6,
+            obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
             rest_density: A[float, REST_DENSITY] = 1000.0,
             gravity: A[float | tuple, GRAVITY] = 9.81,
             numerics: Numerics | None = None, force: bool = False, **settings):
@@ -256,6 +293,10 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
         layers: wall sample layers of the floor (and side walls).
         spare: parked capacity as a fraction of the particles in domain and buffers.
         outflow: how the outlet buffer moves, 'inflow' or 'frozen' (``OpenBoundary``).
+        obstacles: static bodies in the stream — boxes ``{"lower": [..], "upper": [..]}``
+            or closed meshes, as in ``dambreak`` (a weir, a pier, a sill): layered samples,
+            the water in their room left out; each must stay H + skin inside the inlet and
+            outlet planes, on or above the floor and (3D) between the side walls.
         viscosity, rest_density, gravity: the physics (m²/s, kg/m^dim, m/s²).
         numerics, **settings: the numerics (``Numerics``), as in every builder.
         force: build even beyond the memory available.
@@ -267,7 +308,7 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
     numerics = Numerics.collect(numerics, settings, caller="channel()")
     physical = dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity)
     plan = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare,
-                       outflow, physical, numerics)
+                       outflow, physical, numerics, obstacles=obstacles)
 
     def make():
         return plan.make(plan.stream(), numerics, name="channel", scenario=plan.scenario())

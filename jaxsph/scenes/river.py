@@ -17,14 +17,14 @@ from typing import Annotated as A
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .arguments import DIM, DX, GRAVITY, LAYERS, REST_DENSITY, VISCOSITY, Arg
+from .arguments import DIM, DX, GRAVITY, LAYERS, OBSTACLES, REST_DENSITY, VISCOSITY, Arg
 from .bodies import _clear_of
 from .checks import physical_values, snapper
 from .numerics import Numerics
 from .open_channel import (DEFAULT_SPARE, OPEN_LENGTH, OUTFLOW, SPARE, STREAM_DEPTH,
                            STREAM_SPEED, STREAM_WIDTH, plan_stream)
 from .plan import Plan, scene_builder
-from .wheels import MeshWheel, PaddleWheel, take_wheel
+from .wheels import MeshWheel, PaddleWheel, check_wheel_clear_of_bodies, take_wheel
 
 __all__ = ["river_wheel"]
 
@@ -53,6 +53,7 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
                 stream_width: A[float, STREAM_WIDTH] = 0.3, layers: A[int, LAYERS] = 3,
                 spare: A[float, SPARE] = DEFAULT_SPARE, outflow: A[str, OUTFLOW] = "inflow",
                 immersion: A[float | None, IMMERSION] = None,
+                obstacles: A[tuple, OBSTACLES] = (),
                 wheel: PaddleWheel | MeshWheel | None = None,
                 viscosity: A[float, VISCOSITY] = 1e-6,
                 rest_density: A[float, REST_DENSITY] = 1000.0,
@@ -61,8 +62,9 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
     """An undershot waterwheel in the steady stream of an open channel.
 
     Args:
-        dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare, outflow:
-            the channel, as in ``open_channel.channel`` (m, m/s).
+        dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare, outflow,
+            obstacles: the channel, as in ``open_channel.channel`` (m, m/s); no obstacle
+            may stand in the circle the wheel sweeps.
         immersion: how deep the paddle wheel's tips reach below the stream's surface
             (the inlet depth h), m; default h/2. It places the axle at
             y = h − immersion + tip radius (x = length/2, z = width/2); give ``axle``
@@ -88,7 +90,7 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
     rho0, _ = physical_values(dim, viscosity, rest_density, gravity)
     # the channel once for its checked sizes, then again with the wheel's height and speed
     base = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers,
-                       spare, outflow, physical, numerics)
+                       spare, outflow, physical, numerics, obstacles=obstacles)
     omega, angle = wheel.turning()
     if isinstance(wheel, MeshWheel) and immersion is not None:
         raise ValueError(f"immersion={immersion!r} places the paddle wheel's axle: a mesh "
@@ -123,17 +125,21 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
             f"the wheel sweeps down to y = {axle[1] - radius:.4g} m, less than dx = {base.dx:g} m "
             f"above the floor (y = 0): raise the axle (axle y = {axle[1]:.4g} m) or immerse it "
             "less")
-    # the real channel: its box above the wheel, its CFL speed the tips' too
+    # the real channel: its box above the wheel (with room to raise the axle by h in a
+    # design, ``wheel_design(axle_height=...)``), its CFL speed the tips' too
     plan = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers,
-                       spare, outflow, physical, numerics, top=axle[1] + radius + base.reach,
+                       spare, outflow, physical, numerics, obstacles=obstacles,
+                       top=axle[1] + radius + base.reach + h,
                        v_ref=abs(omega) * radius, wheel_motion=wheel.motion)
 
     def make():
         wheel_physical, wheel_scenario, case_wheel = wheel.parts(spec, omega, angle)
         plan_w = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers,
                              spare, outflow, {**physical, **wheel_physical}, numerics,
-                             top=plan.top, v_ref=abs(omega) * radius,
+                             obstacles=obstacles, top=plan.top, v_ref=abs(omega) * radius,
                              wheel_motion=wheel.motion)
+        check_wheel_clear_of_bodies(case_wheel["wheel_samples"], axle,
+                                    plan_w.obstacle_samples(), base.dx)
         stream = plan_w.stream()
         # the water in the wheel's place, found in the wheel's frame (θ = 0)
         local = _body_frame(stream, axle, angle)
