@@ -9,6 +9,11 @@ horizons K (``rollout(gradient_horizon=K)``), next to the slope of a sweep of P 
 differences of the sweep at 1 N·m/m spacing). A derivative is informative where its sign
 (and roughly its size) follows the sweep's slope.
 
+The same for one geometry parameter, the axle height (``jaxsph.wheel_design``) at
+τ_L = 4 N·m/m: the case is built with the lowest axle (immersion 0.14 m), so a raised
+design leaves a water-free room that fills during the start-up instead of starting inside
+the water.
+
 Writes ``docs/results/river_gradients.md``.
 """
 from __future__ import annotations
@@ -27,6 +32,8 @@ from common import write_result  # noqa: E402
 
 LOADS = (2.0, 4.0, 6.0)
 HORIZONS = (10, 25, 50, 100, None)
+HEIGHTS = (0.33, 0.37, 0.41)  # m: the axle heights where dP/dh is taken
+GEOMETRY_HORIZONS = (10, 25, 50)
 
 
 def main():
@@ -62,8 +69,43 @@ def main():
         f"| derivative | {head} |", "| --- | " + " | ".join("---" for _ in LOADS) + " |",
         *lines, "| sweep slope | " + " | ".join(f"{x:+.3g}" for x in at) + " |", "",
         "Sweep P(τ_L), τ_L = 0…9 N·m/m: " + ", ".join(f"{x:.2f}" for x in p) + " W/m."])
+    table += "\n\n" + axle_table(n, w)
     print(table)
     print("wrote", write_result("river_gradients", table))
+
+
+def axle_table(n, w) -> str:
+    """dP/d(axle height) at τ_L = 4 N·m/m against a sweep, as the table's second part."""
+    case = jaxsph.river_wheel(dx=0.04, length=1.2, wheel_inertia=0.2, wheel_load=4.0,
+                              immersion=0.14, dtype=jnp.float64)
+    low = case.geometry["wheel"]["axle"][1]
+    sweep = np.round(low + np.arange(7) * 0.02, 4)
+    nbrs = jaxsph.design_neighbours(case, [{"axle_height": float(v)} for v in
+                                           (sweep[0], sweep[-1])], n)
+    case = dataclasses.replace(case, neighbours=nbrs)
+
+    def power(height, k=None):
+        c = jaxsph.wheel_design(case, axle_height=height, inertia="fixed")
+        _, obs = jaxsph.rollout(c, n_steps=n, gradient_horizon=k)
+        return c.params.wheel_load * jnp.mean(obs.wheel_angular_velocity[-w:])
+
+    p = np.array([float(power(float(v))) for v in sweep])
+    slope = np.gradient(p, sweep)
+    rows = []
+    for k in GEOMETRY_HORIZONS:
+        grad = jax.value_and_grad(lambda v: power(v, k))
+        rows.append((k, [float(grad(v)[1]) for v in HEIGHTS]))
+        print("axle", k, rows[-1][1], flush=True)
+    at = [float(slope[np.argmin(np.abs(sweep - v))]) for v in HEIGHTS]
+    head = " | ".join(f"h_axle = {v:g} m" for v in HEIGHTS)
+    lines = [f"| K = {k} | " + " | ".join(f"{x:+.4g}" for x in g) + " |" for k, g in rows]
+    return "\n".join([
+        f"The axle height at τ_L = 4 N·m/m (built at {low:g} m, immersion 0.14 m; "
+        "dP/dh_axle, W/m per m):", "",
+        f"| derivative | {head} |", "| --- | " + " | ".join("---" for _ in HEIGHTS) + " |",
+        *lines, "| sweep slope | " + " | ".join(f"{x:+.4g}" for x in at) + " |", "",
+        "Sweep P(h_axle), h_axle = " + ", ".join(f"{v:g}" for v in sweep) + " m: "
+        + ", ".join(f"{x:.2f}" for x in p) + " W/m."])
 
 
 if __name__ == "__main__":
