@@ -171,3 +171,25 @@ def test_an_obstacle_in_the_channel_backs_the_stream_up():
         channel(dx=0.04, length=1.2, obstacles=[{"lower": [0.0, 0.0], "upper": [0.1, 0.08]}])
     with pytest.raises(ValueError, match="an obstacle lies in the circle"):
         river_wheel(**SMALL, obstacles=[{"lower": [0.56, 0.0], "upper": [0.64, 0.12]}])
+
+
+def test_a_power_law_inflow_feeds_its_discharge_with_its_profile():
+    """inflow_profile='power': the inlet buffer moves at U (1 + 1/7) (y/h)^(1/7), mean U,
+    so the inflow over a run is ρ0 U h t as with a uniform inflow."""
+    case = channel(dx=0.04, length=1.2, stream_depth=0.2, stream_speed=0.5,
+                   inflow_profile="power")
+    v, x, kind = (np.asarray(a) for a in (case.state.fluid.v, case.state.fluid.x,
+                                          case.state.fluid.kind))
+    inlet = kind == 1
+    expected = 0.5 * (1 + 1 / 7) * (x[inlet, 1] / 0.2) ** (1 / 7)
+    np.testing.assert_allclose(v[inlet, 0], expected, rtol=1e-6)
+    assert np.ptp(v[inlet, 0]) > 0.1  # a profile, not a uniform stream
+    n = int(round(2.0 / case.config.dt))
+    final, obs = jaxsph.rollout(case, n_steps=n, checkpoint=False)
+    fed = float(np.sum(obs.open_mass_in))
+    assert abs(fed / (1000 * 0.5 * 0.2 * n * case.config.dt) - 1) < 0.03, fed
+    k, xf, vf = (np.asarray(a) for a in (final.fluid.kind, final.fluid.x, final.fluid.v))
+    np.testing.assert_allclose(vf[k == 1, 0], 0.5 * (1 + 1 / 7) * (xf[k == 1, 1] / 0.2)
+                               ** (1 / 7), rtol=1e-5)
+    with pytest.raises(ValueError, match="inflow_profile='log': choose one of uniform, power"):
+        channel(dx=0.04, length=1.2, inflow_profile="log")

@@ -6,7 +6,9 @@ hold every particle that can ever be in the domain, each with a kind (``FluidSta
 
 * ``FLUID`` (0): an ordinary fluid particle.
 * ``INLET`` (1): in the inlet buffer, the ``inlet_length`` upstream of the inlet plane
-  ``x_in``. It moves at the prescribed inflow velocity, whatever the forces on it; its
+  ``x_in``. It moves at the prescribed inflow velocity (``Params.inflow_speed`` U along
+  the axis: uniform, or a power-law profile over the depth, ``OpenBoundary.profile``),
+  whatever the forces on it; its
   density and pressure come from the SPH sums like a fluid particle's, so the fluid next
   to the plane sees full kernel supports and the buffer pushes it in as a piston of fluid
   (a velocity inlet; its depth is the buffer's, fixed by the builder). Its particles also
@@ -18,7 +20,8 @@ hold every particle that can ever be in the domain, each with a kind (``FluidSta
   plane ``x_out``. It moves along the axis only (it cannot sink through the floor), with
   ``OpenBoundary.outflow``:
 
-  - ``'inflow'`` (default): at the inflow's speed. The buffer is a gate drawn away at U:
+  - ``'inflow'`` (default): at the inflow's speed (its profile's at the particle's
+    height). The buffer is a gate drawn away at U:
     fluid arriving slower opens a gap that draws it on, fluid arriving faster is held
     back, so the outlet passes the inflow's discharge at the inflow's depth — the
     downstream control of a subcritical stream (a tailwater at the normal depth).
@@ -67,6 +70,11 @@ KIND_NAMES = ("fluid", "inlet", "outlet", "parked")
 OUTFLOWS = ("inflow", "frozen")
 #: With outflow='frozen', the outlet buffer's speed is at least this fraction of the inflow's.
 MIN_OUTFLOW = 0.1
+#: The inflow's velocity over its depth (``OpenBoundary.profile``): 'uniform', or 'power':
+#: u(y) = U (1 + 1/n) (y/surface)^(1/n), mean U over the depth (n = ``profile_exponent``;
+#: n = 7, the 1/7 law, is a turbulent open channel's mean profile, e.g. Chanson 2004,
+#: *The Hydraulics of Open Channel Flow*, §3.2).
+PROFILES = ("uniform", "power")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +92,8 @@ class OpenBoundary:
         surface: the inflow's free surface, its y (the vertical axis, gravity along −y),
             m: the inlet buffer's pressure is hydrostatic below it.
         outflow: the outlet buffer's speed: 'inflow' (default) or 'frozen' (module doc).
+        profile: the inflow's velocity over its depth, 'uniform' (default) or 'power'
+            (``PROFILES``), its mean the inflow speed U; profile_exponent: n of 'power'.
         park_origin: (D,) the first parking spot, m; park_spacing: their spacing, m
             (≥ H + skin); park_row: spots per row along ``axis`` (rows go down the
             second axis from ``park_origin``; in 3D, planes along the third).
@@ -100,6 +110,8 @@ class OpenBoundary:
     park_row: int
     park_plane: int = 1
     outflow: str = "inflow"
+    profile: str = "uniform"
+    profile_exponent: float = 7.0
 
     def __post_init__(self):
         object.__setattr__(self, "park_origin", tuple(float(v) for v in self.park_origin))
@@ -110,6 +122,13 @@ class OpenBoundary:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be > 0 (m)")
         if self.outflow not in OUTFLOWS:
             raise ValueError(f"outflow={self.outflow!r}: choose one of {list(OUTFLOWS)}")
+        if self.profile not in PROFILES:
+            raise ValueError(f"profile={self.profile!r}: choose one of {list(PROFILES)}")
+        if not (isinstance(self.profile_exponent, (int, float))
+                and 1.0 <= self.profile_exponent <= 100.0):
+            raise ValueError(f"profile_exponent={self.profile_exponent!r} must be a number in "
+                             "[1, 100] (7: the 1/7 power law)")
+        object.__setattr__(self, "profile_exponent", float(self.profile_exponent))
         if self.park_row < 1 or self.park_plane < 1:
             raise ValueError("park_row and park_plane must be >= 1")
 
@@ -141,7 +160,8 @@ class OpenBoundary:
                 "surface": self.surface,
                 "park_origin": list(self.park_origin), "park_spacing": self.park_spacing,
                 "park_row": self.park_row, "park_plane": self.park_plane,
-                "outflow": self.outflow}
+                "outflow": self.outflow, "profile": self.profile,
+                "profile_exponent": self.profile_exponent}
 
     @classmethod
     def from_dict(cls, d: dict) -> "OpenBoundary":
@@ -167,10 +187,19 @@ class Transition:
     spare_exhausted: object
 
 
-def inflow_velocity(ob: OpenBoundary, speed, dtype):
-    """(D,) the inlet buffer's velocity, m/s: ``speed`` (``Params.inflow_speed``, m/s,
-    traced: derivatives reach it) along the stream's axis."""
-    return jnp.zeros(ob.dim, dtype).at[ob.axis].set(jnp.asarray(speed, dtype))
+def inflow_velocity(ob: OpenBoundary, speed, x):
+    """(N, D) the inflow's velocity at points ``x`` (N, D), m/s: along the stream's axis,
+    ``speed`` (``Params.inflow_speed``, m/s, traced: derivatives reach it) times the
+    profile's shape at each point's height (1 for 'uniform'; ``PROFILES``)."""
+    speed = jnp.asarray(speed, x.dtype)
+    if ob.profile == "uniform":
+        u = jnp.broadcast_to(speed, x.shape[:1])
+    else:
+        n = ob.profile_exponent
+        # (the floor of the ratio keeps the derivative finite; buffer particles sit dx/2 up)
+        eta = jnp.clip(x[:, 1] / ob.surface, 1e-6, 1.0)
+        u = speed * (1.0 + 1.0 / n) * eta ** (1.0 / n)
+    return jnp.zeros_like(x).at[:, ob.axis].set(u)
 
 
 def prescribe(ob: OpenBoundary, kind, x_old, v_old, x_new, v_new, dt, speed):
@@ -178,7 +207,7 @@ def prescribe(ob: OpenBoundary, kind, x_old, v_old, x_new, v_new, dt, speed):
     parked particles' motion imposed over what the pressure solve gave: INLET at the
     inflow velocity (``speed`` m/s along the axis), OUTLET at its own velocity, PARKED
     held at rest."""
-    u = inflow_velocity(ob, speed, v_new.dtype)
+    u = inflow_velocity(ob, speed, x_old)
     inlet = (kind == INLET)[:, None]
     outlet = (kind == OUTLET)[:, None]
     parked = (kind == PARKED)[:, None]
@@ -214,9 +243,10 @@ def transitions(ob: OpenBoundary, kind, x, v, speed):
     kind = jnp.where(out, OUTLET, kind)
     # the outlet's velocity from now on: along the axis only
     along = jnp.zeros(x.shape[1], bool).at[ob.axis].set(True)
-    u_axis = jnp.asarray(speed, v.dtype)
-    speed = jnp.maximum(v, MIN_OUTFLOW * u_axis) if ob.outflow == "frozen" else u_axis
-    v = jnp.where(out[:, None], jnp.where(along, speed, 0.0), v)
+    u = inflow_velocity(ob, speed, x)  # (N, D): the inflow at each particle's height
+    exit_speed = (jnp.maximum(v, MIN_OUTFLOW * jnp.asarray(speed, v.dtype))
+                  if ob.outflow == "frozen" else u[:, ob.axis:ob.axis + 1])
+    v = jnp.where(out[:, None], jnp.where(along, exit_speed, 0.0), v)
     entering = (kind == INLET) & (s >= ob.x_in)
     kind = jnp.where(entering, FLUID, kind)
     # each entering particle's replacement takes the next parked slot, in index order
@@ -226,9 +256,9 @@ def transitions(ob: OpenBoundary, kind, x, v, speed):
     n_entering = jnp.sum(entering)
     exhausted = n_entering > jnp.sum(kind == PARKED)
     shift = jnp.zeros(x.shape[1], x.dtype).at[ob.axis].set(ob.inlet_length)
-    u = inflow_velocity(ob, speed, v.dtype)
+    # (the entering rows are not targets: their heights and so u are the spawns' own)
     x = x.at[target].set(x - shift, mode="drop")
-    v = v.at[target].set(jnp.broadcast_to(u, v.shape), mode="drop")
+    v = v.at[target].set(u, mode="drop")
     kind = kind.at[target].set(INLET, mode="drop")
     counts = (jnp.sum(c).astype(jnp.int32) for c in (entering, out, back))
     return kind.astype(jnp.int8), x, v, Transition(*counts, exhausted)

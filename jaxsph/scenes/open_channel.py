@@ -20,7 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import positive_float
-from ..core.open_boundary import FLUID, INLET, OUTFLOWS, OUTLET, PARKED, OpenBoundary
+from ..core.open_boundary import (FLUID, INLET, OUTFLOWS, OUTLET, PARKED, PROFILES,
+                                   OpenBoundary, inflow_velocity)
 from .arguments import DIM, DX, GRAVITY, LAYERS, OBSTACLES, REST_DENSITY, VISCOSITY, Arg
 from .bodies import BODY_KEYS, _body_samples, _clear_of, _entries
 from .case import Case, make_case
@@ -52,6 +53,10 @@ SPARE = Arg("stream", "float", "parked capacity: a fraction of the particles in 
 OUTFLOW = Arg("stream", "str", "how the outlet buffer moves: inflow (at U, a gate drawn "
                                "away at the stream's speed) or frozen (each particle at its "
                                "speed when it crossed)", choices=OUTFLOWS)
+PROFILE = Arg("stream", "str", "the inflow's velocity over its depth: uniform, or power "
+                               "(u = U (1 + 1/n) (y/h)^(1/n), mean U)", choices=PROFILES)
+EXPONENT = Arg("stream", "float", "n of the power profile (7: the 1/7 law of a turbulent "
+                                  "stream)", "positive")
 
 
 def _floor(x_lo, x_hi, dx, layers, dim, width):
@@ -91,6 +96,8 @@ class StreamPlan:
         top: the side walls' and the search box's top, m.
         bodies: the static obstacles in the stream, checked entries (boxes lower/upper or
             meshes), each between the planes.
+        profile, profile_exponent: the inflow's profile over the depth
+            (``OpenBoundary.profile``).
     """
 
     dim: int
@@ -112,6 +119,8 @@ class StreamPlan:
     n_walls: int
     top: float
     bodies: tuple = ()
+    profile: str = "uniform"
+    profile_exponent: float = 7.0
 
     @property
     def x_range(self) -> tuple[float, float]:
@@ -129,7 +138,8 @@ class StreamPlan:
         origin = [x_lo + 0.5 * spacing, park_top] + ([0.5 * spacing] if self.dim == 3 else [])
         return OpenBoundary(axis=0, x_in=0.0, x_out=self.length, inlet_length=self.buffer,
                             outlet_length=self.buffer, surface=self.depth, park_origin=tuple(origin), park_spacing=spacing,
-                            park_row=row, park_plane=plane, outflow=self.outflow)
+                            park_row=row, park_plane=plane, outflow=self.outflow,
+                            profile=self.profile, profile_exponent=self.profile_exponent)
 
     def scenario(self) -> dict:
         """The builder arguments that rebuild this channel (``case.scenario``)."""
@@ -137,6 +147,7 @@ class StreamPlan:
                 "stream_depth": self.depth, "stream_speed": self.speed,
                 **({"stream_width": self.width} if self.dim == 3 else {}),
                 "layers": self.layers, "spare": self.spare, "outflow": self.outflow,
+                "inflow_profile": self.profile, "profile_exponent": self.profile_exponent,
                 **({"obstacles": list(self.bodies)} if self.bodies else {})}
 
     def size(self, numerics: Numerics, wheel=None) -> dict:
@@ -199,16 +210,17 @@ class StreamPlan:
                                          "parked": self.n_parked, **(geometry or {})},
                          **wheel, **numerics.case_options())
         dtype = case.state.fluid.x.dtype
-        u = np.asarray([self.speed] + [0.0] * (dim - 1))
-        v = np.where((kind == PARKED)[:, None], 0.0, u[None, :])
+        u = np.asarray(inflow_velocity(ob, self.speed, jnp.asarray(x, dtype)))
+        v = np.where((kind == PARKED)[:, None], 0.0, u)  # the stream starts at the inflow's
         fluid = dataclasses.replace(case.state.fluid, v=jnp.asarray(v, dtype),
                                     kind=jnp.asarray(kind))
         return dataclasses.replace(case, state=dataclasses.replace(case.state, fluid=fluid))
 
 
 def plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare,
-                outflow, physical: dict, numerics: Numerics, *, obstacles=(), top=None,
-                v_ref=None, wheel_motion: str = "free") -> StreamPlan:
+                outflow, physical: dict, numerics: Numerics, *, obstacles=(),
+                profile="uniform", profile_exponent=7.0, top=None, v_ref=None,
+                wheel_motion: str = "free") -> StreamPlan:
     """Check an open channel's arguments (each error names the argument) and size it.
 
     ``obstacles``: static bodies in the stream (as ``dambreak``'s), each H + skin clear of
@@ -227,9 +239,18 @@ def plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layer
     spare = positive_float("spare", spare, f"a fraction > 0 of the stream (e.g. {DEFAULT_SPARE})")
     if outflow not in OUTFLOWS:
         raise ValueError(f"outflow={outflow!r}: choose one of {', '.join(OUTFLOWS)}")
+    if profile not in PROFILES:
+        raise ValueError(f"inflow_profile={profile!r}: choose one of {', '.join(PROFILES)}")
+    profile_exponent = positive_float("profile_exponent", profile_exponent,
+                                      "the power profile's n, in [1, 100] (7: the 1/7 law)")
+    if not 1.0 <= profile_exponent <= 100.0:
+        raise ValueError(f"profile_exponent={profile_exponent!r} must lie in [1, 100] (7: the "
+                         "1/7 law)")
     _, g_abs = physical_values(dim, physical["viscosity"], physical["rest_density"],
                                physical["gravity"])
-    v_ref = numerics.speed(max(speed + math.sqrt(g_abs * depth), v_ref or 0.0))
+    # the inflow's top speed (a power profile's at the surface) plus its surface waves'
+    top_speed = speed * (1.0 + 1.0 / profile_exponent) if profile == "power" else speed
+    v_ref = numerics.speed(max(top_speed + math.sqrt(g_abs * depth), v_ref or 0.0))
     config, params, _ = numerics.setup(dim, dx, v_ref, {**physical, "inflow_speed": speed},
                                        wheel_motion=wheel_motion,
                                        viscosity=float(physical["viscosity"]),
@@ -267,7 +288,7 @@ def plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layer
         n_walls += n_floor_x * whole_cells("height", top, dx) * 2 * layers
     return StreamPlan(dim, dx, length, depth, speed, width, layers, spare, outflow, reach,
                       buffer, config, params, v_ref, n_stream, n_parked, n_walls, top,
-                      tuple(bodies))
+                      tuple(bodies), profile, profile_exponent)
 
 
 @scene_builder
@@ -276,6 +297,8 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
             stream_speed: A[float, STREAM_SPEED] = 0.5,
             stream_width: A[float, STREAM_WIDTH] = 0.2, layers: A[int, LAYERS] = 3,
             spare: A[float, SPARE] = DEFAULT_SPARE, outflow: A[str, OUTFLOW] = "inflow",
+            inflow_profile: A[str, PROFILE] = "uniform",
+            profile_exponent: A[float, EXPONENT] = 7.0,
             obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
             rest_density: A[float, REST_DENSITY] = 1000.0,
             gravity: A[float | tuple, GRAVITY] = 9.81,
@@ -293,6 +316,9 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
         layers: wall sample layers of the floor (and side walls).
         spare: parked capacity as a fraction of the particles in domain and buffers.
         outflow: how the outlet buffer moves, 'inflow' or 'frozen' (``OpenBoundary``).
+        inflow_profile: the inflow's velocity over the depth, 'uniform' or 'power'
+            (u = U (1 + 1/n) (y/h)^(1/n), mean U; n = ``profile_exponent``); the water
+            starts with it everywhere.
         obstacles: static bodies in the stream — boxes ``{"lower": [..], "upper": [..]}``
             or closed meshes, as in ``dambreak`` (a weir, a pier, a sill): layered samples,
             the water in their room left out; each must stay H + skin inside the inlet and
@@ -308,7 +334,8 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
     numerics = Numerics.collect(numerics, settings, caller="channel()")
     physical = dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity)
     plan = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare,
-                       outflow, physical, numerics, obstacles=obstacles)
+                       outflow, physical, numerics, obstacles=obstacles,
+                       profile=inflow_profile, profile_exponent=profile_exponent)
 
     def make():
         return plan.make(plan.stream(), numerics, name="channel", scenario=plan.scenario())

@@ -21,8 +21,8 @@ from .arguments import DIM, DX, GRAVITY, LAYERS, OBSTACLES, REST_DENSITY, VISCOS
 from .bodies import _clear_of
 from .checks import physical_values, snapper
 from .numerics import Numerics
-from .open_channel import (DEFAULT_SPARE, OPEN_LENGTH, OUTFLOW, SPARE, STREAM_DEPTH,
-                           STREAM_SPEED, STREAM_WIDTH, plan_stream)
+from .open_channel import (DEFAULT_SPARE, EXPONENT, OPEN_LENGTH, OUTFLOW, PROFILE, SPARE,
+                           STREAM_DEPTH, STREAM_SPEED, STREAM_WIDTH, plan_stream)
 from .plan import Plan, scene_builder
 from .wheels import MeshWheel, PaddleWheel, check_wheel_clear_of_bodies, take_wheel
 
@@ -52,6 +52,8 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
                 stream_speed: A[float, STREAM_SPEED] = 0.5,
                 stream_width: A[float, STREAM_WIDTH] = 0.3, layers: A[int, LAYERS] = 3,
                 spare: A[float, SPARE] = DEFAULT_SPARE, outflow: A[str, OUTFLOW] = "inflow",
+                inflow_profile: A[str, PROFILE] = "uniform",
+                profile_exponent: A[float, EXPONENT] = 7.0,
                 immersion: A[float | None, IMMERSION] = None,
                 obstacles: A[tuple, OBSTACLES] = (),
                 wheel: PaddleWheel | MeshWheel | None = None,
@@ -63,7 +65,7 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
 
     Args:
         dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare, outflow,
-            obstacles: the channel, as in ``open_channel.channel`` (m, m/s); no obstacle
+            inflow_profile, profile_exponent, obstacles: the channel, as in ``open_channel.channel`` (m, m/s); no obstacle
             may stand in the circle the wheel sweeps.
         immersion: how deep the paddle wheel's tips reach below the stream's surface
             (the inlet depth h), m; default h/2. It places the axle at
@@ -89,8 +91,11 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
     physical = dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity)
     rho0, _ = physical_values(dim, viscosity, rest_density, gravity)
     # the channel once for its checked sizes, then again with the wheel's height and speed
-    base = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers,
-                       spare, outflow, physical, numerics, obstacles=obstacles)
+    channel = (dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare,
+               outflow)
+    options = dict(obstacles=obstacles, profile=inflow_profile,
+                   profile_exponent=profile_exponent)
+    base = plan_stream(*channel, physical, numerics, **options)
     omega, angle = wheel.turning()
     if isinstance(wheel, MeshWheel) and immersion is not None:
         raise ValueError(f"immersion={immersion!r} places the paddle wheel's axle: a mesh "
@@ -127,16 +132,14 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
             "less")
     # the real channel: its box above the wheel (with room to raise the axle by h in a
     # design, ``wheel_design(axle_height=...)``), its CFL speed the tips' too
-    plan = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers,
-                       spare, outflow, physical, numerics, obstacles=obstacles,
+    plan = plan_stream(*channel, physical, numerics, **options,
                        top=axle[1] + radius + base.reach + h,
                        v_ref=abs(omega) * radius, wheel_motion=wheel.motion)
 
     def make():
         wheel_physical, wheel_scenario, case_wheel = wheel.parts(spec, omega, angle)
-        plan_w = plan_stream(dim, dx, length, stream_depth, stream_speed, stream_width, layers,
-                             spare, outflow, {**physical, **wheel_physical}, numerics,
-                             obstacles=obstacles, top=plan.top, v_ref=abs(omega) * radius,
+        plan_w = plan_stream(*channel, {**physical, **wheel_physical}, numerics, **options,
+                             top=plan.top, v_ref=abs(omega) * radius,
                              wheel_motion=wheel.motion)
         check_wheel_clear_of_bodies(case_wheel["wheel_samples"], axle,
                                     plan_w.obstacle_samples(), base.dx)
