@@ -40,6 +40,13 @@ def test_run_river_wheel_with_its_defaults_in_an_empty_folder(tmp_path, monkeypa
     rows = xyz.read_text().splitlines()
     assert int(rows[0]) == len(frame["position"])
     assert min(float(r.split()[2]) for r in rows[2:]) > -1e-6
+    # and so do surfaces (2D: the water's outline), above the floor, none round the lot
+    assert main(["surface", "runs/river_wheel.h5", "--frames", "-1", "--out", "surf",
+                 "--quiet"]) == 0
+    (obj,) = (tmp_path / "surf").glob("*.obj")
+    ys = [float(line.split()[2]) for line in obj.read_text().splitlines()
+          if line.startswith("v ")]
+    assert ys and min(ys) > -0.02 and max(ys) < 0.3, (min(ys), max(ys))
 
 
 def test_a_gauge_in_the_channel_reads_the_stream_s_depth(tmp_path, monkeypatch):
