@@ -58,6 +58,7 @@ nav:
       - Waterwheel: tutorials/waterwheel.ipynb
       - Fitting the viscosity: tutorials/fit_viscosity.ipynb
       - Designing the wheel: tutorials/design_wheel.ipynb
+      - The wheel in a river: tutorials/river_wheel.ipynb
   - How-to guides:
       - Scene files and the command line: how-to/scene-files.md
       - Probes and gauges: how-to/probes.md
@@ -66,6 +67,7 @@ nav:
       - Exports, OVITO, splashsurf, Blender: how-to/exports.md
       - Ensembles and devices: how-to/ensembles.md
       - Restart and file safety: how-to/restart.md
+      - Open channels and the wheel in a river: how-to/river.md
   - Explanation:
       - The method: explanation/method.md
       - Boundaries: explanation/boundaries.md

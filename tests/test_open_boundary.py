@@ -8,8 +8,8 @@ from jaxsph.core.open_boundary import (FLUID, INLET, OUTLET, PARKED, OpenBoundar
                                        transitions)
 
 OB = OpenBoundary(axis=0, x_in=0.0, x_out=1.0, inlet_length=0.1, outlet_length=0.1,
-                  inflow_velocity=(0.5, 0.0), surface=0.2, park_origin=(0.0, -1.0), park_spacing=0.2,
-                  park_row=4)
+                  surface=0.2, park_origin=(0.0, -1.0), park_spacing=0.2, park_row=4)
+U = 0.5  # the inflow's speed, m/s (Params.inflow_speed)
 
 
 def test_transitions_move_each_kind_and_refill_the_inlet_from_the_parked_in_order():
@@ -22,7 +22,7 @@ def test_transitions_move_each_kind_and_refill_the_inlet_from_the_parked_in_orde
                    [0.2, -1.0]])    # parked (slot 6)
     v = jnp.full((7, 2), 0.3)
     kind = jnp.array([INLET, INLET, FLUID, FLUID, OUTLET, PARKED, PARKED], jnp.int8)
-    new_kind, new_x, new_v, moved = transitions(OB, kind, x, v)
+    new_kind, new_x, new_v, moved = transitions(OB, kind, x, v, U)
     assert new_kind.tolist() == [FLUID, INLET, FLUID, OUTLET, INLET, PARKED, PARKED]
     assert (int(moved.n_in), int(moved.n_out), bool(moved.spare_exhausted)) == (1, 1, False)
     # the freed slot 4 is the lowest parked one: it takes the spawn, at x − inlet_length
@@ -35,7 +35,7 @@ def test_transitions_move_each_kind_and_refill_the_inlet_from_the_parked_in_orde
 def test_parked_particles_go_to_their_own_spots_and_a_full_inlet_says_so():
     x = jnp.array([[0.02, 0.05], [0.03, 0.15], [1.15, 0.1]])
     kind = jnp.array([INLET, INLET, OUTLET], jnp.int8)
-    new_kind, new_x, new_v, moved = transitions(OB, kind, x, jnp.ones((3, 2)))
+    new_kind, new_x, new_v, moved = transitions(OB, kind, x, jnp.ones((3, 2)), U)
     # two spawns, one slot (the outlet particle just parked): the second is dropped
     assert bool(moved.spare_exhausted) and int(moved.n_in) == 2
     assert new_kind.tolist() == [FLUID, FLUID, INLET]
@@ -48,25 +48,26 @@ def test_prescribe_holds_the_buffers_and_the_parked_and_leaves_the_fluid():
     v_old = jnp.array([[0.0, 0.0], [0.1, 0.2], [0.4, -0.1], [0.0, 0.0]])
     x_new, v_new = x_old + 0.01, jnp.full((4, 2), 9.0)  # what the solve gave
     kind = jnp.array([INLET, FLUID, OUTLET, PARKED], jnp.int8)
-    x, v = prescribe(OB, kind, x_old, v_old, x_new, v_new, 0.1)
+    x, v = prescribe(OB, kind, x_old, v_old, x_new, v_new, 0.1, U)
     np.testing.assert_allclose(v, [[0.5, 0], [9, 9], [0.4, -0.1], [0, 0]])
     np.testing.assert_allclose(x, [[0.0, 0.1], [0.51, 0.11], [1.09, 0.09], [0.0, -1.0]])
 
 
 def test_bad_boundaries_are_refused_with_the_value():
+    import jaxsph
+
     with pytest.raises(ValueError, match="x_out=0 m must lie downstream"):
         OpenBoundary(axis=0, x_in=0.0, x_out=0.0, inlet_length=0.1, outlet_length=0.1,
-                     inflow_velocity=(0.5, 0.0), surface=0.2, park_origin=(0, -1), park_spacing=0.2,
-                     park_row=4)
-    with pytest.raises(ValueError, match="must point downstream"):
-        OpenBoundary(axis=0, x_in=0.0, x_out=1.0, inlet_length=0.1, outlet_length=0.1,
-                     inflow_velocity=(-0.5, 0.0), surface=0.2, park_origin=(0, -1), park_spacing=0.2,
-                     park_row=4)
+                     surface=0.2, park_origin=(0, -1), park_spacing=0.2, park_row=4)
+    case = jaxsph.channel(dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4)
+    with pytest.raises(ValueError, match=r"inflow_speed=-0.5 is invalid: must be > 0 in an "
+                                         "open channel"):
+        jaxsph.rollout(case, params={"inflow_speed": -0.5}, n_steps=1)
 
 
 # --------------------------------------------------------------------------- the channel
 #: A short flume at a coarse size: 10 flow-through times of L/U = 1 s (about 1 900 steps).
-FLUME = dict(dim=2, dx=0.02, length=0.4, depth=0.12, speed=0.4)
+FLUME = dict(dim=2, dx=0.02, length=0.4, stream_depth=0.12, stream_speed=0.4)
 FLOW_THROUGHS = 10
 
 
@@ -82,7 +83,7 @@ def flume(tmp_path_factory):
     try:
         case = channel(**FLUME)
         out = tmp_path_factory.mktemp("flume") / "flume.h5"
-        t_end = FLOW_THROUGHS * FLUME["length"] / FLUME["speed"]
+        t_end = FLOW_THROUGHS * FLUME["length"] / FLUME["stream_speed"]
         jaxsph.simulate(case, t_end=t_end, out=out, frame_every=50, progress=False)
         return case, jaxsph.read_trajectory(out)
     finally:
@@ -102,7 +103,7 @@ def test_channel_holds_its_depth_and_discharge_for_ten_flow_throughs(flume):
     times the mass in and out balance within 1 %, the depth at mid-channel stays within 2 %
     of the inflow's, and nothing leaks (no backflow past the inlet, no empty inlet)."""
     case, traj = flume
-    dx, L, h, U = FLUME["dx"], FLUME["length"], FLUME["depth"], FLUME["speed"]
+    dx, L, h, U = FLUME["dx"], FLUME["length"], FLUME["stream_depth"], FLUME["stream_speed"]
     assert traj.status == "completed"
     _, t, m_in = traj.observable("open/mass_in")
     _, _, m_out = traj.observable("open/mass_out")
@@ -131,7 +132,8 @@ def test_an_open_run_resumes_bit_for_bit(tmp_path):
     from test_restart import assert_same_file
 
     def case():
-        return channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, chunk_length=20)
+        return channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4,
+                       chunk_length=20)
 
     c = case()
     n = 120  # ~5 columns of the buffer cross each plane
@@ -155,8 +157,8 @@ def test_gradient_through_spawns_and_exits_matches_central_differences():
     from jaxsph.scenes.open_channel import channel
     from test_gradients import central_difference
 
-    case = channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, viscosity=1e-3,
-                   dtype=jnp.float64)
+    case = channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4,
+                   viscosity=1e-3, dtype=jnp.float64)
 
     def loss(params):
         _, obs = jaxsph.rollout(case, params, n_steps=40)
@@ -164,10 +166,12 @@ def test_gradient_through_spawns_and_exits_matches_central_differences():
 
     _, obs = jaxsph.rollout(case, n_steps=40)
     assert float(jnp.sum(obs.open_mass_in)) > 0 and float(jnp.sum(obs.open_mass_out)) > 0
-    ad = float(jax.grad(loss)(case.params).viscosity)
-    fd = central_difference(loss, case.params, "viscosity", rel=1e-6)
-    assert np.isfinite(ad) and ad != 0.0
-    assert abs(ad - fd) <= 1e-4 * abs(fd), (ad, fd)
+    grad = jax.grad(loss)(case.params)
+    for name in ("viscosity", "inflow_speed"):  # the fluid's and the inflow's
+        ad = float(getattr(grad, name))
+        fd = central_difference(loss, case.params, name, rel=1e-6)
+        assert np.isfinite(ad) and ad != 0.0, name
+        assert abs(ad - fd) <= 1e-4 * abs(fd), (name, ad, fd)
 
 
 def test_frames_leave_the_parked_rows_out_unless_asked(flume):
@@ -193,7 +197,7 @@ def test_a_3d_flume_between_side_walls_holds_its_stream():
     jax.config.update("jax_enable_x64", False)
     try:
         dx, L, h, w, U = 0.03, 0.42, 0.12, 0.12, 0.4
-        case = channel(dim=3, dx=dx, length=L, depth=h, width=w, speed=U)
+        case = channel(dim=3, dx=dx, length=L, stream_depth=h, stream_width=w, stream_speed=U)
         t_end = 4 * L / U
         import tempfile
         from pathlib import Path
@@ -236,8 +240,8 @@ def test_an_inlet_without_parked_particles_stops_the_run_and_keeps_its_frames(tm
     from jaxsph.errors import SimulationError
     from jaxsph.scenes.open_channel import channel
 
-    case = channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, spare=1e-3,
-                   chunk_length=2)
+    case = channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4,
+                   spare=1e-3, chunk_length=2)
     ob = dataclasses.replace(case.config.open_boundary, outlet_length=1.0)  # never parks
     case = dataclasses.replace(case, config=dataclasses.replace(case.config, open_boundary=ob))
     out = tmp_path / "short.h5"
@@ -251,5 +255,5 @@ def test_an_inlet_without_parked_particles_stops_the_run_and_keeps_its_frames(tm
 def test_a_channel_without_spare_capacity_is_refused():
     from jaxsph.scenes.open_channel import channel
 
-    with pytest.raises(ValueError, match=r"spare=0 must be a fraction > 0"):
-        channel(dim=2, dx=0.04, length=0.4, depth=0.16, speed=0.4, spare=0)
+    with pytest.raises(ValueError, match=r"spare=0 must be a positive number: a fraction > 0 of the stream"):
+        channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4, spare=0)
