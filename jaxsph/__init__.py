@@ -23,8 +23,10 @@ from .scenes.builders import Case, custom, dambreak, hydrostatic_tank, make_case
 from .scenes.cavity import lid_driven_cavity
 from .scenes.channels import couette, poiseuille
 from .scenes.numerics import Numerics
+from .scenes.open_channel import channel
 from .scenes.probing import with_probes
 from .scenes.registry import rebuild_case
+from .scenes.river import river_wheel
 from .scenes.vortex import taylor_green
 from .scenes.wheels import MeshWheel, PaddleWheel
 from .scenes.scenefile import load_scene
@@ -47,10 +49,10 @@ __all__ = [
     "NeighbourOverflowError", "NestedCheckpoint", "NoCheckpoint", "Numerics", "Observables",
     "PaddleWheel", "Params", "Probes", "RunResult", "Sensitivity", "SimulationError", "State",
     "StepCheckpoint", "Trajectory", "TrajectoryWriter", "WheelState", "__version__",
-    "check_wheel_design", "couette", "custom", "dambreak", "design_neighbours", "ensemble",
+    "channel", "check_wheel_design", "couette", "custom", "dambreak", "design_neighbours", "ensemble",
     "ensemble_gradient", "fit", "fit_reference", "hydrostatic_tank", "lid_driven_cavity",
     "load_case", "load_scene", "make_case", "martin_moyce", "poiseuille", "read_trajectory",
-    "rebuild_case", "resume", "rollout", "sensitivity", "simulate", "stack_params",
+    "rebuild_case", "resume", "river_wheel", "rollout", "sensitivity", "simulate", "stack_params",
     "surge_front", "sweep", "taylor_green", "wall_probe", "waterwheel", "wheel_design",
     "wheel_design_value_and_grad", "with_probes",
 ]

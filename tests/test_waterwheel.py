@@ -303,7 +303,7 @@ def test_bad_wheel_input_3d_and_make_case():
 
 def test_cli_rejects_wheel_flags_for_the_dam_break(capsys):
     assert cli.main(["run", "dambreak", "--dx", "0.1", "--paddles", "4", "--quiet"]) == 2
-    assert "waterwheel scenario only" in capsys.readouterr().err
+    assert "waterwheel / river_wheel scenario only" in capsys.readouterr().err
     assert cli.main(["run", "waterwheel", "--dx", "0.05", "--wheel-inertia", "-2",
                      "--quiet"]) == 2
     assert "wheel_inertia" in capsys.readouterr().err
