@@ -200,3 +200,20 @@ def test_a_power_law_inflow_feeds_its_discharge_with_its_profile():
                                ** (1 / 7), rtol=1e-5)
     with pytest.raises(ValueError, match="inflow_profile='log': choose one of uniform, power"):
         channel(dx=0.04, length=1.2, inflow_profile="log")
+
+
+def test_a_resumed_river_wheel_repeats_the_uninterrupted_run_bit_for_bit(tmp_path,
+                                                                          monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    flags = ["--dx", "0.04", "--length", "1.2", "--chunk-length", "10", "--frame-every", "20",
+             "--no-plot", "--quiet"]
+    assert main(["run", "river_wheel", *flags, "--t-end", "0.6", "--out", "full.h5"]) == 0
+    assert main(["run", "river_wheel", *flags, "--t-end", "0.3", "--out", "half.h5"]) == 0
+    assert main(["run", "--resume", "half.h5", "--t-end", "0.6", "--no-plot", "--quiet"]) == 0
+    a, b = jaxsph.read_trajectory("full.h5"), jaxsph.read_trajectory("half.h5")
+    assert a.times[-1] == b.times[-1]
+    fa, fb = a.frame(-1, parked=True), b.frame(-1, parked=True)
+    for field in ("position", "velocity", "kind"):
+        np.testing.assert_array_equal(fa[field], fb[field])
+    for name in ("wheel_angular_velocity", "open/mass_in"):
+        np.testing.assert_array_equal(a.observable(name)[2], b.observable(name)[2])
