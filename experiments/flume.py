@@ -53,7 +53,7 @@ def main():
     ap.add_argument("--speed", type=float, default=0.5)
     ap.add_argument("--width", type=float, default=0.2, help="3D only")
     ap.add_argument("--flow-throughs", type=float, default=10.0)
-    ap.add_argument("--outflow", default="inflow", choices=("inflow", "frozen"))
+    ap.add_argument("--outflow", default="inflow", choices=("inflow", "frozen", "characteristic"))
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", False)
     case = channel(dim=args.dim, dx=args.dx, length=args.length, stream_depth=args.depth,

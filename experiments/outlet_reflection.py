@@ -69,7 +69,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dx", type=float, default=0.01)
     ap.add_argument("--rows", type=int, default=3, help="rows of water taken out")
-    ap.add_argument("--outflow", default="inflow", choices=("inflow", "frozen"))
+    ap.add_argument("--outflow", default="inflow", choices=("inflow", "frozen", "characteristic"))
     ap.add_argument("--t-end", type=float, default=2.0)
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", False)
@@ -112,7 +112,8 @@ def main():
         "reference, 0.1 s means) | the difference before it (noise) | reflection R |",
         "| --- | --- | --- | --- | --- | --- |", *rows, "",
         "The short channel's water also stays lower after the echoes: the trough's deficit "
-        "spread over 2 m instead of 4 m, and the outlet drains at U whatever the depth."])
+        "spreads over 2 m instead of 4 m" + (", and the outlet drains at U whatever the depth."
+                                              if args.outflow == "inflow" else ".")])
     print(table)
     print("wrote", write_result(name, table))
     import matplotlib

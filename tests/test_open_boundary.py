@@ -1,5 +1,7 @@
 """Open boundaries (``core.open_boundary``): the kinds' transitions and the buffers'
 prescribed motion, particle by particle; the open channel holding its stream."""
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -257,3 +259,36 @@ def test_a_channel_without_spare_capacity_is_refused():
 
     with pytest.raises(ValueError, match=r"spare=0 must be a positive number: a fraction > 0 of the stream"):
         channel(dim=2, dx=0.04, length=0.4, stream_depth=0.16, stream_speed=0.4, spare=0)
+
+
+def test_a_characteristic_outlet_moves_with_the_depth_at_the_plane():
+    """outflow='characteristic': u_b = U + c (d − h)/h with d from the fluid just upstream
+    of the outlet plane (its count per the inlet buffer's area per particle)."""
+    from jaxsph.core.open_boundary import characteristic_speed, outlet_depth
+
+    ob = dataclasses.replace(OB, outflow="characteristic")
+    # the inlet buffer: 1 column × 4 rows over its 0.1 m length at h = 0.2 m → 0.005 m² each
+    inlet = [[-0.05, 0.025 + 0.05 * k] for k in range(4)]
+    for rows, depth in ((4, 0.2), (5, 0.25)):  # a column of `rows` in the 0.1 m window
+        window = [[0.95, 0.025 + 0.05 * k] for k in range(rows)]
+        x = jnp.array(inlet + window + [[0.5, 0.1]])
+        kind = jnp.array([INLET] * 4 + [FLUID] * len(window) + [FLUID], jnp.int8)
+        assert float(outlet_depth(ob, kind, x)) == pytest.approx(depth)
+        u = float(characteristic_speed(ob, kind, x, U, jnp.array([0.0, -9.81])))
+        assert u == pytest.approx(U + np.sqrt(9.81 * 0.2) * (depth - 0.2) / 0.2)
+
+
+def test_a_channel_with_a_characteristic_outlet_holds_its_stream():
+    import jaxsph
+
+    case = jaxsph.channel(dx=0.04, length=0.8, stream_depth=0.16, stream_speed=0.4,
+                          outflow="characteristic")
+    n = int(round(4.0 / case.config.dt))
+    final, obs = jaxsph.rollout(case, n_steps=n, checkpoint=False)
+    late = slice(n // 2, None)
+    m_in, m_out = (float(np.sum(np.asarray(o)[late])) for o in (obs.open_mass_in,
+                                                                 obs.open_mass_out))
+    assert abs(m_in - m_out) <= 0.03 * m_in, (m_in, m_out)
+    kind, x = np.asarray(final.fluid.kind), np.asarray(final.fluid.x)
+    depth = np.sum((kind == FLUID) & (x[:, 0] >= 0.2) & (x[:, 0] < 0.6)) * 0.04**2 / 0.4
+    assert abs(depth / 0.16 - 1) < 0.05, depth

@@ -33,6 +33,9 @@ hold every particle that can ever be in the domain, each with a kind (``FluidSta
     depth — the floor's friction slows the fluid it passes on, the outlet drains less
     than the inlet feeds, and the water rises (+19 % in 4 s in a 0.6 m flume, U = 0.3
     m/s, 6 rows deep).
+  - ``'characteristic'``: the whole buffer at u_b = U + c (d − h)/h, d the depth just
+    upstream of the plane (``characteristic_speed``): the flux follows an arriving long
+    wave's, so the wave leaves (measured: ``experiments/outlet_reflection.py``).
 * ``PARKED`` (3): out of the domain, at the particle's own parking spot (``park_positions``:
   a lattice of spacing ≥ H + skin, at least H + skin clear of every wall and the domain).
   A parked particle is nobody's neighbour, does not move, and is left out of every
@@ -67,7 +70,7 @@ import numpy as np
 FLUID, INLET, OUTLET, PARKED = 0, 1, 2, 3
 KIND_NAMES = ("fluid", "inlet", "outlet", "parked")
 #: How the outlet buffer moves (``OpenBoundary.outflow``; the module doc).
-OUTFLOWS = ("inflow", "frozen")
+OUTFLOWS = ("inflow", "frozen", "characteristic")
 #: With outflow='frozen', the outlet buffer's speed is at least this fraction of the inflow's.
 MIN_OUTFLOW = 0.1
 #: The inflow's velocity over its depth (``OpenBoundary.profile``): 'uniform', or 'power':
@@ -91,7 +94,8 @@ class OpenBoundary:
             support H, so that the fluid next to a plane has full supports.
         surface: the inflow's free surface, its y (the vertical axis, gravity along −y),
             m: the inlet buffer's pressure is hydrostatic below it.
-        outflow: the outlet buffer's speed: 'inflow' (default) or 'frozen' (module doc).
+        outflow: the outlet buffer's speed: 'inflow' (default), 'frozen' or
+            'characteristic' (module doc).
         profile: the inflow's velocity over its depth, 'uniform' (default) or 'power'
             (``PROFILES``), its mean the inflow speed U; profile_exponent: n of 'power'.
         park_origin: (D,) the first parking spot, m; park_spacing: their spacing, m
@@ -202,16 +206,48 @@ def inflow_velocity(ob: OpenBoundary, speed, x):
     return jnp.zeros_like(x).at[:, ob.axis].set(u)
 
 
-def prescribe(ob: OpenBoundary, kind, x_old, v_old, x_new, v_new, dt, speed):
+def outlet_depth(ob: OpenBoundary, kind, x):
+    """The water's depth just upstream of the outlet plane, m (traced): the FLUID particles
+    in the window [x_out − outlet_length, x_out) times the area each stands for, which the
+    inlet buffer gives without a spacing: it always holds the particles of its length at
+    the inflow's depth (inlet_length · surface per N_inlet, times the width in 3D)."""
+    s = x[:, ob.axis]
+    window = (kind == FLUID) & (s >= ob.x_out - ob.outlet_length) & (s < ob.x_out)
+    n_inlet = jnp.maximum(jnp.sum(kind == INLET), 1)
+    return (jnp.sum(window) * (ob.inlet_length * ob.surface / n_inlet) / ob.outlet_length)
+
+
+def characteristic_speed(ob: OpenBoundary, kind, x, speed, gravity):
+    """outflow='characteristic': the outlet buffer's speed, m/s (traced), such that the
+    flux through the plane follows an arriving long wave's: u_b = U + c (d − h)/h with
+    d the depth upstream of the plane (``outlet_depth``), h the inflow's depth and
+    c = √(g h) — a wave of height η carries the extra flux (U + c)·η, which a buffer at
+    u_b = U + c η/h passes (to first order), so the wave leaves instead of being turned
+    back (a Riemann-invariant outflow for the shallow-water equations; cf. Lastiwka et al.
+    2009, *Int. J. Numer. Meth. Fluids* 61, 709–724, on characteristic SPH boundaries).
+    At least ``MIN_OUTFLOW`` of U."""
+    speed = jnp.asarray(speed, x.dtype)
+    c = jnp.sqrt(jnp.maximum(-jnp.asarray(gravity, x.dtype)[1], 0.0) * ob.surface)
+    d = outlet_depth(ob, kind, x)
+    return jnp.maximum(speed + c * (d - ob.surface) / ob.surface, MIN_OUTFLOW * speed)
+
+
+def prescribe(ob: OpenBoundary, kind, x_old, v_old, x_new, v_new, dt, speed, gravity=None):
     """The step's new positions and velocities (N, D), m and m/s, with the buffers' and
     parked particles' motion imposed over what the pressure solve gave: INLET at the
-    inflow velocity (``speed`` m/s along the axis), OUTLET at its own velocity, PARKED
-    held at rest."""
+    inflow velocity (``speed`` m/s along the axis), OUTLET at its own velocity (with
+    outflow='characteristic', all at ``characteristic_speed``: ``gravity`` (D,) m/s²
+    needed), PARKED held at rest."""
     u = inflow_velocity(ob, speed, x_old)
     inlet = (kind == INLET)[:, None]
     outlet = (kind == OUTLET)[:, None]
     parked = (kind == PARKED)[:, None]
-    v = jnp.where(inlet, u, jnp.where(outlet, v_old, jnp.where(parked, 0.0, v_new)))
+    v_out = v_old
+    if ob.outflow == "characteristic":  # static
+        along = jnp.zeros(x_old.shape[1], bool).at[ob.axis].set(True)
+        v_out = jnp.broadcast_to(jnp.where(along, characteristic_speed(
+            ob, kind, x_old, speed, gravity), 0.0), v_old.shape)
+    v = jnp.where(inlet, u, jnp.where(outlet, v_out, jnp.where(parked, 0.0, v_new)))
     x = jnp.where(inlet | outlet, x_old + dt * v, jnp.where(parked, x_old, x_new))
     return x, v
 

@@ -171,7 +171,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         if ob is not None:  # static: a closed case has exactly the ops it had
             # the buffers' motion is prescribed, then the particles change kinds
             x_new, v_new = open_boundary_.prescribe(ob, kind, fluid.x, fluid.v, x_new,
-                                                    result.v, dt, params.inflow_speed)
+                                                    result.v, dt, params.inflow_speed,
+                                                    params.gravity)
             kind, x_new, v_new, moved = open_boundary_.transitions(ob, kind, x_new, v_new,
                                                                    params.inflow_speed)
             result = dataclasses.replace(result, v=v_new)

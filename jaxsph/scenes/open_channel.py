@@ -51,8 +51,9 @@ SPARE = Arg("stream", "float", "parked capacity: a fraction of the particles in 
                                "and its buffers (what the stream may gain over its start)",
             "positive")
 OUTFLOW = Arg("stream", "str", "how the outlet buffer moves: inflow (at U, a gate drawn "
-                               "away at the stream's speed) or frozen (each particle at its "
-                               "speed when it crossed)", choices=OUTFLOWS)
+                               "away at the stream's speed), frozen (each particle at its "
+                               "speed when it crossed) or characteristic (at U + c(d − h)/h, "
+                               "d the depth at the outlet: waves leave)", choices=OUTFLOWS)
 PROFILE = Arg("stream", "str", "the inflow's velocity over its depth: uniform, or power "
                                "(u = U (1 + 1/n) (y/h)^(1/n), mean U)", choices=PROFILES)
 EXPONENT = Arg("stream", "float", "n of the power profile (7: the 1/7 law of a turbulent "
@@ -315,7 +316,8 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
         stream_width: 3D: the channel's width between its side walls, m.
         layers: wall sample layers of the floor (and side walls).
         spare: parked capacity as a fraction of the particles in domain and buffers.
-        outflow: how the outlet buffer moves, 'inflow' or 'frozen' (``OpenBoundary``).
+        outflow: how the outlet buffer moves, 'inflow', 'frozen' or 'characteristic'
+            (``core.open_boundary``).
         inflow_profile: the inflow's velocity over the depth, 'uniform' or 'power'
             (u = U (1 + 1/n) (y/h)^(1/n), mean U; n = ``profile_exponent``); the water
             starts with it everywhere.
