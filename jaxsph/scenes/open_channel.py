@@ -325,8 +325,11 @@ def channel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
             or closed meshes, as in ``dambreak`` (a weir, a pier, a sill): layered samples,
             the water in their room left out; each must stay H + skin inside the inlet and
             outlet planes, on or above the floor and (3D) between the side walls.
-        viscosity, rest_density, gravity: the physics (m²/s, kg/m^dim, m/s²).
-        numerics, **settings: the numerics (``Numerics``), as in every builder.
+        viscosity: kinematic viscosity, m²/s.
+        rest_density: ρ0, kg/m^dim.
+        gravity: a magnitude along −y or a vector, m/s².
+        numerics: the numerics (``Numerics``), or its fields as loose keywords, as in
+            every builder.
         force: build even beyond the memory available.
 
     The buffers are ceil((H + skin)/dx) + 1 layers long; the expected speed for the CFL step

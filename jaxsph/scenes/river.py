@@ -64,9 +64,19 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
     """An undershot waterwheel in the steady stream of an open channel.
 
     Args:
-        dim, dx, length, stream_depth, stream_speed, stream_width, layers, spare, outflow,
-            inflow_profile, profile_exponent, obstacles: the channel, as in ``open_channel.channel`` (m, m/s); no obstacle
-            may stand in the circle the wheel sweeps.
+        dim: 2 or 3.
+        dx: particle spacing, m.
+        length: the channel, inlet plane (x = 0) to outlet plane, m.
+        stream_depth: the stream's depth h, m.
+        stream_speed: the inflow speed U, m/s.
+        stream_width: 3D: between the side walls, m.
+        layers: wall sample layers.
+        spare: parked capacity, a fraction of the stream's particles.
+        outflow: the outlet's rule ('inflow', 'frozen', 'characteristic').
+        inflow_profile: 'uniform' or 'power' (``open_channel.channel``).
+        profile_exponent: n of the power profile.
+        obstacles: static bodies in the stream, as in ``open_channel.channel``; none may
+            stand in the circle the wheel sweeps.
         immersion: how deep the paddle wheel's tips reach below the stream's surface
             (the inlet depth h), m; default h/2. It places the axle at
             y = h − immersion + tip radius (x = length/2, z = width/2); give ``axle``
@@ -80,8 +90,11 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
             records the torque the stream exerts. The stream along +x drives the lower
             paddles downstream: the wheel turns counter-clockwise, ω > 0, as in
             ``waterwheel`` (a positive load torque opposes it).
-        viscosity, rest_density, gravity: the physics (m²/s, kg/m^dim, m/s²).
-        numerics, **settings: the numerics (``Numerics``); force: as in every builder.
+        viscosity: kinematic viscosity, m²/s.
+        rest_density: ρ0, kg/m^dim.
+        gravity: a magnitude along −y or a vector, m/s².
+        numerics: the numerics (``Numerics``), or its fields as loose keywords.
+        force: build even beyond the memory available.
 
     The wheel must clear the floor by dx (a row of water under its tips) and stay H + skin
     inside the inlet and outlet planes (so no buffer particle meets it).
