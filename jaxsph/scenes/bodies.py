@@ -127,11 +127,18 @@ def _clear_of(fluid_x, body, dim, dx) -> np.ndarray:
     """The fluid particles (N, dim) at least dx/2 outside ``body``'s surface: each particle
     stands for a cell of dx^dim, so a centre closer than dx/2 puts water inside the solid."""
     fluid_x = np.asarray(fluid_x, float)
+    return fluid_x[_outside(fluid_x, body, dim, dx)]
+
+
+def _outside(fluid_x, body, dim, dx) -> np.ndarray:
+    """(N,) bool: which of the points ``fluid_x`` (N, dim) lie at least dx/2 outside
+    ``body``'s surface (``_clear_of``'s choice, as a mask)."""
+    fluid_x = np.asarray(fluid_x, float)
     margin = 0.5 * dx - 1e-10  # make_case accepts a gap of dx/2 − 1e-9
     if "mesh" not in body:
         lo, hi = np.asarray(body["lower"]), np.asarray(body["upper"])
         outside = np.linalg.norm(np.maximum(np.maximum(lo - fluid_x, fluid_x - hi), 0.0), axis=1)
-        return fluid_x[outside >= margin]
+        return outside >= margin
     import trimesh
 
     mesh = placed_mesh(body)
@@ -142,7 +149,7 @@ def _clear_of(fluid_x, body, dim, dx) -> np.ndarray:
                             for k in range(0, len(pts), 50_000)] or [np.zeros(0)])
     keep = ~near
     keep[np.flatnonzero(near)[-depth >= margin]] = True  # signed distance is > 0 inside
-    return fluid_x[keep]
+    return keep
 
 
 def _place_bodies(fluid_x, walls, bodies, dim, dx, layers, tank_hi):

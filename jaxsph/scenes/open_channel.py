@@ -23,14 +23,14 @@ from ..core.config import positive_float
 from ..core.open_boundary import (FLUID, INLET, OUTFLOWS, OUTLET, PARKED, PROFILES,
                                    OpenBoundary, inflow_velocity)
 from .arguments import DIM, DX, GRAVITY, LAYERS, OBSTACLES, REST_DENSITY, VISCOSITY, Arg
-from .bodies import BODY_KEYS, _body_samples, _clear_of, _entries
+from .bodies import BODY_KEYS, _entries, _place_bodies
 from .case import Case, make_case
 from .checks import check_dim, gravity_magnitude, layer_count, physical_values, whole_cells
 from .geometry import fluid_block
 from .numerics import Numerics
 from .plan import Plan, scene_builder
-from .geometry import remove_overlap
 from .sizing import placed_mesh, scene_size
+from .wheels import check_wheel_clear_of_bodies
 
 __all__ = ["DEFAULT_SPARE", "StreamPlan", "channel", "plan_stream"]
 
@@ -138,8 +138,9 @@ class StreamPlan:
         park_top = -(self.layers * self.dx) - 1.5 * self.reach
         origin = [x_lo + 0.5 * spacing, park_top] + ([0.5 * spacing] if self.dim == 3 else [])
         return OpenBoundary(axis=0, x_in=0.0, x_out=self.length, inlet_length=self.buffer,
-                            outlet_length=self.buffer, surface=self.depth, park_origin=tuple(origin), park_spacing=spacing,
-                            park_row=row, park_plane=plane, outflow=self.outflow,
+                            outlet_length=self.buffer, surface=self.depth,
+                            park_origin=tuple(origin), park_spacing=spacing, park_row=row,
+                            park_plane=plane, outflow=self.outflow,
                             profile=self.profile, profile_exponent=self.profile_exponent)
 
     def scenario(self) -> dict:
@@ -162,34 +163,16 @@ class StreamPlan:
         """The stream's particles from the inlet buffer's start to the outlet buffer's end
         on the dx lattice, (n_stream, dim), m."""
         z = [self.width] if self.dim == 3 else []
-        stream = fluid_block([-self.buffer, 0.0] + [0.0] * (self.dim - 2),
-                             [self.length + self.buffer, self.depth] + z, self.dx)
-        for body in self.bodies:  # the obstacles' room, dx/2 clear of their faces
-            stream = _clear_of(stream, body, self.dim, self.dx)
-        return stream
-
-    def obstacle_samples(self) -> np.ndarray:
-        """The obstacles' layered samples, (M, dim), m (a later body's samples on an earlier
-        one's dropped)."""
-        solid = []
-        for body in self.bodies:
-            x = _body_samples(body, self.dim, self.dx, self.layers)
-            solid.append(remove_overlap(x, np.concatenate(solid), 0.5 * self.dx) if solid else x)
-        return np.concatenate(solid) if solid else np.zeros((0, self.dim))
+        return fluid_block([-self.buffer, 0.0] + [0.0] * (self.dim - 2),
+                           [self.length + self.buffer, self.depth] + z, self.dx)
 
     def make(self, stream: np.ndarray, numerics: Numerics, *, name: str, scenario: dict,
              geometry: dict | None = None, **wheel) -> Case:
         """The case of this channel holding the particles ``stream`` (the plan's
-        ``stream()``, less any a body displaces; (N, dim), m), all moving at U, plus the
-        parked capacity; ``wheel``: ``make_case``'s wheel keywords."""
+        ``stream()``, less any the wheel displaces; (N, dim), m) less the obstacles' room,
+        all moving at U, plus the parked capacity; ``wheel``: ``make_case``'s wheel
+        keywords (no obstacle may stand in the circle it sweeps)."""
         dim, dx = self.dim, self.dx
-        s = stream[:, 0]
-        kind = np.where(s < 0, INLET, np.where(s >= self.length, OUTLET, FLUID)).astype(np.int8)
-        ob = self.open_boundary()
-        n_all = len(stream) + self.n_parked
-        park = ob.park_positions(n_all)
-        x = np.concatenate([stream, park[len(stream):]])
-        kind = np.concatenate([kind, np.full(self.n_parked, PARKED, np.int8)])
         x_lo, x_hi = self.x_range
         walls = _floor(x_lo - 0.5 * self.reach, x_hi + 0.5 * self.reach, dx, self.layers, dim,
                        self.width)
@@ -197,7 +180,21 @@ class StreamPlan:
             walls = np.concatenate([walls, _side_walls(x_lo - 0.5 * self.reach,
                                                        x_hi + 0.5 * self.reach, dx,
                                                        self.layers, self.width, self.top)])
-        walls = np.concatenate([walls, self.obstacle_samples()])
+        # the obstacles as every builder places them (plan_stream checked where they lie)
+        room = [self.length, self.top] + ([self.width] if dim == 3 else [])
+        n_walls = len(walls)
+        stream, walls = _place_bodies(stream, walls, list(self.bodies), dim, dx, self.layers,
+                                      room)
+        if wheel and self.bodies:
+            check_wheel_clear_of_bodies(wheel["wheel_samples"], wheel["axle"],
+                                        walls[n_walls:], dx)
+        s = stream[:, 0]
+        kind = np.where(s < 0, INLET, np.where(s >= self.length, OUTLET, FLUID)).astype(np.int8)
+        ob = self.open_boundary()
+        n_all = len(stream) + self.n_parked
+        park = ob.park_positions(n_all)
+        x = np.concatenate([stream, park[len(stream):]])
+        kind = np.concatenate([kind, np.full(self.n_parked, PARKED, np.int8)])
         z = [self.width] if dim == 3 else []
         lower = [x_lo - self.reach, float(np.min(park[:, 1])) - 0.5 * dx] + (
             [0.0] if dim == 3 else [])

@@ -18,13 +18,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .arguments import DIM, DX, GRAVITY, LAYERS, OBSTACLES, REST_DENSITY, VISCOSITY, Arg
-from .bodies import _clear_of
+from .bodies import _outside
 from .checks import physical_values, snapper
 from .numerics import Numerics
 from .open_channel import (DEFAULT_SPARE, EXPONENT, OPEN_LENGTH, OUTFLOW, PROFILE, SPARE,
                            STREAM_DEPTH, STREAM_SPEED, STREAM_WIDTH, plan_stream)
 from .plan import Plan, scene_builder
-from .wheels import MeshWheel, PaddleWheel, check_wheel_clear_of_bodies, take_wheel
+from .wheels import MeshWheel, PaddleWheel, take_wheel
 
 __all__ = ["river_wheel"]
 
@@ -154,8 +154,6 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
         plan_w = plan_stream(*channel, {**physical, **wheel_physical}, numerics, **options,
                              top=plan.top, v_ref=abs(omega) * radius,
                              wheel_motion=wheel.motion)
-        check_wheel_clear_of_bodies(case_wheel["wheel_samples"], axle,
-                                    plan_w.obstacle_samples(), base.dx)
         stream = plan_w.stream()
         # the water in the wheel's place, found in the wheel's frame (θ = 0)
         local = _body_frame(stream, axle, angle)
@@ -163,8 +161,7 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
         gap, _ = cKDTree(samples).query(local, k=1)
         keep = gap >= base.dx  # (make_case wants dx/2; the lattices need not align)
         if isinstance(wheel, MeshWheel):
-            inside = _clear_of(local, spec["mesh"], dim, base.dx)
-            keep &= _rows_kept(local, inside)
+            keep &= _outside(local, spec["mesh"], dim, base.dx)
         scenario = {**plan_w.scenario(), **wheel_scenario}
         return plan_w.make(stream[keep], numerics, name="river_wheel", scenario=scenario,
                            geometry={"wheel": spec["geometry"], "immersion":
@@ -172,11 +169,3 @@ def river_wheel(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.02, *,
                            **case_wheel)
 
     return Plan(plan.size(numerics, wheel=spec), make, force)
-
-
-def _rows_kept(x, kept) -> np.ndarray:
-    """Which rows of ``x`` (N, D) survive in ``kept`` (a subset of its rows, in order)."""
-    if len(kept) == 0:
-        return np.zeros(len(x), bool)
-    gap, _ = cKDTree(kept).query(x, k=1)
-    return gap == 0.0
