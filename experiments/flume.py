@@ -28,20 +28,12 @@ import jax
 import numpy as np
 
 import jaxsph
-from jaxsph.core.open_boundary import FLUID
 from jaxsph.scenes.open_channel import channel
 
 from common import write_result
+from streams import depth_from_count
 
 FIGURES = Path(__file__).resolve().parent / "figures"
-
-
-def depth_from_count(frame, lo, hi, dx, dim, width):
-    """The water's depth between x = lo and hi from its particle count, m: N·dx^dim over
-    the window's length (and width in 3D)."""
-    x, kind = frame["position"], frame["kind"]
-    n = np.sum((kind == FLUID) & (x[:, 0] >= lo) & (x[:, 0] < hi))
-    return n * dx**dim / ((hi - lo) * (width if dim == 3 else 1.0))
 
 
 def main():

@@ -23,20 +23,19 @@ Writes ``experiments/figures/outlet_reflection.png``, ``.json`` and
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import tempfile
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import jaxsph
-from jaxsph.core.open_boundary import FLUID, PARKED
+from jaxsph.core.open_boundary import FLUID
 
 from common import write_result
+from streams import parked
 
 FIGURES = Path(__file__).resolve().parent / "figures"
 H, U = 0.2, 0.5  # m, m/s
@@ -49,16 +48,9 @@ def run(args, length):
     case = jaxsph.channel(dx=args.dx, length=length, stream_depth=H, stream_speed=U,
                           outflow=args.outflow, chunk_length=10)
     case = jaxsph.with_probes(case, jaxsph.Probes(gauge=(x0 - 0.5, x0 + 0.5)))
-    fl = case.state.fluid
-    x, kind = np.asarray(fl.x), np.asarray(fl.kind)
-    cut = ((kind == FLUID) & (np.abs(x[:, 0] - x0) < 0.2)
-           & (x[:, 1] > H - args.rows * args.dx))
-    park = case.config.open_boundary.park_positions(len(x))
-    fluid = dataclasses.replace(
-        fl, x=jnp.asarray(np.where(cut[:, None], park, x), fl.x.dtype),
-        v=jnp.asarray(np.where(cut[:, None], 0.0, np.asarray(fl.v)), fl.v.dtype),
-        kind=jnp.asarray(np.where(cut, PARKED, kind).astype(np.int8)))
-    case = dataclasses.replace(case, state=dataclasses.replace(case.state, fluid=fluid))
+    x, kind = np.asarray(case.state.fluid.x), np.asarray(case.state.fluid.kind)
+    case = parked(case, (kind == FLUID) & (np.abs(x[:, 0] - x0) < 0.2)
+                  & (x[:, 1] > H - args.rows * args.dx))
     with tempfile.TemporaryDirectory() as tmp:
         jaxsph.simulate(case, t_end=args.t_end, out=Path(tmp) / "r.h5", progress=False)
         _, t, g = jaxsph.read_trajectory(Path(tmp) / "r.h5").observable("probes/gauge")
@@ -80,7 +72,8 @@ def main():
     c = math.sqrt(9.81 * H)
     # the echoes' arrivals at the gauges (long-wave speeds U ± c; the waves run slower):
     # 0.5 m out to the boundary from the trough's edge at 0.3 m … then back 0.5 m
-    echo = {"outlet": (1, 0.8 / (U + c) + 0.5 / (c - U)), "inlet": (0, 0.8 / (c - U) + 0.5 / (U + c))}
+    echo = {"outlet": (1, 0.8 / (U + c) + 0.5 / (c - U)),
+            "inlet": (0, 0.8 / (c - U) + 0.5 / (U + c))}
     rows, result = [], {"case": vars(args), "c": c}
     # the two runs' particle noise (±2–3 mm, uncorrelated once they differ) smoothed over
     # 0.1 s, the wave's own time scale; what the difference reads before any echo can

@@ -34,18 +34,12 @@ import jax
 import numpy as np
 
 import jaxsph
-from jaxsph.core.open_boundary import FLUID
 from jaxsph.scenes.river import river_wheel
 
 from common import write_result
+from streams import depth_from_count
 
 FIGURES = Path(__file__).resolve().parent / "figures"
-
-
-def depth_from_count(frame, lo, hi, dx):
-    """The water's depth between x = lo and hi (2D) from its particle count, m."""
-    x, kind = frame["position"], frame["kind"]
-    return np.sum((kind == FLUID) & (x[:, 0] >= lo) & (x[:, 0] < hi)) * dx * dx / (hi - lo)
 
 
 def run(args, omega, angle, dt):

@@ -26,9 +26,10 @@ import numpy as np  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
 import jaxsph  # noqa: E402
-from jaxsph.core.open_boundary import FLUID, PARKED  # noqa: E402
+from jaxsph.core.open_boundary import FLUID  # noqa: E402
 
 from common import write_result  # noqa: E402
+from streams import parked  # noqa: E402
 
 LOAD = 4.0  # N·m/m
 HORIZONS = (10, 25)
@@ -36,18 +37,6 @@ VARIABLES = {  # name: (sweep, the points where the derivative is taken, unit)
     "pitch": (np.round(np.linspace(-0.4, 0.4, 5), 3), (-0.2, 0.0, 0.2), "rad"),
     "paddle_length": (np.round(np.linspace(0.16, 0.24, 5), 3), (0.18, 0.2, 0.22), "m"),
 }
-
-
-def parked(case, cut):
-    """``case`` with the fluid rows ``cut`` (N,) bool parked (out of the water, at rest)."""
-    fl = case.state.fluid
-    x, kind = np.asarray(fl.x), np.asarray(fl.kind)
-    park = case.config.open_boundary.park_positions(len(x))
-    fluid = dataclasses.replace(
-        fl, x=jnp.asarray(np.where(cut[:, None], park, x), fl.x.dtype),
-        v=jnp.asarray(np.where(cut[:, None], 0.0, np.asarray(fl.v)), fl.v.dtype),
-        kind=jnp.asarray(np.where(cut, PARKED, kind).astype(np.int8)))
-    return dataclasses.replace(case, state=dataclasses.replace(case.state, fluid=fluid))
 
 
 def carved(case, *designs):
