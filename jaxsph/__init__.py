@@ -49,11 +49,11 @@ __all__ = [
     "NeighbourOverflowError", "NestedCheckpoint", "NoCheckpoint", "Numerics", "Observables",
     "PaddleWheel", "Params", "Probes", "RunResult", "Sensitivity", "SimulationError", "State",
     "StepCheckpoint", "Trajectory", "TrajectoryWriter", "WheelState", "__version__",
-    "channel", "check_wheel_design", "couette", "custom", "dambreak", "design_neighbours", "ensemble",
-    "ensemble_gradient", "fit", "fit_reference", "hydrostatic_tank", "lid_driven_cavity",
-    "load_case", "load_scene", "make_case", "martin_moyce", "poiseuille", "read_trajectory",
-    "rebuild_case", "resume", "river_wheel", "rollout", "sensitivity", "simulate", "stack_params",
-    "surge_front", "sweep", "taylor_green", "wall_probe", "waterwheel", "wheel_design",
+    "channel", "check_wheel_design", "couette", "custom", "dambreak", "design_neighbours",
+    "ensemble", "ensemble_gradient", "fit", "fit_reference", "hydrostatic_tank",
+    "lid_driven_cavity", "load_case", "load_scene", "make_case", "martin_moyce", "poiseuille",
+    "read_trajectory", "rebuild_case", "resume", "river_wheel", "rollout", "sensitivity",
+    "simulate", "stack_params", "surge_front", "sweep", "taylor_green", "wall_probe", "waterwheel", "wheel_design",
     "wheel_design_value_and_grad", "with_probes",
 ]
 

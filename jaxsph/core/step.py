@@ -109,8 +109,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
     def advance(state: State, new_nbrs, rows, rebuilt, params: Params, dt):
         """Everything of the step but the neighbour update (the differentiable part):
         (state, ``Observables``, the optional observables of the probes and the open
-        boundaries — {} without either); the state's
-        and observables' time are set by ``take``."""
+        boundaries — {} without either); the state's and observables' time are set by
+        ``take``."""
         fluid, walls, wheel, body = state.fluid, state.boundary, state.wheel, state.wheel_body
         x_w, v_w = coupling.sample_kinematics(body, wheel)
         rho0 = params.rest_density
@@ -177,9 +177,9 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
                                                                    params.inflow_speed)
             result = dataclasses.replace(result, v=v_new)
             extra = {"open_mass_in": moved.n_in.astype(mass.dtype) * mass,
-                        "open_mass_out": moved.n_out.astype(mass.dtype) * mass,
-                        "open_mass_back": moved.n_back.astype(mass.dtype) * mass,
-                        "open_spare_exhausted": moved.spare_exhausted}
+                     "open_mass_out": moved.n_out.astype(mass.dtype) * mass,
+                     "open_mass_back": moved.n_back.astype(mass.dtype) * mass,
+                     "open_spare_exhausted": moved.spare_exhausted}
         new_wheel = rigid_body.advance(wheel, result.omega)
         obs = _observables(result, rigid_body, rho, x_new, state.time, new_wheel, mass, rho0,
                            new_nbrs, rebuilt, box_lo, box_hi,
@@ -192,8 +192,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         if probes is not None:
             # What the frame of this step stores: x_new, v_new, and the ρ and p that acted.
             extra.update(probes_.probe_readings(probes, kernel, h, config.dx, x_new,
-                                                   result.v, rho, result.p, mass,
-                                                   period=period))
+                                                result.v, rho, result.p, mass,
+                                                period=period))
         return new_state, obs, extra
 
     if checkpoint_scheme(checkpoint).rematerialises_step:

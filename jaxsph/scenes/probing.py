@@ -82,8 +82,8 @@ def with_probes(case, probes):
 
     Gauge lines left without ``gauge_floor``/``gauge_top`` run from the tank's floor to its
     lid (``case.geometry`` 'tank_lower'/'tank_upper'; an open channel's floor is its
-    geometry's 'floor', the face y = 0 above its parked particles). Every probe and gauge must lie inside
-    the tank (a point outside would read 0 for ever: a typo, most likely). A pressure probe
+    geometry's 'floor', the face y = 0 above its parked particles). Every probe and gauge
+    must lie inside the tank (a point outside would read 0 for ever: a typo, most likely). A pressure probe
     exactly on a wall face (``wall_faces``, within ``ON_FACE_TOLERANCE``·dx) gets a
     UserWarning naming the ``wall_probe`` to use instead. ``probes=None`` (or an empty set)
     removes them. The neighbour system and list are shared: probes change no particle.

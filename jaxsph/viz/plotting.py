@@ -93,7 +93,8 @@ def colour_limits(traj, color_by: str, vmax: float | None = None) -> tuple:
 
 def extent(traj) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) corners, m, (D,) each, of what a picture of ``traj`` shows: the walls'
-    samples (an open channel's up to the top of its search box); without walls (a periodic box: Taylor–Green) the domain the file records
+    samples (an open channel's up to the top of its search box); without walls (a
+    periodic box: Taylor–Green) the domain the file records
     (``geometry`` 'search_box_origin' + 'search_box', or 'tank_lower'/'tank_upper'), else
     the fluid of the first frame."""
     b = np.asarray(traj.boundary_position)
@@ -102,10 +103,7 @@ def extent(traj) -> tuple[np.ndarray, np.ndarray]:
         # an open channel's walls are its floor (and side walls): up to the search box's
         # top, which clears the water and the wheel (the parking lot below stays out)
         lo, hi = b.min(axis=0), b.max(axis=0)
-        try:
-            hi[1] = max(hi[1], float(g["tank_upper"][1]))
-        except (KeyError, TypeError, ValueError, IndexError):
-            pass
+        hi[1] = max(hi[1], float(g["tank_upper"][1]))  # (make_case records it)
         return lo, hi
     if b.size:
         return b.min(axis=0), b.max(axis=0)
