@@ -29,13 +29,15 @@ sub-rotation is a unit quaternion product; ``step`` also renormalises).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
 from .pytree import pytree_dataclass
 
-__all__ = ["FreeBodyState", "angular_velocity", "kinetic_energy", "quaternion_matrix",
-           "step"]
+__all__ = ["FreeBodies", "FreeBodyState", "angular_velocity", "drift", "kinetic_energy",
+           "quaternion_matrix", "step"]
 
 
 @pytree_dataclass
@@ -106,12 +108,23 @@ def step(state: FreeBodyState, mass, inertia, force, torque, dt) -> FreeBodyStat
     """The state after one step dt under ``force`` (D,) N and ``torque`` (2D scalar, 3D (3,)
     world frame) N·m, both held over the step; ``inertia``: 2D I, 3D the principal
     moments (3,), kg·m² (2D per unit depth). See the module doc for the scheme."""
-    v = state.velocity + dt * jnp.asarray(force) / mass
-    x = state.position + dt * v
-    angular = state.angular_momentum + dt * jnp.asarray(torque)
+    kicked = FreeBodyState(position=state.position,
+                           velocity=state.velocity + dt * jnp.asarray(force) / mass,
+                           orientation=state.orientation,
+                           angular_momentum=state.angular_momentum + dt * jnp.asarray(torque))
+    return drift(kicked, inertia, dt)
+
+
+def drift(state: FreeBodyState, inertia, dt) -> FreeBodyState:
+    """The torque-free, force-free motion over dt of a body whose velocity and angular
+    momentum were already kicked: x ← x + dt·v, and the orientation turned at constant
+    world-frame L (2D θ ← θ + dt·L/I; 3D the splitting of the module doc). ``inertia``: 2D
+    I, 3D the principal moments (3,), kg·m²."""
+    x = state.position + dt * state.velocity
+    angular = state.angular_momentum
     if jnp.ndim(state.orientation) == 0:
-        theta = state.orientation + dt * angular / inertia
-        return FreeBodyState(position=x, velocity=v, orientation=theta,
+        return FreeBodyState(position=x, velocity=state.velocity,
+                             orientation=state.orientation + dt * angular / inertia,
                              angular_momentum=angular)
     q = state.orientation
     pi = quaternion_matrix(q).T @ angular  # body frame
@@ -119,5 +132,141 @@ def step(state: FreeBodyState, mass, inertia, force, torque, dt) -> FreeBodyStat
     for axis, h in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
         pi, q = _about_axis(pi, q, axis, rate[axis], h * dt)
     q = q / jnp.linalg.norm(q)
-    return FreeBodyState(position=x, velocity=v, orientation=q,
+    return FreeBodyState(position=x, velocity=state.velocity, orientation=q,
                          angular_momentum=quaternion_matrix(q) @ pi)
+
+
+@pytree_dataclass
+class FreeBodies:
+    """B free rigid bodies moved by the fluid, their M boundary samples stacked (SI units).
+
+    A body's samples are fixed in its own frame: offsets ``s_b`` from its centre of mass,
+    along its principal axes in 3D (``scenes.floating`` builds them), so that the sample
+    sits at x_b = c + R s_b and moves with v_b = v + ω × (x_b − c). Its mass and inertia
+    are its density (``Params.body_density``, traced: differentiable) times the
+    geometric ``body_volume`` and ``unit_inertia``.
+
+    Attributes:
+        samples: (M, D) body-frame offsets of the samples from their body's centre, m.
+        volume: (M,) Akinci volumes 1/Σ_k W_bk over the samples of the same body, m^D.
+        owner: (M,) int32 the body (0 … B−1) each sample belongs to.
+        surface: (M,) bool, the samples of the outer layer: the contact model's
+            (``core.contact``).
+        wall_contacts: (C,) int32 the wall samples a body can touch (the walls' exposed
+            layer, ``contact.exposed_samples``), indices into ``State.boundary``.
+        body_volume: (B,) each body's volume, m^D (2D: its area, m², per unit depth).
+        unit_inertia: 2D (B,) I_zz per unit density, m⁴; 3D (B, 3) the principal moments
+            per unit density, m⁵ (I = density · unit_inertia).
+        position: (B, D) centres of mass, m.
+        velocity: (B, D) their velocities, m/s.
+        orientation: 2D (B,) θ, rad; 3D (B, 4) unit quaternions (w, x, y, z), body → world.
+        angular_momentum: 2D (B,) L_z = I ω, kg·m²/s (per unit depth); 3D (B, 3), world
+            frame, about each body's centre.
+        contact_stiffness: k_c, the contact model's spring per sample pair, N/m (2D: N/m
+            per unit depth) (scalar; ``core.contact``).
+        contact_damping: c_c, its dashpot per sample pair, N·s/m (scalar).
+    """
+
+    samples: jax.Array
+    volume: jax.Array
+    owner: jax.Array
+    surface: jax.Array
+    wall_contacts: jax.Array
+    body_volume: jax.Array
+    unit_inertia: jax.Array
+    position: jax.Array
+    velocity: jax.Array
+    orientation: jax.Array
+    angular_momentum: jax.Array
+    contact_stiffness: jax.Array
+    contact_damping: jax.Array
+
+    @property
+    def n_bodies(self) -> int:
+        """B (static)."""
+        return int(self.position.shape[0])
+
+    @property
+    def n_samples(self) -> int:
+        """M (static)."""
+        return int(self.samples.shape[0])
+
+    @property
+    def dim(self) -> int:
+        return int(self.position.shape[1])
+
+    def rotations(self):
+        """(B, D, D) the rotation matrices body → world."""
+        if self.dim == 2:
+            c, s = jnp.cos(self.orientation), jnp.sin(self.orientation)
+            return jnp.stack([jnp.stack([c, -s], -1), jnp.stack([s, c], -1)], -2)
+        return jax.vmap(quaternion_matrix)(self.orientation)
+
+    def masses(self, density):
+        """(B,) masses, kg (2D kg/m), for ``density`` (B,), kg/m^D."""
+        return density * self.body_volume
+
+    def angular_velocities(self, density):
+        """ω, rad/s: 2D (B,) L/I; 3D (B, 3) world frame, R diag(1/I) Rᵀ L."""
+        inertia = density[:, None] * self.unit_inertia if self.dim == 3 else (
+            density * self.unit_inertia)
+        if self.dim == 2:
+            return self.angular_momentum / inertia
+        r = self.rotations()
+        body = jnp.einsum("bji,bj->bi", r, self.angular_momentum) / inertia
+        return jnp.einsum("bij,bj->bi", r, body)
+
+    def inverse_inertia(self, density):
+        """World-frame inverse inertia: 2D (B,) 1/I; 3D (B, 3, 3) R diag(1/I) Rᵀ."""
+        if self.dim == 2:
+            return 1.0 / (density * self.unit_inertia)
+        r = self.rotations()
+        inv = 1.0 / (density[:, None] * self.unit_inertia)
+        return jnp.einsum("bij,bj,bkj->bik", r, inv, r)
+
+    def arms(self):
+        """(M, D) R s_b: each sample's offset from its body's centre in world axes, m."""
+        return jnp.einsum("mij,mj->mi", self.rotations()[self.owner], self.samples)
+
+    def sample_positions(self):
+        """(M, D) world positions c + R s_b of the samples, m."""
+        return self.position[self.owner] + self.arms()
+
+    def sample_velocities(self, density):
+        """(M, D) sample velocities v + ω × (x_b − c), m/s."""
+        arm = self.arms()
+        omega = self.angular_velocities(density)[self.owner]
+        return self.velocity[self.owner] + cross(omega, arm)
+
+    def advanced(self, velocity, omega, density, dt) -> "FreeBodies":
+        """The bodies after a step whose pressure loop ended at ``velocity`` (B, D) and
+        world ``omega`` (2D (B,), 3D (B, 3)): L = I_world ω, then ``drift`` over dt (x moved
+        at the new velocity, the orientation turned at the new L)."""
+        if self.dim == 2:
+            angular = density * self.unit_inertia * omega
+        else:
+            r = self.rotations()
+            inertia = density[:, None] * self.unit_inertia
+            angular = jnp.einsum("bij,bj,bkj,bk->bi", r, inertia, r, omega)
+        kicked = FreeBodyState(position=self.position, velocity=velocity,
+                               orientation=self.orientation, angular_momentum=angular)
+        moments = (density * self.unit_inertia if self.dim == 2
+                   else density[:, None] * self.unit_inertia)
+        moved = jax.vmap(drift, in_axes=(0, 0, None))(kicked, moments, dt)
+        return dataclasses.replace(self, position=moved.position, velocity=moved.velocity,
+                                   orientation=moved.orientation,
+                                   angular_momentum=moved.angular_momentum)
+
+
+def cross(a, b):
+    """a × b over the last axis: 2D a is ω (…,) and b (…, 2), giving ω ẑ × b; 3D both (…, 3)."""
+    if b.shape[-1] == 2:
+        return a[..., None] * jnp.stack([-b[..., 1], b[..., 0]], -1)
+    return jnp.cross(a, b)
+
+
+def moment(arm, force):
+    """arm × force over the last axis: 2D the z component (…,); 3D (…, 3)."""
+    if arm.shape[-1] == 2:
+        return arm[..., 0] * force[..., 1] - arm[..., 1] * force[..., 0]
+    return jnp.cross(arm, force)

@@ -99,7 +99,7 @@ def sample_shepard(pairs: Pairs, n_all: int):
 
 
 def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int, omega=None,
-                        n_moving: int = 0):
+                        n_moving: int = 0, body_spin=None):
     """``v_all`` (N+M+1, D) with each boundary sample's row replaced by its no-slip ghost
     velocity, m/s.
 
@@ -122,6 +122,10 @@ def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int, omega=None,
     keep v_b. One scatter over this step's pairs (the rows list, for every fluid particle,
     the samples within H of it — the fluid within H of each sample).
     Used by the viscous term only; the divergence keeps the samples' own velocity.
+
+    ``body_spin``: optional per-row angular velocity of the body each row belongs to (2D
+    (N+M+1,), 3D (N+M+1, 3), rad/s; zero for walls and fluid): the free bodies'
+    (``core.free_body``), whose correction is the same ω × d̃_b.
     """
     n_all, dim = v_all.shape
     w, den = sample_shepard(pairs, n_all)
@@ -139,6 +143,12 @@ def adami_wall_velocity(pairs: Pairs, v_f, v_all, n_fluid: int, omega=None,
         on_body = ((idx >= n_fluid) & (idx < n_fluid + n_moving))[:, None]
         spin = omega * jnp.concatenate([-d[:, 1:2], d[:, 0:1], jnp.zeros_like(d[:, 2:])], -1)
         ghost = ghost + jnp.where(on_body, spin, 0.0)
+    if body_spin is not None:
+        off = jax.ops.segment_sum((w[..., None] * pairs.x_ij).reshape(-1, dim), seg, n_all)
+        d = jnp.where(seen[:, None], off / safe, 0.0)
+        turn = (body_spin[:, None] * jnp.concatenate([-d[:, 1:2], d[:, 0:1]], -1) if dim == 2
+                else jnp.cross(body_spin, d))
+        ghost = ghost + turn
     is_fluid = (jnp.arange(n_all) < n_fluid)[:, None]
     return jnp.where(is_fluid, v_all, ghost)
 

@@ -97,6 +97,16 @@ def sample_velocities(body: RigidBody, angle, angular_velocity):
 
 
 def moving_positions(state):
-    """World positions of the wheel samples of a ``State``, m, (M_w, D); (0, D) without a
-    wheel (the empty body)."""
+    """World positions of the moving samples of a ``State``, m, (M_w + M_f, D): the wheel's
+    (none without a wheel: the empty body), then the free bodies' (``State.bodies``), the
+    order of the neighbour list."""
+    wheel = sample_positions(state.wheel_body, state.wheel.angle)
+    bodies = getattr(state, "bodies", None)
+    if bodies is None:
+        return wheel
+    return jnp.concatenate([wheel, bodies.sample_positions()])
+
+
+def wheel_positions(state):
+    """World positions of the wheel's samples only, m, (M_w, D)."""
     return sample_positions(state.wheel_body, state.wheel.angle)

@@ -30,6 +30,10 @@ class Params:
             (+z) sense, N·m (2D: per unit depth) — e.g. a weight lifted by the axle.
         inflow_speed: U, the speed of an open channel's inflow along its axis, m/s
             (``core.open_boundary``; > 0 there). Unused without open boundaries.
+        body_density: (B,) the densities of the case's free bodies
+            (``core.free_body.FreeBodies``), kg/m^dim, each > 0: a body's mass and inertia
+            are its density times its volume and unit inertia. None (the default) in a
+            case without free bodies.
 
     The wheel obeys I ω̇ = τ − c_f ω − τ_load (τ: torque of the fluid about the axle).
     """
@@ -42,12 +46,14 @@ class Params:
     wheel_friction: jax.Array
     wheel_load: jax.Array
     inflow_speed: jax.Array
+    body_density: jax.Array | None = None
 
     @classmethod
     def create(cls, dim: int, viscosity=1e-6, stiffness=1e6, rest_density=1000.0, gravity=9.81,
                wheel_inertia=1.0, wheel_friction=0.0, wheel_load=0.0, inflow_speed=0.0,
-               dtype=None):
-        """Build Params; ``gravity`` may be a magnitude (pointing along −y) or a vector.
+               body_density=None, dtype=None):
+        """Build Params; ``gravity`` may be a magnitude (pointing along −y) or a vector;
+        ``body_density`` a sequence of B densities (kg/m^dim) or None.
 
         ``dtype`` defaults to JAX's default float (float64 only with x64 enabled).
         """
@@ -56,6 +62,8 @@ class Params:
                       gravity=gravity, wheel_inertia=wheel_inertia,
                       wheel_friction=wheel_friction, wheel_load=wheel_load,
                       inflow_speed=inflow_speed)
+        if body_density is not None:
+            values["body_density"] = np.atleast_1d(np.asarray(body_density, dtype=object))
         for name, value in values.items():  # a string or a dict: name it, not numpy's words
             try:
                 values[name] = np.asarray(value, dtype=float)
@@ -120,6 +128,16 @@ def validate_params(params: Params, dim, config=None) -> None:
         if not (math.isfinite(v) and ok(v)):
             raise ValueError(f"{name}={v!r} is invalid: {what}")
         values[name] = v
+    density = getattr(params, "body_density", None)
+    if density is not None and _is_concrete(density):
+        arr = np.asarray(density)
+        if arr.ndim != 1:
+            raise ValueError(f"body_density must be a sequence of one density per free body "
+                             f"(kg/m^dim), got shape {arr.shape}")
+        for k, v in enumerate(np.asarray(arr, float)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"body_density[{k}]={v!r} is invalid: must be > 0 (kg/m^dim; "
+                                 "water is 1000)")
     g_norm = 0.0
     if _is_concrete(params.gravity):
         g = np.asarray(params.gravity)
@@ -215,6 +233,8 @@ class State:
             (scalar, ``time``'s dtype): adaptive steps add their varying dt by compensated
             (Kahan) summation, the true time being ``time − time_residual``; always 0 with
             fixed steps (time = step·dt). Left out (None), 0.
+        bodies: the free rigid bodies (``core.free_body.FreeBodies``: samples, poses,
+            velocities), or None (the default) in a case without any.
     """
 
     fluid: FluidState
@@ -224,6 +244,7 @@ class State:
     wheel: object = None
     wheel_body: object = None
     time_residual: object = None
+    bodies: object = None
 
     def __post_init__(self):
         # Only a State built by hand leaves the body out (pytree transforms rebuild it
@@ -289,6 +310,17 @@ class Observables:
             particle to refill its buffer this step (the case's capacity is too small; the
             run stops: see ``core.open_boundary``).
 
+        body_position, body_velocity: with free bodies (``State.bodies``) only: (B, D) each
+            body's centre of mass at the end of the step, m, and its velocity, m/s.
+        body_orientation: with free bodies only: 2D (B,) θ, rad; 3D (B, 4) the unit
+            quaternion (w, x, y, z), body → world.
+        body_angular_velocity: with free bodies only: 2D (B,) ω, rad/s; 3D (B, 3).
+        body_force, body_torque: with free bodies only: (B, D) the fluid's force on each
+            body over the step (pressure + viscous), N, and its torque about the body's
+            centre (2D (B,), 3D (B, 3)), N·m (2D: per unit depth).
+        body_contact_force: with free bodies only: (B, D) the contacts' force on each body
+            (walls, wheel, other bodies; ``core.contact``), N.
+
     With open boundaries the density errors, the kinetic energy and the largest speed are
     those of the FLUID particles only (not the buffers', not the parked ones').
     """
@@ -317,6 +349,13 @@ class Observables:
     open_mass_out: jax.Array | None = None
     open_mass_back: jax.Array | None = None
     open_spare_exhausted: jax.Array | None = None
+    body_position: jax.Array | None = None
+    body_velocity: jax.Array | None = None
+    body_orientation: jax.Array | None = None
+    body_angular_velocity: jax.Array | None = None
+    body_force: jax.Array | None = None
+    body_torque: jax.Array | None = None
+    body_contact_force: jax.Array | None = None
 
     def recorded(self) -> dict:
         """name → value of the observables this run recorded (the optional ones that are
@@ -339,6 +378,9 @@ ADAPTIVE_FIELDS = ("time_step",)
 PROBE_FIELDS = ("probe_pressure", "probe_velocity", "probe_gauge")
 #: The fields of ``Observables`` that runs with open boundaries add.
 OPEN_FIELDS = ("open_mass_in", "open_mass_out", "open_mass_back", "open_spare_exhausted")
+#: The fields of ``Observables`` that runs with free bodies add.
+BODY_FIELDS = ("body_position", "body_velocity", "body_orientation", "body_angular_velocity",
+               "body_force", "body_torque", "body_contact_force")
 #: Old observable names → their names now (each still read, with a DeprecationWarning).
 RENAMED_OBSERVABLES = {"gauge_height": "probe_gauge"}
 
@@ -379,12 +421,15 @@ def observables_class(config) -> type:
     return Observables
 
 
-def observable_names(config) -> tuple:
+def observable_names(config, bodies: bool = False) -> tuple:
     """The names of the observables a run of ``config`` records: every field of
     ``Observables`` but the optional ones it leaves None (``time_step`` unless
     ``time_step='adaptive'``, the probe readings without ``config.probes``, the flows
-    without ``config.open_boundary``)."""
+    without ``config.open_boundary``, the bodies' unless ``bodies``: the case has free
+    bodies)."""
     skip = set() if config.adaptive else set(ADAPTIVE_FIELDS)
+    if not bodies:
+        skip |= set(BODY_FIELDS)
     if getattr(config, "probes", None) is None:
         skip |= set(PROBE_FIELDS)
     if getattr(config, "open_boundary", None) is None:

@@ -14,7 +14,7 @@ import numpy as np
 from jax import lax
 
 from . import coupling, isotropy, open_boundary as open_boundary_, physics, probes as probes_
-from . import rigid, shifting, transport
+from . import body_coupling, contact as contact_, rigid, shifting, transport
 from . import wall_pressure as wall_pressure_
 from .checkpoints import checkpoint_scheme
 from .config import Config, adaptive_dt
@@ -69,10 +69,16 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
     ob = config.open_boundary
 
     def step(state: State, nbrs, params: Params, t_stop=None):
-        if state.wheel_body.n_samples != neighbours.n_moving:
-            raise ValueError(f"the state's wheel has {state.wheel_body.n_samples} samples but the "
-                             f"neighbour system expects {neighbours.n_moving}: build both with "
-                             "the same scenario")
+        n_free = 0 if state.bodies is None else state.bodies.n_samples
+        if state.wheel_body.n_samples + n_free != neighbours.n_moving:
+            raise ValueError(f"the state's wheel and free bodies have "
+                             f"{state.wheel_body.n_samples + n_free} samples but the neighbour "
+                             f"system expects {neighbours.n_moving}: build both with the same "
+                             "scenario")
+        if n_free and config.boundary_pressure in physics.EXTRAPOLATED_PRESSURE:
+            raise ValueError(f"boundary_pressure={config.boundary_pressure!r} is not built for "
+                             "free bodies (their samples' pressure would need the bodies' "
+                             "accelerations): use 'akinci' (the default) or 'mirror'")
         if not adaptive:
             if t_stop is not None:
                 raise ValueError("t_stop is for time_step='adaptive' runs: a fixed-step run "
@@ -112,21 +118,33 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         boundaries — {} without either); the state's and observables' time are set by
         ``take``."""
         fluid, walls, wheel, body = state.fluid, state.boundary, state.wheel, state.wheel_body
+        bodies, density_b = state.bodies, params.body_density
         x_w, v_w = coupling.sample_kinematics(body, wheel)
         rho0 = params.rest_density
         mass = rho0 * config.particle_volume
-        # Particle order everywhere: [fluid | wheel samples | wall samples | dummy].
+        # Particle order everywhere: [fluid | wheel samples | free bodies' samples |
+        # wall samples | dummy] (no free bodies: exactly the ops without them).
+        x_move, v_move, vol_move, body_spin = x_w, v_w, body.volume, None
+        if bodies is not None:
+            x_fb, v_fb = bodies.sample_positions(), bodies.sample_velocities(density_b)
+            x_move, v_move = jnp.concatenate([x_w, x_fb]), jnp.concatenate([v_w, v_fb])
+            vol_move = jnp.concatenate([body.volume, bodies.volume])
+            if config.wall_viscosity == "adami":  # the ghosts turn with their own body
+                w_b = bodies.angular_velocities(density_b)[bodies.owner]
+                before = jnp.zeros((n_fluid + body.n_samples,) + w_b.shape[1:], w_b.dtype)
+                after = jnp.zeros((walls.x.shape[0] + 1,) + w_b.shape[1:], w_b.dtype)
+                body_spin = jnp.concatenate([before, w_b, after])
         weight_all = physics.sender_weights(n_fluid, mass,
-                                            jnp.concatenate([body.volume, walls.volume]), rho0)
-        pairs = build_pairs(new_nbrs, fluid.x, jnp.concatenate([x_w, walls.x]), weight_all,
+                                            jnp.concatenate([vol_move, walls.volume]), rho0)
+        pairs = build_pairs(new_nbrs, fluid.x, jnp.concatenate([x_move, walls.x]), weight_all,
                             kernel, h, dim, rows=rows, period=period)
         dummy = jnp.zeros((1, dim), fluid.v.dtype)
-        v_all = jnp.concatenate([fluid.v, v_w, walls.v, dummy])
+        v_all = jnp.concatenate([fluid.v, v_move, walls.v, dummy])
 
         rho = physics.density(pairs, mass, w0)
         # the coupling reuses these same c_ij
         visc = viscous_coefficients(config, pairs, fluid.v, v_all, rho, params.viscosity,
-                                    wheel.angular_velocity, body.n_samples)
+                                    wheel.angular_velocity, body.n_samples, body_spin=body_spin)
         a_ext = jnp.einsum("nk,nkd->nd", visc, pairs.grad_w) + params.gravity
         if ob is not None:  # static: the inflow's hydrostatic head, beside gravity
             a_ext = a_ext + open_boundary_.inlet_head_acceleration(
@@ -148,16 +166,37 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         rigid_body = coupling.couple(body, wheel, pairs, visc, fluid.x, mass, params, dt,
                                      config.boundary_pressure, config.wheel_motion,
                                      period=period, wall=wall, rho=rho)
-        # The wheel's sample velocities enter the divergence through ω·t_w (the body
-        # updates ω inside the pressure loop), the walls' through their own velocity.
-        v_walls = jnp.concatenate([fluid.v, jnp.zeros_like(v_w), walls.v, dummy])
+        solver_body = rigid_body
+        if bodies is not None:  # static
+            walls_c = bodies.wall_contacts
+            force_c, torque_c, wheel_c = contact_.body_contacts(
+                bodies, x_fb, v_fb, walls.x[walls_c], walls.v[walls_c],
+                wheel_x=x_w if body.n_samples else None, wheel_v=v_w, wheel_axle=body.axle,
+                distance=config.dx)
+            if body.n_samples and rigid_body.free:  # the bodies push the wheel round too
+                rigid_body = dataclasses.replace(
+                    rigid_body,
+                    omega_star=rigid_body.omega_star + dt * wheel_c / rigid_body.inertia_friction)
+            free = body_coupling.couple_free(bodies, density_b, pairs, visc, fluid.x, mass,
+                                             params.gravity, dt, config.boundary_pressure,
+                                             n_fluid + body.n_samples, (force_c, torque_c),
+                                             period=period)
+            solver_body = body_coupling.JointCoupling(wheel=rigid_body, free=free)
+        # The moving samples' velocities enter the divergence through the bodies' motion
+        # (ω·t_w; V·g + ω·t: updated inside the pressure loop), the walls' through their own.
+        v_walls = jnp.concatenate([fluid.v, jnp.zeros_like(v_move), walls.v, dummy])
         problem = PressureProblem(
             pairs=pairs, rho=rho, v_star=fluid.v + dt * a_ext,
             div_walls=physics.boundary_divergence(pairs, v_walls), stiffness=params.stiffness,
-            rest_density=rho0, body=rigid_body, dt=dt, boundary_pressure=config.boundary_pressure,
+            rest_density=rho0, body=solver_body, dt=dt, boundary_pressure=config.boundary_pressure,
             pressure_clamp=config.pressure_clamp, clamp_width=config.pressure_clamp_width,
             adjoint=config.adjoint, wall=wall)
         result = solver.solve(problem)
+        new_bodies = None
+        if bodies is not None:  # static: the loop's "ω" was (ω_wheel, (V, ω_bodies))
+            omega_wheel, (v_b, w_b) = result.omega
+            result = dataclasses.replace(result, omega=omega_wheel)
+            new_bodies = bodies.advanced(v_b, w_b, density_b, dt)
 
         x_moved, v_new = fluid.x + dt * result.v, result.v
         if config.transport_velocity:
@@ -180,15 +219,24 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
                      "open_mass_out": moved.n_out.astype(mass.dtype) * mass,
                      "open_mass_back": moved.n_back.astype(mass.dtype) * mass,
                      "open_spare_exhausted": moved.spare_exhausted}
+        if new_bodies is not None:
+            force_p, torque_p = free.pressure_force_torque(result.p, rho)
+            extra.update(body_position=new_bodies.position, body_velocity=new_bodies.velocity,
+                         body_orientation=new_bodies.orientation, body_angular_velocity=w_b,
+                         body_force=force_p + free.force_visc,
+                         body_torque=torque_p + free.torque_visc, body_contact_force=force_c)
         new_wheel = rigid_body.advance(wheel, result.omega)
         obs = _observables(result, rigid_body, rho, x_new, state.time, new_wheel, mass, rho0,
                            new_nbrs, rebuilt, box_lo, box_hi,
                            problem.sample_pressure(result.p) if body.n_samples else None,
                            fluid_only=None if ob is None else kind == open_boundary_.FLUID)
+        if new_bodies is not None:
+            obs = dataclasses.replace(obs, finite=obs.finite & jnp.all(
+                jnp.isfinite(new_bodies.position)) & jnp.all(jnp.isfinite(new_bodies.velocity)))
         new_fluid = dataclasses.replace(fluid, x=x_new, v=result.v, rho=rho, p=result.p,
                                         kind=kind)
         new_state = dataclasses.replace(state, fluid=new_fluid, step=state.step + 1,
-                                        wheel=new_wheel)
+                                        wheel=new_wheel, bodies=new_bodies)
         if probes is not None:
             # What the frame of this step stores: x_new, v_new, and the ρ and p that acted.
             extra.update(probes_.probe_readings(probes, kernel, h, config.dx, x_new,
@@ -202,16 +250,17 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
 
 
 def viscous_coefficients(config: Config, pairs, v_f, v_all, rho, viscosity, omega,
-                         n_moving: int):
+                         n_moving: int, body_spin=None):
     """The step's viscous pair factors c_ij (N, K) (``physics.viscosity_coefficients``) under
     ``config``'s rules: walls and wheel show their no-slip ghost velocity (or, with
     wall_viscosity='sample', their own; the wheel's ghost about its rotation ``omega``,
-    rad/s, over its ``n_moving`` samples), and the isotropic pair weights when
-    viscosity_correction='isotropic'. ``v_all``: (N + M + 1, D) velocities, m/s."""
+    rad/s, over its ``n_moving`` samples; the free bodies' about their own ω, ``body_spin``
+    per row as ``physics.adami_wall_velocity`` takes it), and the isotropic pair weights
+    when viscosity_correction='isotropic'. ``v_all``: (N + M + 1, D) velocities, m/s."""
     n_fluid = v_f.shape[0]
     h, dim = config.support_radius, config.dim
     v_visc = (physics.adami_wall_velocity(pairs, v_f, v_all, n_fluid, omega=omega,
-                                          n_moving=n_moving)
+                                          n_moving=n_moving, body_spin=body_spin)
               if config.wall_viscosity == "adami" else v_all)
     weights = (isotropy.isotropy_weights(pairs, h, dim, n_fluid)
                if config.viscosity_correction == "isotropic" else None)
@@ -238,6 +287,9 @@ def _adaptive_clock(config: Config, state: State, params: Params, t_stop):
     speed2 = jnp.max(jnp.sum(state.fluid.v**2, -1))
     if v_w.shape[0]:
         speed2 = jnp.maximum(speed2, jnp.max(jnp.sum(v_w**2, -1)))
+    if state.bodies is not None:
+        v_b = state.bodies.sample_velocities(params.body_density)
+        speed2 = jnp.maximum(speed2, jnp.max(jnp.sum(v_b**2, -1)))
     dt = _forward_only(adaptive_dt(config, jnp.sqrt(speed2).astype(dtype), params.viscosity,
                                    params.stiffness, params.rest_density).astype(dtype))
     t, r = state.time, state.time_residual
@@ -269,6 +321,9 @@ def _idle(state: State, nbrs, shapes):
         wheel_angle=state.wheel.angle.astype(obs.wheel_angle.dtype),
         wheel_angular_velocity=state.wheel.angular_velocity.astype(
             obs.wheel_angular_velocity.dtype))
+    if state.bodies is not None:  # where the bodies are, at rest in time
+        obs = dataclasses.replace(obs, body_position=state.bodies.position,
+                                  body_orientation=state.bodies.orientation)
     return state, nbrs, obs
 
 

@@ -80,6 +80,10 @@ LAYERS = Arg("tank", "int", "boundary sample layers per wall and body", P)
 OBSTACLES = Arg("obstacle", "entries", "static bodies: boxes (lower, upper) or closed meshes "
                                        "(mesh, scale, translate), each with optional layers; "
                                        "fluid inside them is removed")
+BODIES = Arg("body", "entries", "free rigid bodies the fluid moves: boxes (lower, upper), "
+                             "discs/spheres (centre, radius) or closed meshes, each with a "
+                             "density or mass, and optionally angle (deg), velocity, "
+                             "angular_velocity")
 LATTICE = Arg("vortex", "str", "start lattice", choices=("square", "hexagonal", "rings",
                                                          "jittered"))
 SEED = Arg("vortex", "int", "seed of the random start offsets")

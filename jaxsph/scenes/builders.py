@@ -33,18 +33,21 @@ fluid within dx/2 of a body is removed.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Annotated as A
 
+import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import positive_float
-from .arguments import (DEPTH, DIM, DX, GRAVITY, HEIGHT, LAYERS, OBSTACLES, REST_DENSITY,
-                        TANK_HEIGHT, TANK_LENGTH, VISCOSITY, WIDTH, Arg)
+from .arguments import (BODIES, DEPTH, DIM, DX, GRAVITY, HEIGHT, LAYERS, OBSTACLES,
+                        REST_DENSITY, TANK_HEIGHT, TANK_LENGTH, VISCOSITY, WIDTH, Arg)
 from .bodies import BODY_KEYS, FLUID_KEYS, _entries, _fluid, _place_bodies
 from .case import Case, make_case
 from .checks import (MIN_CELLS, check_dim, gravity_magnitude, layer_count, physical_values,
                      snapper, whole_cells)
+from .floating import body_entries, body_sample_count, carve, free_bodies
 from .geometry import fluid_block, tank_walls
 from .numerics import BASIC_MACH_FACTOR, DEFAULT_GAIN, Numerics
 from .plan import Plan, scene_builder
@@ -113,9 +116,10 @@ def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_densit
 # --------------------------------------------------------------------------- assembly
 def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, physical: dict,
               scenario: dict, geometry: dict, bodies=(), wheel: dict | None = None,
-              wheel_motion: str = "free", gravity_speed: bool = True) -> Case:
-    """A fluid set in a closed layered tank [0, tank_hi] with static bodies and an optional
-    wheel (``make_case`` arguments wheel_samples, axle, …): shared by all builders."""
+              wheel_motion: str = "free", gravity_speed: bool = True, free=()) -> Case:
+    """A fluid set in a closed layered tank [0, tank_hi] with static bodies, an optional
+    wheel (``make_case`` arguments wheel_samples, axle, …) and free bodies (``free``: checked
+    ``floating.body_entries``): shared by all builders."""
     if wheel is not None:
         # The wheel's tip speed |ω|·R enters the CFL speed (and so the default dt).
         swept = float(np.max(np.linalg.norm(np.asarray(wheel["wheel_samples"])[:, :2], axis=1)))
@@ -135,9 +139,20 @@ def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, phys
         if wheel is not None:
             check_wheel_clear_of_bodies(wheel["wheel_samples"], wheel["axle"], solid[len(walls):],
                                          dx)
+    moving = None
+    if free:  # carved in their own (rotated) frames, their densities in the params
+        fluid_x = carve(fluid_x, free, dim, dx)
+        if len(fluid_x) == 0:
+            raise ValueError("the free bodies leave no fluid: move them out of the water")
+        moving, densities, info = free_bodies(free, dim, dx, config.kernel,
+                                              config.support_radius, layers, config.dt,
+                                              dtype=params.rest_density.dtype)
+        params = dataclasses.replace(params, body_density=jnp.asarray(
+            densities, params.rest_density.dtype))
+        geometry = {**geometry, "bodies": info}
     return make_case(fluid_x, solid, config, params, tank_lower=lower, tank_upper=tank_hi,
                      v_ref=v_ref, scenario=scenario, extra_geometry=geometry, **(wheel or {}),
-                     **numerics.case_options())
+                     bodies=moving, **numerics.case_options())
 
 
 # --------------------------------------------------------------------------- builders
@@ -147,7 +162,7 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
              depth: A[float | None, COLUMN_DEPTH] = None,
              tank_length: A[float | None, DAMBREAK_LENGTH] = None,
              tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
-             obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+             obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
              rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
              numerics: Numerics | None = None, force: bool = False, **settings):
     """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
@@ -194,19 +209,22 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
     col_hi, tank_hi = g["col_hi"], g["tank_hi"]
     _, g_abs = physical_values(dim, viscosity, rest_density, gravity)
     layers = layer_count(layers)
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers,
-                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
+                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers))
 
     def make():
         v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
         scenario = {"name": "dambreak", "dim": dim, "dx": dx, "width": width, "height": height,
                     "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
-                    "layers": layers, **({"obstacles": bodies} if bodies else {})}
+                    "layers": layers, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         return _assemble(
             dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
-            {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers}, bodies)
+            {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers}, bodies,
+            free=free)
 
     return Plan(counts, make, force)
 
@@ -215,7 +233,7 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
 def hydrostatic_tank(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.05, *,
                      width: A[float, HYDROSTATIC_WIDTH] = 1.0,
                      fill: A[float, FILL] = 1.0, layers: A[int, LAYERS] = 3,
-                     obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+                     obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
                      rest_density: A[float, REST_DENSITY] = 1000.0,
                      gravity: A[float | tuple, GRAVITY] = 9.81,
                      numerics: Numerics | None = None, force: bool = False, **settings):
@@ -237,18 +255,20 @@ def hydrostatic_tank(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.05, *,
     w, f = whole_cells("width", width, dx) * dx, whole_cells("fill", fill, dx) * dx
     col_hi = [w, f] + ([w] if dim == 3 else [])
     tank_hi = [w, snap(1.5 * fill)] + ([w] if dim == 3 else [])
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers,
-                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
+                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers))
 
     def make():
         v_ref = numerics.speed(math.sqrt(2.0 * g_abs * fill))
         scenario = {"name": "hydrostatic_tank", "dim": dim, "dx": dx, "width": width,
-                    "fill": fill, "layers": layers, **({"obstacles": bodies} if bodies else {})}
+                    "fill": fill, "layers": layers, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         return _assemble(
             dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
-            {"fill_height": f, "layers": layers}, bodies)
+            {"fill_height": f, "layers": layers}, bodies, free=free)
 
     return Plan(counts, make, force)
 
@@ -259,7 +279,7 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
                depth: A[float | None, COLUMN_DEPTH] = None,
                tank_length: A[float | None, DAMBREAK_LENGTH] = None,
                tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
-               obstacles: A[tuple, OBSTACLES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+               obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), wheel: PaddleWheel | MeshWheel | None = None,
                viscosity: A[float, VISCOSITY] = 1e-6,
                rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
                numerics: Numerics | None = None, force: bool = False, **settings):
@@ -293,6 +313,7 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
     rest_density, g_abs = physical_values(dim, viscosity, rest_density, gravity)
     layers = layer_count(layers)
     omega, angle = wheel.turning()
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
 
     def default_axle(tip):
@@ -302,7 +323,7 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
                       layers=layers, rest_density=rest_density, sized_by_width=True)
     check_wheel_fits(spec, tank_hi, dx)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers,
-                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies,
+                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers),
                         wheel=spec)
 
     def make():
@@ -310,13 +331,14 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
         v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
         scenario = {"name": "waterwheel", "dim": dim, "dx": dx, "width": width, "height": height,
                     "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
-                    "layers": layers, **scenario, **({"obstacles": bodies} if bodies else {})}
+                    "layers": layers, **scenario, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         return _assemble(
             dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity, **physical),
             scenario, {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers,
                        "wheel": spec["geometry"]}, bodies,
-            wheel=case_wheel, wheel_motion=wheel.motion)
+            wheel=case_wheel, wheel_motion=wheel.motion, free=free)
 
     return Plan(counts, make, force)
 
@@ -327,7 +349,7 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
            tank_height: A[float | None, CUSTOM_HEIGHT] = None,
            depth: A[float | None, CUSTOM_DEPTH] = None,
            layers: A[int, LAYERS] = 3, fluid: A[tuple, FLUID] = (),
-           obstacles: A[tuple, OBSTACLES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+           obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), wheel: PaddleWheel | MeshWheel | None = None,
            viscosity: A[float, VISCOSITY] = 1e-6,
            rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
            numerics: Numerics | None = None, force: bool = False, **settings):
@@ -380,6 +402,7 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
     entries = _entries(fluid, FLUID_KEYS, "fluid", dim)
     if not entries:
         raise ValueError("a custom scene needs fluid: at least one box (lower, upper) or mesh")
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
     spec = None
     if wheel is not None:
@@ -391,7 +414,7 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
                           layers=layers, rest_density=rest_density)
         check_wheel_fits(spec, tank_hi, dx)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers, fluid=entries,
-                        bodies=bodies, wheel=spec)
+                        bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers), wheel=spec)
 
     def make():
         fluid_x = _fluid(entries, dim, dx)
@@ -399,7 +422,8 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
         v_ref = numerics.speed(2.0 * math.sqrt(g_abs * max(h, 0.0)))
         scenario = {"name": "custom", "dim": dim, "dx": dx, "tank_length": tank_length,
                     "tank_height": tank_height, "depth": depth, "layers": layers,
-                    "fluid": entries, **({"obstacles": bodies} if bodies else {})}
+                    "fluid": entries, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         geometry = {"layers": layers}
         physical = dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity)
         case_wheel = None
@@ -410,6 +434,6 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
             geometry["wheel"] = spec["geometry"]
         return _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics, physical, scenario,
                          geometry, bodies, wheel=case_wheel,
-                         wheel_motion="free" if wheel is None else wheel.motion)
+                         wheel_motion="free" if wheel is None else wheel.motion, free=free)
 
     return Plan(counts, make, force)

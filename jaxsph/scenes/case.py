@@ -5,10 +5,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import Config, check_representable, check_time_step
+from ..core.contact import exposed_samples
 from ..core.settings import finite_float
 from ..core.periodic import check_period, check_periodic
 from .geometry import akinci_volumes, bucketed, min_distance, rigid_body
@@ -55,7 +57,7 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
               v_ref: float, scenario: dict | None = None, check_dt: bool = True,
               extra_geometry: dict | None = None, dtype=None, wheel_samples=None, axle=None,
               wheel_angle: float = 0.0, wheel_omega: float = 0.0, boundary_v=None,
-              periodic=None) -> Case:
+              periodic=None, bodies=None) -> Case:
     """Validate a particle set and assemble a Case.
 
     Args:
@@ -86,6 +88,10 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
             period L: fluid and boundary samples lie inside it (none across it: no walls
             are needed along that axis), L ≥ 2·(H + skin), and the run wraps positions into
             it and finds the pairs across it (``core.periodic``).
+        bodies: optional ``core.free_body.FreeBodies`` (``scenes.floating.free_bodies``),
+            the free rigid bodies the fluid moves; ``params.body_density`` then holds one
+            density per body. Their samples must lie inside the tank, at least dx/2 from
+            the fluid and dx from the walls, the wheel and each other (where contact starts).
     """
     if not isinstance(config, Config):
         raise TypeError(f"config must be a jaxsph Config, got {type(config).__name__}")
@@ -161,6 +167,14 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     elif config.wheel_motion != "free" or axle is not None:
         raise ValueError("wheel settings given without wheel_samples: pass the wheel's body-frame "
                          "samples, or leave axle/wheel_motion out")
+    body_x = None
+    if bodies is not None:
+        body_x = _check_bodies(bodies, params, config, fluid_x, boundary_x, wheel_x, lo, hi)
+        v_body = np.asarray(bodies.sample_velocities(jnp.asarray(params.body_density)))
+        v_ref = max(v_ref, float(np.max(np.linalg.norm(v_body, axis=1))))
+    elif getattr(params, "body_density", None) is not None:
+        raise ValueError("params.body_density is given but the case has no free bodies: "
+                         "leave it None, or pass bodies")
     if wheel_x is not None:
         # The wheel's tip speed enters the CFL speed, free or prescribed.
         v_ref = max(v_ref, abs(wheel_omega) * wheel_info["swept_radius"])
@@ -190,21 +204,32 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
         body = rigid_body(wheel_samples, axle, config.kernel, h, dim, dtype=dtype)
         wheel = WheelState(angle=jnp.asarray(wheel_angle, dtype),
                            angular_velocity=jnp.asarray(wheel_omega, dtype))
+    if bodies is not None:
+        bodies = jax.tree_util.tree_map(
+            lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, bodies)
+        bodies = dataclasses.replace(bodies, wall_contacts=jnp.asarray(
+            exposed_samples(np.asarray(boundary.x, float), dx), jnp.int32))
     state = State(fluid=fluid, boundary=boundary, time=jnp.asarray(0.0, dtype),
-                  step=jnp.asarray(0, jnp.int32), wheel=wheel, wheel_body=body)
+                  step=jnp.asarray(0, jnp.int32), wheel=wheel, wheel_body=body, bodies=bodies)
     # The search box must hold every particle for the whole run: the closed tank does (the
     # wheel's swept circle lies inside it).
     # The wall table is built from the samples as stored (in the state's dtype), so a run
     # re-created from its trajectory file gets the identical table (``load_case``).
+    moving_x = wheel_x
+    if body_x is not None:
+        moving_x = body_x if wheel_x is None else np.concatenate([wheel_x, body_x])
     nsys = make_neighbour_system(fluid_x, np.asarray(boundary.x, float), h, config.skin,
-                                 config.capacity_multiplier, x_moving=wheel_x,
+                                 config.capacity_multiplier, x_moving=moving_x,
                                  backend=config.neighbour_backend, periodic=config.periodic,
                                  period_bounds=(lo, hi))
     # moving_positions(state), row by row the same, compiled once per size class
     x_moving = bucketed(lambda s: body.axle + rotate(jnp.asarray(s, dtype), wheel.angle),
                         body.samples)
+    x_moving = jnp.asarray(x_moving, dtype)
+    if bodies is not None:
+        x_moving = jnp.concatenate([x_moving, bodies.sample_positions()])
     nbrs = nsys.allocate(fluid.x, boundary.x, multiplier=config.capacity_multiplier,
-                         x_moving=jnp.asarray(x_moving, dtype))
+                         x_moving=x_moving)
     geometry = {
         "tank_lower": lo.tolist(), "tank_upper": hi.tolist(), "v_ref": float(v_ref),
         "n_fluid": int(fluid_x.shape[0]), "n_boundary": int(boundary_x.shape[0]),
@@ -214,8 +239,47 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     }
     if wheel_x is not None:
         geometry["wheel"] = {**geometry.get("wheel", {}), **wheel_info}
+    if bodies is not None:
+        geometry["n_body_samples"] = int(bodies.n_samples)
     return Case(state=state, params=params, config=config, geometry=geometry,
                 neighbour_system=nsys, neighbours=nbrs, scenario=scenario or {})
+
+
+def _check_bodies(bodies, params, config, fluid_x, walls_x, wheel_x, lo, hi) -> np.ndarray:
+    """The free bodies' world samples (M, D), after checking them against the case."""
+    dx = config.dx
+    density = getattr(params, "body_density", None)
+    b = bodies.n_bodies
+    if density is None or np.shape(density) != (b,):
+        raise ValueError(f"the case has {b} free bodies: params.body_density must hold {b} "
+                         f"densities (kg/m^dim), got {None if density is None else np.shape(density)}")
+    if config.boundary_pressure == "adami":
+        raise ValueError("boundary_pressure='adami' is not built for free bodies (their "
+                         "samples' pressure would need the bodies' accelerations): use "
+                         "'akinci' (the default) or 'mirror'")
+    x = np.asarray(bodies.sample_positions(), float)
+    owner = np.asarray(bodies.owner)
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(hi))))
+    out = np.any((x < lo + 0.5 * dx - tol) | (x > hi - 0.5 * dx + tol), axis=1)
+    if out.any():
+        k = int(owner[np.argmax(out)])
+        raise ValueError(f"free body #{k + 1} reaches outside the tank {lo.tolist()}–"
+                         f"{hi.tolist()} m: move or shrink it")
+    gap = min_distance(fluid_x, x)
+    if gap < 0.5 * dx - 1e-9:
+        raise ValueError(f"fluid overlaps a free body (closest {gap:.3g} m, at least dx/2 = "
+                         f"{0.5 * dx:.3g} m needed): carve the body's room out of the fluid "
+                         "(scenes.floating.carve)")
+    for what, other in (("the walls or an obstacle", walls_x), ("the wheel", wheel_x)):
+        if other is not None and len(other) and min_distance(x, other) < dx - 1e-9:
+            raise ValueError(f"a free body starts closer than dx = {dx:g} m to {what} (where "
+                             "contact pushes it away): move it clear")
+    for k in range(b):
+        mine, rest = x[owner == k], x[owner > k]
+        if len(rest) and min_distance(mine, rest) < dx - 1e-9:
+            raise ValueError(f"free body #{k + 1} starts closer than dx = {dx:g} m to a later "
+                             "body: move them apart")
+    return x
 
 
 #: Fluid particles closer than this many dx are one particle counted twice (``make_case``):

@@ -18,6 +18,7 @@ import dataclasses
 
 from ..core.probes import GAUGE_MODES
 from .bodies import BODY_KEYS, FLUID_KEYS
+from .floating import BODY_ENTRY_KEYS
 from .numerics import Numerics
 from .registry import BUILDERS, argument_specs
 
@@ -105,7 +106,7 @@ def _from_fields(cls, table) -> list:
 #: The tables in the order of a complete file.
 TABLE_ORDER = ("scene", "column", "tank", "cavity", "vortex", "cylinders", "channel", "stream",
                "fluid",
-               "obstacle", "wheel", "params", "numerics", "output", "probes")
+               "obstacle", "body", "wheel", "params", "numerics", "output", "probes")
 
 
 def default_words(arg, default) -> str:
@@ -213,7 +214,7 @@ TABLES: dict = {}
 for _k in KEYS:
     TABLES.setdefault(_k.table, {})[_k.key] = _k
 assert list(TABLES) == [t for t in TABLE_ORDER if t in TABLES], list(TABLES)
-ENTRY_KEYS = {"fluid": FLUID_KEYS, "obstacle": BODY_KEYS}
+ENTRY_KEYS = {"fluid": FLUID_KEYS, "obstacle": BODY_KEYS, "body": BODY_ENTRY_KEYS}
 OUTPUT_NAMES = tuple(f.name for f in dataclasses.fields(Output))
 PROBE_NAMES = tuple(k.name for k in PROBE_KEYS)
 #: What every scene takes besides its builder's arguments.

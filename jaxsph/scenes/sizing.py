@@ -88,19 +88,20 @@ def _fluid_count(entries, dim, dx) -> int:
 
 
 def scene_size(dim, dx, numerics: Numerics, *, tank_hi, layers, fluid=(), bodies=(),
-               wheel=None, n_fluid=None, n_boundary=None) -> dict:
+               wheel=None, n_fluid=None, n_boundary=None, free_samples: int = 0) -> dict:
     """Particles and peak memory of a scene, from its boxes and meshes, before sampling
     anything: n_fluid, n_boundary, n_wheel, n_total, bytes (the peak estimate),
     available_bytes, dim, dx. ``tank_hi``: the tank's inner upper corner (m, lower corner
     0) walled by ``layers`` sample layers; ``fluid``/``bodies``: checked entries;
     ``wheel``: a wheel plan (its ``count``); ``n_fluid`` replaces the entries' count,
-    ``n_boundary`` the tank's (an open channel's floor: ``tank_hi`` None)."""
+    ``n_boundary`` the tank's (an open channel's floor: ``tank_hi`` None);
+    ``free_samples``: the free bodies' samples (moving, counted with the wheel's)."""
     n_fluid = _fluid_count(fluid, dim, dx) if n_fluid is None else int(n_fluid)
     if n_boundary is None:
         tank = [int(round(t / dx)) for t in tank_hi]
         n_boundary = box_cells([t + 2 * layers for t in tank]) - box_cells(tank)
     n_boundary = int(n_boundary) + _solid_count(bodies, dim, dx, layers)
-    n_wheel = 0 if wheel is None else int(wheel["count"])
+    n_wheel = (0 if wheel is None else int(wheel["count"])) + int(free_samples)
     # Neighbour lists grow as ((H + skin)/dx)^dim and with the headroom factor; a probe
     # Config checks H, skin and the headroom (bounded multiples of dx) first.
     probe = Config(dim=dim, dx=dx, dt=1.0, support_radius=numerics.support_radius,

@@ -1,0 +1,124 @@
+"""Contact of free bodies with the walls, the wheel and each other: a penalty spring with a
+dashpot between boundary samples (issue 26).
+
+Each surface sample a of a free body (``FreeBodies.surface``) and each collider sample b —
+a wall sample of the walls' exposed layer (``exposed_samples``), a sample of the wheel,
+or a surface sample of another free body — closer than the contact distance d_c push
+apart along their line of centres:
+
+    F_a = max(k_c (d_c − r) − c_c (v_a − v_b)·n, 0) n,   n = (x_a − x_b)/r,   r < d_c,
+
+and b feels −F_a (a body: at its sample, so force and torque reach it; the wheel: its
+torque about the axle; a wall: nothing, walls do not move). d_c = dx: every surface's
+samples sit dx/2 inside it (as the tank's do), so two surfaces touch when their sample
+layers are dx apart. The spring k_c and dashpot c_c per sample pair come from
+``default_contact`` (a contact time of ``CONTACT_STEPS`` steps, damping ratio
+``CONTACT_DAMPING``): stiff enough that a body resting on the floor sinks into it by
+~1e-3 dx, soft enough to stay stable at the run's dt. The force is piecewise smooth —
+continuous in the positions, its derivative jumping at r = d_c and where the dashpot
+would pull — so gradients through a contact are those of its smooth pieces.
+
+Pairs are found by brute force between the body's surface samples and every collider
+sample (no search: bodies are small next to the fluid). The walls' colliders are the
+samples of their exposed layer only, which ``exposed_samples`` picks once when the case
+is built.
+"""
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from .free_body import moment
+from .kernels import safe_norm
+
+#: The contact's oscillation period in time steps: a body of the lightest mass pressed onto
+#: a face by all the samples of one side oscillates with this period (``default_contact``).
+CONTACT_STEPS = 20
+#: The contact's damping ratio ζ (restitution e = exp(−πζ/√(1 − ζ²)) ≈ 0.16 at ζ = 0.5).
+CONTACT_DAMPING = 0.5
+
+
+def default_contact(mass: float, side_samples: float, dt: float) -> tuple[float, float]:
+    """(k_c N/m, c_c N·s/m) per sample pair (2D: per unit depth) for the lightest body's
+    ``mass`` (kg, kg/m in 2D) pressed onto a face by ``side_samples`` sample pairs at time
+    step ``dt`` (s): the period CONTACT_STEPS·dt, the damping ratio CONTACT_DAMPING."""
+    n = max(float(side_samples), 1.0)
+    omega = 2.0 * math.pi / (CONTACT_STEPS * float(dt))
+    k = float(mass) * omega**2 / n
+    return k, 2.0 * CONTACT_DAMPING * math.sqrt(k * float(mass) / n)
+
+
+def exposed_samples(x_walls, dx: float) -> np.ndarray:
+    """Indices (C,) of the wall samples (M, D) with an empty side: the samples whose
+    neighbour site one dx along some axis holds no sample (nearest sample farther than dx/2
+    from it): the walls' outermost layers, the ones a body can touch."""
+    x = np.asarray(x_walls, float)
+    if not len(x):
+        return np.zeros((0,), np.int32)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(x)
+    exposed = np.zeros(len(x), bool)
+    for axis in range(x.shape[1]):
+        for sign in (-1.0, 1.0):
+            probe = x.copy()
+            probe[:, axis] += sign * dx
+            d, _ = tree.query(probe)
+            exposed |= d > 0.5 * dx
+    return np.flatnonzero(exposed).astype(np.int32)
+
+
+def pair_forces(x_a, v_a, x_b, v_b, mask, distance, stiffness, damping):
+    """(A, B, D) the contact force on each a from each b (zero where ``mask`` (A, B) is
+    False or r ≥ ``distance``), N; see the module doc."""
+    d = x_a[:, None, :] - x_b[None, :, :]
+    r = safe_norm(d)
+    touching = mask & (r < distance)
+    n = d / jnp.where(touching, r, 1.0)[..., None]
+    closing = jnp.sum((v_a[:, None, :] - v_b[None, :, :]) * n, -1)
+    push = jnp.maximum(stiffness * (distance - r) - damping * closing, 0.0)
+    return jnp.where(touching[..., None], push[..., None] * n, 0.0)
+
+
+def body_contacts(bodies, x_s, v_s, x_walls, v_walls, wheel_x=None, wheel_v=None,
+                  wheel_axle=None, distance=None):
+    """Contact forces and torques on the free bodies, and the wheel's contact torque.
+
+    Args:
+        bodies: ``FreeBodies`` (its ``surface`` samples touch, its ``wall_contacts``
+            are the wall colliders).
+        x_s, v_s: (M, D) world positions, m, and velocities, m/s, of its samples.
+        x_walls, v_walls: (C, D) the exposed wall samples' positions and velocities.
+        wheel_x, wheel_v: (M_w, D) the wheel's samples, or None without a wheel.
+        wheel_axle: (D,) a point on the wheel's axle, m.
+        distance: the contact distance d_c, m (dx).
+
+    Returns:
+        (force (B, D) N, torque (B,) 2D / (B, 3) 3D N·m about each body's centre, torque
+        on the wheel about its axle (scalar N·m, 0 without a wheel)).
+    """
+    k, c = bodies.contact_stiffness, bodies.contact_damping
+    b = bodies.n_bodies
+    owner = bodies.owner
+    surface = bodies.surface
+    arm = x_s - bodies.position[owner]
+    # walls
+    f = jnp.sum(pair_forces(x_s, v_s, x_walls, v_walls,
+                            jnp.broadcast_to(surface[:, None], (x_s.shape[0], x_walls.shape[0])),
+                            distance, k, c), axis=1)
+    wheel_torque = jnp.zeros((), x_s.dtype)
+    if wheel_x is not None and wheel_x.shape[0]:
+        fw = pair_forces(x_s, v_s, wheel_x, wheel_v,
+                         jnp.broadcast_to(surface[:, None], (x_s.shape[0], wheel_x.shape[0])),
+                         distance, k, c)
+        f = f + jnp.sum(fw, axis=1)
+        wheel_torque = -jnp.sum(moment(wheel_x - wheel_axle, jnp.sum(fw, axis=0)))
+    if b > 1:  # each pair of different bodies once per side: a feels F_ab, b feels F_ba = −F_ab
+        mask = surface[:, None] & surface[None, :] & (owner[:, None] != owner[None, :])
+        f = f + jnp.sum(pair_forces(x_s, v_s, x_s, v_s, mask, distance, k, c), axis=1)
+    force = jnp.zeros((b, x_s.shape[1]), x_s.dtype).at[owner].add(f)
+    torque = jnp.zeros((b,) + moment(arm[:1], f[:1]).shape[1:], x_s.dtype).at[owner].add(
+        moment(arm, f))
+    return force, torque, wheel_torque
