@@ -261,6 +261,27 @@ def _resume(args, parser_defaults) -> int:
     return 0
 
 
+def _print_bodies(t) -> None:
+    """``jaxsph info``'s lines on the free bodies: mass, density, samples, and the last
+    stored position and velocity."""
+    import numpy as np
+
+    unit = "kg/m" if t.dim == 2 else "kg"
+    last = {}
+    if "bodies/position" in t.observable_names:
+        last = {k: t.observable(f"bodies/{k}")[2] for k in ("position", "velocity")}
+    density = np.atleast_1d(t.params.get("body_density", []))
+    for b, info in enumerate(t.geometry.get("bodies", [])):
+        rho = float(density[b]) if b < len(density) else info["density"]
+        line = (f"  body #{b + 1}: {info['samples']} samples, density {rho:.4g} kg/m^{t.dim}, "
+                f"mass {rho * info['volume']:.4g} {unit}")
+        if last and len(last["position"]):
+            x, v = last["position"][-1][b], last["velocity"][-1][b]
+            line += (f"; at the end centre ({', '.join(f'{c:.4g}' for c in x)}) m, velocity "
+                     f"({', '.join(f'{c:.3g}' for c in v)}) m/s")
+        print(line)
+
+
 def _picture_paths(out, scenario, has_wheel, movie, probes: bool = False) -> dict:
     """The pictures ``jaxsph run`` writes next to trajectory ``out``: kind → path (with
     ``probes``: the probe and gauge series too)."""
@@ -335,7 +356,7 @@ def _run(args, parser_defaults) -> int:
     # refused (unless --force) before any of it is built.
     est = scene.estimate()
     sets = f"{est['n_fluid']} fluid + {est['n_boundary']} boundary" + (
-        f" + {est['n_wheel']} wheel" if est.get("n_wheel") else "")
+        f" + {est['n_wheel']} wheel/body" if est.get("n_wheel") else "")
     fits = args.force or est["bytes"] <= est.get("available_bytes", float("inf"))
     print(f"{scene.name}: {sets} particles, about {_size(est['bytes'])} of memory"
           + ("; building …" if fits else ""), flush=True)
@@ -483,7 +504,10 @@ def _info(args) -> int:
     else:
         print("  frames: none")
     print(f"  particles: {t.n_fluid} fluid, {len(t.boundary_position)} boundary"
-          + (f", {t.n_wheel} wheel samples" if t.has_wheel else ""))
+          + (f", {t.n_wheel} wheel samples" if t.has_wheel else "")
+          + (f", {t.n_bodies} free bodies" if t.n_bodies else ""))
+    if t.n_bodies:  # each body: what it is and where it ended
+        _print_bodies(t)
     if "open_boundary" in c:  # an open run: its planes, and what went through them
         import numpy as np
 

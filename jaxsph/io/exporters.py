@@ -48,7 +48,7 @@ from .h5md import read_trajectory
 
 FORMATS = ("xyz", "gsd", "vtp", "vtu", "ply", "vtk")
 #: Particle sets, in file order; also the GSD type names (typeid = index here).
-PARTICLE_SETS = ("fluid", "boundary", "wheel")
+PARTICLE_SETS = ("fluid", "boundary", "wheel", "bodies")
 _EXTRA = 'pip install "jaxsph[export]"'
 
 
@@ -142,7 +142,7 @@ def export_trajectory(path, fmt: str, out_dir, frames=None, particles=None,
     if fmt in _REQUIRES:  # fail before any file is written
         _need(_REQUIRES[fmt], fmt)
     traj = read_trajectory(path)
-    sets = _choose_sets(particles, traj.has_wheel, traj.path)
+    sets = _choose_sets(particles, traj.has_wheel, traj.path, traj.n_bodies > 0)
     indices = parse_frames(frames, traj.n_frames)
     out_dir = check_writable(out_dir, "export folder", folder=True)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -179,9 +179,10 @@ def check_writable(path, what: str, *, folder: bool = False) -> Path:
     return path
 
 
-def _choose_sets(particles, has_wheel: bool, path) -> tuple[str, ...]:
+def _choose_sets(particles, has_wheel: bool, path, has_bodies: bool = False) -> tuple[str, ...]:
     if particles is None:
-        return PARTICLE_SETS if has_wheel else PARTICLE_SETS[:2]
+        return PARTICLE_SETS[:2] + (("wheel",) if has_wheel else ()) + (
+            ("bodies",) if has_bodies else ())
     if isinstance(particles, str):
         particles = [p.strip() for p in particles.split(",") if p.strip()]
     try:
@@ -193,7 +194,11 @@ def _choose_sets(particles, has_wheel: bool, path) -> tuple[str, ...]:
         raise ValueError(f"bad particle sets {list(particles)!r}: choose from "
                          f"{', '.join(PARTICLE_SETS)}")
     if "wheel" in particles and not has_wheel:
-        raise ValueError(f"{path} has no wheel: its particle sets are fluid and boundary")
+        raise ValueError(f"{path} has no wheel: its particle sets are fluid and boundary"
+                         + (" and bodies" if has_bodies else ""))
+    if "bodies" in particles and not has_bodies:
+        raise ValueError(f"{path} has no free bodies: its particle sets are fluid and boundary"
+                         + (" and wheel" if has_wheel else ""))
     # File order is fixed (fluid, boundary, wheel) whatever order they were asked in.
     return tuple(p for p in PARTICLE_SETS if p in particles)
 
@@ -205,6 +210,9 @@ def _frames(traj, indices, sets):
     if "wheel" in sets:
         obs_steps, _, omega = traj.observable("wheel/angular_velocity")
         axle = _pad3(np.asarray(traj.geometry["wheel"]["axle"], float)[None])[0]
+    if "bodies" in sets:
+        motion = {name: traj.observable(f"bodies/{name}") for name in
+                  ("position", "velocity", "angular_velocity")}
     for i in indices:
         fr = traj.frame(i)
         out = {}
@@ -221,7 +229,27 @@ def _frames(traj, indices, sets):
             arm = x - axle.astype(x.dtype)
             v = np.stack([-w * arm[:, 1], w * arm[:, 0], np.zeros(len(x))], axis=1)
             out["wheel"] = _solid(x, v.astype(x.dtype), rho0)
+        if "bodies" in sets:
+            out["bodies"] = _body_samples(fr, motion, rho0)
         yield fr["step"], fr["time"], out
+
+
+def _body_samples(fr, motion, rho0):
+    """The free bodies' samples of frame ``fr``, moving with their bodies: v = V + ω × (x − X)
+    at the frame's step (the first logged step's motion for the initial frame)."""
+    x = np.asarray(fr["body_samples"], float)
+    owner = fr["body_owner"]
+    steps = motion["position"][0]
+    if not len(steps):
+        return _solid(_pad3(x), None, rho0)
+    k = min(int(np.searchsorted(steps, fr["step"])), len(steps) - 1)
+    centre, velocity = motion["position"][2][k][owner], motion["velocity"][2][k][owner]
+    omega = motion["angular_velocity"][2][k]
+    arm = _pad3(x - centre)
+    w = (np.column_stack([np.zeros((len(omega), 2)), omega]) if np.ndim(omega) == 1
+         else np.asarray(omega))[owner]
+    v = _pad3(velocity) + np.cross(w, arm)
+    return _solid(_pad3(x).astype(fr["position"].dtype), v.astype(fr["position"].dtype), rho0)
 
 
 def _solid(x, v, rho0):

@@ -21,6 +21,11 @@ Layout (see DESIGN.md)::
     /observables/probes/velocity/{step,time,value[S,Q,D]; position[Q,D]}
     /observables/probes/gauge/{step,time,value[S,G]; position[G,D−1]; attrs floor, top, mode}
     /observables/open/{mass_in,mass_out,mass_back,spare_exhausted}/{step,time,value[S]}   open runs
+    /particles/bodies/position/{step,time,value[T,M_f,D]}   free bodies' samples (world frame)
+    /particles/bodies/{samples,volume,owner,surface,wall_contacts,body_volume,unit_inertia}
+                                          their description (``FreeBodies``; attrs contact_*)
+    /observables/bodies/{position,velocity,orientation,angular_velocity,force,torque,
+                         contact_force}/{step,time,value[S,B,…]}   runs with free bodies
     /parameters                           config, params, scenario, geometry (JSON attrs)
 
 The file is written in SWMR mode (HDF5 single-writer/multiple-reader): every dataset is
@@ -43,7 +48,7 @@ from ..version import __version__
 from ..neighbours.system import restart_record
 from ..core.open_boundary import KIND_NAMES, PARKED
 from ..core.probes import LEGACY_GAUGE_MODE, as_probes
-from ..core.rigid import has_body, moving_positions
+from ..core.rigid import has_body, wheel_positions
 from ..core.state import observable_name
 from .. import filesafety as safety
 
@@ -83,8 +88,22 @@ OPEN_OBSERVABLES = {
     "open_mass_back": "open/mass_back",
     "open_spare_exhausted": "open/spare_exhausted",
 }
+#: ... and by runs with free bodies (``State.bodies``), per step and body: position and
+#: velocity (S, B, D), orientation (S, B) θ in 2D / (S, B, 4) quaternions in 3D, angular
+#: velocity (S, B) / (S, B, 3), the fluid's force (S, B, D) and torque about the centre
+#: (S, B) / (S, B, 3), the contacts' force (S, B, D).
+BODY_OBSERVABLES = {
+    "body_position": "bodies/position",
+    "body_velocity": "bodies/velocity",
+    "body_orientation": "bodies/orientation",
+    "body_angular_velocity": "bodies/angular_velocity",
+    "body_force": "bodies/force",
+    "body_torque": "bodies/torque",
+    "body_contact_force": "bodies/contact_force",
+}
 #: Every ``Observables`` field a file may store → its path under /observables.
-OBSERVABLE_PATHS = {**OBSERVABLES, **WHEEL_OBSERVABLES, **PROBE_OBSERVABLES, **OPEN_OBSERVABLES}
+OBSERVABLE_PATHS = {**OBSERVABLES, **WHEEL_OBSERVABLES, **PROBE_OBSERVABLES, **OPEN_OBSERVABLES,
+                    **BODY_OBSERVABLES}
 #: What the gauge group's attr ``about`` says, per ``Probes.gauge_mode``.
 GAUGE_ABOUT = {
     "wetted": ("water height (m): the wetted length of the vertical line at position (x in "
@@ -101,13 +120,20 @@ def observables_of(case) -> dict:
     counts = dict(zip(PROBE_OBSERVABLES, probes.counts)) if probes is not None else {}
     return {**OBSERVABLES, **(WHEEL_OBSERVABLES if has_body(case.state) else {}),
             **{k: v for k, v in PROBE_OBSERVABLES.items() if counts.get(k)},
-            **(OPEN_OBSERVABLES if case.config.open_boundary is not None else {})}
+            **(OPEN_OBSERVABLES if case.config.open_boundary is not None else {}),
+            **(BODY_OBSERVABLES if case.state.bodies is not None else {})}
 
 
-def _observable_shape(name, config) -> tuple:
-    """The per-step shape of observable ``name`` in a run of ``config``."""
+def _observable_shape(name, config, n_bodies: int = 0) -> tuple:
+    """The per-step shape of observable ``name`` in a run of ``config`` (with ``n_bodies``
+    free bodies)."""
     probes, dim = config.probes, config.dim
+    b, turn = n_bodies, (() if dim == 2 else (3,))
     return {"wheel_force": (dim,),
+            **({"body_position": (b, dim), "body_velocity": (b, dim),
+                "body_orientation": (b,) if dim == 2 else (b, 4),
+                "body_angular_velocity": (b,) + turn, "body_force": (b, dim),
+                "body_torque": (b,) + turn, "body_contact_force": (b, dim)} if b else {}),
             **({"probe_pressure": (len(probes.pressure),),
                 "probe_velocity": (len(probes.velocity), dim),
                 "probe_gauge": (len(probes.gauge),)} if probes is not None else {}),
@@ -118,6 +144,8 @@ def params_to_dict(params) -> dict:
     """Params pytree → JSON-able dict of floats / lists (SI units)."""
     out = {}
     for f in dataclasses.fields(params):
+        if getattr(params, f.name) is None:  # an optional field the case leaves out
+            continue
         v = np.asarray(getattr(params, f.name))
         out[f.name] = v.tolist()
     return out
@@ -151,7 +179,11 @@ def _append(series, steps, times, values) -> None:
 #: Per-frame restart records under /restart (with /restart/{step,time}): see ``write_frame``.
 #: ``time_residual`` (``State.time_residual``) only in adaptive runs (fixed ones: always 0).
 RESTART_FIELDS = ("neighbour_reference", "neighbour_capacity", "neighbour_error", "wheel_state",
-                  "time_residual")
+                  "time_residual", "body_position", "body_velocity", "body_orientation",
+                  "body_angular_momentum")
+#: The free bodies' description a file stores under /particles/bodies (``FreeBodies`` fields).
+BODY_DATASETS = ("samples", "volume", "owner", "surface", "wall_contacts", "body_volume",
+                 "unit_inertia")
 
 
 class TrajectoryWriter:
@@ -206,10 +238,20 @@ class TrajectoryWriter:
             wheel.create_dataset("volume", data=np.asarray(body.volume))
             wheel.create_dataset("axle", data=np.asarray(body.axle))
             _series(wheel, "position", tuple(body.samples.shape), dtype, 1)
+        free = case.state.bodies
+        if free is not None:  # the free bodies: their description, their samples per frame
+            group = f.create_group("particles/bodies")
+            self._box(group, case)
+            for name in BODY_DATASETS:
+                group.create_dataset(name, data=np.asarray(getattr(free, name)))
+            group.attrs["contact_stiffness"] = float(free.contact_stiffness)
+            group.attrs["contact_damping"] = float(free.contact_damping)
+            _series(group, "position", tuple(free.samples.shape), dtype, 1)
 
         obs = f.create_group("observables")
         for name, path in observables_of(case).items():
-            shape = _observable_shape(name, case.config)
+            shape = _observable_shape(name, case.config,
+                                      0 if free is None else free.n_bodies)
             probe = name in PROBE_OBSERVABLES  # chunks of ~4096 numbers
             _series(obs, path, shape, np.float64,
                     max(1, 4096 // max(1, int(np.prod(shape)))) if probe else 4096)
@@ -222,13 +264,16 @@ class TrajectoryWriter:
                                   "(search-box coordinates) and capacities, the wheel state")
         restart.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         restart.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
-        listed = n + body.n_samples
+        listed = n + body.n_samples + (0 if free is None else free.n_samples)
         shapes = {"neighbour_reference": ((listed, dim), dtype), "neighbour_capacity": ((5,), np.int64),
                   "neighbour_error": ((), np.uint8)}
         if has_body(case.state):
             shapes["wheel_state"] = ((2,), dtype)
         if case.config.adaptive:
             shapes["time_residual"] = ((), dtype)
+        if free is not None:
+            for name in ("position", "velocity", "orientation", "angular_momentum"):
+                shapes[f"body_{name}"] = (tuple(getattr(free, name).shape), dtype)
         for name, (shape, dt) in shapes.items():
             restart.create_dataset(name, (0,) + shape, maxshape=(None,) + shape, dtype=dt,
                                    chunks=(1,) + shape)
@@ -264,6 +309,7 @@ class TrajectoryWriter:
         if "particles/fluid/kind" in f:
             self.frames["kind"] = series(f["particles/fluid/kind"])
         self.wheel = series(f["particles/wheel/position"]) if "particles/wheel" in f else None
+        self.bodies = series(f["particles/bodies/position"]) if "particles/bodies" in f else None
         self.observables = {name: series(f[f"observables/{path}"])
                             for name, path in OBSERVABLE_PATHS.items()
                             if f"observables/{path}" in f}
@@ -346,7 +392,10 @@ class TrajectoryWriter:
         for name, series in self.frames.items():
             _append(series, step, time, np.asarray(data[name])[None])
         if self.wheel is not None:
-            _append(self.wheel, step, time, np.asarray(moving_positions(state))[None])
+            _append(self.wheel, step, time, np.asarray(wheel_positions(state))[None])
+        if self.bodies is not None:
+            _append(self.bodies, step, time,
+                    np.asarray(state.bodies.sample_positions())[None])
         if nbrs is not None:
             rec = restart_record(nbrs)
             values = {"neighbour_reference": rec["reference"], "neighbour_capacity": rec["capacity"],
@@ -357,6 +406,9 @@ class TrajectoryWriter:
             ds_step, ds_time, fields = self.restart
             if "time_residual" in fields:
                 values["time_residual"] = np.asarray(state.time_residual)
+            if state.bodies is not None:
+                for name in ("position", "velocity", "orientation", "angular_momentum"):
+                    values[f"body_{name}"] = np.asarray(getattr(state.bodies, name))
             k = ds_step.shape[0]
             # the records first, /restart/step last (as in ``_append``)
             for ds, value in [(fields[name], v) for name, v in values.items()] + [
@@ -442,6 +494,8 @@ class Trajectory:
         config, params, scenario, geometry: metadata dicts (SI units).
         has_wheel: True if the run had a rigid wheel (frames then hold 'wheel_position').
         n_wheel: its number of samples (0 without a wheel).
+        n_bodies: the number of free bodies (frames then hold 'body_samples', their
+            samples' world positions, and 'body_owner' says whose each is); 0 without.
     """
 
     path: Path
@@ -457,6 +511,7 @@ class Trajectory:
     summary: dict
     has_wheel: bool = False
     n_wheel: int = 0
+    n_bodies: int = 0
 
     @property
     def n_frames(self) -> int:
@@ -504,6 +559,9 @@ class Trajectory:
                     out.update({name: out[name][active] for name in (*FRAME_FIELDS, "kind")})
             if self.has_wheel:
                 out["wheel_position"] = f["particles/wheel/position/value"][index]
+            if self.n_bodies:
+                out["body_samples"] = f["particles/bodies/position/value"][index]
+                out["body_owner"] = f["particles/bodies/owner"][()]
         out["step"], out["time"] = int(self.steps[index]), float(self.times[index])
         return out
 
@@ -626,6 +684,8 @@ def read_trajectory(path) -> Trajectory:
         groups = [f[f"particles/fluid/{k}"] for k in FRAME_FIELDS]
         if has_wheel:
             groups.append(f["particles/wheel/position"])
+        if "particles/bodies/position" in f:
+            groups.append(f["particles/bodies/position"])
         n = min(min(g["step"].shape[0], g["time"].shape[0], g["value"].shape[0]) for g in groups)
         if safety.is_flagged(path):
             # a killed run's file (or a copy of it, perhaps cut short): count only the frames
@@ -643,4 +703,6 @@ def read_trajectory(path) -> Trajectory:
             summary=json.loads(par["summary"]) if "summary" in par else {},
             has_wheel=has_wheel,
             n_wheel=int(f["particles/wheel/body_samples"].shape[0]) if has_wheel else 0,
+            n_bodies=(int(f["particles/bodies/body_volume"].shape[0])
+                      if "particles/bodies" in f else 0),
         )

@@ -15,11 +15,12 @@ import numpy as np
 
 from ..core.config import Config
 from ..neighbours.system import make_neighbour_system
+from ..core.free_body import FreeBodies
 from ..core.rigid import RigidBody, WheelState
 from ..scenes.builders import Case
 from ..scenes.numerics import require_x64
 from ..core.state import BoundaryState, FluidState, Params, State
-from .h5md import _open, read_trajectory
+from .h5md import BODY_DATASETS, _open, read_trajectory
 
 
 def load_case(path, frame: int = -1) -> Case:
@@ -58,7 +59,9 @@ def load_case(path, frame: int = -1) -> Case:
     p = traj.params
     # a field the file predates takes its default (inflow_speed: files before it)
     stored = {**dataclasses.asdict(Params.create(dim, dtype=dtype)), **p}
-    params = Params(**{k: jnp.asarray(np.asarray(v), dtype) for k, v in stored.items()})
+    params = Params(**{k: None if v is None else jnp.asarray(np.asarray(v), dtype)
+                       for k, v in stored.items()})
+    bodies = _free_bodies(path, record, dtype) if traj.n_bodies else None
     wheel = WheelState.zero(dtype)
     if traj.has_wheel:
         angle, omega = record["wheel_state"]
@@ -71,9 +74,10 @@ def load_case(path, frame: int = -1) -> Case:
                                volume=jnp.asarray(vol)),
         time=jnp.asarray(fr["time"], dtype), step=jnp.asarray(fr["step"], jnp.int32),
         wheel=wheel, wheel_body=body,
-        time_residual=jnp.asarray(record.get("time_residual", 0.0), dtype))
+        time_residual=jnp.asarray(record.get("time_residual", 0.0), dtype), bodies=bodies)
     g = traj.geometry
-    moving = np.zeros((body.n_samples, dim))  # (0, D) without a wheel: as None
+    n_moving = body.n_samples + (0 if bodies is None else bodies.n_samples)
+    moving = np.zeros((n_moving, dim))  # (0, D) without a wheel or bodies: as None
     nsys = make_neighbour_system(np.asarray(fr["position"], float), np.asarray(xb, float),
                                  config.support_radius, config.skin, config.capacity_multiplier,
                                  x_moving=moving, origin=g["search_box_origin"],
@@ -83,3 +87,16 @@ def load_case(path, frame: int = -1) -> Case:
                         record["neighbour_error"], xb)
     return Case(state=state, params=params, config=config, geometry=g, neighbour_system=nsys,
                 neighbours=nbrs, scenario=traj.scenario)
+
+
+def _free_bodies(path, record, dtype) -> FreeBodies:
+    """The free bodies of a file at a frame: their description from /particles/bodies,
+    their pose and motion from the frame's restart record."""
+    with _open(path) as f:
+        g = f["particles/bodies"]
+        parts = {name: jnp.asarray(g[name][()]) for name in BODY_DATASETS}
+        contact = {k: jnp.asarray(g.attrs[k], dtype) for k in ("contact_stiffness",
+                                                                "contact_damping")}
+    motion = {name: jnp.asarray(record[f"body_{name}"]) for name in
+              ("position", "velocity", "orientation", "angular_momentum")}
+    return FreeBodies(**parts, **motion, **contact)

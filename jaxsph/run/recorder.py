@@ -51,7 +51,7 @@ class Recorder:
         and the progress bar."""
         config, case = self.case.config, self.case
         itemsize = np.dtype(np.asarray(state.fluid.x).dtype).itemsize
-        n_listed = case.n_fluid + case.state.wheel_body.n_samples
+        n_listed = case.n_fluid + case.neighbour_system.n_moving
         self.frame_bytes = itemsize * (case.n_fluid * (2 * config.dim + 2)
                                        + 2 * n_listed * config.dim)
         if self.output is not None:

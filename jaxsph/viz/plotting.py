@@ -40,7 +40,7 @@ def save_figure(fig, out, dpi=110):
 def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None = None,
                frame: dict | None = None):
     """Scatter fluid particles of frame ``index`` coloured by 'speed' (m/s), 'pressure' (Pa)
-    or 'density' (kg/m^D); walls grey, the wheel (if any) red.
+    or 'density' (kg/m^D); walls grey, the wheel (if any) red, free bodies orange.
 
     3D trajectories are shown as a mid-depth slab (``slab``) seen along z: projecting every
     particle would draw the side walls' samples as a grid over the whole picture. Pass
@@ -52,6 +52,7 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
     c = color_values(fr, color_by)
     b = traj.boundary_position
     wheel = fr.get("wheel_position")
+    bodies = fr.get("body_samples")
     title = f"t = {fr['time']:.3f} s"
     if traj.dim == 3:
         lo, hi = slab(traj)
@@ -62,6 +63,8 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
         x, c, b = x[keep], c[keep], b[inside(b)]
         if wheel is not None:
             wheel = wheel[inside(wheel)]
+        if bodies is not None:
+            bodies = bodies[inside(bodies)]
         title += f", slab z = {lo:.2f}…{hi:.2f} m"
     vmin, vmax = colour_limits(traj, color_by, vmax)
     dx = traj.config["dx"]
@@ -71,6 +74,8 @@ def draw_frame(ax, traj, index: int, color_by: str = "speed", vmax: float | None
                     linewidths=0)
     if wheel is not None:
         ax.scatter(wheel[:, 0], wheel[:, 1], s=size, c="firebrick", marker="s", linewidths=0)
+    if bodies is not None:
+        ax.scatter(bodies[:, 0], bodies[:, 1], s=size, c="darkorange", marker="s", linewidths=0)
     ax.set_aspect("equal")
     ax.set_title(title)
     ax.set_xlabel("x [m]")
