@@ -153,7 +153,8 @@ class FreeBodies:
         surface: (M,) bool, the samples of the outer layer: the contact model's
             (``core.contact``).
         wall_contacts: (C,) int32 the wall samples a body can touch (the walls' exposed
-            layer, ``contact.exposed_samples``), indices into ``State.boundary``.
+            layer, ``scenes.geometry.exposed_samples``), indices into ``State.boundary``.
+        wall_normals: (C, D) their outward unit normals (out of the wall, into the room).
         body_volume: (B,) each body's volume, m^D (2D: its area, m², per unit depth).
         unit_inertia: 2D (B,) I_zz per unit density, m⁴; 3D (B, 3) the principal moments
             per unit density, m⁵ (I = density · unit_inertia).
@@ -172,6 +173,7 @@ class FreeBodies:
     owner: jax.Array
     surface: jax.Array
     wall_contacts: jax.Array
+    wall_normals: jax.Array
     body_volume: jax.Array
     unit_inertia: jax.Array
     position: jax.Array

@@ -22,7 +22,8 @@ Layout (see DESIGN.md)::
     /observables/probes/gauge/{step,time,value[S,G]; position[G,D−1]; attrs floor, top, mode}
     /observables/open/{mass_in,mass_out,mass_back,spare_exhausted}/{step,time,value[S]}   open runs
     /particles/bodies/position/{step,time,value[T,M_f,D]}   free bodies' samples (world frame)
-    /particles/bodies/{samples,volume,owner,surface,wall_contacts,body_volume,unit_inertia}
+    /particles/bodies/{samples,volume,owner,surface,wall_contacts,wall_normals,body_volume,
+                       unit_inertia}
                                           their description (``FreeBodies``; attrs contact_*)
     /observables/bodies/{position,velocity,orientation,angular_velocity,force,torque,
                          contact_force}/{step,time,value[S,B,…]}   runs with free bodies
@@ -182,8 +183,8 @@ RESTART_FIELDS = ("neighbour_reference", "neighbour_capacity", "neighbour_error"
                   "time_residual", "body_position", "body_velocity", "body_orientation",
                   "body_angular_momentum")
 #: The free bodies' description a file stores under /particles/bodies (``FreeBodies`` fields).
-BODY_DATASETS = ("samples", "volume", "owner", "surface", "wall_contacts", "body_volume",
-                 "unit_inertia")
+BODY_DATASETS = ("samples", "volume", "owner", "surface", "wall_contacts", "wall_normals",
+                 "body_volume", "unit_inertia")
 
 
 class TrajectoryWriter:

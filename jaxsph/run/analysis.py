@@ -1,4 +1,4 @@
-"""Derived quantities of a flow: surge front, reference data."""
+"""Derived quantities of a flow: surge front, mean water level, reference data."""
 from __future__ import annotations
 
 from importlib import resources
@@ -35,6 +35,34 @@ def surge_front(x_fluid, dx: float, wall: float = 0.0) -> float:
         wall: x of the back wall's inner face, m.
     """
     return float(np.max(np.asarray(x_fluid)[:, 0]) + 0.5 * dx - wall)
+
+
+def mean_level(water_volume, tank_lower, tank_upper, body_area: float = 0.0,
+               body_bottom: float | None = None) -> float:
+    """The mean level of resting water in a tank with straight walls, m: the height its
+    volume fills over the tank's cross-section, with a floating body's submerged part
+    (a prism of horizontal section ``body_area`` whose bottom is ``body_bottom``) taking
+    its share — the level the surface averages to whatever the sloshing, with no need to
+    find the free surface (whose particles a kernel-deficient SPH sum pulls down).
+
+    Args:
+        water_volume: the water's volume Σ m/ρ_i, m^D (an array: summed).
+        tank_lower, tank_upper: (D,) the tank's inner corners, m; the floor is
+            tank_lower[1].
+        body_area: the body's horizontal section, m^(D−1) (0 without a body).
+        body_bottom: the height of its flat bottom, m (below the level).
+    """
+    lo, hi = np.asarray(tank_lower, float), np.asarray(tank_upper, float)
+    lateral = [0] + ([2] if len(lo) == 3 else [])
+    section = float(np.prod(hi[lateral] - lo[lateral]))
+    volume = float(np.sum(water_volume))
+    if not body_area:
+        return float(lo[1] + volume / section)
+    if not 0 < body_area < section:
+        raise ValueError(f"body_area={body_area!r} must lie between 0 and the tank's "
+                         f"section {section:g} m^{len(lo) - 1}")
+    # V = (L − y0)·S − A·(L − y_b)  →  L
+    return float((volume + lo[1] * section - body_area * body_bottom) / (section - body_area))
 
 
 def first_crossing(t, y, level: float, after: float = -np.inf) -> float:

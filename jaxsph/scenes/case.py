@@ -10,10 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import Config, check_representable, check_time_step
-from ..core.contact import exposed_samples
 from ..core.settings import finite_float
 from ..core.periodic import check_period, check_periodic
-from .geometry import akinci_volumes, bucketed, min_distance, rigid_body
+from .geometry import akinci_volumes, bucketed, exposed_samples, min_distance, rigid_body
 from .numerics import float_dtype
 from ..neighbours.system import NeighbourSystem, make_neighbour_system, resolve_backend
 from ..core.rigid import RigidBody, WheelState, rotate
@@ -207,8 +206,9 @@ def make_case(fluid_x, boundary_x, config: Config, params: Params, *, tank_lower
     if bodies is not None:
         bodies = jax.tree_util.tree_map(
             lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, bodies)
-        bodies = dataclasses.replace(bodies, wall_contacts=jnp.asarray(
-            exposed_samples(np.asarray(boundary.x, float), dx), jnp.int32))
+        exposed, normals = exposed_samples(np.asarray(boundary.x, float), dx)
+        bodies = dataclasses.replace(bodies, wall_contacts=jnp.asarray(exposed, jnp.int32),
+                                     wall_normals=jnp.asarray(normals, dtype))
     state = State(fluid=fluid, boundary=boundary, time=jnp.asarray(0.0, dtype),
                   step=jnp.asarray(0, jnp.int32), wheel=wheel, wheel_body=body, bodies=bodies)
     # The search box must hold every particle for the whole run: the closed tank does (the

@@ -19,11 +19,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import finite_float, positive_float, positive_int
-from ..core.contact import default_contact, exposed_samples
+from ..core.contact import default_contact
 from ..core.free_body import FreeBodies
 from .bodies import BODY_KEYS, _body_samples, _entry, _outside
 from .checks import MAX_LAYERS
-from .geometry import akinci_volumes
+from .geometry import akinci_volumes, exposed_samples
 from .mass import mass_properties
 
 __all__ = ["BODY_ENTRY_KEYS", "body_entries", "body_sample_count", "carve", "free_bodies"]
@@ -197,7 +197,7 @@ def _samples(entry, dim, dx, layers):
     x = _body_samples(_shape(entry), dim, dx, layers)
     if "mesh" in entry:
         surface = np.zeros(len(x), bool)
-        surface[exposed_samples(x, dx)] = True
+        surface[exposed_samples(x, dx)[0]] = True
         return x, surface
     lo, hi = np.asarray(entry["lower"]), np.asarray(entry["upper"])
     depth = np.minimum((x - lo).min(axis=1), (hi - x).min(axis=1))
@@ -268,7 +268,8 @@ def free_bodies(entries, dim: int, dx: float, kernel, h: float, layers: int, dt:
     bodies = FreeBodies(
         samples=arr(np.concatenate(samples)), volume=arr(np.concatenate(volumes)),
         owner=arr(np.concatenate(owners), jnp.int32), surface=arr(np.concatenate(surfaces), bool),
-        wall_contacts=jnp.zeros((0,), jnp.int32), body_volume=arr(body_volume),
+        wall_contacts=jnp.zeros((0,), jnp.int32), wall_normals=jnp.zeros((0, dim), dtype),
+        body_volume=arr(body_volume),
         unit_inertia=arr(unit_inertia), position=arr(position), velocity=arr(velocity),
         orientation=arr(orientation), angular_momentum=arr(angular),
         contact_stiffness=arr(k), contact_damping=arr(damping))

@@ -193,3 +193,25 @@ def paddle_wheel_inertia(dim: int, density: float, paddles: int, hub_radius: flo
                    * (paddle_length**2 / 12 + paddle_thickness**2 / 12
                       + d * d - hub_radius * paddle_length * (1.0 - cos)))
     return density * area_moment * (1.0 if dim == 2 else float(width))
+
+
+def exposed_samples(x_walls, dx: float):
+    """The wall samples (M, D) with an empty side, and their outward normals: a sample is
+    exposed when its neighbour site one dx along some axis holds no sample (the nearest
+    farther than dx/2): the walls' outermost layers, the ones a body can touch. Returns
+    (indices (C,) int32, normals (C, D): the unit sum of the empty sides' directions)."""
+    x = np.asarray(x_walls, float)
+    dim = x.shape[1] if x.ndim == 2 else 2
+    if not len(x):
+        return np.zeros((0,), np.int32), np.zeros((0, dim))
+    tree = cKDTree(x)
+    normal = np.zeros_like(x)
+    for axis in range(dim):
+        for sign in (-1.0, 1.0):
+            probe = x.copy()
+            probe[:, axis] += sign * dx
+            d, _ = tree.query(probe)
+            normal[:, axis] += np.where(d > 0.5 * dx, sign, 0.0)
+    length = np.linalg.norm(normal, axis=1)
+    exposed = np.flatnonzero(length > 0)
+    return exposed.astype(np.int32), normal[exposed] / length[exposed, None]
