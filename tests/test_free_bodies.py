@@ -43,7 +43,7 @@ def _momenta(state, params, dx):
     per_body = mass.reshape((-1,) + (1,) * (dim - 2))
     linear = m * v.sum(0) + (mass[:, None] * u).sum(0)
     angular = (m * cross(x, v).sum(0) + (per_body * cross(c, u)).sum(0)
-               + np.asarray(b.angular_momentum).sum(0))
+               + np.asarray(b.angular_momenta(params.body_density)).sum(0))
     return linear, angular
 
 
@@ -233,3 +233,47 @@ def test_gradients_of_a_free_body_match_central_differences():
         np.testing.assert_allclose(float(g), float(fd), rtol=2e-3, atol=1e-9,
                                    err_msg=f"argument {k}")
     assert float(grads[0]) < 0  # heavier sinks deeper
+
+
+@pytest.mark.parametrize("beam, height, heel, upright", [(0.2, 0.1, 20.0, True),
+                                                         (0.1, 0.2, 5.0, False)])
+def test_the_metacentric_height_decides_upright_or_capsized(beam, height, heel, upright):
+    # GM = KB + BM − KG = T/2 + B²/(12T) − H/2 at T = (ρ_b/ρ)·H: +42 mm for the wide box
+    # (heeled 20°, it rights itself), −42 mm for the tall one (heeled 5°, it capsizes).
+    density, fill, dx = 500.0, 0.35, 0.02
+    draft = density / 1000.0 * height
+    gm = 0.5 * draft + beam ** 2 / (12 * draft) - 0.5 * height
+    assert (gm > 0) == upright
+    c = [0.4, fill - draft + 0.5 * height]
+    case = jaxsph.hydrostatic_tank(2, dx, width=0.8, fill=fill, viscosity=0.002, bodies=[
+        {"lower": [c[0] - beam / 2, c[1] - height / 2], "upper": [c[0] + beam / 2,
+                                                                  c[1] + height / 2],
+         "density": density, "angle": heel}])
+    _, obs = jaxsph.rollout(case, n_steps=int(2.0 / case.config.dt))
+    theta = np.degrees(np.abs(np.asarray(obs.body_orientation)[:, 0]))
+    late = theta[-int(0.5 / case.config.dt):].mean()
+    if upright:
+        assert late < 0.25 * heel, late
+    else:
+        assert late > 60.0, late  # on its side: the tall box floats lying down
+
+
+def test_fit_recovers_a_bodys_density_from_its_heave(tmp_path):
+    # A twin: the reference heaves a box of density 600; the fit starts at 450 and sees
+    # only the box's centre (experiments/fit_body_density.py, the full version).
+    ref_case = jaxsph.hydrostatic_tank(2, 0.04, width=0.6, fill=0.32, viscosity=0.002,
+                                       dtype="float64", chunk_length=10, bodies=[
+                                           {"lower": [0.2, 0.27], "upper": [0.4, 0.35],
+                                            "density": 600}])
+    reference = tmp_path / "heave.h5"
+    jaxsph.simulate(ref_case, 0.3, reference, frame_every=10, progress=False)
+    init = dataclasses.replace(ref_case.params, body_density=jnp.asarray([450.0]))
+    result = jaxsph.fit_reference(ref_case, reference, quantities={"body_position": 1.0},
+                                  names=("body_density[0]",), init=init, segment_steps=10,
+                                  iterations=10, progress=False, check_horizon=False)
+    found = float(result.params.body_density[0])
+    assert abs(found / 600.0 - 1) < 0.05, (found, result.stop_message)
+    with pytest.raises(ValueError, match=r"body_density\[0\]"):
+        jaxsph.fit_reference(ref_case, reference, quantities={"body_position": 1.0},
+                             names=("body_density",), init=init, segment_steps=10,
+                             progress=False, check_horizon=False)

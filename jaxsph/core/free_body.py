@@ -161,8 +161,9 @@ class FreeBodies:
         position: (B, D) centres of mass, m.
         velocity: (B, D) their velocities, m/s.
         orientation: 2D (B,) θ, rad; 3D (B, 4) unit quaternions (w, x, y, z), body → world.
-        angular_momentum: 2D (B,) L_z = I ω, kg·m²/s (per unit depth); 3D (B, 3), world
-            frame, about each body's centre.
+        angular_velocity: 2D (B,) ω, rad/s; 3D (B, 3), world frame. (The state holds ω,
+            not L = Iω: a change of density keeps the motion, and a run restarted from
+            observed poses and velocities needs no density to resume.)
         contact_stiffness: k_c, the contact model's spring per sample pair, N/m (2D: N/m
             per unit depth) (scalar; ``core.contact``).
         contact_damping: c_c, its dashpot per sample pair, N·s/m (scalar).
@@ -179,7 +180,7 @@ class FreeBodies:
     position: jax.Array
     velocity: jax.Array
     orientation: jax.Array
-    angular_momentum: jax.Array
+    angular_velocity: jax.Array
     contact_stiffness: jax.Array
     contact_damping: jax.Array
 
@@ -208,15 +209,23 @@ class FreeBodies:
         """(B,) masses, kg (2D kg/m), for ``density`` (B,), kg/m^D."""
         return density * self.body_volume
 
-    def angular_velocities(self, density):
-        """ω, rad/s: 2D (B,) L/I; 3D (B, 3) world frame, R diag(1/I) Rᵀ L."""
-        inertia = density[:, None] * self.unit_inertia if self.dim == 3 else (
-            density * self.unit_inertia)
+    def angular_velocities(self, density=None):
+        """ω, rad/s: 2D (B,); 3D (B, 3) world frame (``density`` is not needed: kept for
+        the callers that pass it)."""
+        return self.angular_velocity
+
+    def principal_inertia(self, density):
+        """The principal moments, kg·m² (2D (B,) I_zz per unit depth; 3D (B, 3))."""
+        return density * self.unit_inertia if self.dim == 2 else (
+            density[:, None] * self.unit_inertia)
+
+    def angular_momenta(self, density):
+        """L = I ω about each centre, world frame: 2D (B,), 3D (B, 3), kg·m²/s."""
         if self.dim == 2:
-            return self.angular_momentum / inertia
+            return self.principal_inertia(density) * self.angular_velocity
         r = self.rotations()
-        body = jnp.einsum("bji,bj->bi", r, self.angular_momentum) / inertia
-        return jnp.einsum("bij,bj->bi", r, body)
+        return jnp.einsum("bij,bj,bkj,bk->bi", r, self.principal_inertia(density), r,
+                          self.angular_velocity)
 
     def inverse_inertia(self, density):
         """World-frame inverse inertia: 2D (B,) 1/I; 3D (B, 3, 3) R diag(1/I) Rᵀ."""
@@ -242,22 +251,18 @@ class FreeBodies:
 
     def advanced(self, velocity, omega, density, dt) -> "FreeBodies":
         """The bodies after a step whose pressure loop ended at ``velocity`` (B, D) and
-        world ``omega`` (2D (B,), 3D (B, 3)): L = I_world ω, then ``drift`` over dt (x moved
-        at the new velocity, the orientation turned at the new L)."""
-        if self.dim == 2:
-            angular = density * self.unit_inertia * omega
-        else:
-            r = self.rotations()
-            inertia = density[:, None] * self.unit_inertia
-            angular = jnp.einsum("bij,bj,bkj,bk->bi", r, inertia, r, omega)
+        world ``omega`` (2D (B,), 3D (B, 3)): L = I ω with the world inertia of the step's
+        start orientation, then ``drift`` over dt (x moved at the new velocity, the
+        orientation turned at constant L), and ω = I⁻¹ L in the new orientation."""
+        moments = self.principal_inertia(density)
         kicked = FreeBodyState(position=self.position, velocity=velocity,
-                               orientation=self.orientation, angular_momentum=angular)
-        moments = (density * self.unit_inertia if self.dim == 2
-                   else density[:, None] * self.unit_inertia)
+                               orientation=self.orientation,
+                               angular_momentum=dataclasses.replace(
+                                   self, angular_velocity=omega).angular_momenta(density))
         moved = jax.vmap(drift, in_axes=(0, 0, None))(kicked, moments, dt)
+        omega_new = jax.vmap(angular_velocity)(moved, moments)
         return dataclasses.replace(self, position=moved.position, velocity=moved.velocity,
-                                   orientation=moved.orientation,
-                                   angular_momentum=moved.angular_momentum)
+                                   orientation=moved.orientation, angular_velocity=omega_new)
 
 
 def cross(a, b):

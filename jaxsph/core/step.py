@@ -222,7 +222,8 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
         if new_bodies is not None:
             force_p, torque_p = free.pressure_force_torque(result.p, rho)
             extra.update(body_position=new_bodies.position, body_velocity=new_bodies.velocity,
-                         body_orientation=new_bodies.orientation, body_angular_velocity=w_b,
+                         body_orientation=new_bodies.orientation,
+                         body_angular_velocity=new_bodies.angular_velocity,
                          body_force=force_p + free.force_visc,
                          body_torque=torque_p + free.torque_visc, body_contact_force=force_c)
         new_wheel = rigid_body.advance(wheel, result.omega)

@@ -181,7 +181,7 @@ def _append(series, steps, times, values) -> None:
 #: ``time_residual`` (``State.time_residual``) only in adaptive runs (fixed ones: always 0).
 RESTART_FIELDS = ("neighbour_reference", "neighbour_capacity", "neighbour_error", "wheel_state",
                   "time_residual", "body_position", "body_velocity", "body_orientation",
-                  "body_angular_momentum")
+                  "body_angular_velocity")
 #: The free bodies' description a file stores under /particles/bodies (``FreeBodies`` fields).
 BODY_DATASETS = ("samples", "volume", "owner", "surface", "wall_contacts", "wall_normals",
                  "body_volume", "unit_inertia")
@@ -273,7 +273,7 @@ class TrajectoryWriter:
         if case.config.adaptive:
             shapes["time_residual"] = ((), dtype)
         if free is not None:
-            for name in ("position", "velocity", "orientation", "angular_momentum"):
+            for name in ("position", "velocity", "orientation", "angular_velocity"):
                 shapes[f"body_{name}"] = (tuple(getattr(free, name).shape), dtype)
         for name, (shape, dt) in shapes.items():
             restart.create_dataset(name, (0,) + shape, maxshape=(None,) + shape, dtype=dt,
@@ -408,7 +408,7 @@ class TrajectoryWriter:
             if "time_residual" in fields:
                 values["time_residual"] = np.asarray(state.time_residual)
             if state.bodies is not None:
-                for name in ("position", "velocity", "orientation", "angular_momentum"):
+                for name in ("position", "velocity", "orientation", "angular_velocity"):
                     values[f"body_{name}"] = np.asarray(getattr(state.bodies, name))
             k = ds_step.shape[0]
             # the records first, /restart/step last (as in ``_append``)

@@ -98,5 +98,5 @@ def _free_bodies(path, record, dtype) -> FreeBodies:
         contact = {k: jnp.asarray(g.attrs[k], dtype) for k in ("contact_stiffness",
                                                                 "contact_damping")}
     motion = {name: jnp.asarray(record[f"body_{name}"]) for name in
-              ("position", "velocity", "orientation", "angular_momentum")}
+              ("position", "velocity", "orientation", "angular_velocity")}
     return FreeBodies(**parts, **motion, **contact)

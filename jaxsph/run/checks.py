@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.state import Params, State, validate_params
+from .param_names import check_name
 
 __all__ = ["DtypeMismatchError", "case_dtype", "check_neighbours", "check_params",
            "check_state", "check_wrt", "run_inputs"]
@@ -265,8 +266,6 @@ def check_wrt(case, params, wrt, caller: str, example: str = "('viscosity', 'sti
     wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
     if not wrt:
         raise ValueError(f"wrt is empty: give Params fields, e.g. {example}")
-    fields = {f.name for f in dataclasses.fields(params)}
     for n in wrt:
-        if n not in fields:
-            raise ValueError(f"wrt {n!r} is not a Params field: choose from {sorted(fields)}")
+        check_name(params, n, "wrt ")
     return params, wrt

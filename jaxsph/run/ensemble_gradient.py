@@ -42,6 +42,7 @@ from ..core.settings import positive_float, positive_int
 from ..neighbours.system import run_with_regrow
 from .checks import check_neighbours, check_state, check_wrt
 from .rollout import NoCheckpoint, check_steps, compiled_rollout
+from .param_names import param_value, with_params
 
 __all__ = ["EnsembleGradient", "ensemble_gradient"]
 
@@ -119,7 +120,7 @@ def _members_fn(config, neighbour_system, n_steps: int, names: tuple, loss, tang
 
     def member(theta, x0, base, state, nbrs):
         def f(th):
-            params = dataclasses.replace(base, **{n: jnp.exp(th[j]) for j, n in enumerate(names)})
+            params = with_params(base, {n: jnp.exp(th[j]) for j, n in enumerate(names)})
             s = dataclasses.replace(state, fluid=dataclasses.replace(state.fluid, x=x0))
             _, final_nbrs, obs = run(s, nbrs, params)
             value = loss(obs)
@@ -185,13 +186,13 @@ def ensemble_gradient(case, loss, params=None, n_steps: int = 100, wrt=("viscosi
         raise ValueError(f"members={members}: give an even number ≥ 4 (antithetic pairs), "
                          "with more pairs than parameters, e.g. 32")
     for n in wrt:
-        if np.ndim(getattr(params, n)) != 0 or not float(getattr(params, n)) > 0:
-            raise ValueError(f"{n}={getattr(params, n)!r}: the members spread it relatively "
+        if np.ndim(param_value(params, n)) != 0 or not float(param_value(params, n)) > 0:
+            raise ValueError(f"{n}={param_value(params, n)!r}: the members spread it relatively "
                              f"(p·exp(σu)); give a scalar {n} > 0")
     state = check_state(case, state)
     nbrs = check_neighbours(case, neighbours)
     dtype = jnp.result_type(state.fluid.x)
-    p0 = np.array([float(getattr(params, n)) for n in wrt])
+    p0 = np.array([float(param_value(params, n)) for n in wrt])
 
     rng = np.random.default_rng(seed)
     pairs = members // 2

@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 
 from ..core.config import positive_float, positive_int
 from ..core.state import observable_name, observable_names, validate_params
+from .param_names import check_name, param_value, parse_name, with_params
 from ..neighbours.system import run_with_regrow
 from .rollout import AutoCheckpoint, check_steps, checkpoint_scheme, compiled_rollout
 from . import shooting
@@ -146,7 +147,7 @@ def _loss_and_grad(config, neighbour_system, n_steps: int, checkpoint, names: tu
 
     def loss_fn(theta, base, targets, state, nbrs):
         traces[0] += 1  # Python side effect: runs once per trace, not per call
-        params = dataclasses.replace(base, **{n: jnp.exp(theta[n]) for n in names})
+        params = with_params(base, {n: jnp.exp(theta[n]) for n in names})
         _, final_nbrs, obs = run(state, nbrs, params)
         return target_loss(obs, targets, weights), final_nbrs.overflow
 
@@ -187,18 +188,12 @@ def _check_names(case, names, init):
         raise ValueError(f"names={names} lists a field twice: give each once")
     base = case.params if init is None else init
     validate_params(base, case.config)
-    param_fields = {f.name for f in dataclasses.fields(base)}
-    scalars = sorted(n for n in param_fields if np.ndim(getattr(base, n)) == 0)
     for n in names:
-        if n not in param_fields:
-            raise ValueError(f"{n!r} is not a Params field: choose from {sorted(param_fields)}")
-        if np.ndim(getattr(base, n)) != 0:
-            raise ValueError(f"{n!r} is a vector (shape {np.shape(getattr(base, n))}): fit scalar "
-                             f"fields, one of {scalars}")
-        if not float(getattr(base, n)) > 0:
-            raise ValueError(f"{n}={float(getattr(base, n))!r} must start > 0 (fitted as a log): "
-                             f"start it at a positive guess (init=dataclasses.replace(params, "
-                             f"{n}=...))")
+        check_name(base, n)
+        if not float(param_value(base, n)) > 0:
+            raise ValueError(f"{n}={float(param_value(base, n))!r} must start > 0 (fitted as a "
+                             f"log): start it at a positive guess (init=dataclasses.replace("
+                             f"params, {parse_name(n)[0]}=...))")
     return names, base
 
 
@@ -337,7 +332,7 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
     tgt = {k: jnp.asarray(v, base.stiffness.dtype) for k, v in targets.items()}
 
     def to_params(theta):
-        return dataclasses.replace(base, **{n: jnp.exp(theta[n]) for n in names})
+        return with_params(base, {n: jnp.exp(theta[n]) for n in names})
 
     weight_items = tuple((k, float(weights[k])) for k in sorted(tgt))
     value_and_grad, traces = _loss_and_grad(
@@ -355,8 +350,8 @@ def fit(case, targets: dict | None = None, n_steps: int | None = None, *, refere
             warnings.warn("fit: " + text, RuntimeWarning, stacklevel=2)
     # Strongly typed from the start: a weak-typed θ (from Python-float params) would turn
     # strong after the first update and trace the loss a second time.
-    theta = {n: jnp.asarray(jnp.log(getattr(base, n)), jnp.result_type(getattr(base, n)))
-             for n in names}
+    theta = {n: jnp.asarray(jnp.log(param_value(base, n)),
+                            jnp.result_type(param_value(base, n))) for n in names}
     grown = {"list": nbrs, "times": 0}
     t0 = time.perf_counter()
 
@@ -500,7 +495,7 @@ def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, 
                                          segments.frame_interval, spec, names, method)
     traces_before = traces[0]
     dtype = jnp.result_type(base.stiffness)
-    theta = {n: jnp.asarray(jnp.log(getattr(base, n)), dtype) for n in names}
+    theta = {n: jnp.asarray(jnp.log(param_value(base, n)), dtype) for n in names}
     nsys = case.neighbour_system
     regrowths = [0]
 
@@ -515,7 +510,7 @@ def _fit_reference(case, reference, *, quantities, segment_steps, start_frames, 
     best_theta, losses, values, evaluations, stop = loop(
         evaluate, theta, names, iterations, tolerance, progress,
         learning_rate=learning_rate, optimizer=optimizer)
-    params = dataclasses.replace(base, **{n: jnp.exp(best_theta[n]) for n in names})
+    params = with_params(base, {n: jnp.exp(best_theta[n]) for n in names})
     result = FitResult(params=params, loss=np.asarray(losses),
                        values={n: np.asarray(v) for n, v in values.items()},
                        best_iteration=int(np.argmin(losses)),

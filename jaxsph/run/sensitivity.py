@@ -31,6 +31,7 @@ from ..core.step import make_step
 from ..neighbours.system import run_with_regrow
 from .checks import check_wrt
 from .rollout import check_steps
+from .param_names import param_value, with_params
 
 __all__ = ["DEFAULT_GROWTH_FACTOR", "DEFAULT_SECANT_STEPS", "DEFAULT_SECANT_TOLERANCE",
            "DEFAULT_WINDOW", "Sensitivity", "sensitivity"]
@@ -269,9 +270,9 @@ def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps:
                 treedef, [next(fl) if f else next(other) for f in floats])
 
         # Relative tangent: d params = p · e_name, so the tangent is ∂/∂(log p).
-        value = getattr(params, name)
+        value = param_value(params, name)
         dparams = jax.tree_util.tree_map(jnp.zeros_like, params)
-        dparams = dataclasses.replace(dparams, **{name: value})
+        dparams = with_params(dparams, {name: value})
         rms = lambda a: jnp.sqrt(jnp.mean(jnp.sum(a * a, -1), -1))  # noqa: E731
         if k:
             dtype = jnp.result_type(value)
@@ -279,7 +280,7 @@ def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps:
             factors = jnp.concatenate([1 + h, 1 - h])  # (2K,): p(1+h)…, then p(1−h)…
             many = lambda a: jnp.broadcast_to(a, (2 * k,) + jnp.shape(a))  # noqa: E731
             pparams = jax.tree_util.tree_map(many, params)
-            pparams = dataclasses.replace(pparams, **{name: value * factors})
+            pparams = with_params(pparams, {name: value * factors})
             pstep = jax.vmap(step)
 
         def body(carry, _):
@@ -388,7 +389,7 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
                                       "a relative mismatch, e.g. 0.1")
     params, wrt = check_wrt(case, params, wrt, "sensitivity")
     for n in wrt:
-        if not np.any(np.asarray(getattr(params, n)) != 0):
+        if not np.any(np.asarray(param_value(params, n)) != 0):
             raise ValueError(f"{n}=0: the tangent is relative to the value (∂/∂log p); give a "
                              f"non-zero {n}")
     state = case.state if state is None else state

@@ -50,6 +50,7 @@ from ..neighbours.system import Capacities, MAX_REALLOCATIONS, Overflow
 from ..errors import NeighbourOverflowError
 from .rollout import NoCheckpoint, StepCheckpoint, compiled_rollout
 from .sensitivity import DEFAULT_GROWTH_FACTOR, _horizon, sensitivity
+from .param_names import with_params
 
 __all__ = ["DEFAULT_QUANTITIES", "DEFAULT_SEGMENT_GROWTH", "FRAME_SEGMENT_GROWTH",
            "MAX_DEFAULT_SEGMENT_STEPS",
@@ -172,6 +173,10 @@ def read_reference(case, reference) -> Trajectory:
     if traj.has_wheel != (n_wheel > 0) or traj.n_wheel != n_wheel:
         raise ValueError(f"{where} has a wheel of {traj.n_wheel} samples, the case one of "
                          f"{n_wheel}: build the case with the reference's wheel")
+    n_bodies = 0 if case.state.bodies is None else case.state.bodies.n_bodies
+    if traj.n_bodies != n_bodies:
+        raise ValueError(f"{where} has {traj.n_bodies} free bodies, the case {n_bodies}: build "
+                         "the case with the reference's bodies")
     dt = traj.config.get("dt")
     if dt is None or not math.isclose(float(dt), case.config.dt, rel_tol=1e-12):
         raise ValueError(f"{where} was run with dt={dt} s, the case has dt={case.config.dt} s: "
@@ -255,12 +260,27 @@ def _start_state(case, traj, frame: int, dtype):
         wheel = WheelState(angle=jnp.asarray(angle, dtype),
                            angular_velocity=jnp.asarray(omega, dtype))
     s = case.state
+    bodies = s.bodies
+    if bodies is not None:  # their pose and motion at the frame (the density is the fit's)
+        bodies = dataclasses.replace(bodies, **_body_motion(traj, frame, fr["step"], dtype))
     return dataclasses.replace(
         s, fluid=FluidState(x=jnp.asarray(fr["position"], dtype), v=jnp.asarray(fr["velocity"], dtype),
                             rho=jnp.asarray(fr["density"], dtype),
                             p=jnp.asarray(fr["pressure"], dtype)),
         time=jnp.asarray(fr["time"], dtype), step=jnp.asarray(fr["step"], jnp.int32),
-        wheel=wheel, time_residual=jnp.zeros((), dtype))
+        wheel=wheel, time_residual=jnp.zeros((), dtype), bodies=bodies)
+
+
+def _body_motion(traj, frame: int, step: int, dtype) -> dict:
+    """The free bodies' position, velocity, orientation and angular velocity at reference
+    frame ``frame`` (of step ``step``): from its restart record, else from the body
+    observables of that step."""
+    names = ("position", "velocity", "orientation", "angular_velocity")
+    try:
+        record = traj.restart_record(frame)
+        return {n: jnp.asarray(record[f"body_{n}"], dtype) for n in names}
+    except KeyError:
+        return {n: jnp.asarray(_observable_at(traj, f"bodies/{n}", step), dtype) for n in names}
 
 
 def _observable_at(traj, path, step):
@@ -489,7 +509,7 @@ def _residuals(config, neighbour_system, k: int, f: int, quantities: tuple, name
     batched = jax.vmap(segment, in_axes=(0, 0, None))
 
     def residuals(theta, base, states, nbrs, reference, scale):
-        params = dataclasses.replace(base, **{n: jnp.exp(theta[n]) for n in names})
+        params = with_params(base, {n: jnp.exp(theta[n]) for n in names})
         pred, overflow = batched(states, nbrs, params)
         parts = []
         for q, w in quantities:

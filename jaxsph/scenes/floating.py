@@ -232,8 +232,7 @@ def free_bodies(entries, dim: int, dx: float, kernel, h: float, layers: int, dt:
             frame = np.eye(2)  # the body frame: the scene's axes, turned by θ
             principal = float(inertia) / density
             orient = math.radians(entry["angle"])
-            omega_world = entry["angular_velocity"]
-            spin = float(inertia) * omega_world
+            spin = entry["angular_velocity"]
         else:
             moments, axes = np.linalg.eigh(np.asarray(inertia, float))
             if np.linalg.det(axes) < 0:
@@ -241,9 +240,7 @@ def free_bodies(entries, dim: int, dx: float, kernel, h: float, layers: int, dt:
             frame = axes  # body frame = principal axes (columns), before the rotation
             principal = moments / density
             orient = _quaternion(turn @ axes)
-            omega_world = np.asarray(entry["angular_velocity"], float)
-            r = turn @ axes
-            spin = r @ (moments * (r.T @ omega_world))
+            spin = np.asarray(entry["angular_velocity"], float)  # world frame
         s = (x - c) @ frame  # body-frame offsets
         samples.append(s)
         volumes.append(akinci_volumes(x, kernel, h, dim))
@@ -271,7 +268,7 @@ def free_bodies(entries, dim: int, dx: float, kernel, h: float, layers: int, dt:
         wall_contacts=jnp.zeros((0,), jnp.int32), wall_normals=jnp.zeros((0, dim), dtype),
         body_volume=arr(body_volume),
         unit_inertia=arr(unit_inertia), position=arr(position), velocity=arr(velocity),
-        orientation=arr(orientation), angular_momentum=arr(angular),
+        orientation=arr(orientation), angular_velocity=arr(angular),
         contact_stiffness=arr(k), contact_damping=arr(damping))
     return bodies, densities, info
 
