@@ -21,6 +21,10 @@ Parts (each prints its wall time; the total comes last):
    ``study_figure``) → ``viscosity_study.png``.
 4. The waterwheel in a river, 2D, dx = 0.02 m, to t = 4 s (two flow-through times of the
    2 m channel): ``jaxsph run river_wheel`` → ``river_wheel.gif`` (``jaxsph render``).
+5. The dam break hitting a floating box (free rigid bodies), 2D at dx = 0.025 m to 2.5 s:
+   ``jaxsph run floating_box`` → ``floating_box.gif`` (``jaxsph render``); and 3D at
+   dx = 0.1 m to 1.2 s: ``jaxsph run floating_box_3d`` → ``floating_box_3d.png`` (four
+   frames as mid-depth slabs: the picture ``jaxsph run`` writes).
 
 Intermediate files (trajectories, exports, meshes, the Blender script) go to ``--work``
 (default ``experiments/out/gallery/``).
@@ -44,12 +48,14 @@ HERE = Path(__file__).resolve().parent
 SIZES = {
     "full": dict(dx2=0.02, t2=1.5, every2=(), dx3=None, t3=0.6, dx_nu=0.04, t_nu=1.5,
                  nu_times=(0.3, 0.6, 1.0), samples=32, resolution=(720, 405), gif_dpi=70,
-                 river=("--t-end", 4.0)),
+                 river=("--t-end", 4.0), box=("--t-end", 2.5), box3=("--t-end", 1.2)),
     "tiny": dict(dx2=0.1, t2=0.4, every2=("--chunk-length", 10, "--frame-every", 10),
                  dx3=0.125, t3=0.3, dx_nu=0.1, t_nu=0.3, nu_times=(0.1, 0.3), samples=2,
                  resolution=(96, 54), gif_dpi=40,
                  river=("--dx", 0.04, "--length", 1.2, "--t-end", 0.4, "--chunk-length", 10,
-                        "--frame-every", 10)),
+                        "--frame-every", 10),
+                 box=("--dx", 0.1, "--t-end", 0.3, "--chunk-length", 10, "--frame-every", 10),
+                 box3=("--dx", 0.2, "--t-end", 0.2, "--chunk-length", 10)),
 }
 VISCOSITIES = (0.0, 0.002, 0.02)  # m²/s, the course project's
 FILES = {
@@ -59,6 +65,8 @@ FILES = {
     "blender": "waterwheel_3d_blender.png",
     "viscosity": "viscosity_study.png",
     "river": "river_wheel.gif",
+    "box": "floating_box.gif",
+    "box3": "floating_box_3d.png",
 }
 
 
@@ -161,6 +169,16 @@ def part_river(size, out: Path, work: Path) -> None:
         "--quiet", "--overwrite")
 
 
+def part_box(size, out: Path, work: Path) -> None:
+    h5 = work / "floating_box.h5"
+    cli("run", "floating_box", *size["box"], "--out", h5, "--no-plot", "--quiet", "--overwrite")
+    cli("render", h5, "--out", out / FILES["box"], "--fps", 12, "--dpi", size["gif_dpi"],
+        "--quiet", "--overwrite")
+    h5 = work / "floating_box_3d.h5"
+    cli("run", "floating_box_3d", *size["box3"], "--out", h5, "--quiet", "--overwrite")
+    shutil.copy(h5.with_suffix(".png"), out / FILES["box3"])
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--tiny", action="store_true", help="toy sizes (seconds; what the test runs)")
@@ -178,7 +196,8 @@ def main(argv=None) -> int:
     for name, part in (("2D waterwheel: GIF, ω/torque", part_2d),
                        ("3D waterwheel: OVITO, splashsurf + Blender", part_3d),
                        ("viscosity study", part_viscosity),
-                       ("the wheel in a river: GIF", part_river)):
+                       ("the wheel in a river: GIF", part_river),
+                       ("the dam break hits a floating box: GIF, 3D picture", part_box)):
         print(f"\n== {name}", flush=True)
         t0 = time.perf_counter()
         skipped.update(part(size, args.out, work) or {})

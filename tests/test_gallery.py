@@ -26,7 +26,8 @@ pytestmark = pytest.mark.heavy
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "experiments" / "gallery.py"
 FILES = ("waterwheel_2d.gif", "waterwheel_2d_wheel.png", "waterwheel_3d_ovito.png",
-         "waterwheel_3d_blender.png", "viscosity_study.png", "river_wheel.gif")
+         "waterwheel_3d_blender.png", "viscosity_study.png", "river_wheel.gif",
+         "floating_box.gif", "floating_box_3d.png")
 TINY_RESOLUTION = (96, 54)  # gallery.SIZES["tiny"]["resolution"]: the OVITO and Blender renders
 
 
@@ -73,7 +74,7 @@ def test_reports_times_and_every_file(gallery):
     assert set(skipped) <= {"waterwheel_3d_ovito.png", "waterwheel_3d_blender.png"}, skipped
 
 
-@pytest.mark.parametrize("name", ["waterwheel_2d.gif", "river_wheel.gif"])
+@pytest.mark.parametrize("name", ["waterwheel_2d.gif", "river_wheel.gif", "floating_box.gif"])
 def test_gif_has_frames_of_the_run(gallery, name):
     gif = picture(gallery, name)
     assert gif.format == "GIF" and gif.n_frames >= 4

@@ -90,7 +90,8 @@ SCENE_DIR = Path(__file__).resolve().parents[1] / "data" / "scenes"
 #: The built-in scenes, in the order ``jaxsph scene`` lists them (the last two: validation
 #: benchmarks, experiments/buchner_wall_pressure.py and experiments/spheric_test2.py).
 BUILTIN = ("dambreak", "waterwheel", "hydrostatic_tank", "custom", "buchner_dambreak",
-           "spheric_test2", "lid_driven_cavity", "taylor_couette", "river_wheel")
+           "spheric_test2", "lid_driven_cavity", "taylor_couette", "river_wheel",
+           "floating_box", "floating_box_3d")
 
 
 # --------------------------------------------------------------------------- values
