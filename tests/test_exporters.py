@@ -122,7 +122,7 @@ def test_gsd_read_back_by_gsd_and_ovito(runs, run, tmp_path):
             assert frame.configuration.step == traj.steps[i]
             assert frame.configuration.dimensions == traj.dim
             assert frame.log["jaxsph/time"][0] == traj.times[i]
-            assert list(frame.particles.types) == ["fluid", "boundary", "wheel"]
+            assert list(frame.particles.types) == ["fluid", "boundary", "wheel", "bodies"]
             box = np.asarray(frame.configuration.box[:3])
             assert np.all(np.abs(frame.particles.position) <= box / 2 + 1e-6)
             if traj.dim == 2:

@@ -134,7 +134,9 @@ def test_old_builder_arguments_are_listed_in_their_order():
     names = list(registry.builder_arguments("waterwheel"))
     start = names.index("obstacles") + 1
     assert names[start:start + len(WHEEL_KEYWORDS)] == list(WHEEL_KEYWORDS)
-    assert names[start + len(WHEEL_KEYWORDS)] == "viscosity"
+    # then the free bodies (issue 26), then the physics as before
+    assert names[start + len(WHEEL_KEYWORDS):start + len(WHEEL_KEYWORDS) + 2] == [
+        "bodies", "viscosity"]
 
 
 # --------------------------------------------------------------------------- plans

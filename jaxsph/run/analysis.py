@@ -47,8 +47,8 @@ def mean_level(water_volume, tank_lower, tank_upper, body_area: float = 0.0,
 
     Args:
         water_volume: the water's volume Σ m/ρ_i, m^D (an array: summed).
-        tank_lower, tank_upper: (D,) the tank's inner corners, m; the floor is
-            tank_lower[1].
+        tank_lower: (D,) the tank's inner lower corner, m; the floor is tank_lower[1].
+        tank_upper: (D,) its inner upper corner, m.
         body_area: the body's horizontal section, m^(D−1) (0 without a body).
         body_bottom: the height of its flat bottom, m (below the level).
     """

@@ -162,7 +162,8 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
              depth: A[float | None, COLUMN_DEPTH] = None,
              tank_length: A[float | None, DAMBREAK_LENGTH] = None,
              tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
-             obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+             obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (),
+             viscosity: A[float, VISCOSITY] = 1e-6,
              rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
              numerics: Numerics | None = None, force: bool = False, **settings):
     """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
@@ -183,6 +184,12 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
         obstacles: static bodies, each a dict: a box ``{"lower": [..], "upper": [..]}`` (m)
             or a closed mesh ``{"mesh": path, "scale": 1.0, "translate": [x, y, z]}``, and
             optionally ``"layers"`` (see ``BODY_KEYS``); fluid within dx/2 of one is removed.
+        bodies: free rigid bodies the fluid moves (floating, sinking, carried), each a dict:
+            a box ``{"lower", "upper"}``, a disc/sphere ``{"centre", "radius"}`` or a closed
+            mesh, with its ``"density"`` (kg/m^dim) or ``"mass"``, and optionally
+            ``"angle"`` (deg; 3D about ``"axis"``), ``"velocity"``, ``"angular_velocity"``
+            (``scenes.floating.BODY_ENTRY_KEYS``); fluid within dx/2 of one is removed. The
+            densities become ``Params.body_density`` (differentiable).
         viscosity: kinematic viscosity, m²/s.
         rest_density: kg/m^dim.
         gravity: m/s², a magnitude along −y or a vector.
@@ -233,16 +240,18 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
 def hydrostatic_tank(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.05, *,
                      width: A[float, HYDROSTATIC_WIDTH] = 1.0,
                      fill: A[float, FILL] = 1.0, layers: A[int, LAYERS] = 3,
-                     obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+                     obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (),
+             viscosity: A[float, VISCOSITY] = 1e-6,
                      rest_density: A[float, REST_DENSITY] = 1000.0,
                      gravity: A[float | tuple, GRAVITY] = 9.81,
                      numerics: Numerics | None = None, force: bool = False, **settings):
     """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
 
     The analytic pressure is p = ρ0·g·(fill − y). The lid sits at 1.5·fill, above the water,
-    so nothing can leave the search box. Lengths in m; other arguments (obstacles, physics,
-    numerics) as in ``dambreak``; the expected speed is that of a free fall over the fill
-    height, √(2·g·fill).
+    so nothing can leave the search box. Lengths in m; other arguments (obstacles, free
+    bodies, physics, numerics) as in ``dambreak``; the expected speed is that of a free fall
+    over the fill height, √(2·g·fill). A floating body's draft in it: experiments/
+    floating_draft.py.
     """
     numerics = Numerics.collect(numerics, settings, caller="hydrostatic_tank()")
     check_dim(dim)
@@ -279,7 +288,8 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
                depth: A[float | None, COLUMN_DEPTH] = None,
                tank_length: A[float | None, DAMBREAK_LENGTH] = None,
                tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
-               obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+               obstacles: A[tuple, OBSTACLES] = (),
+               wheel: PaddleWheel | MeshWheel | None = None, bodies: A[tuple, BODIES] = (),
                viscosity: A[float, VISCOSITY] = 1e-6,
                rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
                numerics: Numerics | None = None, force: bool = False, **settings):
@@ -300,7 +310,8 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
             of a scene file's ``[wheel]`` (``paddles=8``, ``wheel_friction=0.1``, …: see
             ``wheels.WHEEL_KEYWORDS``), not both.
 
-    Everything else (the column, obstacles, physics, numerics, force) as in ``dambreak``.
+    Everything else (the column, obstacles, free bodies, physics, numerics, force) as in
+    ``dambreak``.
     Adjacent paddles must stand at least dx apart at their tips (2·R·sin(π/N) − thickness
     ≥ dx).
     """
@@ -349,7 +360,8 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
            tank_height: A[float | None, CUSTOM_HEIGHT] = None,
            depth: A[float | None, CUSTOM_DEPTH] = None,
            layers: A[int, LAYERS] = 3, fluid: A[tuple, FLUID] = (),
-           obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+           obstacles: A[tuple, OBSTACLES] = (),
+           wheel: PaddleWheel | MeshWheel | None = None, bodies: A[tuple, BODIES] = (),
            viscosity: A[float, VISCOSITY] = 1e-6,
            rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
            numerics: Numerics | None = None, force: bool = False, **settings):
@@ -366,6 +378,7 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
             filled on the dx lattice, or a closed mesh ``{"mesh": path, "scale", "translate",
             "clearance"}`` filled by ``importers.fluid_from_mesh`` (see ``FLUID_KEYS``).
         obstacles: static bodies as in ``dambreak``.
+        bodies: free rigid bodies as in ``dambreak``.
         wheel: None (no wheel), a ``PaddleWheel`` with its ``axle`` (required here;
             hub_radius default 0.1 m, paddle_length 0.4 m) or a ``MeshWheel``. As in
             ``waterwheel`` the flat keywords may stand instead (``axle=…`` or
