@@ -33,18 +33,21 @@ fluid within dx/2 of a body is removed.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Annotated as A
 
+import jax.numpy as jnp
 import numpy as np
 
 from ..core.config import positive_float
-from .arguments import (DEPTH, DIM, DX, GRAVITY, HEIGHT, LAYERS, OBSTACLES, REST_DENSITY,
-                        TANK_HEIGHT, TANK_LENGTH, VISCOSITY, WIDTH, Arg)
+from .arguments import (BODIES, DEPTH, DIM, DX, GRAVITY, HEIGHT, LAYERS, OBSTACLES,
+                        REST_DENSITY, TANK_HEIGHT, TANK_LENGTH, VISCOSITY, WIDTH, Arg)
 from .bodies import BODY_KEYS, FLUID_KEYS, _entries, _fluid, _place_bodies
 from .case import Case, make_case
 from .checks import (MIN_CELLS, check_dim, gravity_magnitude, layer_count, physical_values,
                      snapper, whole_cells)
+from .floating import body_entries, body_sample_count, carve, free_bodies
 from .geometry import fluid_block, tank_walls
 from .numerics import BASIC_MACH_FACTOR, DEFAULT_GAIN, Numerics
 from .plan import Plan, scene_builder
@@ -113,9 +116,10 @@ def _column(dim, dx, width, height, depth, tank_length, tank_height, rest_densit
 # --------------------------------------------------------------------------- assembly
 def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, physical: dict,
               scenario: dict, geometry: dict, bodies=(), wheel: dict | None = None,
-              wheel_motion: str = "free", gravity_speed: bool = True) -> Case:
-    """A fluid set in a closed layered tank [0, tank_hi] with static bodies and an optional
-    wheel (``make_case`` arguments wheel_samples, axle, …): shared by all builders."""
+              wheel_motion: str = "free", gravity_speed: bool = True, free=()) -> Case:
+    """A fluid set in a closed layered tank [0, tank_hi] with static bodies, an optional
+    wheel (``make_case`` arguments wheel_samples, axle, …) and free bodies (``free``: checked
+    ``floating.body_entries``): shared by all builders."""
     if wheel is not None:
         # The wheel's tip speed |ω|·R enters the CFL speed (and so the default dt).
         swept = float(np.max(np.linalg.norm(np.asarray(wheel["wheel_samples"])[:, :2], axis=1)))
@@ -135,9 +139,20 @@ def _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics: Numerics, phys
         if wheel is not None:
             check_wheel_clear_of_bodies(wheel["wheel_samples"], wheel["axle"], solid[len(walls):],
                                          dx)
+    moving = None
+    if free:  # carved in their own (rotated) frames, their densities in the params
+        fluid_x = carve(fluid_x, free, dim, dx)
+        if len(fluid_x) == 0:
+            raise ValueError("the free bodies leave no fluid: move them out of the water")
+        moving, densities, info = free_bodies(free, dim, dx, config.kernel,
+                                              config.support_radius, layers, config.dt,
+                                              dtype=params.rest_density.dtype)
+        params = dataclasses.replace(params, body_density=jnp.asarray(
+            densities, params.rest_density.dtype))
+        geometry = {**geometry, "bodies": info}
     return make_case(fluid_x, solid, config, params, tank_lower=lower, tank_upper=tank_hi,
                      v_ref=v_ref, scenario=scenario, extra_geometry=geometry, **(wheel or {}),
-                     **numerics.case_options())
+                     bodies=moving, **numerics.case_options())
 
 
 # --------------------------------------------------------------------------- builders
@@ -147,7 +162,8 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
              depth: A[float | None, COLUMN_DEPTH] = None,
              tank_length: A[float | None, DAMBREAK_LENGTH] = None,
              tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
-             obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+             obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (),
+             viscosity: A[float, VISCOSITY] = 1e-6,
              rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
              numerics: Numerics | None = None, force: bool = False, **settings):
     """Dam break: a water column (width a, height 2a by default) at the back wall of a closed tank.
@@ -168,6 +184,12 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
         obstacles: static bodies, each a dict: a box ``{"lower": [..], "upper": [..]}`` (m)
             or a closed mesh ``{"mesh": path, "scale": 1.0, "translate": [x, y, z]}``, and
             optionally ``"layers"`` (see ``BODY_KEYS``); fluid within dx/2 of one is removed.
+        bodies: free rigid bodies the fluid moves (floating, sinking, carried), each a dict:
+            a box ``{"lower", "upper"}``, a disc/sphere ``{"centre", "radius"}`` or a closed
+            mesh, with its ``"density"`` (kg/m^dim) or ``"mass"``, and optionally
+            ``"angle"`` (deg; 3D about ``"axis"``), ``"velocity"``, ``"angular_velocity"``
+            (``scenes.floating.BODY_ENTRY_KEYS``); fluid within dx/2 of one is removed. The
+            densities become ``Params.body_density`` (differentiable).
         viscosity: kinematic viscosity, m²/s.
         rest_density: kg/m^dim.
         gravity: m/s², a magnitude along −y or a vector.
@@ -194,19 +216,22 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
     col_hi, tank_hi = g["col_hi"], g["tank_hi"]
     _, g_abs = physical_values(dim, viscosity, rest_density, gravity)
     layers = layer_count(layers)
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers,
-                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
+                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers))
 
     def make():
         v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
         scenario = {"name": "dambreak", "dim": dim, "dx": dx, "width": width, "height": height,
                     "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
-                    "layers": layers, **({"obstacles": bodies} if bodies else {})}
+                    "layers": layers, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         return _assemble(
             dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
-            {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers}, bodies)
+            {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers}, bodies,
+            free=free)
 
     return Plan(counts, make, force)
 
@@ -215,16 +240,18 @@ def dambreak(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
 def hydrostatic_tank(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.05, *,
                      width: A[float, HYDROSTATIC_WIDTH] = 1.0,
                      fill: A[float, FILL] = 1.0, layers: A[int, LAYERS] = 3,
-                     obstacles: A[tuple, OBSTACLES] = (), viscosity: A[float, VISCOSITY] = 1e-6,
+                     obstacles: A[tuple, OBSTACLES] = (), bodies: A[tuple, BODIES] = (),
+             viscosity: A[float, VISCOSITY] = 1e-6,
                      rest_density: A[float, REST_DENSITY] = 1000.0,
                      gravity: A[float | tuple, GRAVITY] = 9.81,
                      numerics: Numerics | None = None, force: bool = False, **settings):
     """Water at rest, ``width`` wide (and deep in 3D) and ``fill`` high, in a closed tank.
 
     The analytic pressure is p = ρ0·g·(fill − y). The lid sits at 1.5·fill, above the water,
-    so nothing can leave the search box. Lengths in m; other arguments (obstacles, physics,
-    numerics) as in ``dambreak``; the expected speed is that of a free fall over the fill
-    height, √(2·g·fill).
+    so nothing can leave the search box. Lengths in m; other arguments (obstacles, free
+    bodies, physics, numerics) as in ``dambreak``; the expected speed is that of a free fall
+    over the fill height, √(2·g·fill). A floating body's draft in it: experiments/
+    floating_draft.py.
     """
     numerics = Numerics.collect(numerics, settings, caller="hydrostatic_tank()")
     check_dim(dim)
@@ -237,18 +264,20 @@ def hydrostatic_tank(dim: A[int, DIM] = 2, dx: A[float, DX] = 0.05, *,
     w, f = whole_cells("width", width, dx) * dx, whole_cells("fill", fill, dx) * dx
     col_hi = [w, f] + ([w] if dim == 3 else [])
     tank_hi = [w, snap(1.5 * fill)] + ([w] if dim == 3 else [])
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers,
-                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies)
+                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers))
 
     def make():
         v_ref = numerics.speed(math.sqrt(2.0 * g_abs * fill))
         scenario = {"name": "hydrostatic_tank", "dim": dim, "dx": dx, "width": width,
-                    "fill": fill, "layers": layers, **({"obstacles": bodies} if bodies else {})}
+                    "fill": fill, "layers": layers, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         return _assemble(
             dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity), scenario,
-            {"fill_height": f, "layers": layers}, bodies)
+            {"fill_height": f, "layers": layers}, bodies, free=free)
 
     return Plan(counts, make, force)
 
@@ -259,7 +288,8 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
                depth: A[float | None, COLUMN_DEPTH] = None,
                tank_length: A[float | None, DAMBREAK_LENGTH] = None,
                tank_height: A[float | None, DAMBREAK_HEIGHT] = None, layers: A[int, LAYERS] = 3,
-               obstacles: A[tuple, OBSTACLES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+               obstacles: A[tuple, OBSTACLES] = (),
+               wheel: PaddleWheel | MeshWheel | None = None, bodies: A[tuple, BODIES] = (),
                viscosity: A[float, VISCOSITY] = 1e-6,
                rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
                numerics: Numerics | None = None, force: bool = False, **settings):
@@ -280,7 +310,8 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
             of a scene file's ``[wheel]`` (``paddles=8``, ``wheel_friction=0.1``, …: see
             ``wheels.WHEEL_KEYWORDS``), not both.
 
-    Everything else (the column, obstacles, physics, numerics, force) as in ``dambreak``.
+    Everything else (the column, obstacles, free bodies, physics, numerics, force) as in
+    ``dambreak``.
     Adjacent paddles must stand at least dx apart at their tips (2·R·sin(π/N) − thickness
     ≥ dx).
     """
@@ -293,6 +324,7 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
     rest_density, g_abs = physical_values(dim, viscosity, rest_density, gravity)
     layers = layer_count(layers)
     omega, angle = wheel.turning()
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
 
     def default_axle(tip):
@@ -302,7 +334,7 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
                       layers=layers, rest_density=rest_density, sized_by_width=True)
     check_wheel_fits(spec, tank_hi, dx)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers,
-                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies,
+                        fluid=[{"lower": [0.0] * dim, "upper": col_hi}], bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers),
                         wheel=spec)
 
     def make():
@@ -310,13 +342,14 @@ def waterwheel(dim: A[int, DIM] = 2, dx: A[float | None, COLUMN_DX] = None, *,
         v_ref = numerics.speed(2.0 * math.sqrt(g_abs * height))
         scenario = {"name": "waterwheel", "dim": dim, "dx": dx, "width": width, "height": height,
                     "depth": depth, "tank_length": tank_length, "tank_height": tank_height,
-                    "layers": layers, **scenario, **({"obstacles": bodies} if bodies else {})}
+                    "layers": layers, **scenario, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         return _assemble(
             dim, dx, fluid_block([0.0] * dim, col_hi, dx), tank_hi, v_ref, layers, numerics,
             dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity, **physical),
             scenario, {"column_width": col_hi[0], "column_height": col_hi[1], "layers": layers,
                        "wheel": spec["geometry"]}, bodies,
-            wheel=case_wheel, wheel_motion=wheel.motion)
+            wheel=case_wheel, wheel_motion=wheel.motion, free=free)
 
     return Plan(counts, make, force)
 
@@ -327,7 +360,8 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
            tank_height: A[float | None, CUSTOM_HEIGHT] = None,
            depth: A[float | None, CUSTOM_DEPTH] = None,
            layers: A[int, LAYERS] = 3, fluid: A[tuple, FLUID] = (),
-           obstacles: A[tuple, OBSTACLES] = (), wheel: PaddleWheel | MeshWheel | None = None,
+           obstacles: A[tuple, OBSTACLES] = (),
+           wheel: PaddleWheel | MeshWheel | None = None, bodies: A[tuple, BODIES] = (),
            viscosity: A[float, VISCOSITY] = 1e-6,
            rest_density: A[float, REST_DENSITY] = 1000.0, gravity: A[float | tuple, GRAVITY] = 9.81,
            numerics: Numerics | None = None, force: bool = False, **settings):
@@ -344,6 +378,7 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
             filled on the dx lattice, or a closed mesh ``{"mesh": path, "scale", "translate",
             "clearance"}`` filled by ``importers.fluid_from_mesh`` (see ``FLUID_KEYS``).
         obstacles: static bodies as in ``dambreak``.
+        bodies: free rigid bodies as in ``dambreak``.
         wheel: None (no wheel), a ``PaddleWheel`` with its ``axle`` (required here;
             hub_radius default 0.1 m, paddle_length 0.4 m) or a ``MeshWheel``. As in
             ``waterwheel`` the flat keywords may stand instead (``axle=…`` or
@@ -380,6 +415,7 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
     entries = _entries(fluid, FLUID_KEYS, "fluid", dim)
     if not entries:
         raise ValueError("a custom scene needs fluid: at least one box (lower, upper) or mesh")
+    free = body_entries(bodies, dim)
     bodies = _entries(obstacles, BODY_KEYS, "obstacle", dim)
     spec = None
     if wheel is not None:
@@ -391,7 +427,7 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
                           layers=layers, rest_density=rest_density)
         check_wheel_fits(spec, tank_hi, dx)
     counts = scene_size(dim, dx, numerics, tank_hi=tank_hi, layers=layers, fluid=entries,
-                        bodies=bodies, wheel=spec)
+                        bodies=bodies, free_samples=body_sample_count(free, dim, dx, layers), wheel=spec)
 
     def make():
         fluid_x = _fluid(entries, dim, dx)
@@ -399,7 +435,8 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
         v_ref = numerics.speed(2.0 * math.sqrt(g_abs * max(h, 0.0)))
         scenario = {"name": "custom", "dim": dim, "dx": dx, "tank_length": tank_length,
                     "tank_height": tank_height, "depth": depth, "layers": layers,
-                    "fluid": entries, **({"obstacles": bodies} if bodies else {})}
+                    "fluid": entries, **({"obstacles": bodies} if bodies else {}),
+                    **({"bodies": free} if free else {})}
         geometry = {"layers": layers}
         physical = dict(viscosity=viscosity, rest_density=rest_density, gravity=gravity)
         case_wheel = None
@@ -410,6 +447,6 @@ def custom(dim: A[int, DIM] = 2, dx: A[float | None, CUSTOM_DX] = None, *,
             geometry["wheel"] = spec["geometry"]
         return _assemble(dim, dx, fluid_x, tank_hi, v_ref, layers, numerics, physical, scenario,
                          geometry, bodies, wheel=case_wheel,
-                         wheel_motion="free" if wheel is None else wheel.motion)
+                         wheel_motion="free" if wheel is None else wheel.motion, free=free)
 
     return Plan(counts, make, force)
