@@ -529,7 +529,7 @@ def test_dtype_mixes_run_or_name_both_dtypes(mix):
     if params_dtype == "weak":
         params = dataclasses.replace(case.params, **{
             f.name: float(getattr(case.params, f.name)) for f in dataclasses.fields(case.params)
-            if f.name != "gravity"})
+            if f.name != "gravity" and getattr(case.params, f.name) is not None})
     elif params_dtype == "mixed":
         params = dataclasses.replace(case.params, viscosity=case.params.viscosity.astype(other))
     else:
