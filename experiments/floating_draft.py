@@ -52,9 +52,9 @@ def draft(dim, dx, density, t_end, window, width=0.6, fill=0.3, size=0.2, height
             c = np.asarray(state.bodies.position)[0]
             y_b = c[1] - 0.5 * height
             area = size ** (dim - 1)
-            own = mean_level(np.full(1, np.sum(mass / np.asarray(state.fluid.rho))), *tank,
+            own = mean_level(np.sum(mass / np.asarray(state.fluid.rho)), *tank,
                              area, y_b)
-            nominal = mean_level(np.full(1, case.n_fluid * mass / 1000.0), *tank, area, y_b)
+            nominal = mean_level(case.n_fluid * mass / 1000.0, *tank, area, y_b)
             rows.append((own - y_b, nominal - y_b, y_b))
     wall = time.perf_counter() - start
     own, nominal, y_b = np.mean(rows, axis=0)

@@ -138,7 +138,7 @@ def couple_free(bodies: FreeBodies, density, pairs, visc, x_f, mass, gravity, dt
     inverse_mass = 1.0 / body_mass
     inverse_inertia = bodies.inverse_inertia(density)
     coupling = FreeCoupling(
-        g=g, t=t, velocity_star=bodies.velocity, omega_star=bodies.angular_velocities(density),
+        g=g, t=t, velocity_star=bodies.velocity, omega_star=bodies.angular_velocity,
         inverse_mass=inverse_mass, inverse_inertia=inverse_inertia, mass=mass,
         force_visc=force_visc, torque_visc=torque_visc, force_contact=force_contact,
         torque_contact=torque_contact, dt=dt, own=own)

@@ -209,11 +209,6 @@ class FreeBodies:
         """(B,) masses, kg (2D kg/m), for ``density`` (B,), kg/m^D."""
         return density * self.body_volume
 
-    def angular_velocities(self, density=None):
-        """ω, rad/s: 2D (B,); 3D (B, 3) world frame (``density`` is not needed: kept for
-        the callers that pass it)."""
-        return self.angular_velocity
-
     def principal_inertia(self, density):
         """The principal moments, kg·m² (2D (B,) I_zz per unit depth; 3D (B, 3))."""
         return density * self.unit_inertia if self.dim == 2 else (
@@ -243,10 +238,11 @@ class FreeBodies:
         """(M, D) world positions c + R s_b of the samples, m."""
         return self.position[self.owner] + self.arms()
 
-    def sample_velocities(self, density):
-        """(M, D) sample velocities v + ω × (x_b − c), m/s."""
+    def sample_velocities(self, density=None):
+        """(M, D) sample velocities v + ω × (x_b − c), m/s (``density`` is not needed: the
+        state holds ω)."""
         arm = self.arms()
-        omega = self.angular_velocities(density)[self.owner]
+        omega = self.angular_velocity[self.owner]
         return self.velocity[self.owner] + cross(omega, arm)
 
     def advanced(self, velocity, omega, density, dt) -> "FreeBodies":

@@ -100,7 +100,7 @@ def moving_positions(state):
     """World positions of the moving samples of a ``State``, m, (M_w + M_f, D): the wheel's
     (none without a wheel: the empty body), then the free bodies' (``State.bodies``), the
     order of the neighbour list."""
-    wheel = sample_positions(state.wheel_body, state.wheel.angle)
+    wheel = wheel_positions(state)
     bodies = getattr(state, "bodies", None)
     if bodies is None:
         return wheel

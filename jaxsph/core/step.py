@@ -130,7 +130,7 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
             x_move, v_move = jnp.concatenate([x_w, x_fb]), jnp.concatenate([v_w, v_fb])
             vol_move = jnp.concatenate([body.volume, bodies.volume])
             if config.wall_viscosity == "adami":  # the ghosts turn with their own body
-                w_b = bodies.angular_velocities(density_b)[bodies.owner]
+                w_b = bodies.angular_velocity[bodies.owner]
                 before = jnp.zeros((n_fluid + body.n_samples,) + w_b.shape[1:], w_b.dtype)
                 after = jnp.zeros((walls.x.shape[0] + 1,) + w_b.shape[1:], w_b.dtype)
                 body_spin = jnp.concatenate([before, w_b, after])
