@@ -344,7 +344,7 @@ def _run(args, parser_defaults) -> int:
     scene = scenefile.load_scene(args.scenario).with_overrides(given)
     if (str(scene.values.get("solver", "sesph")).lower() == "basic"
             and ("iterations" in given or "tolerance" in given)):
-        raise ValueError("--iterations and --tolerance apply to --solver sesph only; "
+        raise ValueError("--iterations and --tolerance apply to --solver sesph or iisph only; "
                          "the basic solver has no pressure iterations")
     if scene.values.get("dtype") == "float64":
         import jax  # a process-wide setting: this is the program, not the library

@@ -194,7 +194,7 @@ def _solver(name, value, _owner):
         return value.lower()
     if isinstance(value, (Solver, dict)):
         return get_solver(value)
-    raise ValueError(f"solver={value!r}: give a solver name ('sesph', 'basic') or a Solver")
+    raise ValueError(f"solver={value!r}: give a solver name ('sesph', 'iisph', 'basic') or a Solver")
 
 
 def _backend(name, value, _owner):
@@ -305,8 +305,9 @@ class SchemeSettings:
         "float", check="positive",
         validate=_optional(lambda n, v, o: positive_float(n, v, "the time step in seconds")))
     solver: Any = setting(
-        "sesph", "pressure solver: sesph (iterative SESPH) or basic (one state-equation "
-        "pass); in Python also a Solver instance", "str", choices=("sesph", "basic"),
+        "sesph", "pressure solver: sesph (iterative SESPH), iisph (implicit incompressible "
+        "SPH, warm-started) or basic (one state-equation pass); in Python also a Solver "
+        "instance", "str", choices=("sesph", "iisph", "basic"),
         validate=_solver)
     kernel: Any = setting(
         "cubic", "SPH kernel: cubic (spline) or wendland (C2)", "str",

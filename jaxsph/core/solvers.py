@@ -50,6 +50,10 @@ class PressureProblem:
         wall: with boundary_pressure='adami', the step's ``wall_pressure.WallPressure``: each
             pressure also acts through the samples' pressure extrapolated from it (the
             head acted already, in v*); None otherwise.
+        mass: the fluid particles' mass, kg (kg/m in 2D; scalar), for solvers that need
+            the diagonal of the pressure system (``diagonal``); None if not given.
+        p_previous: (N,) the pressure that acted over the last step, Pa: a warm-started
+            solver's start (``IISPH.warm_start``); None if not given.
     """
 
     pairs: Pairs
@@ -65,6 +69,8 @@ class PressureProblem:
     clamp_width: float = static_field(default=physics.DEFAULT_CLAMP_WIDTH)
     adjoint: str = static_field(default="autodiff")
     wall: wall_pressure_.WallPressure | None = None
+    mass: jax.Array | None = None
+    p_previous: jax.Array | None = None
 
     def predicted_density(self, v, omega):
         """ρ* = ρ + Δt Σ_j m_j (v_i − v_j)·∇W_ij, kg/m^D, (N,), for fluid velocities ``v``
@@ -106,6 +112,27 @@ class PressureProblem:
         p = self.pressure(rho_star)
         v, omega = self.apply_pressure(v, omega, p)
         return v, omega, p
+
+    def diagonal(self):
+        """d_i = −∂ρ*_i/∂p_i, the density a unit pressure at i alone takes from i over the
+        step, (N,), (kg/m^D)/Pa: the diagonal of the pressure system
+        (IISPH's −a_ii, Ihmsen et al. 2014; SPH tutorial, Koschier et al. 2019, §4.3).
+
+        With a_p(p) as ``pressure_acceleration`` and ρ* as ``predicted_density``, a pressure
+        p_i at i alone moves i by Δv_i = −Δt p_i/ρ_i² (G_i + c G_i^b) and each fluid
+        neighbour f by Δv_f = Δt m p_i/ρ_i² ∇W_if, so
+        d_i = Δt²/ρ_i² [(G_i + c G_i^b)·G_i + m Σ_f m_f |∇W_if|²] with G_i = Σ_j m_j∇W_ij,
+        G_i^b its boundary part and c the rule's extra boundary weight (mirror 1, else 0).
+        The rigid bodies' response and 'adami''s extrapolated sample pressure are left out:
+        the diagonal only scales each particle's correction, the residual is exact.
+        """
+        if self.mass is None:
+            raise ValueError("this solver needs the fluid particle mass (PressureProblem.mass)")
+        pairs = self.pairs
+        extra = physics.BOUNDARY_PRESSURE[self.boundary_pressure]
+        own = jnp.sum((pairs.grad_sum + extra * pairs.grad_sum_boundary) * pairs.grad_sum, -1)
+        cross = self.mass * jnp.einsum("nkd,nkd->n", pairs.m_grad_w_fluid, pairs.grad_w)
+        return self.dt**2 * (own + cross) / self.rho**2
 
     def density_error(self, rho_star):
         """Mean over the fluid of (ρ*/ρ0 − 1)⁺ (a fraction), scalar."""
@@ -242,6 +269,113 @@ class IterativeSESPH(Solver):
 
 
 @dataclasses.dataclass(frozen=True)
+class IISPH(Solver):
+    """Implicit incompressible SPH (Ihmsen et al. 2014; SPH tutorial, Koschier et al. 2019,
+    §4.3): relaxed Jacobi on the pressure Poisson equation, warm-started.
+
+    Each step starts from w·p_prev, the pressure that acted over the last step times
+    ``warm_start`` (v* += Δt a_p(w·p_prev)), then repeats: with ρ* the density the current
+    total pressure p leaves,
+
+        p_i ← max(p_i + ω (ρ*_i − ρ0)/d_i, 0),    v* += Δt a_p(p_new − p),
+
+    ω = ``relaxation``, d_i the diagonal (``PressureProblem.diagonal``). It is the
+    iterative SESPH loop with a stiffness of its own per particle, k_i = ω ρ0/d_i, on the
+    total pressure instead of a sum of clamped increments — so a start or a step that
+    over-pushes is taken back, and an isolated splash particle (small d_i, ρ* < ρ0) drops
+    its pressure at once. The stiffness parameter is not used by the pressure solve.
+    A rigid body is corrected with each change, as in ``IterativeSESPH``.
+
+    Each iteration costs what an iterative-SESPH iteration costs (one pressure force and
+    one divergence over the pairs); the warm start adds one pressure force per step.
+
+    Attributes:
+        iterations: the fixed, static number of iterations (differentiable in reverse
+            mode, ``lax.fori_loop``); the cap with a ``tolerance``.
+        tolerance: if set, stop once the mean residual is at most this fraction: over the
+            fluid, |ρ*/ρ0 − 1| where p > 0 and (ρ*/ρ0 − 1)⁺ where p = 0 (two-sided: a
+            particle still over-pressured counts, which the compression-only error of
+            ``IterativeSESPH`` would miss). Forward only (``lax.while_loop``).
+        relaxation: ω in (0, 1]; 0.5 as in the paper and SPlisHSPlasH.
+        warm_start: w in [0, 1], the fraction of the last step's pressure each step
+            starts from (SPlisHSPlasH's IISPH: 0.5; 0: from zero).
+    """
+
+    iterations: int = 10
+    tolerance: float | None = None
+    relaxation: float = 0.5
+    warm_start: float = 0.5
+    name = "iisph"
+
+    def __post_init__(self):
+        if int(self.iterations) != self.iterations or self.iterations < 1:
+            raise ValueError(f"iterations={self.iterations!r} must be a positive integer")
+        if self.tolerance is not None and not self.tolerance > 0:
+            raise ValueError(f"tolerance={self.tolerance!r} must be > 0 (a fraction, e.g. 1e-3)")
+        if (isinstance(self.relaxation, bool) or not isinstance(self.relaxation, (int, float))
+                or not 0 < self.relaxation <= 1):
+            raise ValueError(f"relaxation={self.relaxation!r} must be in (0, 1] (the Jacobi "
+                             "relaxation ω; 0.5 is the paper's)")
+        if (isinstance(self.warm_start, bool) or not isinstance(self.warm_start, (int, float))
+                or not 0 <= self.warm_start <= 1):
+            raise ValueError(f"warm_start={self.warm_start!r} must be a fraction in [0, 1] of "
+                             "the last step's pressure (0: start from zero; 0.5 is "
+                             "SPlisHSPlasH's)")
+
+    def to_dict(self):
+        return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance,
+                "relaxation": self.relaxation, "warm_start": self.warm_start}
+
+    def residual(self, problem: PressureProblem, p, rho_star):
+        """The mean two-sided residual of the class doc (a fraction), scalar."""
+        e = rho_star / problem.rest_density - 1.0
+        return jnp.mean(jnp.where(p > 0, jnp.abs(e), jnp.maximum(e, 0.0)))
+
+    def solve(self, problem: PressureProblem) -> PressureResult:
+        rho0 = problem.rest_density
+        d = problem.diagonal()
+        # k_i = ω ρ0/d_i; a particle without neighbours (d_i = 0) takes no pressure.
+        has = d > 0
+        k = jnp.where(has, self.relaxation * rho0 / jnp.where(has, d, 1.0), 0.0)
+        k_safe = jnp.where(has, k, 1.0)
+
+        def total(p, rho_s):
+            # p + k(ρ*/ρ0 − 1), clamped as a whole by the configuration's rule
+            return jnp.where(has, physics.state_equation(
+                rho_s + rho0 * p / k_safe, k_safe, rho0, problem.pressure_clamp,
+                problem.clamp_width), 0.0)
+
+        v, omega = problem.v_star, problem.body.omega_star
+        p0 = jnp.zeros_like(problem.rho)
+        if self.warm_start:  # static
+            if problem.p_previous is None:
+                raise ValueError("a warm-started solver needs the last step's pressure "
+                                 "(PressureProblem.p_previous)")
+            p0 = self.warm_start * problem.p_previous
+            v, omega = problem.apply_pressure(v, omega, p0)
+
+        def body_fn(carry):
+            v, omega, rho_s, p, it = carry
+            p_new = total(p, rho_s)
+            v, omega = problem.apply_pressure(v, omega, p_new - p)
+            return v, omega, problem.predicted_density(v, omega), p_new, it + 1
+
+        carry = (v, omega, problem.predicted_density(v, omega), p0, jnp.asarray(0, jnp.int32))
+        if self.tolerance is None:
+            carry = lax.fori_loop(0, self.iterations, lambda _, c: body_fn(c), carry)
+        else:
+            def keep_going(carry):
+                it = carry[4]
+                return ((it < self.iterations)
+                        & ((it == 0) | (self.residual(problem, carry[3], carry[2])
+                                        > self.tolerance)))
+
+            carry = lax.while_loop(keep_going, body_fn, carry)
+        v, omega, rho_star, p, iterations = carry
+        return PressureResult(v=v, omega=omega, p=p, rho=rho_star, iterations=iterations)
+
+
+@dataclasses.dataclass(frozen=True)
 class BasicSESPH(Solver):
     """Basic (non-iterative) SESPH: p = k(ρ/ρ0 − 1)⁺ from the current density, one force pass.
 
@@ -266,11 +400,11 @@ class BasicSESPH(Solver):
                               iterations=jnp.asarray(1, jnp.int32))
 
 
-SOLVERS = {"sesph": IterativeSESPH, "basic": BasicSESPH}
+SOLVERS = {"sesph": IterativeSESPH, "iisph": IISPH, "basic": BasicSESPH}
 
 
 def get_solver(solver, **options) -> Solver:
-    """A Solver from a name ('sesph', 'basic'), a dict from ``to_dict``, or an instance."""
+    """A Solver from a name ('sesph', 'iisph', 'basic'), a dict from ``to_dict``, or an instance."""
     if isinstance(solver, Solver):
         return solver
     if isinstance(solver, dict):

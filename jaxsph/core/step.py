@@ -190,7 +190,7 @@ def make_step(config: Config, neighbours, update_neighbours: bool = True,
             div_walls=physics.boundary_divergence(pairs, v_walls), stiffness=params.stiffness,
             rest_density=rho0, body=solver_body, dt=dt, boundary_pressure=config.boundary_pressure,
             pressure_clamp=config.pressure_clamp, clamp_width=config.pressure_clamp_width,
-            adjoint=config.adjoint, wall=wall)
+            adjoint=config.adjoint, wall=wall, mass=mass, p_previous=fluid.p)
         result = solver.solve(problem)
         new_bodies = None
         if bodies is not None:  # static: the loop's "ω" was (ω_wheel, (V, ω_bodies))

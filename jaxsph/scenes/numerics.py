@@ -90,13 +90,16 @@ class Numerics(SchemeSettings):
     stiffness: float | None = _own(
         None, "state-equation stiffness k in p = k(ρ/ρ0 − 1), Pa — a differentiable Params "
         "field (default from dt: pressure gain 0.5 per iteration for sesph, a sound speed 10× "
-        "the expected flow speed for basic)", "float", check="nonnegative")
+        "the expected flow speed for basic; iisph's pressure solve sets its own per particle "
+        "and does not use it)", "float", check="nonnegative")
     iterations: int = _own(
-        10, "sesph: fixed number of pressure iterations (fixed, so reverse-mode AD works)",
+        10, "sesph, iisph: fixed number of pressure iterations (fixed, so reverse-mode AD "
+        "works)",
         "int", check="positive")
     tolerance: float | None = _own(
-        None, "sesph: stop iterating once the mean density error is below this (a "
-        "while_loop: forward-only, no reverse-mode AD)", "float", check="positive")
+        None, "sesph, iisph: stop iterating once the mean density error is below this (iisph: "
+        "the two-sided residual; a while_loop: forward-only, no reverse-mode AD)", "float",
+        check="positive")
     v_ref: float | None = _own(
         None, "the largest flow speed expected, m/s, for the CFL check and the default dt "
         "(default: the scene's estimate, e.g. the dam-break front speed 2√(g·height))",

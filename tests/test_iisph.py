@@ -1,0 +1,149 @@
+"""IISPH (``core.solvers.IISPH``): the diagonal is the density's response to a particle's own
+pressure, the warm start changes the iterations and not the converged flow, the water rests
+hydrostatically, fixed iterations are differentiable, and the settings name bad values."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.core import coupling, physics
+from jaxsph.core.pairs import build_pairs
+from jaxsph.core.solvers import IISPH, IterativeSESPH, PressureProblem, get_solver
+
+G, RHO0 = 9.81, 1000.0
+
+
+def tank_problem(case, state, dt, boundary_pressure):
+    """A ``PressureProblem`` of ``state`` without a body, at rest (v* = 0)."""
+    config, system = case.config, case.neighbour_system
+    x_w, _ = coupling.sample_kinematics(state.wheel_body, state.wheel)
+    nbrs = system.allocate(state.fluid.x, state.boundary.x, x_moving=x_w)
+    rows, nbrs = system.within_support(nbrs, state.fluid.x, state.boundary.x, x_moving=x_w)
+    mass = RHO0 * config.particle_volume
+    weights = physics.sender_weights(case.n_fluid, mass, jnp.concatenate(
+        [state.wheel_body.volume, state.boundary.volume]), RHO0)
+    pairs = build_pairs(nbrs, state.fluid.x, jnp.concatenate([x_w, state.boundary.x]), weights,
+                        config.kernel, config.support_radius, config.dim, rows=rows)
+    w0 = float(config.kernel.value(0.0, config.support_radius, config.dim))
+    rho = physics.density(pairs, mass, w0)
+    zero = jnp.zeros((), rho.dtype)
+    body = coupling.EmptyCoupling(omega_star=zero, force_visc=jnp.zeros(config.dim, rho.dtype),
+                                  torque_visc=zero)
+    return PressureProblem(
+        pairs=pairs, rho=rho, v_star=jnp.zeros_like(state.fluid.x),
+        div_walls=jnp.zeros_like(rho), stiffness=jnp.asarray(1e5), rest_density=RHO0,
+        body=body, dt=dt, boundary_pressure=boundary_pressure, mass=mass)
+
+
+@pytest.mark.parametrize("boundary_pressure", ["akinci", "mirror"])
+def test_diagonal_is_the_density_response_to_the_own_pressure(boundary_pressure):
+    """d_i = −∂ρ*_i/∂p_i: a unit pressure at one particle alone, applied through the
+    problem's own pressure force and divergence, takes d_i from its predicted density —
+    in the bulk, beside a wall and at the free surface."""
+    case = jaxsph.hydrostatic_tank(dim=2, dx=0.1, width=0.8, fill=0.6,
+                                   boundary_pressure=boundary_pressure)
+    problem = tank_problem(case, case.state, 1e-3, boundary_pressure)
+    d = np.asarray(problem.diagonal())
+    assert np.all(d > 0)
+    x = np.asarray(case.state.fluid.x)
+    picks = {int(np.argmin(x[:, 1])), int(np.argmax(x[:, 1])),
+             int(np.argmin(np.abs(x[:, 0] - 0.4) + np.abs(x[:, 1] - 0.3)))}
+    v0 = problem.v_star
+    rho_before = problem.predicted_density(v0, 0.0)
+    for i in picks:
+        unit = 1e4  # Pa: a response well above the round-off of ρ ≈ ρ0 (it is linear in p)
+        p = jnp.zeros_like(problem.rho).at[i].set(unit)
+        v, _ = problem.apply_pressure(v0, 0.0, p)
+        response = float(rho_before[i] - problem.predicted_density(v, 0.0)[i]) / unit
+        np.testing.assert_allclose(response, d[i], rtol=1e-9, err_msg=f"particle {i}")
+
+
+def dambreak_run(solver, n_steps, dx=0.1):
+    case = jaxsph.dambreak(dim=2, dx=dx, solver=solver)
+    return jaxsph.rollout(case, n_steps=n_steps, checkpoint=False)
+
+
+def test_warm_start_converges_to_the_same_flow():
+    """Warm (w = 0.5) and cold (w = 0) starts solve the same problem: at a tolerance of
+    1e-8 two dam breaks end 20 steps later within 1e-6 m of each other (they moved 0.3 m;
+    measured 2e-7 m, and 2e-5 m at 1e-6: the gap is the tolerance's)."""
+    runs = {w: dambreak_run(IISPH(iterations=3000, tolerance=1e-8, warm_start=w), 20)
+            for w in (0.0, 0.5)}
+    (cold, cold_obs), (warm, warm_obs) = runs[0.0], runs[0.5]
+    assert np.asarray(cold_obs.iterations).max() < 3000
+    assert np.asarray(warm_obs.iterations).max() < 3000
+    moved = float(jnp.max(jnp.abs(cold.fluid.x - jaxsph.dambreak(dim=2, dx=0.1).state.fluid.x)))
+    assert moved > 0.2
+    assert float(jnp.max(jnp.abs(warm.fluid.x - cold.fluid.x))) < 1e-6
+
+
+def test_tolerance_mode_meets_the_tolerance_with_fewer_iterations():
+    """Tolerance 0.1 % on the 2D dam break (dx 0.05, 300 steps): IISPH keeps the mean density
+    error at most the tolerance each step (its two-sided residual bounds it), with fewer
+    iterations warm than cold, and fewer than iterative SESPH at the same tolerance."""
+    _, obs = dambreak_run(IISPH(iterations=100, tolerance=1e-3), 300, dx=0.05)
+    _, cold = dambreak_run(IISPH(iterations=100, tolerance=1e-3, warm_start=0.0), 300, dx=0.05)
+    _, ref = dambreak_run(IterativeSESPH(iterations=100, tolerance=1e-3), 300, dx=0.05)
+    err = np.asarray(obs.density_error_mean)
+    capped = np.asarray(obs.iterations) == 100
+    assert np.all(err[~capped] <= 1e-3 * 1.0001)
+    assert capped.sum() <= 2  # the first steps start from rest: no pressure to warm from
+    mean_it = float(np.mean(obs.iterations))
+    assert mean_it < 0.8 * float(np.mean(cold.iterations))
+    assert mean_it < 0.8 * float(np.mean(ref.iterations))
+    assert np.all(np.asarray(obs.finite)) and np.all(np.asarray(obs.in_domain))
+
+
+def test_iisph_holds_hydrostatic_pressure():
+    """A tank settles to p = ρ0 g (h − y) in the bulk (slope within 5 %, mean within 5 %;
+    measured 0.3 % and 3.8 % at dx 0.025, 1.5–5.5 % and 5–7 % at dx 0.05)."""
+    case = jaxsph.hydrostatic_tank(dim=2, dx=0.025, viscosity=0.01, solver="iisph")
+    assert isinstance(case.config.solver, IISPH)
+    state, obs = jaxsph.rollout(case, n_steps=int(round(2.0 / case.config.dt)))
+    x, p = np.asarray(state.fluid.x), np.asarray(state.fluid.p)
+    fill, width = case.geometry["fill_height"], case.geometry["tank_upper"][0]
+    bulk = ((x[:, 1] > 0.2 * fill) & (x[:, 1] < 0.8 * fill)
+            & (x[:, 0] > 0.2 * width) & (x[:, 0] < 0.8 * width))
+    exact = RHO0 * G * (fill - x[:, 1])
+    assert np.mean(np.abs(p[bulk] - exact[bulk])) / np.mean(exact[bulk]) < 0.05
+    slope = np.polyfit(x[bulk, 1], p[bulk], 1)[0]
+    assert abs(slope / (-RHO0 * G) - 1) < 0.05
+    assert float(np.mean(np.asarray(obs.density_error_mean)[-50:])) <= 0.005
+    assert float(obs.max_speed[-1]) < 0.1
+
+
+def test_fixed_iterations_are_differentiable():
+    """Reverse mode through the warm-started loop (the last step's pressure is part of the
+    state) equals central differences in float64."""
+    case = jaxsph.dambreak(dim=2, dx=0.1, solver=IISPH(iterations=4))
+
+    def energy(params):
+        _, obs = jaxsph.rollout(case, params, n_steps=20)
+        return obs.kinetic_energy[-1]
+
+    params = dataclasses.replace(case.params, viscosity=jnp.asarray(1e-3))
+    value, g = jax.value_and_grad(energy)(params)
+    assert np.isfinite(float(g.viscosity)) and float(g.viscosity) < 0
+    h = 1e-6
+    fd = (energy(dataclasses.replace(params, viscosity=params.viscosity + h))
+          - energy(dataclasses.replace(params, viscosity=params.viscosity - h))) / (2 * h)
+    np.testing.assert_allclose(float(g.viscosity), float(fd), rtol=1e-4)
+
+
+def test_settings_name_bad_values_and_round_trip():
+    for bad, word in [(dict(relaxation=0.0), "relaxation"), (dict(relaxation=1.5), "relaxation"),
+                      (dict(relaxation=True), "relaxation"), (dict(warm_start=-0.1), "warm_start"),
+                      (dict(warm_start=2), "warm_start"), (dict(iterations=0), "iterations"),
+                      (dict(tolerance=0.0), "tolerance")]:
+        with pytest.raises(ValueError, match=word):
+            IISPH(**bad)
+    solver = IISPH(iterations=7, tolerance=1e-3, relaxation=0.4, warm_start=0.25)
+    assert get_solver(solver.to_dict()) == solver
+    assert get_solver("IISPH") == IISPH()
+    config = jaxsph.Config(dim=2, dx=0.05, dt=1e-3, solver=solver)
+    assert jaxsph.Config.from_dict(config.to_dict()).solver == solver
+    with pytest.raises(ValueError, match="iisph"):
+        get_solver("isph")
