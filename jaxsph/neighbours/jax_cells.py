@@ -51,6 +51,7 @@ from jax import lax
 
 from ..core.periodic import minimum_image, wrap_device, wrap_host
 from ..core.pytree import pytree_dataclass
+from .rows import rank
 from .system import Capacities, NeighbourSystem, Neighbours, Overflow
 
 #: A grid never has more cells than this many per particle (plus a floor): a search box
@@ -277,7 +278,7 @@ def _search(plan: SearchPlan, caps: Capacities, xl, xb, walls: WallCells):
 
     def append(rows, filled, j, keep):
         capacity = rows.shape[1]
-        at = jnp.where(keep, filled[:, None] + _rank(keep), capacity)  # past K: dropped
+        at = jnp.where(keep, filled[:, None] + rank(keep), capacity)  # past K: dropped
         return rows.at[me[:, None], at].set(j, mode="drop"), filled + jnp.sum(
             keep, 1, dtype=jnp.int32)
 
@@ -328,24 +329,6 @@ def _axis_gap(d, period, axis: int):
 #: Jitted for use outside jit (allocate, restore); compiled once per plan and capacities.
 _search_jit = jax.jit(_search, static_argnums=(0, 1))
 _max_strip_jit = jax.jit(_max_strip, static_argnums=0)
-
-
-def _rank(keep):
-    """(P, S) int32: the rank of each kept entry among the kept entries of its row (0 for
-    the first; meaningless where not kept): an exclusive prefix count.
-
-    A GPU runs ``cumsum`` as one CUB scan; XLA's CPU backend runs it as a reduce-window
-    tree several times slower than a product with a triangular matrix of ones, which is
-    exact (0/1 terms, sums ≤ S < 2^24)."""
-    def scan(keep):
-        return jnp.cumsum(keep, 1, dtype=jnp.int32) - 1
-
-    def product(keep):
-        s = keep.shape[1]
-        tri = (jnp.arange(s)[:, None] <= jnp.arange(s)[None, :]).astype(jnp.float32)
-        return (keep.astype(jnp.float32) @ tri).astype(jnp.int32) - 1
-
-    return lax.platform_dependent(keep, cpu=product, default=scan)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

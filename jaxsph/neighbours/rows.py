@@ -12,6 +12,7 @@ import math
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 from scipy.spatial import cKDTree
 
 from ..core.periodic import minimum_image, wrap_device, wrap_host
@@ -41,6 +42,25 @@ def pack(i, j, n_rows: int, capacity: int, fill: int):
     return rows, int(counts.max(initial=0))
 
 
+def rank(keep):
+    """(P, S) int32: the rank of each kept entry among the kept entries of its row (0 for
+    the first; meaningless where not kept): an exclusive prefix count (jit-able).
+
+    A GPU runs ``cumsum`` as one CUB scan; XLA's CPU backend runs it as a reduce-window
+    of the whole row per entry (O(S²), and a mask fused into it is recomputed for every
+    read: ``within_support``'s distance test was), several times slower than a product
+    with a triangular matrix of ones, which is exact (0/1 terms, sums ≤ S < 2^24)."""
+    def scan(keep):
+        return jnp.cumsum(keep, 1, dtype=jnp.int32) - 1
+
+    def product(keep):
+        s = keep.shape[1]
+        tri = (jnp.arange(s)[:, None] <= jnp.arange(s)[None, :]).astype(jnp.float32)
+        return (keep.astype(jnp.float32) @ tri).astype(jnp.int32) - 1
+
+    return lax.platform_dependent(keep, cpu=product, default=scan)
+
+
 def compact(values, keep, capacity: int, fill: int):
     """Move the kept entries of each row to the front, keeping their order (jit-able).
 
@@ -53,7 +73,7 @@ def compact(values, keep, capacity: int, fill: int):
     Returns:
         (rows (N, capacity) int32, overflow: scalar bool, True if a row kept more than K).
     """
-    slot = jnp.cumsum(keep, axis=1) - 1
+    slot = rank(keep)
     overflow = jnp.any(slot[:, -1] >= capacity) if values.shape[1] else jnp.asarray(False)
     rows = jnp.broadcast_to(jnp.arange(values.shape[0])[:, None], values.shape)
     slot = jnp.where(keep, slot, capacity)  # out of range → dropped
