@@ -10,6 +10,7 @@ import pytest
 
 import jaxsph
 from jaxsph.core import coupling, physics
+from jaxsph.core.config import max_stable_dt
 from jaxsph.core.pairs import build_pairs
 from jaxsph.core.solvers import IISPH, IterativeSESPH, PressureProblem, get_solver
 
@@ -147,3 +148,21 @@ def test_settings_name_bad_values_and_round_trip():
     assert jaxsph.Config.from_dict(config.to_dict()).solver == solver
     with pytest.raises(ValueError, match="iisph"):
         get_solver("isph")
+
+
+def test_the_stiffness_does_not_limit_the_time_step():
+    """IISPH's gain is its own (ω ρ0/d_i): a stiffness whose sound speed refuses a dt for
+    iterative SESPH does not refuse it for IISPH, the adaptive dt ignores it too, and the
+    run holds the density error at its tolerance."""
+    kw = dict(dim=2, dx=0.05, stiffness=1e7, dt=2e-3)  # SESPH: dt ≤ 0.69 ms at this k
+    with pytest.raises(ValueError, match="sound-speed limit"):
+        jaxsph.dambreak(**kw)
+    case = jaxsph.dambreak(**kw, solver="iisph", tolerance=1e-3, iterations=50)
+    assert max_stable_dt(case.config, 1e7, RHO0, 1.0) > 2e-3
+    _, obs = jaxsph.rollout(case, n_steps=150, checkpoint=False)
+    assert np.all(np.asarray(obs.finite)) and np.all(np.asarray(obs.in_domain))
+    err = np.asarray(obs.density_error_mean)[np.asarray(obs.iterations) < 50]
+    assert err.size > 140 and np.all(err <= 1e-3 * 1.0001)
+    adaptive = jaxsph.dambreak(**kw, solver="iisph", time_step="adaptive")
+    _, obs = jaxsph.rollout(adaptive, n_steps=5, checkpoint=False)
+    assert float(np.asarray(obs.time_step)[0]) == pytest.approx(2e-3)  # the cap, not c's limit

@@ -224,11 +224,12 @@ def viscous_dt(config: Config, viscosity: float) -> float:
 
 def max_stable_dt(config: Config, stiffness: float, rest_density: float, v_max: float,
                   viscosity: float = 0.0) -> float:
-    """The largest dt allowed by the CFL (speed ``v_max``, m/s), sound-speed and viscous
-    (kinematic ``viscosity``, m²/s) limits."""
+    """The largest dt allowed by the CFL (speed ``v_max``, m/s), sound-speed (a solver that
+    uses the stiffness only: ``Solver.uses_stiffness``) and viscous (kinematic
+    ``viscosity``, m²/s) limits."""
     s = lattice_gradient_sum(config.kernel, config.dim, config.support_radius / config.dx)
     limits = [CFL_FACTOR * config.dx / max(v_max, 1e-12), viscous_dt(config, viscosity)]
-    if stiffness > 0:
+    if stiffness > 0 and config.solver.uses_stiffness:
         c = math.sqrt(stiffness / rest_density)
         limits.append(math.sqrt(MAX_PRESSURE_GAIN / s) * config.dx / c)
     return min(limits)
@@ -237,7 +238,8 @@ def max_stable_dt(config: Config, stiffness: float, rest_density: float, v_max: 
 def adaptive_dt(config: Config, speed, viscosity, stiffness, rest_density):
     """The step of an adaptive run, s (traced; a scalar of ``speed``'s dtype):
     min(``config.dt``, CFL_FACTOR·dx/``speed``, the viscous limit VISCOUS_FACTOR·(H/2)²/ν,
-    the sound-speed limit √(MAX_PRESSURE_GAIN/S̃)·dx/c with c = √(k/ρ0)) — the limits of
+    the sound-speed limit √(MAX_PRESSURE_GAIN/S̃)·dx/c with c = √(k/ρ0), for a solver that
+    uses k: ``Solver.uses_stiffness``) — the limits of
     ``max_stable_dt``, with the current largest speed (m/s, fluid and moving samples) in
     place of the expected one. ``config.dt`` caps it (the step the run was set up and
     checked for, and the one the default stiffness was matched to); the CFL part is floored
@@ -255,7 +257,8 @@ def adaptive_dt(config: Config, speed, viscosity, stiffness, rest_density):
     visc = jnp.where(viscosity > 0, VISCOUS_FACTOR * half_h2 / jnp.where(viscosity > 0,
                                                                          viscosity, 1.0), jnp.inf)
     s = lattice_gradient_sum(config.kernel, config.dim, config.support_radius / config.dx)
-    sound = math.sqrt(MAX_PRESSURE_GAIN / s) * config.dx * jnp.sqrt(rest_density / stiffness)
+    sound = (math.sqrt(MAX_PRESSURE_GAIN / s) * config.dx * jnp.sqrt(rest_density / stiffness)
+             if config.solver.uses_stiffness else jnp.inf)
     return jnp.minimum(jnp.minimum(dt_max, cfl), jnp.minimum(visc, sound)).astype(dtype)
 
 
@@ -286,7 +289,7 @@ def check_time_step(config: Config, stiffness: float, rest_density: float, v_max
             f"dt={config.dt:g} s violates CFL for dx={config.dx:g} m and an expected speed of "
             f"{v_max:.3g} m/s (dt ≤ {floor_digits(cfl)} s): lower dt or coarsen dx"
         )
-    if stiffness > 0:
+    if stiffness > 0 and config.solver.uses_stiffness:
         gain = pressure_gain(config, stiffness, rest_density)
         if gain > MAX_PRESSURE_GAIN * tol:
             limit = max_stable_dt(config, stiffness, rest_density, v_max)

@@ -180,6 +180,10 @@ class Solver(abc.ABC):
     """
 
     name = "solver"
+    #: Whether the pressure solve uses the stiffness k (``Params.stiffness``): then k's
+    #: sound speed limits the time step (``config.max_stable_dt``, ``adaptive_dt``,
+    #: ``check_time_step``). IISPH sets its own per-particle gain: no such limit.
+    uses_stiffness = True
 
     @abc.abstractmethod
     def solve(self, problem: PressureProblem) -> PressureResult:
@@ -283,7 +287,9 @@ class IISPH(Solver):
     iterative SESPH loop with a stiffness of its own per particle, k_i = ω ρ0/d_i, on the
     total pressure instead of a sum of clamped increments — so a start or a step that
     over-pushes is taken back, and an isolated splash particle (small d_i, ρ* < ρ0) drops
-    its pressure at once. The stiffness parameter is not used by the pressure solve.
+    its pressure at once. The stiffness parameter is not used by the pressure solve, so
+    it does not limit the time step either (``Solver.uses_stiffness``): the CFL and the
+    viscous limits do.
     A rigid body is corrected with each change, as in ``IterativeSESPH``.
 
     Each iteration costs what an iterative-SESPH iteration costs (one pressure force and
@@ -306,6 +312,7 @@ class IISPH(Solver):
     relaxation: float = 0.5
     warm_start: float = 0.5
     name = "iisph"
+    uses_stiffness = False
 
     def __post_init__(self):
         if int(self.iterations) != self.iterations or self.iterations < 1:
