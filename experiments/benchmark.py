@@ -48,6 +48,7 @@ from jaxsph.run.rollout import compiled_rollout
 from jaxsph.core.step import make_step
 
 from common import timed, write_result
+from peers import run_splishsplash
 
 # name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
 CASES = {
@@ -64,6 +65,14 @@ CASES = {
     # PCISPH's maxError 0.01), at most 10 iterations
     "sph-3d-tol": dict(builder="dambreak", dim=3, dx=0.05, width=0.95, height=0.95,
                        depth=0.95, tank_length=4.0, tank_height=1.5, tolerance=0.01),
+    # the same with IISPH (warm-started): 5 fixed iterations read the 0.07 % of iterative
+    # SESPH's 10 (differentiable); with a tolerance of 1 % (cap 10, forward only)
+    "sph-3d-iisph": dict(builder="dambreak", dim=3, dx=0.05, width=0.95, height=0.95,
+                         depth=0.95, tank_length=4.0, tank_height=1.5, solver="iisph",
+                         iterations=5),
+    "sph-3d-iisph-tol": dict(builder="dambreak", dim=3, dx=0.05, width=0.95, height=0.95,
+                             depth=0.95, tank_length=4.0, tank_height=1.5, solver="iisph",
+                             tolerance=0.01),
     "3d-50k": dict(builder="dambreak", dim=3, dx=1 / 29),            # 48 778 fluid
     # the default waterwheel (README main job); warmed up until the surge drives the wheel
     "wheel-2d": dict(builder="waterwheel", dim=2, dx=0.02, warmup=600),
@@ -78,21 +87,29 @@ LABELS = {"2d-5k": "2D dam break, dx = 0.02 m",
           "2d-50k": "2D, dx = 1/158 m", "3d-7k": "3D dam break, dx = 1/15 m",
           "sph-3d": "SPlisHSPlasH's size (19³ block, dx = 0.05 m)",
           "sph-3d-tol": "the same, `--tolerance 0.01` (forward only)",
+          "sph-3d-iisph": "the same, `--solver iisph --iterations 5`",
+          "sph-3d-iisph-tol": "the same, `--solver iisph --tolerance 0.01` (forward only)",
           "3d-50k": "3D, dx = 1/29 m", "wheel-2d": "waterwheel 2D (main job)",
           "3d-100k": "3D, dx = 1/37 m", "3d-1m": "3D, dx = 1/79 m"}
 #: Cases left out of the default set (all cases): sized for a GPU.
 GPU_CASES = ("3d-100k", "3d-1m")
-#: Peers' numbers on this machine kind (issue 6): wall seconds per simulated second.
-PEERS = {"jaxsph-db": ("JAX-SPH", 123.0), "sph-3d": ("SPlisHSPlasH PCISPH", 4.1),
-         "sph-3d-tol": ("SPlisHSPlasH PCISPH", 4.1)}
-#: Issue 6's targets against the peers: case → (what is asked, the least speed-up over the
+#: Peers' numbers measured earlier on this machine kind (issue 6): wall seconds per simulated
+#: second. The 3D cases are measured side by side instead with ``--peer`` (PEER_TOLERANCE).
+PEERS = {"jaxsph-db": ("JAX-SPH", 123.0)}
+#: Issue 27's targets against the peers: case → (what is asked, the least speed-up over the
 #: peer's wall time per simulated second that meets it).
-TARGETS = {"jaxsph-db": ("JAX-SPH's 2D dam break: ≥ 50× lower wall per unit t·√(g/H) than "
-                         "its {peer_wall:g} s", 50.0),
-           "sph-3d": ("3D, 6 859 fluid, 10 iterations (differentiable): ≤ 2× {peer}, "
-                      "{double:g} s", 0.5),
-           "sph-3d-tol": ("the same, forward only (`--tolerance 0.01`): parity, "
-                          "{peer_wall:g} s", 1.0)}
+TARGETS = {"jaxsph-db": ("JAX-SPH's 2D dam break: ≥ 100× lower wall per unit t·√(g/H) than "
+                         "its {peer_wall:g} s", 100.0)}
+#: The 3D cases run side by side with SPlisHSPlasH (``--peer``): case → (the peer's
+#: density-error tolerance maxError in %, the method the target names, what is asked).
+PEER_TOLERANCE = {
+    "sph-3d": (0.1, "pcisph", "10 fixed iterations (differentiable) ≤ PCISPH at maxError 0.1"),
+    "sph-3d-iisph": (0.1, "pcisph", "IISPH, 5 fixed iterations (differentiable) ≤ PCISPH at "
+                     "maxError 0.1"),
+    "sph-3d-tol": (1.0, "dfsph", "tolerance 1 % (forward only) ≤ DFSPH at maxError 1.0"),
+    "sph-3d-iisph-tol": (1.0, "dfsph", "IISPH, tolerance 1 % (forward only) ≤ DFSPH at "
+                         "maxError 1.0"),
+}
 #: Issue 6's bound on the neighbour share at ~50k particles.
 NEIGHBOUR_SHARE_50K = 0.25
 
@@ -154,7 +171,7 @@ def select_platform(platform):
     jax.config.update("jax_default_device", devices[0])
 
 
-def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
+def bench(name, steps, repeats, warmup, skin=None, backend="auto", peer=None):
     spec = dict(CASES[name])
     builder = spec.pop("builder")
     warmup = spec.pop("warmup", warmup)
@@ -211,7 +228,8 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
         "case": name, "backend": case.config.neighbour_backend, "skin_dx": case.config.skin / case.config.dx, "dim": case.config.dim,
         "fluid": case.n_fluid, "boundary": case.n_boundary + nsys.n_moving,
         "wheel_samples": nsys.n_moving, "dx_m": case.config.dx, "dt_s": case.config.dt,
-        "iterations": iterations, "steps": steps, "compile_s": compile_s, "ms_per_step": ms,
+        "iterations": iterations,
+        "iterations_used": float(np.mean(np.asarray(obs.iterations))), "steps": steps, "compile_s": compile_s, "ms_per_step": ms,
         "steps_per_sim_s": steps_per_s, "wall_per_sim_s": ms * steps_per_s / 1e3,
         "particle_steps_per_s": case.n_fluid * steps / wall,
         "rebuilds_per_100_steps": 100 * rebuilds / steps, "rebuild_ms": 1e3 * t_rebuild,
@@ -225,10 +243,89 @@ def bench(name, steps, repeats, warmup, skin=None, backend="auto"):
         "device_peak_gb": None if device_peak_bytes() is None else device_peak_bytes() / 1e9,
     }
     if name in PEERS:
-        peer, peer_wall = PEERS[name]
-        row.update(peer=peer, peer_wall_per_sim_s=peer_wall,
+        peer_name, peer_wall = PEERS[name]
+        row.update(peer=peer_name, peer_wall_per_sim_s=peer_wall,
                    speedup_vs_peer=peer_wall / row["wall_per_sim_s"])
+    if peer is not None and name in PEER_TOLERANCE:
+        row["side_by_side"] = side_by_side(name, case, params, peer["script"], peer["methods"],
+                                           peer["sim_s"], repeats)
     return row
+
+
+def side_by_side(name, case, params, script, methods, sim_s, repeats):
+    """Our dam break over its first ``sim_s`` simulated seconds (compiled beforehand: the
+    compile is left out, as the peer's start-up is) and SPlisHSPlasH's, in turn, ``repeats``
+    rounds, after one untimed run of each (compile; the peer's boundary-sample cache).
+
+    Returns the medians: ours (wall s per simulated s, mean density error and iterations
+    over the steps) and, per peer method, its time steps' wall per simulated s
+    (``simstep_per_sim_s``, the comparison) and its whole process's (``wall_per_sim_s``),
+    with the ratio peer/ours (> 1: jaxsph faster)."""
+    max_error = PEER_TOLERANCE[name][0]
+    n = int(round(sim_s / case.config.dt))
+    # the first run compiles and grows the list if it must; later runs start with the grown
+    # capacities (its first step rebuilds the rows: the particles moved since)
+    _, _, nbrs = jaxsph.rollout(case, params, n_steps=n, checkpoint=False,
+                                return_neighbours=True)
+    for m in methods:
+        run_splishsplash(script, m, max_error, sim_s)
+    ours, theirs = [], {m: [] for m in methods}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        state, obs = jaxsph.rollout(case, params, n_steps=n, neighbours=nbrs, checkpoint=False)
+        jax.block_until_ready(state)
+        ours.append(time.perf_counter() - t0)
+        for m in methods:
+            theirs[m].append(run_splishsplash(script, m, max_error, sim_s))
+    simulated = n * case.config.dt
+    out = {"sim_s": simulated, "peer_max_error_percent": max_error,
+           "whole_flow_per_sim_s": statistics.median(ours) / simulated,
+           "whole_flow_runs_s": ours,
+           "whole_flow_density_error": float(np.mean(np.asarray(obs.density_error_mean))),
+           "whole_flow_iterations": float(np.mean(np.asarray(obs.iterations))), "peers": {}}
+    for m, runs in theirs.items():
+        step_s = statistics.median(r["simstep_per_sim_s"] for r in runs)
+        out["peers"][m] = {
+            "simstep_per_sim_s": step_s,
+            "wall_per_sim_s": statistics.median(r["wall_per_sim_s"] for r in runs),
+            "avg_dt_ms": statistics.median(r["avg_dt_ms"] for r in runs),
+            "steps": statistics.median(r["steps"] for r in runs),
+            "runs_simstep_per_sim_s": [r["simstep_per_sim_s"] for r in runs],
+            "ratio": step_s / out["whole_flow_per_sim_s"]}
+    return out
+
+
+def side_by_side_table(rows, args) -> str:
+    """The docs' 3D table against SPlisHSPlasH, measured in this run (``--peer``)."""
+    methods = args.peer_methods
+    lines = [f"3D dam break, 19³ = 6 859 fluid particles, float32 (both), 2 CPU threads (both), "
+             f"the first {args.peer_sim_s:g} s of the flow; medians of {args.repeats} rounds, "
+             "jaxsph and SPlisHSPlasH 2.16 in turn in one process "
+             "(`shared/peers/splishsplash.sh`, Akinci boundaries on both sides). Wall seconds "
+             "per simulated second; the peers' time steps alone (their whole process, start-up "
+             "and boundary sampling included, in brackets); ours without the compile. Ratio: "
+             "peer ÷ jaxsph (> 1: jaxsph faster).", "",
+             "| case | jaxsph | its density error, iterations per step | maxError | "
+             + " | ".join(f"SPlisHSPlasH {m.upper()}" for m in methods) + " | target | |",
+             "| --- | ---: | ---: | ---: |" + " ---: |" * len(methods) + " --- | --- |"]
+    for r in rows:
+        sb = r.get("side_by_side")
+        if not sb:
+            continue
+        _, target_method, target = PEER_TOLERANCE[r["case"]]
+        cells = []
+        for m in methods:
+            p = sb["peers"][m]
+            cells.append(f"{p['simstep_per_sim_s']:.3g} ({p['wall_per_sim_s']:.3g}); "
+                         f"ratio {p['ratio']:.2f}")
+        ratio = sb["peers"].get(target_method, {}).get("ratio")
+        met = ("met" if ratio is not None and ratio >= 1 else "not met: "
+               f"{1 / ratio:.2f}× the peer's" if ratio else "peer not run")
+        lines.append(f"| {LABELS.get(r['case'], r['case'])} | {sb['whole_flow_per_sim_s']:.3g} "
+                     f"| {sb['whole_flow_density_error']:.3%}, "
+                     f"{sb['whole_flow_iterations']:.2f} | {sb['peer_max_error_percent']:g} % | "
+                     + " | ".join(cells) + f" | {target} | {met} |")
+    return "\n".join(lines)
 
 
 def grouped(n: int) -> str:
@@ -326,6 +423,14 @@ def main():
                          "finds one")
     ap.add_argument("--compare-skin", type=float, default=None,
                     help="also run every case at this skin (units of dx): a last column")
+    ap.add_argument("--peer", default=None, metavar="SCRIPT",
+                    help="run SPlisHSPlasH through SCRIPT (shared/peers/splishsplash.sh) in "
+                         "turn with the 3D cases (" + ", ".join(PEER_TOLERANCE) + "), each "
+                         "at its matched maxError: the side-by-side table")
+    ap.add_argument("--peer-methods", nargs="+", default=["pcisph", "dfsph"],
+                    choices=("wcsph", "pcisph", "iisph", "dfsph"))
+    ap.add_argument("--peer-sim-s", type=float, default=1.0,
+                    help="simulated seconds of each side-by-side run (default 1)")
     ap.add_argument("--out", default="experiments/out/benchmark.json")
     ap.add_argument("--table", nargs="?", const="benchmark", default=None, metavar="NAME",
                     help="write the docs' table docs/results/NAME.md (default NAME: benchmark)")
@@ -343,7 +448,9 @@ def main():
             f"{'  dev GB' if args.platform == 'gpu' else ''}")
     print(head)
     for name in args.cases:
-        r = bench(name, args.steps, args.repeats, args.warmup, args.skin, args.backend)
+        r = bench(name, args.steps, args.repeats, args.warmup, args.skin, args.backend,
+                  peer=None if args.peer is None else dict(
+                      script=args.peer, methods=args.peer_methods, sim_s=args.peer_sim_s))
         rows.append(r)
         peer = (f"  ({r['peer']}: {r['peer_wall_per_sim_s']:g} s → {r['speedup_vs_peer']:.2f}×)"
                 if "peer" in r else "")
@@ -354,6 +461,14 @@ def main():
               + ("" if args.platform != "gpu" or r["device_peak_gb"] is None
                  else f" {r['device_peak_gb']:7.2f}")
               + peer, flush=True)
+        if "side_by_side" in r:
+            sb = r["side_by_side"]
+            print(f"{'':9} side by side, first {sb['sim_s']:.2f} s: jaxsph "
+                  f"{sb['whole_flow_per_sim_s']:.2f} s per sim. s (ρ err "
+                  f"{sb['whole_flow_density_error']:.3%}, {sb['whole_flow_iterations']:.2f} it); "
+                  + "; ".join(f"{m} {p['simstep_per_sim_s']:.2f} (process {p['wall_per_sim_s']:.2f})"
+                              f" → {p['ratio']:.2f}×" for m, p in sb["peers"].items())
+                  + f" at maxError {sb['peer_max_error_percent']:g} %", flush=True)
     compared = {}
     if args.compare_skin is not None:
         for name in args.cases:
@@ -370,6 +485,8 @@ def main():
         print(f"wrote {write_result(args.table, table(rows, args, compared))}")
         if any(r["case"] in TARGETS for r in rows):
             print(f"wrote {write_result(args.table + '_peers', peers_table(rows, compared))}")
+        if any("side_by_side" in r for r in rows):
+            print(f"wrote {write_result(args.table + '_3d_peers', side_by_side_table(rows, args))}")
 
 
 if __name__ == "__main__":

@@ -314,9 +314,19 @@ class NeighbourSystem(abc.ABC):
 
     def _support_mask(self, rows, x_fluid, x_all):
         """(N, K) True where row entry is a particle within H; numpy or jax, as given."""
-        xp = np if isinstance(x_fluid, np.ndarray) else jnp
-        with np.errstate(over="ignore"):  # numpy: the far-away dummy squares to inf
-            d2 = xp.sum(minimum_image(x_fluid[:, None, :] - x_all[rows], self.period) ** 2, -1)
+        if isinstance(x_fluid, np.ndarray):
+            with np.errstate(over="ignore"):  # the far-away dummy squares to inf
+                d2 = np.sum(minimum_image(x_fluid[:, None, :] - x_all[rows], self.period) ** 2,
+                            -1)
+        else:
+            # One axis at a time: (N, K) gathers and sums, not an (N, K, D) array reduced over
+            # its last, 2- or 3-long axis, which XLA's CPU backend does 1.5× slower (sph-3d).
+            d2 = 0.0
+            for a in range(x_fluid.shape[1]):
+                d = x_fluid[:, a:a + 1] - x_all[:, a][rows]
+                if self.period is not None and self.period[a] > 0:
+                    d = d - self.period[a] * jnp.round(d / self.period[a])
+                d2 = d2 + d * d
         return (rows < self.n_total) & (d2 < self.cutoff**2)
 
     def within_support(self, nbrs: Neighbours, x_fluid, x_boundary, x_moving=None):
