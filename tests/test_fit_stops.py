@@ -50,7 +50,9 @@ def test_gauss_newton_says_it_converged(twin, capsys):
                      start_frames=TURNING, check_horizon=False)
     out = capsys.readouterr().out
     assert res.stop_reason == "converged" and res.stop_reason in STOP_REASONS
-    assert res.stop_message.startswith("converged: the last step moved no log-parameter")
+    # stopped on the step it took, or before evaluating one that would move less
+    assert res.stop_message.startswith(("converged: the last step moved no log-parameter",
+                                        "converged: the next step would move no log-"))
     assert "(< 1e-06)" in res.stop_message and "Gauss–Newton steps" in res.stop_message
     # the segment plan comes first, the stop sentence last
     assert out.startswith("fit: 3 segments of 10 steps (segment_steps given; frames every 10")

@@ -589,6 +589,19 @@ def _gauss_newton(evaluate, theta, names, iterations, tolerance, progress, **_):
         rv = np.asarray(r, float)
         a, g = J.T @ J, J.T @ rv
         top = max(float(np.max(np.diag(a))), 1e-300)
+        # Converged before the next evaluation: the undamped step (never shorter than a
+        # damped one) moves no log-parameter more than the tolerance, so this iterate is
+        # within it already (Gauss–Newton converges quadratically here: the twin fit's
+        # last steps moved 1e-4, then 2e-8). Evaluating that step would cost a whole
+        # residual-and-Jacobian pass (~3 forward runs) to move by less than the tolerance.
+        # (Not where a parameter's Jacobian column is all zero: that step is zero because
+        # the residuals do not see it, which the rejected trials below report.)
+        proposed = float(np.max(np.abs(_damped_step(a, g, 1e-12 * top))))
+        if proposed < GN_STEP_TOLERANCE and np.all(np.any(J != 0, axis=0)):
+            stop = ("converged", f"converged: the next step would move no log-parameter "
+                                 f"more than {proposed:.2g} (< {GN_STEP_TOLERANCE:g}) after "
+                                 f"{_gn_steps(steps)}, loss {loss:.3g}")
+            break
         lam = 1e-3 * top if lam is None else max(lam, 1e-12 * top)
         accepted = False
         for _try in range(GN_TRIALS):
