@@ -382,8 +382,9 @@ def _run(args, parser_defaults) -> int:
             + ": lower the viscosity or stiffness, raise --dt/--dx, shorten --t-end, "
               "or pass --force")
     print(f"{scene.name} {c.dim}D: {case.n_fluid} fluid + {case.n_boundary} boundary "
-          f"particles, dx={c.dx:g} m, dt={c.dt:.3g} s, stiffness={float(case.params.stiffness):.4g} Pa, "
-          f"solver={c.solver.to_dict()}")
+          f"particles, dx={c.dx:g} m, dt={c.dt:.3g} s, stiffness={float(case.params.stiffness):.4g} Pa"
+          + ("" if c.solver.uses_stiffness else f" (not used by {c.solver.name}'s pressure solve)")
+          + f", solver={c.solver.to_dict()}")
     if c.probes is not None:
         n_p, n_v, n_g = c.probes.counts
         print(f"probes: {n_p} pressure, {n_v} velocity, {n_g} gauges "

@@ -166,3 +166,35 @@ def test_the_stiffness_does_not_limit_the_time_step():
     adaptive = jaxsph.dambreak(**kw, solver="iisph", time_step="adaptive")
     _, obs = jaxsph.rollout(adaptive, n_steps=5, checkpoint=False)
     assert float(np.asarray(obs.time_step)[0]) == pytest.approx(2e-3)  # the cap, not c's limit
+
+
+def test_cli_runs_iisph_with_its_defaults_and_resumes_bit_for_bit(tmp_path, monkeypatch):
+    """What a user types, in an empty folder: `jaxsph run dambreak --solver iisph` with a
+    tolerance writes runs/dambreak.h5 whose stored solver is IISPH (the warm start and
+    relaxation at their defaults); resumed from a middle frame it repeats the uninterrupted
+    run bit for bit (the warm start reads the last step's pressure from the frame)."""
+    import h5py
+
+    from jaxsph.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["run", "dambreak", "--dx", "0.1", "--solver", "iisph", "--tolerance", "1e-3",
+            "--t-end", "0.12", "--chunk-length", "10", "--frame-every", "10", "--no-plot",
+            "--quiet"]
+    assert main(argv) == 0
+    full = tmp_path / "runs" / "dambreak.h5"
+    traj = jaxsph.read_trajectory(full)
+    assert traj.config["solver"] == IISPH(iterations=10, tolerance=1e-3).to_dict()
+    assert traj.n_frames >= 4
+    jaxsph.resume(full, frame=2, out=tmp_path / "again.h5", progress=False)
+
+    def datasets(path):
+        out = {}
+        with h5py.File(path, "r") as f:
+            f.visititems(lambda name, obj: out.__setitem__(name, obj[()])
+                         if isinstance(obj, h5py.Dataset) else None)
+        return out
+
+    a, b = datasets(full), datasets(tmp_path / "again.h5")
+    assert a.keys() == b.keys()
+    assert all(np.array_equal(a[k], b[k]) for k in a if "particles" in k or "observables" in k)
