@@ -14,8 +14,8 @@ report medians. The neighbour share is 1 − (wall time of the same chunk with t
 update switched off) / (wall time with it), measured back to back, plus the per-step pruning
 of the rows to pairs within H. The roofline is (passes per step) × (one fused density pass
 over the same rows, timed alone) + pruning + amortised rebuilds: what the step would cost if
-every pass were as cheap as the cheapest one. For jaxsph-db and sph-3d the table also gives
-the peers' wall time per simulated second measured on this machine kind (issue 6).
+every pass were as cheap as the cheapest one. For jaxsph-db the table also gives JAX-SPH's
+wall time per simulated second measured earlier on this machine kind (issue 6).
 
 Writes experiments/out/benchmark.json; ``--table`` also the table the docs include,
 docs/results/benchmark.md and, with a peer's case among them, the targets against the
@@ -23,10 +23,16 @@ peers, benchmark_peers.md (``--table NAME``: NAME.md and NAME_peers.md; opt-in, 
 gpu_benchmark.sh run this script for their own numbers). ``--compare-skin 0`` runs every
 case a second time at that skin and adds its ms/step, wall s per simulated s and neighbour
 share as a last column (its rows follow the others in the JSON, marked "compare_skin").
-The docs' table (~15 min on a quiet 2-core machine):
+Side by side (``--peer SCRIPT``, issue 27): each 3D case of ``PEER_TOLERANCE`` then also runs
+its first ``--peer-sim-s`` simulated seconds whole (compiled beforehand) in turn with
+SPlisHSPlasH through SCRIPT (``shared/peers/splishsplash.sh``, which says how its binary is
+built; ``SPH_BIN`` points at it) at the matched ``maxError``, PCISPH and DFSPH, ``--repeats``
+rounds; ``--table`` then also writes NAME_side_by_side.md. The docs' tables (~25 min on a
+quiet 2-core machine, the peer's binary built):
 
-    python experiments/benchmark.py --cases jaxsph-db 2d-5k sph-3d sph-3d-tol wheel-2d 2d-50k \\
-        3d-50k --repeats 3 --steps 20 --warmup 100 --compare-skin 0 --table
+    python experiments/benchmark.py --cases jaxsph-db 2d-5k sph-3d sph-3d-iisph sph-3d-tol \\
+        sph-3d-iisph-tol wheel-2d 2d-50k 3d-50k --repeats 3 --steps 20 --warmup 100 \\
+        --compare-skin 0 --peer ../shared/peers/splishsplash.sh --table
 """
 from __future__ import annotations
 
@@ -486,7 +492,7 @@ def main():
         if any(r["case"] in TARGETS for r in rows):
             print(f"wrote {write_result(args.table + '_peers', peers_table(rows, compared))}")
         if any("side_by_side" in r for r in rows):
-            print(f"wrote {write_result(args.table + '_3d_peers', side_by_side_table(rows, args))}")
+            print(f"wrote {write_result(args.table + '_side_by_side', side_by_side_table(rows, args))}")
 
 
 if __name__ == "__main__":

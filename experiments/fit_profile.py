@@ -8,8 +8,9 @@ Writes the reference with ``jaxsph.simulate`` (timed twice: the first run compil
 second is the forward run alone), then runs ``jaxsph.fit_reference`` from 3 ν*, 0.5 k* under
 ``cProfile`` and prints the fit's wall time as a multiple of (one forward run + its
 compile), the issue's yardstick, with the cumulative time of the fit's phases: the
-sensitivity run that sets the segment length, building the segments, the Jacobian
-evaluations (their first call compiles), the rejected trial steps. Writes
+sensitivity run that sets the segment length, building the segments, the residual-and-
+Jacobian evaluations (the first compiles), the XLA compiles among them, the rejected trial
+steps. Writes
 ``docs/results/fit_profile.md``.
 """
 from __future__ import annotations
@@ -30,12 +31,14 @@ from common import stamp, write_result  # noqa: E402
 
 OUT = Path("experiments/out")
 
-#: (label, function name in the profile) of the fit's phases, in the order they run.
+#: (label, file, function in the profile) of the fit's phases, in the order they run.
 PHASES = [
-    ("segment length (sensitivity run)", "default_segment_steps"),
-    ("segments (start states, lists)", "make_segments"),
-    ("residuals + Jacobian evaluations (jacfwd; the first compiles)", "fn"),
-    ("loss-only evaluations", "loss"),
+    ("segment length (the sensitivity run, its compiles included)", "shooting.py",
+     "default_segment_steps"),
+    ("segments (start states, lists)", "shooting.py", "make_segments"),
+    ("residual-and-Jacobian evaluations (jacfwd over the vmapped segments; the first one "
+     "compiles)", "shooting.py", "evaluate"),
+    ("of all the above: XLA compiles", "compiler.py", "backend_compile_and_load"),
 ]
 
 
@@ -76,8 +79,10 @@ def main():
     stats = pstats.Stats(prof)
     cum = {}
     for (file, _, func), (_, ncalls, _, ct, _) in stats.stats.items():
-        if "jaxsph" in file and func in {p[1] for p in PHASES}:
-            cum[func] = (cum.get(func, (0, 0.0))[0] + ncalls, cum.get(func, (0, 0.0))[1] + ct)
+        for label, where, name in PHASES:
+            if func == name and file.endswith(where):
+                n, t = cum.get(label, (0, 0.0))
+                cum[label] = (n + ncalls, t + ct)
     yard = forward + (first - forward)  # one forward run + its compile = the first run
     err = {n: float(getattr(res.params, n)) / float(getattr(case.params, n)) - 1 for n in names}
     print(f"fit {wall:.1f} s = {wall / yard:.1f}× (one forward run + compile, {yard:.1f} s); "
@@ -85,10 +90,10 @@ def main():
           f"{res.segments.n_segments} segments of {res.segments.steps} steps; rejected trials "
           f"{res.rejected_seconds:.1f} s; errors " + ", ".join(f"{n} {e:+.1e}" for n, e in err.items()))
     rows = []
-    for label, func in PHASES:
-        n, t = cum.get(func, (0, 0.0))
+    for label, _, _ in PHASES:
+        n, t = cum.get(label, (0, 0.0))
         rows.append((label, n, t))
-        print(f"  {label:62s} {n:3d} calls {t:7.1f} s ({t / wall:.0%})")
+        print(f"  {label[:70]:70s} {n:3d} calls {t:7.1f} s ({t / wall:.0%})")
     stats.sort_stats("cumulative").print_stats(args.top)
     lines = [f"Twin fit of (ν, k) from 3 ν*, 0.5 k* on the default 2D waterwheel, dx = "
              f"{args.dx:g} m ({case.n_fluid} fluid particles, {steps} steps, float64), ν* = "
