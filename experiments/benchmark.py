@@ -304,8 +304,9 @@ def side_by_side(name, case, params, script, methods, sim_s, repeats):
 def side_by_side_table(rows, args) -> str:
     """The docs' 3D table against SPlisHSPlasH, measured in this run (``--peer``)."""
     methods = args.peer_methods
+    skin = 0.5 if args.skin is None else args.skin
     lines = [f"3D dam break, 19³ = 6 859 fluid particles, float32 (both), 2 CPU threads (both), "
-             f"the first {args.peer_sim_s:g} s of the flow; medians of {args.repeats} rounds, "
+             f"jaxsph's skin {skin:g} dx, the first {args.peer_sim_s:g} s of the flow; medians of {args.repeats} rounds, "
              "jaxsph and SPlisHSPlasH 2.16 in turn in one process "
              "(`shared/peers/splishsplash.sh`, Akinci boundaries on both sides). Wall seconds "
              "per simulated second; the peers' time steps alone (their whole process, start-up "
@@ -326,7 +327,7 @@ def side_by_side_table(rows, args) -> str:
                          f"ratio {p['ratio']:.2f}")
         ratio = sb["peers"].get(target_method, {}).get("ratio")
         met = ("met" if ratio is not None and ratio >= 1 else "not met: "
-               f"{1 / ratio:.2f}× the peer's" if ratio else "peer not run")
+               f"{1 / ratio:.2f}× {target_method.upper()}'s" if ratio else "peer not run")
         lines.append(f"| {LABELS.get(r['case'], r['case'])} | {sb['whole_flow_per_sim_s']:.3g} "
                      f"| {sb['whole_flow_density_error']:.3%}, "
                      f"{sb['whole_flow_iterations']:.2f} | {sb['peer_max_error_percent']:g} % | "

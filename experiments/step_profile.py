@@ -223,8 +223,8 @@ def main():
              f"float32, 2 CPU cores) after {args.warmup} steps: **{step_ms:.1f} ms per step** "
              f"(medians of {args.repeats} chunks of {args.steps} steps; the list was rebuilt at "
              f"{rebuilds:.0%} of them; {iterations:.2f} pressure iterations per step). XLA's "
-             f"trace, the {args.top} costliest ops ({traced:.1f} ms per step in all traced "
-             f"ops; {stamp()}):", "",
+             f"trace, the {args.top} costliest ops ({traced:.1f} ms per step summed over the "
+             f"traced ops, a `cond` counting the ops inside it again; {stamp()}):", "",
              "| ms per step | calls per step | op | what (the jaxpr primitive) |",
              "| ---: | ---: | --- | --- |"]
     for name, (ms, calls, what) in top:

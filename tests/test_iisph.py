@@ -9,34 +9,25 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph.core import coupling, physics
+from jaxsph.core import coupling
 from jaxsph.core.config import max_stable_dt
-from jaxsph.core.pairs import build_pairs
 from jaxsph.core.solvers import IISPH, IterativeSESPH, PressureProblem, get_solver
+from test_wall_pressure import tank_pairs  # the step's pairs and density of a tank at rest
 
 G, RHO0 = 9.81, 1000.0
 
 
 def tank_problem(case, state, dt, boundary_pressure):
     """A ``PressureProblem`` of ``state`` without a body, at rest (v* = 0)."""
-    config, system = case.config, case.neighbour_system
-    x_w, _ = coupling.sample_kinematics(state.wheel_body, state.wheel)
-    nbrs = system.allocate(state.fluid.x, state.boundary.x, x_moving=x_w)
-    rows, nbrs = system.within_support(nbrs, state.fluid.x, state.boundary.x, x_moving=x_w)
-    mass = RHO0 * config.particle_volume
-    weights = physics.sender_weights(case.n_fluid, mass, jnp.concatenate(
-        [state.wheel_body.volume, state.boundary.volume]), RHO0)
-    pairs = build_pairs(nbrs, state.fluid.x, jnp.concatenate([x_w, state.boundary.x]), weights,
-                        config.kernel, config.support_radius, config.dim, rows=rows)
-    w0 = float(config.kernel.value(0.0, config.support_radius, config.dim))
-    rho = physics.density(pairs, mass, w0)
+    pairs, rho, _ = tank_pairs(case, state)
     zero = jnp.zeros((), rho.dtype)
-    body = coupling.EmptyCoupling(omega_star=zero, force_visc=jnp.zeros(config.dim, rho.dtype),
+    body = coupling.EmptyCoupling(omega_star=zero, force_visc=jnp.zeros(case.config.dim, rho.dtype),
                                   torque_visc=zero)
     return PressureProblem(
         pairs=pairs, rho=rho, v_star=jnp.zeros_like(state.fluid.x),
         div_walls=jnp.zeros_like(rho), stiffness=jnp.asarray(1e5), rest_density=RHO0,
-        body=body, dt=dt, boundary_pressure=boundary_pressure, mass=mass)
+        body=body, dt=dt, boundary_pressure=boundary_pressure,
+        mass=RHO0 * case.config.particle_volume)
 
 
 @pytest.mark.parametrize("boundary_pressure", ["akinci", "mirror"])

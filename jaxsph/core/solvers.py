@@ -168,6 +168,21 @@ DEFAULT_GAIN = 0.5
 BASIC_MACH_FACTOR = 10.0
 
 
+def iterate(body_fn, carry, iterations: int, tolerance, error):
+    """The iterative solvers' loop over ``carry`` (…, iteration count last): ``iterations``
+    passes of ``body_fn`` (``lax.fori_loop``, reverse-mode differentiable), or with a
+    ``tolerance`` passes until ``error(carry)`` is at most it, at least one and at most
+    ``iterations`` (``lax.while_loop``: forward only)."""
+    if tolerance is None:
+        return lax.fori_loop(0, iterations, lambda _, c: body_fn(c), carry)
+
+    def keep_going(c):
+        it = c[-1]
+        return (it < iterations) & ((it == 0) | (error(c) > tolerance))
+
+    return lax.while_loop(keep_going, body_fn, carry)
+
+
 class Solver(abc.ABC):
     """Base class of the pressure solvers: frozen, hashable dataclasses (``Config`` is a
     jit static argument) with a ``solve`` method and a ``name``.
@@ -259,15 +274,8 @@ class IterativeSESPH(Solver):
 
         carry = (v_star, omega_star, rho_star, jnp.zeros_like(problem.rho),
                  jnp.asarray(0, jnp.int32))
-        if self.tolerance is None:
-            carry = lax.fori_loop(0, self.iterations, lambda _, c: body_fn(c), carry)
-        else:
-            def keep_going(carry):
-                it = carry[4]
-                return ((it < self.iterations)
-                        & ((it == 0) | (problem.density_error(carry[2]) > self.tolerance)))
-
-            carry = lax.while_loop(keep_going, body_fn, carry)
+        carry = iterate(body_fn, carry, self.iterations, self.tolerance,
+                        lambda c: problem.density_error(c[2]))
         v, omega, rho_star, p_sum, iterations = carry
         return PressureResult(v=v, omega=omega, p=p_sum, rho=rho_star, iterations=iterations)
 
@@ -368,16 +376,8 @@ class IISPH(Solver):
             return v, omega, problem.predicted_density(v, omega), p_new, it + 1
 
         carry = (v, omega, problem.predicted_density(v, omega), p0, jnp.asarray(0, jnp.int32))
-        if self.tolerance is None:
-            carry = lax.fori_loop(0, self.iterations, lambda _, c: body_fn(c), carry)
-        else:
-            def keep_going(carry):
-                it = carry[4]
-                return ((it < self.iterations)
-                        & ((it == 0) | (self.residual(problem, carry[3], carry[2])
-                                        > self.tolerance)))
-
-            carry = lax.while_loop(keep_going, body_fn, carry)
+        carry = iterate(body_fn, carry, self.iterations, self.tolerance,
+                        lambda c: self.residual(problem, c[3], c[2]))
         v, omega, rho_star, p, iterations = carry
         return PressureResult(v=v, omega=omega, p=p, rho=rho_star, iterations=iterations)
 
