@@ -115,7 +115,7 @@ def test_solver_names_are_case_insensitive_and_cli_rejects_mixed_flags(capsys):
 
     assert isinstance(jaxsph.dambreak(dim=2, dx=0.1, solver="Basic").config.solver, BasicSESPH)
     assert main(["run", "dambreak", "--dx", "0.1", "--solver", "basic", "--iterations", "5"]) == 2
-    assert "apply to --solver sesph only" in capsys.readouterr().err
+    assert "apply to --solver sesph or iisph only" in capsys.readouterr().err
 
 
 def test_t_end_before_start_is_rejected():

@@ -303,7 +303,7 @@ BAD = [
     ("[scene]\nbuilder = 'dambreak'\ndx = '0.1'\n", ["[scene]", "dx='0.1'", "must be a number"]),
     ("[scene]\nbuilder = 'dambreak'\ndx = -1\n", ["[scene]", "dx=-1", "positive"]),
     ("[scene]\nbuilder = 'dambreak'\n[numerics]\nsolver = 'pcisph'\n",
-     ["[numerics]", "solver='pcisph'", "sesph, basic"]),
+     ["[numerics]", "solver='pcisph'", "sesph, iisph, basic"]),
     ("[scene]\nbuilder = 'dambreak'\n[[obstacle]]\nmesh = 'nope.stl'\n",
      ["[[obstacle]] #1", "mesh", "nope.stl does not exist"]),
     ("[scene]\nbuilder = 'dambreak'\n[wheel]\npaddles = 4\n",
