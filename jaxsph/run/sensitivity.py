@@ -236,12 +236,30 @@ def _is_float(a) -> bool:
     return jnp.issubdtype(jnp.result_type(a), jnp.inexact)
 
 
+def _directions(params, name: str, secant_steps: tuple = ()):
+    """What ``_tangent_fn``'s run takes for parameter ``name``: the relative tangent (a
+    ``Params`` of zeros with p at ``name``: the tangent is ∂/∂(log p)) and, with secant
+    steps h, the 2K perturbed ``Params`` (p(1+h)…, then p(1−h)…, a leading (2K,) axis;
+    None without)."""
+    value = param_value(params, name)
+    dparams = with_params(jax.tree_util.tree_map(jnp.zeros_like, params), {name: value})
+    if not secant_steps:
+        return dparams, None
+    h = jnp.asarray(tuple(float(x) for x in secant_steps), jnp.result_type(value))
+    factors = jnp.concatenate([1 + h, 1 - h])
+    k2 = 2 * len(secant_steps)
+    many = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (k2,) + jnp.shape(a)), params)
+    return dparams, with_params(many, {name: value * factors})
+
+
 @functools.lru_cache(maxsize=16)
-def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps: tuple = ()):
-    """One jitted ``run(state, nbrs, params) -> (outputs, overflow)`` per setup: the per-step
-    RMS tangents of a rollout w.r.t. log ``name`` (forward mode in the scan), and with
-    ``secant_steps`` (K relative steps h) the mismatch of the secant of the runs at
-    p·(1 ± h) — 2K members stepped beside the tangent, vmapped — against the tangent.
+def _tangent_fn(config, neighbour_system, n_steps: int, secant_steps: tuple = ()):
+    """One jitted ``run(state, nbrs, params, dparams, pparams) -> (outputs, overflow)`` per
+    setup, whatever the parameter (``_directions`` gives its tangent ``dparams`` and
+    perturbed ``pparams``: one compile serves every name): the per-step RMS tangents of a
+    rollout along ``dparams`` (forward mode in the scan), and with ``secant_steps`` (K
+    relative steps h) the mismatch of the secant of the runs at p·(1 ± h) — 2K members
+    stepped beside the tangent, vmapped — against the tangent.
 
     outputs: (x, v, θ, ω, signed ω tangent, ω primal), each (n_steps,), the observables
     (n_steps, ...) and the tangents of their float leaves; with secant steps also the
@@ -256,7 +274,7 @@ def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps:
 
     k = len(hs)
 
-    def run(state, nbrs, params):
+    def run(state, nbrs, params, dparams, pparams):
         leaves, treedef = jax.tree_util.tree_flatten(state)
         floats = [_is_float(a) for a in leaves]
 
@@ -269,18 +287,10 @@ def _tangent_fn(config, neighbour_system, n_steps: int, name: str, secant_steps:
             return jax.tree_util.tree_unflatten(
                 treedef, [next(fl) if f else next(other) for f in floats])
 
-        # Relative tangent: d params = p · e_name, so the tangent is ∂/∂(log p).
-        value = param_value(params, name)
-        dparams = jax.tree_util.tree_map(jnp.zeros_like, params)
-        dparams = with_params(dparams, {name: value})
         rms = lambda a: jnp.sqrt(jnp.mean(jnp.sum(a * a, -1), -1))  # noqa: E731
         if k:
-            dtype = jnp.result_type(value)
-            h = jnp.asarray(hs, dtype)
-            factors = jnp.concatenate([1 + h, 1 - h])  # (2K,): p(1+h)…, then p(1−h)…
+            h = jnp.asarray(hs, jnp.result_type(state.fluid.x))
             many = lambda a: jnp.broadcast_to(a, (2 * k,) + jnp.shape(a))  # noqa: E731
-            pparams = jax.tree_util.tree_map(many, params)
-            pparams = with_params(pparams, {name: value * factors})
             pstep = jax.vmap(step)
 
         def body(carry, _):
@@ -409,9 +419,11 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     extent = float(np.max(np.abs(np.asarray(state.fluid.x)))) + dx
     weights = (1 / dx, dt / dx, radius / dx, dt * radius / dx)
     for n in wrt:
-        fn = _tangent_fn(case.config, case.neighbour_system, n_steps, n, secant_steps)
-        (out, nbrs, _) = run_with_regrow(lambda nb: fn(state, nb, params), case.neighbour_system,
-                                         nbrs, state, where="in sensitivity")
+        fn = _tangent_fn(case.config, case.neighbour_system, n_steps, secant_steps)
+        dparams, pparams = _directions(params, n, secant_steps)
+        (out, nbrs, _) = run_with_regrow(lambda nb: fn(state, nb, params, dparams, pparams),
+                                         case.neighbour_system, nbrs, state,
+                                         where="in sensitivity")
         x, v, th, om, dom, omega = (np.asarray(a, float) for a in out[:6])
         obs, dobs = out[6], out[7]
         for key, a in zip(parts, (x, v, th, om)):
