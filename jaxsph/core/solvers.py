@@ -168,6 +168,15 @@ DEFAULT_GAIN = 0.5
 BASIC_MACH_FACTOR = 10.0
 
 
+def _check_loop(iterations, tolerance):
+    """The iterative solvers' ``iterations`` (a positive integer) and ``tolerance`` (None
+    or > 0), a ValueError naming the bad one."""
+    if int(iterations) != iterations or iterations < 1:
+        raise ValueError(f"iterations={iterations!r} must be a positive integer")
+    if tolerance is not None and not tolerance > 0:
+        raise ValueError(f"tolerance={tolerance!r} must be > 0 (a fraction, e.g. 1e-3)")
+
+
 def iterate(body_fn, carry, iterations: int, tolerance, error):
     """The iterative solvers' loop over ``carry`` (…, iteration count last): ``iterations``
     passes of ``body_fn`` (``lax.fori_loop``, reverse-mode differentiable), or with a
@@ -250,10 +259,7 @@ class IterativeSESPH(Solver):
     name = "sesph"
 
     def __post_init__(self):
-        if int(self.iterations) != self.iterations or self.iterations < 1:
-            raise ValueError(f"iterations={self.iterations!r} must be a positive integer")
-        if self.tolerance is not None and not self.tolerance > 0:
-            raise ValueError(f"tolerance={self.tolerance!r} must be > 0 (a fraction, e.g. 1e-3)")
+        _check_loop(self.iterations, self.tolerance)
 
     def to_dict(self):
         return {"name": self.name, "iterations": self.iterations, "tolerance": self.tolerance}
@@ -323,10 +329,7 @@ class IISPH(Solver):
     uses_stiffness = False
 
     def __post_init__(self):
-        if int(self.iterations) != self.iterations or self.iterations < 1:
-            raise ValueError(f"iterations={self.iterations!r} must be a positive integer")
-        if self.tolerance is not None and not self.tolerance > 0:
-            raise ValueError(f"tolerance={self.tolerance!r} must be > 0 (a fraction, e.g. 1e-3)")
+        _check_loop(self.iterations, self.tolerance)
         if (isinstance(self.relaxation, bool) or not isinstance(self.relaxation, (int, float))
                 or not 0 < self.relaxation <= 1):
             raise ValueError(f"relaxation={self.relaxation!r} must be in (0, 1] (the Jacobi "
@@ -351,13 +354,12 @@ class IISPH(Solver):
         d = problem.diagonal()
         # k_i = ω ρ0/d_i; a particle without neighbours (d_i = 0) takes no pressure.
         has = d > 0
-        k = jnp.where(has, self.relaxation * rho0 / jnp.where(has, d, 1.0), 0.0)
-        k_safe = jnp.where(has, k, 1.0)
+        k = self.relaxation * rho0 / jnp.where(has, d, 1.0)  # finite; unused where not has
 
         def total(p, rho_s):
             # p + k(ρ*/ρ0 − 1), clamped as a whole by the configuration's rule
             return jnp.where(has, physics.state_equation(
-                rho_s + rho0 * p / k_safe, k_safe, rho0, problem.pressure_clamp,
+                rho_s + rho0 * p / k, k, rho0, problem.pressure_clamp,
                 problem.clamp_width), 0.0)
 
         v, omega = problem.v_star, problem.body.omega_star

@@ -418,8 +418,8 @@ def sensitivity(case, params=None, n_steps: int = 100, wrt=("viscosity", "stiffn
     eps = float(jnp.finfo(jnp.result_type(state.fluid.x)).eps)
     extent = float(np.max(np.abs(np.asarray(state.fluid.x)))) + dx
     weights = (1 / dx, dt / dx, radius / dx, dt * radius / dx)
+    fn = _tangent_fn(case.config, case.neighbour_system, n_steps, secant_steps)
     for n in wrt:
-        fn = _tangent_fn(case.config, case.neighbour_system, n_steps, secant_steps)
         dparams, pparams = _directions(params, n, secant_steps)
         (out, nbrs, _) = run_with_regrow(lambda nb: fn(state, nb, params, dparams, pparams),
                                          case.neighbour_system, nbrs, state,
