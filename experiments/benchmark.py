@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import resource
 import statistics
 import time
@@ -54,7 +55,7 @@ from jaxsph.run.rollout import compiled_rollout
 from jaxsph.core.step import make_step
 
 from common import timed, write_result
-from peers import run_splishsplash
+from peers import DEFAULT_BIN, run_splishsplash
 
 # name → builder keyword arguments (+ 'builder', optional 'warmup' steps); float32 always.
 CASES = {
@@ -442,6 +443,16 @@ def main():
     ap.add_argument("--table", nargs="?", const="benchmark", default=None, metavar="NAME",
                     help="write the docs' table docs/results/NAME.md (default NAME: benchmark)")
     args = ap.parse_args()
+    if args.peer is not None:
+        # before any case runs: a missing script or binary would end the run after ours
+        if not Path(args.peer).is_file():
+            ap.error(f"--peer {args.peer}: no such script (the project's is "
+                     "../shared/peers/splishsplash.sh)")
+        binary = os.environ.get("SPH_BIN", DEFAULT_BIN)
+        if not os.access(binary, os.X_OK):
+            ap.error(f"--peer: the SPlisHSPlasH binary {binary} is not there or not "
+                     "executable: build it as the script's header says and point SPH_BIN "
+                     "at it")
     select_platform(args.platform)
     if args.backend is None:
         args.backend = "jax-cells" if args.platform == "gpu" else "auto"
